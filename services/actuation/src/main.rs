@@ -1,0 +1,116 @@
+//! Actuation process: set point + state → piezo drive, and the safe state when inputs stop.
+
+use clap::Parser;
+use std::collections::VecDeque;
+use steadytip_contract::{flags, CommandSample, IntentSample, Stage, StateSample, PERIOD_NS};
+use steadytip_models::{Controller, ControllerConfig};
+use steadytip_runtime::clock::now_ns;
+use steadytip_runtime::pipe::IDLE_WAKE;
+use steadytip_runtime::{exit_on_error, wait_loop, ClockMode, Role, ServiceArgs, Shell, Wake};
+
+/// Input older than this is stale (ARCHITECTURE.md principle 4: two periods).
+const STALE_NS: u64 = 2 * PERIOD_NS;
+/// How long an intent waits for the state of the same sample before acting on an older one.
+const PAIR_WAIT_NS: u64 = PERIOD_NS;
+/// States kept for pairing: covers any reordering between the two queues.
+const STATE_RING: usize = 16;
+
+/// steadytip actuation: subscribes `intent` (wakes on it) and `state`, publishes `command`
+/// (config section `[actuation]`). In realtime mode, when `intent` stops for more than two
+/// periods it keeps publishing one command per period: hold, then ramp to neutral.
+#[derive(Parser)]
+#[command(version)]
+struct Cli {
+    #[command(flatten)]
+    svc: ServiceArgs,
+}
+
+fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    let cfg: ControllerConfig = cli.svc.section("actuation")?;
+    let mut ctl = Controller::new(&cfg)?;
+    let mut shell = Shell::start("actuation", &cli.svc)?;
+    let intents = shell.bus.input::<IntentSample>("intent", Role::Stage)?;
+    let states_in = shell.bus.input::<StateSample>("state", Role::Polled)?;
+    let commands = shell.bus.output::<CommandSample>("command")?;
+    shell.ready();
+
+    let realtime = cli.svc.clock == ClockMode::Realtime;
+    // Lockstep never goes stale: the instrument waits for us. In realtime we wake at the
+    // latest a little after the stale limit: a timeout of exactly one period would fire in
+    // phase with the chain, just as the next intent arrives, and cost that sample ~8 µs.
+    let timeout = if realtime {
+        std::time::Duration::from_nanos(STALE_NS + PERIOD_NS / 4)
+    } else {
+        IDLE_WAKE
+    };
+    // Intent k must be paired with state k. Both come from the same estimation output, but
+    // iceoryx2 fills the subscribers' queues one after another, so tremor can have published
+    // intent k before state k is in our queue: an intent waits for its state.
+    let mut states: VecDeque<StateSample> = VecDeque::with_capacity(STATE_RING);
+    let mut pending: VecDeque<(IntentSample, u64)> = VecDeque::new();
+    let mut last_input_ns: Option<u64> = None;
+    let mut next_stale_ns = 0u64;
+    wait_loop(&intents, timeout, |wake| {
+        while let Some(s) = states_in.recv()? {
+            if states.len() == STATE_RING {
+                states.pop_front();
+            }
+            states.push_back(s);
+        }
+        while let Some(intent) = intents.recv()? {
+            pending.push_back((intent, now_ns()));
+        }
+        while let Some((intent, since_ns)) = pending.front().copied() {
+            let k = intent.header.seq;
+            let newest = states.back().map(|s| s.header.seq);
+            let state = match states.iter().rev().find(|s| s.header.seq <= k) {
+                Some(s) if s.header.seq == k => *s,
+                // State k was lost or is late beyond reason: act on the newest one before it.
+                Some(s) if newest > Some(k) || now_ns() - since_ns > PAIR_WAIT_NS => *s,
+                _ if states.is_empty() && now_ns() - since_ns <= PAIR_WAIT_NS => break,
+                None if now_ns() - since_ns > PAIR_WAIT_NS => {
+                    pending.pop_front();
+                    continue;
+                }
+                _ => break,
+            };
+            pending.pop_front();
+            let mut cmd = ctl.step(&intent, &state);
+            cmd.header.t_pub_ns[Stage::Actuation as usize] = now_ns();
+            commands.send(&cmd)?;
+            shell.handled(&cmd.header);
+            // After the end of the run, silence is not a fault.
+            last_input_ns = (intent.header.flags & flags::END_OF_RUN == 0).then(now_ns);
+        }
+        if realtime {
+            if let Some(t) = last_input_ns {
+                let now = now_ns();
+                if now.saturating_sub(t) > STALE_NS && now >= next_stale_ns {
+                    // One safe-state step per elapsed period, one command for all of them.
+                    let periods = if next_stale_ns == 0 {
+                        1
+                    } else {
+                        1 + (now - next_stale_ns) / PERIOD_NS
+                    };
+                    let mut cmd = ctl.on_stale();
+                    for _ in 1..periods.min(1000) {
+                        cmd = ctl.on_stale();
+                    }
+                    cmd.header.t_pub_ns[Stage::Actuation as usize] = now;
+                    commands.send(&cmd)?;
+                    shell.handled(&cmd.header);
+                    next_stale_ns = now + PERIOD_NS;
+                } else if now.saturating_sub(t) <= STALE_NS {
+                    next_stale_ns = 0;
+                }
+            }
+        }
+        shell.health_tick();
+        Ok(wake != Wake::Signal)
+    })?;
+    Ok(())
+}
+
+fn main() {
+    exit_on_error("actuation", run(Cli::parse()));
+}

@@ -1,0 +1,283 @@
+//! The run configuration: one TOML file. Every process reads its own section of the same file
+//! (through `steadytip_runtime::config`); the launcher validates the whole file first so that a
+//! bad field is refused before anything starts, with the field named.
+
+use crate::LaunchError;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use steadytip_contract::RATE_HZ;
+use steadytip_models::{ControllerConfig, EstimatorConfig, SensingConfig, TremorConfig};
+use steadytip_runtime::ClockMode;
+use steadytip_sim::SimConfig;
+
+/// The processes of a pipeline, in start order (the instrument last: it sets the pace).
+pub const PROCESSES: [&str; 6] = [
+    "logger",
+    "sensing",
+    "estimation",
+    "tremor",
+    "actuation",
+    "instrument",
+];
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Restart {
+    /// A death ends the run.
+    Never,
+    /// Restart after an abnormal exit (a signal or a non-zero code).
+    #[default]
+    OnFailure,
+    /// Restart after any exit, except when the launcher itself is stopping the run.
+    Always,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProcessPolicy {
+    pub restart: Restart,
+    /// Restarts allowed in one run; one more death ends the run.
+    pub max_restarts: u32,
+    /// Delay before the first restart; doubles with each restart of the same process.
+    pub backoff_ms: u64,
+    pub backoff_max_ms: u64,
+}
+
+impl Default for ProcessPolicy {
+    fn default() -> Self {
+        ProcessPolicy {
+            restart: Restart::OnFailure,
+            max_restarts: 5,
+            backoff_ms: 10,
+            backoff_max_ms: 1000,
+        }
+    }
+}
+
+/// Which process plays the instrument.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum InstrumentKind {
+    #[default]
+    Sim,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunSection {
+    /// Prefix of every service name of this pipeline.
+    pub instance: String,
+    pub clock: ClockMode,
+    /// Length of the run; 0 = until Ctrl-C.
+    pub duration_s: f64,
+    pub instrument: InstrumentKind,
+    /// Sample rate; fixed by the contract (`PERIOD_NS`), stated here so a config says it.
+    pub rate_hz: f64,
+    /// CPU for the whole control chain (instrument → actuation). Measured here: a chain that
+    /// shares one CPU has the lowest latency (ARCHITECTURE.md). None = not pinned.
+    pub chain_cpu: Option<usize>,
+    /// CPU for the logger and the launcher (keep them off the chain's CPU).
+    pub logger_cpu: Option<usize>,
+    /// Each chain process yields the CPU right after it publishes, so the next stage (on the
+    /// same CPU) runs at once. Only useful with `chain_cpu`.
+    pub handoff: bool,
+    /// mlockall in every process.
+    pub lock_memory: bool,
+    /// How long every process has to come up before the run is refused.
+    pub startup_timeout_s: f64,
+}
+
+impl Default for RunSection {
+    fn default() -> Self {
+        RunSection {
+            instance: "steadytip".into(),
+            clock: ClockMode::Realtime,
+            duration_s: 0.0,
+            instrument: InstrumentKind::Sim,
+            rate_hz: RATE_HZ,
+            chain_cpu: None,
+            logger_cpu: None,
+            handoff: false,
+            lock_memory: false,
+            startup_timeout_s: 10.0,
+        }
+    }
+}
+
+/// The whole run-config file. Unknown keys anywhere are refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    pub run: RunSection,
+    pub sim: SimConfig,
+    pub sensing: SensingConfig,
+    pub estimation: EstimatorConfig,
+    pub tremor: TremorConfig,
+    pub actuation: ControllerConfig,
+    /// Restart policy per process name (see [`PROCESSES`]); missing ones get the default.
+    pub processes: BTreeMap<String, ProcessPolicy>,
+}
+
+fn bad(field: &str, reason: String) -> LaunchError {
+    LaunchError::Config(format!("{field}: {reason}"))
+}
+
+impl RunConfig {
+    /// Load and validate a run config; `None` is the built-in default.
+    pub fn load(path: Option<&str>) -> Result<RunConfig, LaunchError> {
+        let cfg: RunConfig = match path {
+            None => RunConfig::default(),
+            Some(p) => steadytip_runtime::config::load(p)
+                .map_err(|e| LaunchError::Config(e.to_string()))?,
+        };
+        cfg.validate().map_err(|e| {
+            LaunchError::Config(format!("config {}: {e}", path.unwrap_or("(default)")))
+        })?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self) -> Result<(), LaunchError> {
+        let r = &self.run;
+        if r.rate_hz != RATE_HZ {
+            return Err(bad(
+                "run.rate_hz",
+                format!(
+                    "must be {RATE_HZ} (the contract's PERIOD_NS); got {}",
+                    r.rate_hz
+                ),
+            ));
+        }
+        for (name, rate) in [
+            ("estimation.rate_hz", self.estimation.rate_hz),
+            ("tremor.rate_hz", self.tremor.rate_hz),
+            ("actuation.rate_hz", self.actuation.rate_hz),
+        ] {
+            if rate != r.rate_hz {
+                return Err(bad(
+                    name,
+                    format!("must equal run.rate_hz ({}); got {rate}", r.rate_hz),
+                ));
+            }
+        }
+        if !(r.duration_s.is_finite() && (0.0..=1e7).contains(&r.duration_s)) {
+            return Err(bad(
+                "run.duration_s",
+                format!(
+                    "must be in 0..1e7 s (0 = until Ctrl-C); got {}",
+                    r.duration_s
+                ),
+            ));
+        }
+        if !(r.startup_timeout_s.is_finite() && r.startup_timeout_s > 0.0) {
+            return Err(bad(
+                "run.startup_timeout_s",
+                format!("must be > 0; got {}", r.startup_timeout_s),
+            ));
+        }
+        if r.instance.is_empty()
+            || r.instance.len() > 64
+            || !r
+                .instance
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            return Err(bad(
+                "run.instance",
+                format!(
+                    "must be 1..64 characters of [A-Za-z0-9_-]; got {:?}",
+                    r.instance
+                ),
+            ));
+        }
+        for name in self.processes.keys() {
+            if !PROCESSES.contains(&name.as_str()) {
+                return Err(bad(
+                    &format!("processes.{name}"),
+                    format!("unknown process; expected one of {}", PROCESSES.join(", ")),
+                ));
+            }
+        }
+        for (name, p) in &self.processes {
+            if p.backoff_ms > p.backoff_max_ms {
+                return Err(bad(
+                    &format!("processes.{name}.backoff_ms"),
+                    "must be ≤ backoff_max_ms".into(),
+                ));
+            }
+        }
+        self.sim
+            .validate()
+            .map_err(|e| LaunchError::Config(e.to_string()))?;
+        self.sensing
+            .validate()
+            .map_err(|e| LaunchError::Config(e.to_string()))?;
+        self.estimation
+            .validate()
+            .map_err(|e| LaunchError::Config(e.to_string()))?;
+        self.tremor
+            .validate()
+            .map_err(|e| LaunchError::Config(e.to_string()))?;
+        self.actuation
+            .validate()
+            .map_err(|e| LaunchError::Config(e.to_string()))?;
+        Ok(())
+    }
+
+    pub fn policy(&self, process: &str) -> ProcessPolicy {
+        self.processes.get(process).cloned().unwrap_or_default()
+    }
+
+    /// Samples the instrument produces (0 = unbounded).
+    pub fn samples(&self) -> u64 {
+        (self.run.duration_s * self.run.rate_hz).round() as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<RunConfig, LaunchError> {
+        let c: RunConfig = steadytip_runtime::config::parse("t.toml", text)
+            .map_err(|e| LaunchError::Config(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    #[test]
+    fn the_default_config_file_is_valid_and_complete() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/default.toml");
+        let c = RunConfig::load(Some(path)).unwrap();
+        assert_eq!(c.run.instance, "steadytip");
+        assert_eq!(c.run.instrument, InstrumentKind::Sim);
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let e = parse("[run]\nrate_hz = 5000.0\n").unwrap_err().to_string();
+        assert!(e.contains("run.rate_hz"), "{e}");
+        let e = parse("[run]\nclok = \"lockstep\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("clok"), "{e}");
+        let e = parse("[processes.sensin]\nrestart = \"never\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("processes.sensin"), "{e}");
+        let e = parse("[processes.sensing]\nrestart = \"sometimes\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sometimes"), "{e}");
+        let e = parse("[run]\nduration_s = -1.0\n").unwrap_err().to_string();
+        assert!(e.contains("run.duration_s"), "{e}");
+        let e = parse("[run]\ninstance = \"a/b\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("run.instance"), "{e}");
+        let e = parse("[estimation]\nrate_hz = 1000.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("estimation.rate_hz"), "{e}");
+        assert!(parse("").is_ok());
+    }
+}

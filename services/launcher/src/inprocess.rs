@@ -1,0 +1,70 @@
+//! The in-process runner: the instrument and the four stages in one process, no IPC, stepped
+//! in lockstep order (sample k → stages → command k applied before sample k+1). A lockstep
+//! multi-process run must give the same stage outputs bit for bit (`compare`).
+
+use crate::{summary, LaunchError, RunConfig, Summary};
+use std::path::Path;
+use std::time::Instant;
+use steadytip_contract::{flags, Payload, PERIOD_NS};
+use steadytip_models::{Pipeline, PipelineConfig};
+use steadytip_record::{LogOptions, LogWriter};
+use steadytip_sim::Instrument;
+
+/// Run `cfg.samples()` samples in-process, write every channel to `record`, summarise.
+pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
+    cfg.validate()?;
+    let n = cfg.samples();
+    if n == 0 {
+        return Err(LaunchError::Config(
+            "run.duration_s: the in-process runner needs a finite duration".into(),
+        ));
+    }
+    let t0 = Instant::now();
+    let mut inst = Instrument::new(&cfg.sim).map_err(|e| LaunchError::Config(e.to_string()))?;
+    let mut pipe = Pipeline::new(&PipelineConfig {
+        sensing: cfg.sensing.clone(),
+        estimation: cfg.estimation.clone(),
+        tremor: cfg.tremor.clone(),
+        actuation: cfg.actuation.clone(),
+    })
+    .map_err(|e| LaunchError::Config(e.to_string()))?;
+    if record.exists() {
+        std::fs::remove_file(record)
+            .map_err(|e| LaunchError::Io(format!("replace {}: {e}", record.display())))?;
+    }
+    let mut w = LogWriter::create(
+        record,
+        LogOptions {
+            metadata: vec![("clock".into(), "in-process".into())],
+            ..LogOptions::default()
+        },
+    )?;
+    fn put<T: Payload>(w: &mut LogWriter, s: &T, t: u64) -> Result<(), LaunchError> {
+        Ok(w.write(T::CHANNEL, s, t)?)
+    }
+    for k in 0..n {
+        let t = k * PERIOD_NS;
+        let (mut raw, mut truth) = inst.sample(k);
+        for h in [&mut raw.header, &mut truth.header] {
+            h.t_sample_ns = t;
+            if k + 1 == n {
+                h.flags |= flags::END_OF_RUN;
+            }
+        }
+        let (cal, state, intent, cmd) = pipe.step(&raw);
+        inst.apply(&cmd);
+        put(&mut w, &raw, t)?;
+        put(&mut w, &cal, t)?;
+        put(&mut w, &state, t)?;
+        put(&mut w, &intent, t)?;
+        put(&mut w, &cmd, t)?;
+        put(&mut w, &truth, t)?;
+    }
+    w.finish()?;
+    let mut s = summary::analyze(&[record.to_path_buf()])?;
+    s.clock = "in-process".into();
+    s.duration_s = n as f64 / cfg.run.rate_hz;
+    s.wall_s = t0.elapsed().as_secs_f64();
+    s.record = Some(record.display().to_string());
+    Ok(s)
+}

@@ -1,0 +1,285 @@
+//! The run summary, read from the log: sample counts and seq gaps per channel, end-to-end and
+//! per-hop latency from the command headers, deadline misses, and the tip error from `truth`.
+//! Reading it from the log (not from counters inside the processes) means a restarted process
+//! loses nothing of the figures, and any recording can be summarised the same way.
+
+use crate::LaunchError;
+use serde::Serialize;
+use std::collections::{BTreeMap, HashSet};
+use std::path::{Path, PathBuf};
+use steadytip_contract::{flags, CommandSample, Stage, TruthSample, CHANNELS, PERIOD_NS};
+use steadytip_record::{read_messages, LogOptions, LogWriter, SeqTracker};
+use steadytip_runtime::hist::{Hist, Percentiles};
+
+/// Samples before this are left out of the tip-error figure: the filters' start-up.
+pub const WARMUP_SAMPLES: u64 = 1000;
+
+/// A process death seen by the launcher.
+#[derive(Debug, Clone, Serialize)]
+pub struct Death {
+    pub process: String,
+    pub pid: i32,
+    pub at_s: f64,
+    pub reason: String,
+    pub restarted: bool,
+}
+
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Summary {
+    pub clock: String,
+    pub duration_s: f64,
+    pub wall_s: f64,
+    /// Distinct `seq` values logged per channel.
+    pub samples: BTreeMap<String, u64>,
+    /// Missing `seq` values between the first and last logged, per channel.
+    pub seq_gaps: BTreeMap<String, u64>,
+    /// Commands published after the next sample was due (they act one period late or more).
+    pub deadline_misses: u64,
+    /// Raw samples the instrument delivered late (host stall), marked LATE.
+    pub late_samples: u64,
+    /// Instrument sample time → command publish, µs (tracking commands only).
+    pub latency_us: Percentiles,
+    /// Previous stage's publish → this stage's publish, µs.
+    pub hop_latency_us: BTreeMap<String, Percentiles>,
+    /// Commands issued by the safe state while the input was stale (hold / ramp to neutral),
+    /// each repeating the last input's `seq`.
+    pub safe_state_commands: u64,
+    /// RMS of true tip − true intended position, from `truth`, after the first second.
+    pub tip_error_rms_um: f64,
+    /// RMS of the uncompensated hand motion at the tip (null tip − intent) over the same span:
+    /// what the tip error would be with the manipulator switched off.
+    pub hand_error_rms_um: f64,
+    pub restarts: BTreeMap<String, u32>,
+    pub deaths: Vec<Death>,
+    pub segments: usize,
+    /// Segments that ended without a valid MCAP footer (a killed logger), read up to the last
+    /// complete chunk.
+    pub truncated_segments: usize,
+    pub record: Option<String>,
+    pub failure: Option<String>,
+}
+
+#[derive(Default)]
+struct Acc {
+    seq: SeqTracker,
+    commands_seen: HashSet<u64>,
+    truth_seen: HashSet<u64>,
+    latency: Hist,
+    hops: [Hist; 4],
+    deadline_misses: u64,
+    late_samples: u64,
+    safe_state: u64,
+    err_sq: f64,
+    hand_sq: f64,
+    truth_n: u64,
+}
+
+impl Acc {
+    fn command(&mut self, c: &CommandSample) {
+        let h = &c.header;
+        // Safe-state commands repeat the last input's header: not a response to a sample.
+        if h.flags & flags::STALE_INPUT != 0 {
+            self.safe_state += 1;
+            return;
+        }
+        if !self.commands_seen.insert(h.seq) {
+            return;
+        }
+        let t_cmd = h.t_pub_ns[Stage::Actuation as usize];
+        self.latency.record(t_cmd.saturating_sub(h.t_sample_ns));
+        if t_cmd > h.t_sample_ns + PERIOD_NS {
+            self.deadline_misses += 1;
+        }
+        for i in 1..5 {
+            self.hops[i - 1].record(h.t_pub_ns[i].saturating_sub(h.t_pub_ns[i - 1]));
+        }
+    }
+
+    fn truth(&mut self, t: &TruthSample) {
+        if t.header.seq < WARMUP_SAMPLES || !self.truth_seen.insert(t.header.seq) {
+            return;
+        }
+        for a in 0..3 {
+            self.err_sq += (t.tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
+            self.hand_sq += (t.null_tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
+        }
+        self.truth_n += 1;
+    }
+}
+
+/// Summarise one or more log segments of the same run (overlaps are counted once).
+pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
+    let mut acc = Acc::default();
+    let mut truncated = 0;
+    for path in segments {
+        let mut reader = read_messages(path)?;
+        for m in reader.by_ref() {
+            let m = m?;
+            if m.topic.starts_with("health/") {
+                continue;
+            }
+            let json = m.json()?;
+            let seq = json["header"]["seq"].as_u64().unwrap_or(m.seq as u64);
+            acc.seq.observe(&m.topic, seq);
+            match m.topic.as_str() {
+                "command" => acc.command(&m.decode()?),
+                "truth" => acc.truth(&m.decode()?),
+                "raw" => {
+                    let f = json["header"]["flags"].as_u64().unwrap_or(0) as u32;
+                    if f & flags::LATE != 0 {
+                        acc.late_samples += 1;
+                    }
+                }
+                _ => {}
+            }
+        }
+        if !reader.complete() {
+            truncated += 1;
+        }
+    }
+    let stats = acc.seq.summary();
+    let mut s = Summary {
+        segments: segments.len(),
+        truncated_segments: truncated,
+        ..Summary::default()
+    };
+    for ch in CHANNELS {
+        let st = stats.get(ch).cloned().unwrap_or_default();
+        s.samples.insert(ch.to_string(), st.samples);
+        s.seq_gaps.insert(ch.to_string(), st.gaps);
+    }
+    s.deadline_misses = acc.deadline_misses;
+    s.late_samples = acc.late_samples;
+    s.latency_us = acc.latency.percentiles_us();
+    for (i, st) in [
+        Stage::Sensing,
+        Stage::Estimation,
+        Stage::Tremor,
+        Stage::Actuation,
+    ]
+    .iter()
+    .enumerate()
+    {
+        s.hop_latency_us
+            .insert(st.name().to_string(), acc.hops[i].percentiles_us());
+    }
+    s.safe_state_commands = acc.safe_state;
+    if acc.truth_n > 0 {
+        s.tip_error_rms_um = (acc.err_sq / acc.truth_n as f64).sqrt() * 1e6;
+        s.hand_error_rms_um = (acc.hand_sq / acc.truth_n as f64).sqrt() * 1e6;
+    }
+    Ok(s)
+}
+
+/// Write the segments of a run as one log at `out`: one segment is moved, several are merged
+/// with their overlap (a restarted logger's history) written once.
+pub fn merge_segments(segments: &[PathBuf], out: &Path) -> Result<(), LaunchError> {
+    // The user named this file for this run's log: an older file there is replaced.
+    if out.exists() {
+        std::fs::remove_file(out)
+            .map_err(|e| LaunchError::Io(format!("replace {}: {e}", out.display())))?;
+    }
+    if let [one] = segments {
+        if std::fs::rename(one, out).is_ok() {
+            return Ok(());
+        }
+    }
+    let mut writer = LogWriter::create(out, LogOptions::default())?;
+    let mut seen: HashSet<(String, u32, u64)> = HashSet::new();
+    for path in segments {
+        let mut reader = read_messages(path)?;
+        while let Some(m) = reader.next() {
+            let m = m?;
+            if !seen.insert((m.topic.clone(), m.seq, m.publish_time_ns)) {
+                continue;
+            }
+            let schema = reader
+                .channel(m.channel_id)
+                .and_then(|c| reader.schema(c.schema_id))
+                .map(|s| s.data.clone())
+                .unwrap_or_default();
+            writer.write_json(
+                &m.topic,
+                &m.schema_name,
+                &schema,
+                &m.data,
+                m.seq,
+                m.log_time_ns,
+                m.publish_time_ns,
+            )?;
+        }
+    }
+    writer.finish()?;
+    Ok(())
+}
+
+/// The segment files of a run folder, in the order the logger wrote them.
+pub fn segments_in(dir: &Path) -> Result<Vec<PathBuf>, LaunchError> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| LaunchError::Io(format!("read {}: {e}", dir.display())))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("segment-") && n.ends_with(".mcap"))
+        })
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+impl Summary {
+    /// The human-readable table `steadytip run` prints.
+    pub fn table(&self) -> String {
+        let mut o = String::new();
+        o.push_str(&format!(
+            "run: {} clock, {:.2} s simulated in {:.2} s wall\n",
+            self.clock, self.duration_s, self.wall_s
+        ));
+        o.push_str("channel       samples  seq_gaps\n");
+        for (ch, n) in &self.samples {
+            o.push_str(&format!(
+                "  {:<11} {:>7}  {:>8}\n",
+                ch,
+                n,
+                self.seq_gaps.get(ch).copied().unwrap_or(0)
+            ));
+        }
+        let l = &self.latency_us;
+        o.push_str(&format!(
+            "latency sample→command µs: p50 {:.1}  p90 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}  (n={})\n",
+            l.p50, l.p90, l.p99, l.p999, l.max, l.count
+        ));
+        for (hop, p) in &self.hop_latency_us {
+            o.push_str(&format!(
+                "  hop →{:<10} p50 {:>6.1}  p99 {:>7.1}  max {:>8.1}\n",
+                hop, p.p50, p.p99, p.max
+            ));
+        }
+        o.push_str(&format!(
+            "deadline misses: {}   late samples: {}   safe-state commands: {}\n",
+            self.deadline_misses, self.late_samples, self.safe_state_commands
+        ));
+        o.push_str(&format!(
+            "tip error RMS: {:.2} µm (hand motion without compensation: {:.2} µm)\n",
+            self.tip_error_rms_um, self.hand_error_rms_um
+        ));
+        if !self.deaths.is_empty() {
+            o.push_str("deaths:\n");
+            for d in &self.deaths {
+                o.push_str(&format!(
+                    "  {:<11} pid {:<7} at {:>7.3} s: {}{}\n",
+                    d.process,
+                    d.pid,
+                    d.at_s,
+                    d.reason,
+                    if d.restarted { " → restarted" } else { "" }
+                ));
+            }
+        }
+        if let Some(f) = &self.failure {
+            o.push_str(&format!("FAILED: {f}\n"));
+        }
+        o
+    }
+}

@@ -1,0 +1,495 @@
+//! Process supervision: start the pipeline's processes, notice a death at once (the launcher
+//! is their parent and blocks in waitpid on a thread of its own), clean the dead process's
+//! iceoryx2 resources, restart it per policy, and stop everything in pipeline order so that
+//! every queued sample is processed and logged.
+
+use crate::config::{ProcessPolicy, Restart, RunConfig, PROCESSES};
+use crate::summary::{self, Death, Summary};
+use crate::LaunchError;
+use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+use steadytip_contract::{health_channel, HealthSample, RawSample, PERIOD_NS};
+use steadytip_runtime::{bus, signals, Bus, Input, Role};
+
+/// How long a process asked to stop may take before it is killed.
+const STOP_GRACE: Duration = Duration::from_secs(3);
+
+pub struct LaunchOptions {
+    pub config: RunConfig,
+    /// Where to write the merged log; None = a temporary one, removed after the summary.
+    pub record: Option<PathBuf>,
+    /// Folder holding the service binaries (default: next to the running executable).
+    pub bin_dir: PathBuf,
+    /// Print process events on stderr.
+    pub verbose: bool,
+}
+
+/// The binary that plays a process.
+pub fn binary(name: &str) -> String {
+    match name {
+        "instrument" => "steadytip-sim".into(),
+        n => format!("steadytip-{n}"),
+    }
+}
+
+/// The folder of the running executable: where `cargo build` puts all workspace binaries.
+pub fn default_bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_default();
+    let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    // Test executables live one level deeper, in target/<profile>/deps.
+    if dir.file_name().is_some_and(|n| n == "deps") {
+        return dir.parent().map(Path::to_path_buf).unwrap_or(dir);
+    }
+    dir
+}
+
+struct Proc {
+    name: &'static str,
+    bin: PathBuf,
+    args: Vec<String>,
+    policy: ProcessPolicy,
+    pid: Option<i32>,
+    started: Instant,
+    restarts: u32,
+    restart_at: Option<Instant>,
+    /// Exited with 0 (the instrument at the end of its sample budget).
+    finished: bool,
+}
+
+/// What waitpid said about a child.
+fn describe(status: i32) -> (bool, String) {
+    if libc::WIFEXITED(status) {
+        let code = libc::WEXITSTATUS(status);
+        (code == 0, format!("exited with code {code}"))
+    } else if libc::WIFSIGNALED(status) {
+        let sig = libc::WTERMSIG(status);
+        let name = match sig {
+            libc::SIGKILL => "SIGKILL",
+            libc::SIGTERM => "SIGTERM",
+            libc::SIGSEGV => "SIGSEGV",
+            libc::SIGABRT => "SIGABRT (panic or abort)",
+            libc::SIGINT => "SIGINT",
+            _ => "signal",
+        };
+        (false, format!("killed by {name} ({sig})"))
+    } else {
+        (false, format!("stopped with status {status:#x}"))
+    }
+}
+
+/// Reaps every child and reports (pid, status): a blocking waitpid on its own thread, so a
+/// death is noticed the moment it happens, not at the next poll.
+fn spawn_reaper() -> mpsc::Receiver<(i32, i32)> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::Builder::new()
+        .name("reaper".into())
+        .spawn(move || loop {
+            let mut status = 0;
+            // SAFETY: waitpid writes only into `status`.
+            let pid = unsafe { libc::waitpid(-1, &mut status, 0) };
+            if pid > 0 {
+                if tx.send((pid, status)).is_err() {
+                    return;
+                }
+            } else {
+                // No children yet (ECHILD) or interrupted: try again shortly.
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        })
+        .expect("spawning a thread at start-up");
+    rx
+}
+
+pub struct Supervisor {
+    procs: Vec<Proc>,
+    reaper: mpsc::Receiver<(i32, i32)>,
+    t0: Instant,
+    deaths: Vec<Death>,
+    verbose: bool,
+    stopping: bool,
+}
+
+impl Supervisor {
+    fn log(&self, msg: &str) {
+        if self.verbose {
+            eprintln!(
+                "steadytip run [{:7.3} s]: {msg}",
+                self.t0.elapsed().as_secs_f64()
+            );
+        }
+    }
+
+    fn spawn(&mut self, i: usize) -> Result<(), LaunchError> {
+        let p = &mut self.procs[i];
+        let mut cmd = Command::new(&p.bin);
+        // SAFETY: `unpin` is a single async-signal-safe syscall, allowed between fork and exec.
+        unsafe {
+            cmd.pre_exec(steadytip_runtime::rt::unpin);
+        }
+        let child = cmd
+            .args(&p.args)
+            .stdin(Stdio::null())
+            // Own process group: a Ctrl-C reaches the launcher only, which then stops the
+            // pipeline in order instead of every process dying at once.
+            .process_group(0)
+            .spawn()
+            .map_err(|e| LaunchError::Process(format!("start {}: {e}", p.bin.display())))?;
+        p.pid = Some(child.id() as i32);
+        p.started = Instant::now();
+        p.restart_at = None;
+        // The reaper thread collects the exit status; the Child handle is not needed.
+        drop(child);
+        Ok(())
+    }
+
+    /// Handle one reaped child. Returns a fatal reason if the run cannot go on.
+    fn on_exit(&mut self, pid: i32, status: i32) -> Option<String> {
+        let i = self.procs.iter().position(|p| p.pid == Some(pid))?;
+        let (clean, reason) = describe(status);
+        let at_s = self.t0.elapsed().as_secs_f64();
+        let stopping = self.stopping;
+        let p = &mut self.procs[i];
+        p.pid = None;
+        if clean && (p.name == "instrument" || stopping) {
+            p.finished = true;
+            return None;
+        }
+        if stopping {
+            return None;
+        }
+        let wants = match p.policy.restart {
+            Restart::Never => false,
+            Restart::OnFailure => !clean,
+            Restart::Always => true,
+        };
+        let restart = wants && p.restarts < p.policy.max_restarts;
+        let name = p.name;
+        let lived = p.started.elapsed().as_secs_f64();
+        let mut fatal = None;
+        if restart {
+            let backoff = (p.policy.backoff_ms << p.restarts.min(20)).min(p.policy.backoff_max_ms);
+            p.restarts += 1;
+            p.restart_at = Some(Instant::now() + Duration::from_millis(backoff));
+            let n = p.restarts;
+            let max = p.policy.max_restarts;
+            self.log(&format!(
+                "{name} (pid {pid}) {reason} after {lived:.3} s: restarting ({n}/{max}) in {backoff} ms"
+            ));
+        } else {
+            let why = if wants {
+                "no restarts left"
+            } else {
+                "restart policy says no"
+            };
+            fatal = Some(format!("{name} (pid {pid}) {reason} ({why})"));
+            self.log(fatal.as_deref().unwrap_or_default());
+        }
+        // Its ports hold slots (the one publisher a channel allows): free them now.
+        bus::cleanup_dead_nodes();
+        self.deaths.push(Death {
+            process: name.to_string(),
+            pid,
+            at_s,
+            reason,
+            restarted: restart,
+        });
+        fatal
+    }
+
+    /// Wait up to `timeout` for child events; returns a fatal reason if one happened.
+    fn pump(&mut self, timeout: Duration) -> Option<String> {
+        let mut fatal = None;
+        if let Ok((pid, status)) = self.reaper.recv_timeout(timeout) {
+            fatal = self.on_exit(pid, status);
+            while let Ok((pid, status)) = self.reaper.try_recv() {
+                fatal = fatal.or(self.on_exit(pid, status));
+            }
+        }
+        fatal
+    }
+
+    fn restart_due(&mut self) -> Result<(), LaunchError> {
+        let now = Instant::now();
+        for i in 0..self.procs.len() {
+            if self.procs[i].restart_at.is_some_and(|t| t <= now) {
+                self.spawn(i)?;
+                let p = &self.procs[i];
+                self.log(&format!(
+                    "{} restarted as pid {}",
+                    p.name,
+                    p.pid.unwrap_or(0)
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Stop every running process in pipeline order, each after the previous one is gone, so
+    /// queued samples flow through and the logger, last, writes them all.
+    fn stop_all(&mut self) {
+        self.stopping = true;
+        let order = [
+            "instrument",
+            "sensing",
+            "estimation",
+            "tremor",
+            "actuation",
+            "logger",
+        ];
+        for name in order {
+            let Some(i) = self.procs.iter().position(|p| p.name == name) else {
+                continue;
+            };
+            self.procs[i].restart_at = None;
+            let Some(pid) = self.procs[i].pid else {
+                continue;
+            };
+            // SAFETY: signalling our own child.
+            unsafe { libc::kill(pid, libc::SIGTERM) };
+            let deadline = Instant::now() + STOP_GRACE;
+            while self.procs[i].pid.is_some() && Instant::now() < deadline {
+                self.pump(Duration::from_millis(20));
+            }
+            if let Some(pid) = self.procs[i].pid {
+                self.log(&format!(
+                    "{name} (pid {pid}) ignored SIGTERM for {STOP_GRACE:?}: killing"
+                ));
+                // SAFETY: as above.
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+                while self.procs[i].pid.is_some() {
+                    self.pump(Duration::from_millis(20));
+                }
+            }
+        }
+    }
+}
+
+/// Run the pipeline as separate processes and return its summary.
+pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
+    let cfg = &opts.config;
+    cfg.validate()?;
+    let t0 = Instant::now();
+    let run_dir = match &opts.record {
+        Some(r) => PathBuf::from(format!("{}.parts", r.display())),
+        None => std::env::temp_dir().join(format!(
+            "steadytip-{}-{}",
+            cfg.run.instance,
+            std::process::id()
+        )),
+    };
+    if run_dir.exists() {
+        std::fs::remove_dir_all(&run_dir)
+            .map_err(|e| LaunchError::Io(format!("clear {}: {e}", run_dir.display())))?;
+    }
+    std::fs::create_dir_all(&run_dir)
+        .map_err(|e| LaunchError::Io(format!("create {}: {e}", run_dir.display())))?;
+    // Every process reads this exact file, which stays with the run.
+    let cfg_path = run_dir.join("config.toml");
+    let text = toml_string(cfg)?;
+    std::fs::write(&cfg_path, text)
+        .map_err(|e| LaunchError::Io(format!("write {}: {e}", cfg_path.display())))?;
+
+    for name in PROCESSES {
+        let bin = opts.bin_dir.join(binary(name));
+        if !bin.exists() {
+            return Err(LaunchError::Process(format!(
+                "{} not found: build the workspace first (cargo build --release) or pass --bin-dir",
+                bin.display()
+            )));
+        }
+    }
+
+    signals::install();
+    // The launcher keeps off the chain's CPU too.
+    for w in steadytip_runtime::rt::setup(cfg.run.logger_cpu, false) {
+        eprintln!("steadytip run: warning: {w}");
+    }
+    let bus = Bus::open(&cfg.run.instance, "launcher", cfg.run.clock)?;
+    let health: Vec<(usize, Input<HealthSample>)> = PROCESSES
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            Ok((
+                i,
+                bus.input::<HealthSample>(&health_channel(n), Role::Recorder)?,
+            ))
+        })
+        .collect::<Result<_, LaunchError>>()?;
+
+    let common = |name: &str| -> Vec<String> {
+        let mut a = vec![
+            "--instance".into(),
+            cfg.run.instance.clone(),
+            "--config".into(),
+            cfg_path.display().to_string(),
+            "--clock".into(),
+            cfg.run.clock.as_str().into(),
+        ];
+        let cpu = if name == "logger" {
+            cfg.run.logger_cpu
+        } else {
+            cfg.run.chain_cpu
+        };
+        if let Some(c) = cpu {
+            a.extend(["--cpu".into(), c.to_string()]);
+        }
+        if cfg.run.lock_memory {
+            a.push("--lock-memory".into());
+        }
+        if cfg.run.handoff && name != "logger" {
+            a.push("--handoff".into());
+        }
+        match name {
+            "logger" => a.extend(["--out-dir".into(), run_dir.display().to_string()]),
+            // `--epoch-ns` is added at the first start: see `start_and_supervise`.
+            "instrument" => a.extend(["--samples".into(), cfg.samples().to_string()]),
+            _ => {}
+        }
+        a
+    };
+    let procs = PROCESSES
+        .iter()
+        .map(|&name| Proc {
+            name,
+            bin: opts.bin_dir.join(binary(name)),
+            args: common(name),
+            policy: cfg.policy(name),
+            pid: None,
+            started: Instant::now(),
+            restarts: 0,
+            restart_at: None,
+            finished: false,
+        })
+        .collect();
+    let mut sup = Supervisor {
+        procs,
+        reaper: spawn_reaper(),
+        t0,
+        deaths: Vec::new(),
+        verbose: opts.verbose,
+        stopping: false,
+    };
+
+    let failure = start_and_supervise(&mut sup, &bus, &health, cfg);
+    sup.stop_all();
+    let wall_s = t0.elapsed().as_secs_f64();
+    drop(health);
+    drop(bus);
+
+    let segments = summary::segments_in(&run_dir)?;
+    let mut s = summary::analyze(&segments)?;
+    s.clock = cfg.run.clock.as_str().into();
+    s.duration_s = cfg.samples() as f64 / cfg.run.rate_hz;
+    s.wall_s = wall_s;
+    s.restarts = sup
+        .procs
+        .iter()
+        .map(|p| (p.name.to_string(), p.restarts))
+        .collect::<BTreeMap<_, _>>();
+    s.deaths = sup.deaths.clone();
+    s.failure = failure.clone();
+    if let Some(out) = &opts.record {
+        summary::merge_segments(&segments, out)?;
+        s.record = Some(out.display().to_string());
+        std::fs::copy(&cfg_path, format!("{}.config.toml", out.display()))
+            .map_err(|e| LaunchError::Io(format!("keep config: {e}")))?;
+    }
+    let _ = std::fs::remove_dir_all(&run_dir);
+    Ok(s)
+}
+
+fn toml_string(cfg: &RunConfig) -> Result<String, LaunchError> {
+    toml::to_string(cfg).map_err(|e| LaunchError::Config(format!("serialise config: {e}")))
+}
+
+/// Start everything, then supervise until the instrument finishes, a signal arrives, or a
+/// process dies for good. Returns the failure, if any.
+fn start_and_supervise(
+    sup: &mut Supervisor,
+    bus: &Bus,
+    health: &[(usize, Input<HealthSample>)],
+    cfg: &RunConfig,
+) -> Option<String> {
+    let n = sup.procs.len();
+    let instrument = n - 1;
+    for i in 0..instrument {
+        if let Err(e) = sup.spawn(i) {
+            return Some(e.to_string());
+        }
+    }
+    // The instrument starts only when every consumer has its ports open.
+    let mut ready = vec![false; n];
+    let deadline = Instant::now() + Duration::from_secs_f64(cfg.run.startup_timeout_s);
+    while !ready[..instrument].iter().all(|r| *r) {
+        for (i, h) in health {
+            while let Ok(Some(_)) = h.recv() {
+                ready[*i] = true;
+            }
+        }
+        if let Some(f) = sup.pump(Duration::from_millis(5)) {
+            return Some(format!("at start-up: {f}"));
+        }
+        if signals::requested() {
+            return Some("interrupted during start-up".into());
+        }
+        if Instant::now() > deadline {
+            let missing: Vec<&str> = (0..instrument)
+                .filter(|i| !ready[*i])
+                .map(|i| sup.procs[i].name)
+                .collect();
+            return Some(format!(
+                "start-up: no sign of life from {} within {} s",
+                missing.join(", "),
+                cfg.run.startup_timeout_s
+            ));
+        }
+    }
+    // The instrument starts on its own clock; the launcher learns that clock's epoch from the
+    // first raw sample (epoch = t_sample − seq·period) and hands it to any restarted
+    // instrument, which then resumes at the sample due instead of starting over.
+    let mut raw_in = match bus.input::<RawSample>("raw", Role::Recorder) {
+        Ok(i) => Some(i),
+        Err(e) => return Some(e.to_string()),
+    };
+    if let Err(e) = sup.spawn(instrument) {
+        return Some(e.to_string());
+    }
+    sup.log(&format!(
+        "pipeline up ({} clock, {})",
+        cfg.run.clock.as_str(),
+        if cfg.samples() == 0 {
+            "until Ctrl-C".to_string()
+        } else {
+            format!("{} samples", cfg.samples())
+        }
+    ));
+    loop {
+        for (_, h) in health {
+            while let Ok(Some(_)) = h.recv() {}
+        }
+        if let Some(Ok(Some(r))) = raw_in.as_ref().map(|i| i.recv()) {
+            let epoch_ns = r.header.t_sample_ns - r.header.seq * PERIOD_NS;
+            sup.procs[instrument]
+                .args
+                .extend(["--epoch-ns".into(), epoch_ns.to_string()]);
+            raw_in = None;
+        }
+        if let Some(f) = sup.pump(Duration::from_millis(10)) {
+            return Some(f);
+        }
+        if sup.procs[instrument].finished {
+            return None;
+        }
+        if signals::requested() {
+            sup.log("interrupted: stopping the pipeline");
+            return None;
+        }
+        if let Err(e) = sup.restart_due() {
+            return Some(e.to_string());
+        }
+    }
+}

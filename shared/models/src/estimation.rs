@@ -1,0 +1,356 @@
+//! Estimation stage: Kalman-filtered motion of the tip and of the "null tip".
+
+use crate::error::{below_nyquist, finite, path, positive, ModelError};
+use crate::filters::Butterworth2;
+use crate::kalman::CaKalman1;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use steadytip_contract::{flags, CalibratedSample, StateSample, VALID_TRACKER};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    /// Sample rate of the calibrated stream.
+    pub rate_hz: f64,
+    /// Handle marker → neutral tip, body frame, m: carries the hand's motion to where the tip
+    /// would be with the manipulator at rest.
+    pub tip_offset_body_m: [f64; 3],
+    /// Tracker position noise (1σ), m.
+    pub pos_meas_std_m: f64,
+    /// White-jerk spectral density of the CA Kalman filters, m²/s⁵. Higher = less lag on the
+    /// 8–12 Hz tremor, more noise on velocity (which the feedforward uses).
+    pub jerk_psd: f64,
+    /// Corner of the low-pass on the quaternion-difference body rate, Hz: the difference of two
+    /// noisy poses 0.5 ms apart is mostly noise without it.
+    pub rate_lowpass_hz: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 2000.0,
+            tip_offset_body_m: [0.0, 0.0, 0.18],
+            pos_meas_std_m: 10e-6,
+            jerk_psd: 1.0,
+            rate_lowpass_hz: 50.0,
+        }
+    }
+}
+
+impl EstimatorConfig {
+    pub fn validate(&self) -> Result<(), ModelError> {
+        self.validate_in("estimation")
+    }
+
+    /// Validates with field names under `section`.
+    pub fn validate_in(&self, s: &str) -> Result<(), ModelError> {
+        positive(&path(s, "rate_hz"), self.rate_hz)?;
+        for (i, v) in self.tip_offset_body_m.iter().enumerate() {
+            finite(&path(s, &format!("tip_offset_body_m[{i}]")), *v)?;
+        }
+        positive(&path(s, "pos_meas_std_m"), self.pos_meas_std_m)?;
+        positive(&path(s, "jerk_psd"), self.jerk_psd)?;
+        below_nyquist(
+            &path(s, "rate_lowpass_hz"),
+            self.rate_lowpass_hz,
+            self.rate_hz,
+        )?;
+        Ok(())
+    }
+}
+
+/// Separate filters for tip and null tip (they are only loosely coupled through the piezos,
+/// as in the paper) and one per axis (the CA model does not couple axes).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimator {
+    dt_s: f64,
+    tip_offset_body_m: Vector3<f64>,
+    tip: [CaKalman1; 3],
+    null_tip: [CaKalman1; 3],
+    rate_lp: [Butterworth2; 3],
+    prev_quat: Option<UnitQuaternion<f64>>,
+    /// Periods since `prev_quat` was measured: after a tracker gap the rate is the rotation
+    /// over the whole gap.
+    periods_since_quat: u32,
+    last: StateSample,
+}
+
+impl Estimator {
+    pub fn new(cfg: &EstimatorConfig) -> Result<Self, ModelError> {
+        cfg.validate()?;
+        let dt_s = 1.0 / cfg.rate_hz;
+        let kf = CaKalman1::new(dt_s, cfg.jerk_psd, cfg.pos_meas_std_m.powi(2))
+            .map_err(|e| ModelError::invalid("estimation.jerk_psd", e.to_string()))?;
+        let lp = Butterworth2::new(cfg.rate_lowpass_hz, cfg.rate_hz)?;
+        let last = StateSample {
+            handle_quat: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        Ok(Self {
+            dt_s,
+            tip_offset_body_m: Vector3::from(cfg.tip_offset_body_m),
+            tip: [kf.clone(), kf.clone(), kf.clone()],
+            null_tip: [kf.clone(), kf.clone(), kf],
+            rate_lp: [lp.clone(), lp.clone(), lp],
+            prev_quat: None,
+            periods_since_quat: 0,
+            last,
+        })
+    }
+
+    pub fn step(&mut self, cal: &CalibratedSample) -> StateSample {
+        let mut out = self.last;
+        out.header = cal.header;
+        let mut flag_bits = 0;
+
+        match self.measurement(cal) {
+            Some((q, null_meas)) => {
+                for i in 0..3 {
+                    let t = self.tip[i].update(cal.tip_pos_m[i]);
+                    let n = self.null_tip[i].update(null_meas[i]);
+                    (out.tip_pos_m[i], out.tip_vel_mps[i], out.tip_acc_mps2[i]) =
+                        (t[0], t[1], t[2]);
+                    (
+                        out.null_tip_pos_m[i],
+                        out.null_tip_vel_mps[i],
+                        out.null_tip_acc_mps2[i],
+                    ) = (n[0], n[1], n[2]);
+                }
+                out.handle_pos_m = cal.handle_pos_m;
+                let qc = q.quaternion();
+                out.handle_quat = [qc.w, qc.i, qc.j, qc.k];
+                out.handle_rate_rad_s = self.body_rate(&q);
+                self.prev_quat = Some(q);
+                self.periods_since_quat = 1;
+            }
+            None => {
+                flag_bits |= flags::INVALID_INPUT;
+                for i in 0..3 {
+                    let t = self.tip[i].predict_only();
+                    let n = self.null_tip[i].predict_only();
+                    (out.tip_pos_m[i], out.tip_vel_mps[i], out.tip_acc_mps2[i]) =
+                        (t[0], t[1], t[2]);
+                    (
+                        out.null_tip_pos_m[i],
+                        out.null_tip_vel_mps[i],
+                        out.null_tip_acc_mps2[i],
+                    ) = (n[0], n[1], n[2]);
+                }
+                self.periods_since_quat = self.periods_since_quat.saturating_add(1);
+            }
+        }
+        if !self.tip[0].is_initialized() {
+            flag_bits |= flags::WARMING_UP;
+        }
+        out.header.flags |= flag_bits;
+
+        if !state_is_finite(&out) {
+            // Unreachable with finite inputs of sane magnitude; never pass a non-finite value.
+            out = self.last;
+            out.header = cal.header;
+            out.header.flags |= flag_bits | flags::INVALID_INPUT;
+        }
+        self.last = out;
+        out
+    }
+
+    /// The handle orientation and the measured null tip, or `None` if this sample's pose is
+    /// unusable.
+    fn measurement(&self, cal: &CalibratedSample) -> Option<(UnitQuaternion<f64>, [f64; 3])> {
+        if cal.valid_mask & VALID_TRACKER == 0 {
+            return None;
+        }
+        let all_finite = cal
+            .tip_pos_m
+            .iter()
+            .chain(&cal.handle_pos_m)
+            .chain(&cal.handle_quat)
+            .all(|v| v.is_finite());
+        let [w, x, y, z] = cal.handle_quat;
+        let norm = (w * w + x * x + y * y + z * z).sqrt();
+        if !all_finite || !(0.5..=2.0).contains(&norm) {
+            return None;
+        }
+        let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+        let null = Vector3::from(cal.handle_pos_m) + q * self.tip_offset_body_m;
+        let null = [null.x, null.y, null.z];
+        null.iter().all(|v| v.is_finite()).then_some((q, null))
+    }
+
+    /// Body rate from the change of orientation since the last measured pose: for small
+    /// rotations the vector part of `q_prev⁻¹·q` is half the rotation vector.
+    fn body_rate(&mut self, q: &UnitQuaternion<f64>) -> [f64; 3] {
+        let Some(prev) = self.prev_quat else {
+            for lp in &mut self.rate_lp {
+                lp.reset(0.0);
+            }
+            return [0.0; 3];
+        };
+        let dq = prev.inverse() * q;
+        // q and −q are the same rotation; take the short way round.
+        let sign = if dq.quaternion().w < 0.0 { -1.0 } else { 1.0 };
+        let v = dq.quaternion().imag() * sign;
+        let span_s = self.dt_s * f64::from(self.periods_since_quat.max(1));
+        [0, 1, 2].map(|i| self.rate_lp[i].step(2.0 * v[i] / span_s))
+    }
+}
+
+fn state_is_finite(s: &StateSample) -> bool {
+    s.tip_pos_m
+        .iter()
+        .chain(&s.tip_vel_mps)
+        .chain(&s.tip_acc_mps2)
+        .chain(&s.null_tip_pos_m)
+        .chain(&s.null_tip_vel_mps)
+        .chain(&s.null_tip_acc_mps2)
+        .chain(&s.handle_pos_m)
+        .chain(&s.handle_quat)
+        .chain(&s.handle_rate_rad_s)
+        .all(|v| v.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::Noise;
+    use std::f64::consts::PI;
+    use steadytip_contract::{Header, VALID_ALL};
+
+    const FS: f64 = 2000.0;
+
+    fn sample(k: u64, handle: [f64; 3], q: UnitQuaternion<f64>, tip: [f64; 3]) -> CalibratedSample {
+        let c = q.quaternion();
+        CalibratedSample {
+            header: Header {
+                seq: k,
+                t_sample_ns: k * 500_000,
+                ..Default::default()
+            },
+            tip_pos_m: tip,
+            handle_pos_m: handle,
+            handle_quat: [c.w, c.i, c.j, c.k],
+            valid_mask: VALID_ALL,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn null_tip_follows_handle_pose() {
+        let mut est = Estimator::new(&EstimatorConfig::default()).unwrap();
+        // Handle tilted 30° about x: the 0.18 m offset along body z lands at
+        // (0, −0.18 sin30°, 0.18 cos30°) from the marker.
+        let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI / 6.0);
+        let h = [0.1, 0.2, 0.3];
+        let mut s = StateSample::default();
+        for k in 0..2000 {
+            s = est.step(&sample(k, h, q, [0.1, 0.11, 0.46]));
+        }
+        let want = [0.1, 0.2 - 0.09, 0.3 + 0.18 * (PI / 6.0).cos()];
+        for i in 0..3 {
+            assert!(
+                (s.null_tip_pos_m[i] - want[i]).abs() < 1e-12,
+                "{:?}",
+                s.null_tip_pos_m
+            );
+            assert!(s.null_tip_vel_mps[i].abs() < 1e-9);
+        }
+        assert_eq!(s.handle_pos_m, h);
+        assert_eq!(s.tip_pos_m[1], 0.11);
+        assert_eq!(s.header.flags, 0);
+    }
+
+    #[test]
+    fn body_rate_from_quaternions() {
+        let mut est = Estimator::new(&EstimatorConfig::default()).unwrap();
+        // 1 rad/s about body y, starting from a tilted pose (body rate ≠ world rate frame).
+        let q0 = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.7);
+        let w = 1.0;
+        let mut s = StateSample::default();
+        for k in 0..2000 {
+            let q = q0 * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), w * k as f64 / FS);
+            s = est.step(&sample(k, [0.0; 3], q, [0.0; 3]));
+        }
+        // Small-angle formula: 2 sin(wΔt/2)/Δt ≈ w (1 − (wΔt)²/24), error ~1e-8.
+        assert!(
+            (s.handle_rate_rad_s[1] - w).abs() < 1e-6,
+            "{:?}",
+            s.handle_rate_rad_s
+        );
+        assert!(s.handle_rate_rad_s[0].abs() < 1e-9 && s.handle_rate_rad_s[2].abs() < 1e-9);
+    }
+
+    #[test]
+    fn tremor_passes_with_small_lag() {
+        // Tuning check for jerk_psd: 10 Hz, 50 µm hand tremor with 10 µm tracker noise.
+        let cfg = EstimatorConfig::default();
+        let mut est = Estimator::new(&cfg).unwrap();
+        let mut n = Noise::new(3);
+        let (f, amp, sigma) = (10.0, 50e-6, cfg.pos_meas_std_m);
+        let (mut e2, mut ev2, mut v2) = (0.0, 0.0, 0.0);
+        let count = 20_000;
+        for k in 0..count + 2000 {
+            let t = k as f64 / FS;
+            let x = amp * (2.0 * PI * f * t).sin();
+            let v = amp * 2.0 * PI * f * (2.0 * PI * f * t).cos();
+            let h = [x + sigma * n.gauss(), sigma * n.gauss(), sigma * n.gauss()];
+            let s = est.step(&sample(k as u64, h, UnitQuaternion::identity(), h));
+            if k >= 2000 {
+                e2 += (s.null_tip_pos_m[0] - x).powi(2);
+                ev2 += (s.null_tip_vel_mps[0] - v).powi(2);
+                v2 += v * v;
+            }
+        }
+        let rms = |s: f64| (s / count as f64).sqrt();
+        assert!(rms(e2) < 0.5 * sigma, "pos err {}", rms(e2));
+        // Feedforward needs velocity: its error should be well below the signal itself.
+        assert!(
+            rms(ev2) < 0.5 * rms(v2),
+            "vel err {} of {}",
+            rms(ev2),
+            rms(v2)
+        );
+    }
+
+    #[test]
+    fn tracker_loss_predicts_and_flags() {
+        let mut est = Estimator::new(&EstimatorConfig::default()).unwrap();
+        let first = est.step(&CalibratedSample::default());
+        assert_ne!(first.header.flags & flags::WARMING_UP, 0);
+        assert_ne!(first.header.flags & flags::INVALID_INPUT, 0);
+        assert_eq!(first.handle_quat, [1.0, 0.0, 0.0, 0.0]);
+        let v = 1e-3;
+        for k in 0..2000 {
+            let p = [v * k as f64 / FS, 0.0, 0.0];
+            est.step(&sample(k, p, UnitQuaternion::identity(), p));
+        }
+        let mut lost = sample(2000, [f64::NAN; 3], UnitQuaternion::identity(), [0.0; 3]);
+        let s = est.step(&lost);
+        assert_ne!(s.header.flags & flags::INVALID_INPUT, 0);
+        assert!(
+            (s.tip_pos_m[0] - v).abs() < 1e-9,
+            "extrapolated {}",
+            s.tip_pos_m[0]
+        );
+        lost.handle_pos_m = [0.0; 3];
+        lost.valid_mask = VALID_ALL & !VALID_TRACKER;
+        let s = est.step(&lost);
+        assert_ne!(s.header.flags & flags::INVALID_INPUT, 0);
+        assert!(state_is_finite(&s));
+        assert_eq!(s.header.seq, 2000);
+    }
+
+    #[test]
+    fn rejects_bad_config() {
+        let cfg = EstimatorConfig {
+            rate_lowpass_hz: 1500.0,
+            ..Default::default()
+        };
+        let e = Estimator::new(&cfg).unwrap_err().to_string();
+        assert!(e.starts_with("estimation.rate_lowpass_hz:"), "{e}");
+        let cfg = EstimatorConfig {
+            tip_offset_body_m: [0.0, f64::NAN, 0.0],
+            ..Default::default()
+        };
+        assert!(cfg.validate().is_err());
+    }
+}

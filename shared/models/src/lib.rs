@@ -1,0 +1,179 @@
+//! Pure pipeline stages of steadytip and the models they are built from.
+//!
+//! Every stage is a state machine with `step(&input) -> output`: no clock, no I/O, no
+//! randomness (ARCHITECTURE.md, principle 1). The service binaries only wire config and bus
+//! around them, so the whole pipeline also runs in one process ([`Pipeline`]) and a lockstep
+//! multi-process run reproduces it bit for bit. Each stage copies the input header and only
+//! ORs in its own [`steadytip_contract::flags`]; publish times are the shell's business.
+
+// Per-axis code indexes several parallel `[f64; 3]` arrays (measurement, filter, output
+// fields) with one index; zipping four iterators would be harder to read.
+#![allow(clippy::needless_range_loop)]
+
+pub mod control;
+pub mod error;
+pub mod estimation;
+pub mod filters;
+pub mod kalman;
+pub mod manipulator;
+pub mod sensing;
+pub mod tremor;
+
+#[cfg(test)]
+mod testutil;
+
+pub use control::{Controller, ControllerConfig};
+pub use error::ModelError;
+pub use estimation::{Estimator, EstimatorConfig};
+pub use filters::Butterworth2;
+pub use kalman::CaKalman1;
+pub use manipulator::{Manipulator, ManipulatorConfig};
+pub use sensing::{Sensing, SensingConfig};
+pub use tremor::{TremorConfig, TremorFilter};
+
+use serde::{Deserialize, Serialize};
+use steadytip_contract::{CalibratedSample, CommandSample, IntentSample, RawSample, StateSample};
+
+/// Configuration of the whole control path; the section names are the ones used in field
+/// paths of [`ModelError`] messages.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PipelineConfig {
+    pub sensing: SensingConfig,
+    pub estimation: EstimatorConfig,
+    pub tremor: TremorConfig,
+    pub actuation: ControllerConfig,
+}
+
+impl PipelineConfig {
+    /// Checks every section, and that the stages agree on the sample rate: a filter designed
+    /// for another rate would silently have other corners and gains.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        self.sensing.validate_in("sensing")?;
+        self.estimation.validate_in("estimation")?;
+        self.tremor.validate_in("tremor")?;
+        self.actuation.validate_in("actuation")?;
+        let rate = self.estimation.rate_hz;
+        for (field, r) in [
+            ("tremor.rate_hz", self.tremor.rate_hz),
+            ("actuation.rate_hz", self.actuation.rate_hz),
+        ] {
+            if r != rate {
+                return Err(ModelError::invalid(
+                    field,
+                    format!("must equal estimation.rate_hz ({rate}) (got {r})"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The four stages in process-graph order: the core of the in-process runner.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pipeline {
+    pub sensing: Sensing,
+    pub estimator: Estimator,
+    pub tremor: TremorFilter,
+    pub controller: Controller,
+}
+
+impl Pipeline {
+    pub fn new(cfg: &PipelineConfig) -> Result<Self, ModelError> {
+        cfg.validate()?;
+        Ok(Self {
+            sensing: Sensing::new(&cfg.sensing)?,
+            estimator: Estimator::new(&cfg.estimation)?,
+            tremor: TremorFilter::new(&cfg.tremor)?,
+            controller: Controller::new(&cfg.actuation)?,
+        })
+    }
+
+    /// Runs sample k through all four stages; the command is for sample k.
+    pub fn step(
+        &mut self,
+        raw: &RawSample,
+    ) -> (CalibratedSample, StateSample, IntentSample, CommandSample) {
+        let cal = self.sensing.step(raw);
+        let state = self.estimator.step(&cal);
+        let intent = self.tremor.step(&state);
+        let cmd = self.controller.step(&intent, &state);
+        (cal, state, intent, cmd)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+    use steadytip_contract::{flags, Header};
+
+    fn raw(k: u64) -> RawSample {
+        let t = k as f64 / 2000.0;
+        let tremor = 30e-6 * (2.0 * PI * 10.0 * t).sin();
+        RawSample {
+            header: Header {
+                seq: k,
+                t_sample_ns: k * 500_000,
+                ..Default::default()
+            },
+            accel_v: [2.5; 6],
+            mag_v: [2.5; 3],
+            temp_v: 0.75,
+            tracker_tip_pos_m: [tremor, 0.0, 0.18],
+            tracker_handle_pos_m: [tremor, 0.0, 0.0],
+            tracker_handle_quat: [1.0, 0.0, 0.0, 0.0],
+            tracker_valid: u32::from(k % 500 != 250),
+            reserved: 0,
+        }
+    }
+
+    #[test]
+    fn pipeline_runs_and_is_deterministic() {
+        let cfg = PipelineConfig::default();
+        let mut a = Pipeline::new(&cfg).unwrap();
+        let mut b = Pipeline::new(&cfg).unwrap();
+        for k in 0..3000 {
+            let r = raw(k);
+            let (ca, sa, ia, ma) = a.step(&r);
+            let (cb, sb, ib, mb) = b.step(&r);
+            // Bit-identical, NaN-safe comparison through the bit patterns.
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&ma.piezo_v), bits(&mb.piezo_v));
+            assert_eq!((ca, sa, ia), (cb, sb, ib));
+            assert_eq!(ma.header.seq, k);
+            assert!(ma.piezo_v.iter().all(|v| (0.0..=100.0).contains(v)));
+            if k % 500 == 250 {
+                assert_ne!(ma.header.flags & flags::HOLD, 0);
+                assert_ne!(ma.header.flags & flags::TRACKER_LOST, 0);
+            }
+        }
+    }
+
+    #[test]
+    fn config_from_toml_names_fields() {
+        let cfg: PipelineConfig = toml::from_str("[tremor]\ncutoff_hz = 3.0\n").unwrap();
+        assert_eq!(cfg.tremor.cutoff_hz, 3.0);
+        assert_eq!(cfg.actuation, ControllerConfig::default());
+        assert!(toml::from_str::<PipelineConfig>("[tremor]\ncutof_hz = 3.0\n").is_err());
+        let cfg: PipelineConfig = toml::from_str("[tremor]\ncutoff_hz = -1.0\n").unwrap();
+        assert_eq!(
+            Pipeline::new(&cfg).unwrap_err().to_string(),
+            "tremor.cutoff_hz: must be > 0 and below the Nyquist rate (got -1)"
+        );
+        let cfg: PipelineConfig =
+            toml::from_str("[actuation.manipulator]\nstroke_m = -1.0\n").unwrap();
+        assert!(Pipeline::new(&cfg)
+            .unwrap_err()
+            .to_string()
+            .starts_with("actuation.manipulator.stroke_m:"));
+        let cfg: PipelineConfig = toml::from_str("[tremor]\nrate_hz = 1000.0\n").unwrap();
+        assert!(Pipeline::new(&cfg)
+            .unwrap_err()
+            .to_string()
+            .starts_with("tremor.rate_hz:"));
+        let json = serde_json::to_string(&PipelineConfig::default()).unwrap();
+        let back: PipelineConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, PipelineConfig::default());
+    }
+}

@@ -1,0 +1,59 @@
+//! Arguments every service binary takes; the launcher passes them.
+
+use clap::{Args, ValueEnum};
+use serde::{Deserialize, Serialize};
+
+/// `realtime`: the instrument runs on the wall clock at 2 kHz; a late command acts late.
+/// `lockstep`: the instrument waits for command k before producing sample k+1 — as fast as
+/// the machine allows and deterministic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockMode {
+    #[default]
+    Realtime,
+    Lockstep,
+}
+
+impl ClockMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ClockMode::Realtime => "realtime",
+            ClockMode::Lockstep => "lockstep",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ServiceArgs {
+    /// Prefix of every service name, so several pipelines can run side by side.
+    #[arg(long, default_value = "steadytip")]
+    pub instance: String,
+    /// Run configuration (TOML); this process reads its own section. Defaults apply without it.
+    #[arg(long)]
+    pub config: Option<String>,
+    /// Clock mode of the run (sets QoS: lockstep applies back-pressure instead of dropping).
+    #[arg(long, value_enum, default_value_t = ClockMode::Realtime)]
+    pub clock: ClockMode,
+    /// Pin this process to one CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// mlockall(MCL_CURRENT|MCL_FUTURE) at start.
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// Yield the CPU after each publish (for a chain that shares one CPU).
+    #[arg(long)]
+    pub handoff: bool,
+}
+
+impl ServiceArgs {
+    /// Load this process's config section (defaults when no config file was given).
+    pub fn section<T: serde::de::DeserializeOwned + Default>(
+        &self,
+        section: &str,
+    ) -> Result<T, crate::RuntimeError> {
+        match &self.config {
+            None => Ok(T::default()),
+            Some(p) => crate::config::load_section(p, section),
+        }
+    }
+}

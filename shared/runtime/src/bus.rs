@@ -1,0 +1,339 @@
+//! The bus: iceoryx2 publish–subscribe for data plus an iceoryx2 event per channel for
+//! wake-ups. This file is the one place that sets QoS.
+
+use crate::{ClockMode, RuntimeError};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::time::Duration;
+use steadytip_contract::Payload;
+
+/// Samples a subscriber can hold: a 0.5 s host stall at 2 kHz is 1000 samples; twice that so a
+/// stall plus a slow consumer still loses nothing.
+pub const BUFFER_SAMPLES: usize = 2048;
+/// Samples the publisher keeps for late joiners: a restarted logger takes these back
+/// (zero-loss logging), a restarted stage asks for none.
+pub const HISTORY_SAMPLES: usize = 2048;
+/// Subscribers per channel: the stage, the logger, tools and outside clients.
+pub const MAX_SUBSCRIBERS: usize = 8;
+/// Nodes per service: all processes of a pipeline plus tools and restarts in flight.
+pub const MAX_NODES: usize = 16;
+
+/// The QoS of one channel, derived from its name and the clock mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    pub buffer: usize,
+    pub history: usize,
+    /// Exactly one publisher: no second process can publish into the control path.
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    /// Realtime: a full buffer drops its oldest sample (a stalled logger must never stall the
+    /// control path). Lockstep: the publisher waits (nothing is ever dropped, runs are
+    /// deterministic).
+    pub safe_overflow: bool,
+}
+
+impl Qos {
+    pub fn of(channel: &str, mode: ClockMode) -> Qos {
+        let health = channel.starts_with("health/");
+        Qos {
+            buffer: if health { 64 } else { BUFFER_SAMPLES },
+            history: if health { 0 } else { HISTORY_SAMPLES },
+            max_publishers: 1,
+            max_subscribers: MAX_SUBSCRIBERS,
+            // Health never blocks: the logger subscribes to its own health.
+            safe_overflow: health || mode == ClockMode::Realtime,
+        }
+    }
+}
+
+/// How a subscriber uses its channel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// A pipeline stage: woken by the channel's event, wants no history (old samples are stale).
+    Stage,
+    /// The logger or a tool: drains on its own schedule, takes the publisher's history.
+    Recorder,
+    /// A stage's secondary input, read whenever its main input wakes it: no wake-ups of its
+    /// own (an undrained listener would fill its socket), no history.
+    Polled,
+}
+
+pub struct Bus {
+    node: Node<ipc::Service>,
+    instance: String,
+    mode: ClockMode,
+    handoff: bool,
+}
+
+type PsFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
+impl Bus {
+    /// Join the bus as process `process` of pipeline `instance`. Cleans up the resources of
+    /// dead processes first, so a restarted process can take its port back.
+    pub fn open(instance: &str, process: &str, mode: ClockMode) -> Result<Bus, RuntimeError> {
+        set_log_level(LogLevel::Error);
+        cleanup_dead_nodes();
+        let name = NodeName::new(&format!("{instance}-{process}"))
+            .map_err(|e| RuntimeError::bus("node name", e))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| RuntimeError::bus(format!("create node {instance}-{process}"), e))?;
+        Ok(Bus {
+            node,
+            instance: instance.to_string(),
+            mode,
+            handoff: false,
+        })
+    }
+
+    /// Yield the CPU after every publish, so that a consumer woken on the same CPU runs at once
+    /// instead of after this process's own tail work. Measured here with the chain on one CPU:
+    /// each hop drops from ~9–16 µs to ~7–8 µs (README, "Latency").
+    pub fn set_handoff(&mut self, on: bool) {
+        self.handoff = on;
+    }
+
+    pub fn mode(&self) -> ClockMode {
+        self.mode
+    }
+
+    pub fn instance(&self) -> &str {
+        &self.instance
+    }
+
+    fn service_name(&self, channel: &str) -> Result<ServiceName, RuntimeError> {
+        let full = steadytip_contract::service_name(&self.instance, channel);
+        ServiceName::new(&full).map_err(|e| RuntimeError::bus(format!("service name {full}"), e))
+    }
+
+    fn pubsub<T: Payload>(&self, channel: &str) -> Result<PsFactory<T>, RuntimeError> {
+        let q = Qos::of(channel, self.mode);
+        self.node
+            .service_builder(&self.service_name(channel)?)
+            .publish_subscribe::<T>()
+            .max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(q.buffer)
+            .history_size(q.history)
+            .enable_safe_overflow(q.safe_overflow)
+            .open_or_create()
+            .map_err(|e| {
+                RuntimeError::bus(
+                    format!(
+                        "open channel {}/{channel} ({}, {} mode)",
+                        self.instance,
+                        T::TYPE_NAME,
+                        self.mode.as_str()
+                    ),
+                    e,
+                )
+            })
+    }
+
+    fn event(
+        &self,
+        channel: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, RuntimeError>
+    {
+        self.node
+            .service_builder(&self.service_name(channel)?)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| RuntimeError::bus(format!("open event {}/{channel}", self.instance), e))
+    }
+
+    /// The single publisher of `channel`. Fails if another live process already publishes it.
+    pub fn output<T: Payload>(&self, channel: &str) -> Result<Output<T>, RuntimeError> {
+        let q = Qos::of(channel, self.mode);
+        let ps = self.pubsub::<T>(channel)?;
+        let strategy = if q.safe_overflow {
+            BackpressureStrategy::DiscardData
+        } else {
+            BackpressureStrategy::RetryUntilDelivered
+        };
+        let publisher = ps
+            .publisher_builder()
+            .backpressure_strategy(strategy)
+            .create()
+            .map_err(|e| {
+                RuntimeError::bus(
+                    format!(
+                        "publish on {}/{channel} (one publisher per channel)",
+                        self.instance
+                    ),
+                    e,
+                )
+            })?;
+        let notifier = self
+            .event(channel)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| RuntimeError::bus(format!("notifier {}/{channel}", self.instance), e))?;
+        Ok(Output {
+            publisher,
+            notifier,
+            handoff: self.handoff,
+        })
+    }
+
+    /// A subscriber of `channel`.
+    pub fn input<T: Payload>(&self, channel: &str, role: Role) -> Result<Input<T>, RuntimeError> {
+        let q = Qos::of(channel, self.mode);
+        let ps = self.pubsub::<T>(channel)?;
+        let subscriber = ps
+            .subscriber_builder()
+            .buffer_size(q.buffer)
+            .history_request(if role == Role::Recorder { q.history } else { 0 })
+            .create()
+            .map_err(|e| RuntimeError::bus(format!("subscribe {}/{channel}", self.instance), e))?;
+        let listener =
+            match role {
+                Role::Stage => Some(self.event(channel)?.listener_builder().create().map_err(
+                    |e| RuntimeError::bus(format!("listener {}/{channel}", self.instance), e),
+                )?),
+                Role::Recorder | Role::Polled => None,
+            };
+        Ok(Input {
+            subscriber,
+            listener,
+            channel: channel.to_string(),
+        })
+    }
+}
+
+/// Remove what SIGKILLed processes left behind (their ports hold slots, e.g. the one
+/// publisher a channel allows). Returns how many dead nodes were cleaned.
+pub fn cleanup_dead_nodes() -> usize {
+    let mut cleaned = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                cleaned += 1;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    cleaned
+}
+
+pub struct Output<T: Payload> {
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    handoff: bool,
+}
+
+impl<T: Payload> Output<T> {
+    /// Send one sample and wake the subscribers' listeners.
+    pub fn send(&self, value: &T) -> Result<(), RuntimeError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| RuntimeError::bus(format!("loan {}", T::CHANNEL), e))?;
+        sample
+            .write_payload(*value)
+            .send()
+            .map_err(|e| RuntimeError::bus(format!("send {}", T::CHANNEL), e))?;
+        // A failed wake-up is not a lost sample: the consumer still drains on its next wake.
+        let _ = self.notifier.notify();
+        if self.handoff {
+            // SAFETY: sched_yield has no arguments and cannot fail on Linux.
+            unsafe { libc::sched_yield() };
+        }
+        Ok(())
+    }
+}
+
+pub struct Input<T: Payload> {
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Option<Listener<ipc::Service>>,
+    channel: String,
+}
+
+impl<T: Payload> Input<T> {
+    /// The next queued sample, copied out of shared memory.
+    pub fn recv(&self) -> Result<Option<T>, RuntimeError> {
+        match self.subscriber.receive() {
+            Ok(Some(s)) => Ok(Some(*s.payload())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(RuntimeError::bus(format!("receive {}", self.channel), e)),
+        }
+    }
+
+    pub fn channel(&self) -> &str {
+        &self.channel
+    }
+
+    /// The listener behind this input's wake-ups (stage role only).
+    pub fn listener(&self) -> Option<&Listener<ipc::Service>> {
+        self.listener.as_ref()
+    }
+
+    /// Consume pending wake-ups, or the WaitSet keeps firing.
+    pub fn clear_events(&self) {
+        if let Some(l) = &self.listener {
+            let _ = l.try_wait(|_| {});
+        }
+    }
+}
+
+/// Why the callback of [`wait_loop`] was called.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// The input's event fired: drain it.
+    Data,
+    /// Nothing arrived within the timeout.
+    Timeout,
+    /// SIGINT/SIGTERM: drain what is queued and return `false`.
+    Signal,
+}
+
+/// The one way a consumer sleeps: a WaitSet on the input's event (never polling), waking at the
+/// latest after `timeout` so that staleness and shutdown are noticed. Calls `on_wake` after each
+/// wake until it returns `Ok(false)`.
+pub fn wait_loop<T: Payload>(
+    input: &Input<T>,
+    timeout: Duration,
+    mut on_wake: impl FnMut(Wake) -> Result<bool, RuntimeError>,
+) -> Result<(), RuntimeError> {
+    let listener = input
+        .listener()
+        .ok_or_else(|| RuntimeError::Bus(format!("{}: not a stage input", input.channel)))?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| RuntimeError::bus("create waitset", e))?;
+    let guard = waitset
+        .attach_notification(listener)
+        .map_err(|e| RuntimeError::bus("attach listener", e))?;
+    loop {
+        let mut wake = Wake::Timeout;
+        waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(&guard) {
+                        wake = Wake::Data;
+                    }
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(|e| RuntimeError::bus("wait", e))?;
+        input.clear_events();
+        if crate::signals::requested() {
+            wake = Wake::Signal;
+        }
+        if !on_wake(wake)? {
+            return Ok(());
+        }
+    }
+}

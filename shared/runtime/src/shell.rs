@@ -1,0 +1,95 @@
+//! The part of every service binary that is not its stage: start-up (signals, RT setup, bus),
+//! health publishing and the one way to report a fatal error.
+
+use crate::{clock::now_ns, rt, signals, Bus, Output, RuntimeError, ServiceArgs};
+use steadytip_contract::{flags, health_channel, Header, HealthSample};
+
+/// Health is published at 10 Hz: often enough for a monitor, rare enough to cost nothing.
+pub const HEALTH_PERIOD_NS: u64 = 100_000_000;
+
+pub struct Shell {
+    pub bus: Bus,
+    pub name: &'static str,
+    health: Output<HealthSample>,
+    health_seq: u64,
+    next_health_ns: u64,
+    processed: u64,
+    flagged: u64,
+    last_seq: u64,
+    degraded: bool,
+}
+
+impl Shell {
+    /// Signals, realtime setup (warnings go to stderr), bus and health channel.
+    pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Shell, RuntimeError> {
+        signals::install();
+        for w in rt::setup(args.cpu, args.lock_memory) {
+            eprintln!("steadytip-{name}: warning: {w}");
+        }
+        let mut bus = Bus::open(&args.instance, name, args.clock)?;
+        bus.set_handoff(args.handoff);
+        let health = bus.output::<HealthSample>(&health_channel(name))?;
+        Ok(Shell {
+            bus,
+            name,
+            health,
+            health_seq: 0,
+            next_health_ns: 0,
+            processed: 0,
+            flagged: 0,
+            last_seq: 0,
+            degraded: false,
+        })
+    }
+
+    /// Announce that every port is open: the launcher starts the instrument only after each
+    /// process said so, so no sample is produced before its consumers exist.
+    pub fn ready(&mut self) {
+        self.next_health_ns = 0;
+        self.health_tick();
+    }
+
+    /// Count one handled sample by its output header, and publish health when due.
+    pub fn handled(&mut self, out: &Header) {
+        self.processed += 1;
+        self.last_seq = out.seq;
+        if out.flags & (flags::STALE_INPUT | flags::INVALID_INPUT) != 0 {
+            self.flagged += 1;
+            self.degraded = true;
+        }
+        self.health_tick();
+    }
+
+    /// Publish health if 100 ms passed since the last one.
+    pub fn health_tick(&mut self) {
+        let now = now_ns();
+        if now < self.next_health_ns {
+            return;
+        }
+        self.next_health_ns = now + HEALTH_PERIOD_NS;
+        let h = HealthSample {
+            header: Header {
+                seq: self.health_seq,
+                t_sample_ns: now,
+                ..Header::default()
+            },
+            pid: std::process::id(),
+            state: self.degraded as u32,
+            processed: self.processed,
+            flagged: self.flagged,
+            last_seq: self.last_seq,
+        };
+        self.health_seq += 1;
+        self.degraded = false;
+        // Health is best effort: it must never take the control path down.
+        let _ = self.health.send(&h);
+    }
+}
+
+/// The one way a service reports a fatal error: one line on stderr naming the process, exit 1.
+pub fn exit_on_error<E: std::fmt::Display>(name: &str, r: Result<(), E>) {
+    if let Err(e) = r {
+        eprintln!("steadytip-{name}: error: {e}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,186 @@
+//! The simulated instrument as a process: publishes `raw` and `truth` at 2 kHz and applies
+//! each `command` to the piezo drive. It is the pacemaker of the pipeline.
+
+use clap::Parser;
+use steadytip_contract::{flags, CommandSample, RawSample, Stage, TruthSample, PERIOD_NS};
+use steadytip_runtime::clock::{now_ns, Ticker};
+use steadytip_runtime::pipe::IDLE_WAKE;
+use steadytip_runtime::{
+    exit_on_error, signals, wait_loop, ClockMode, Input, Output, Role, ServiceArgs, Shell, Wake,
+};
+use steadytip_sim::{Instrument, SimConfig};
+
+/// In lockstep, how long to wait for command k before producing k+1 anyway (a dead actuation
+/// must not hang the run; the log shows the miss).
+const LOCKSTEP_WAIT_NS: u64 = 1_000_000_000;
+
+/// steadytip-sim: the simulated instrument (config section `[sim]`).
+///
+/// Realtime: sample k is due at EPOCH + k·500 µs on CLOCK_MONOTONIC; after a host stall the
+/// samples owed are delivered at once, marked LATE, like a hardware FIFO. Lockstep: sample k+1
+/// is produced as soon as command k arrived.
+#[derive(Parser)]
+#[command(version)]
+struct Cli {
+    #[command(flatten)]
+    svc: ServiceArgs,
+    /// Number of samples to produce, then exit 0 (0 = until SIGINT/SIGTERM).
+    #[arg(long, default_value_t = 0)]
+    samples: u64,
+    /// CLOCK_MONOTONIC time of sample 0 (ns). A restarted instrument given the same epoch
+    /// resumes at the sample now due instead of starting over. Default: now.
+    #[arg(long)]
+    epoch_ns: Option<u64>,
+}
+
+struct Ports {
+    raw: Output<RawSample>,
+    truth: Output<TruthSample>,
+    commands: Input<CommandSample>,
+}
+
+impl Ports {
+    /// Produce and publish `raw` for sample k; return its `truth`, which the caller publishes
+    /// off the critical path (the chain shares one CPU: work done after the raw wake-up and
+    /// before we sleep delays the sensing stage).
+    fn publish(
+        &self,
+        inst: &mut Instrument,
+        k: u64,
+        t_sample_ns: u64,
+        header_flags: u32,
+    ) -> Result<TruthSample, Box<dyn std::error::Error>> {
+        let (mut raw, mut truth) = inst.sample(k);
+        for h in [&mut raw.header, &mut truth.header] {
+            h.t_sample_ns = t_sample_ns;
+            h.flags |= header_flags;
+        }
+        let t = now_ns();
+        raw.header.t_pub_ns[Stage::Instrument as usize] = t;
+        truth.header.t_pub_ns[Stage::Instrument as usize] = t;
+        self.raw.send(&raw)?;
+        Ok(truth)
+    }
+}
+
+fn end_flag(k: u64, budget: u64) -> u32 {
+    if k + 1 == budget {
+        flags::END_OF_RUN
+    } else {
+        0
+    }
+}
+
+fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    let cfg: SimConfig = cli.svc.section("sim")?;
+    let mut inst = Instrument::new(&cfg)?;
+    let mut shell = Shell::start("instrument", &cli.svc)?;
+    let ports = Ports {
+        raw: shell.bus.output::<RawSample>("raw")?,
+        truth: shell.bus.output::<TruthSample>("truth")?,
+        commands: shell.bus.input::<CommandSample>("command", Role::Stage)?,
+    };
+    shell.ready();
+    let budget = if cli.samples == 0 {
+        u64::MAX
+    } else {
+        cli.samples
+    };
+    match cli.svc.clock {
+        ClockMode::Realtime => realtime(&mut shell, &ports, &mut inst, budget, cli.epoch_ns),
+        ClockMode::Lockstep => lockstep(&mut shell, &ports, &mut inst, budget),
+    }
+}
+
+fn realtime(
+    shell: &mut Shell,
+    ports: &Ports,
+    inst: &mut Instrument,
+    budget: u64,
+    epoch_ns: Option<u64>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (ticker, mut k) = match epoch_ns {
+        // A restart: resume at the first sample not yet due on the original clock.
+        Some(e) => {
+            let t = Ticker::new(e, PERIOD_NS);
+            let k = t.next_tick_at(now_ns());
+            inst.fast_forward(k);
+            (t, k)
+        }
+        None => (Ticker::new(now_ns(), PERIOD_NS), 0),
+    };
+    let mut truth: Option<TruthSample> = None;
+    let mut sent: Result<(), Box<dyn std::error::Error>> = Ok(());
+    while k < budget && !signals::requested() {
+        // The previous sample's truth goes out in the window before the deadline that would
+        // otherwise be spun away.
+        let late_ns = ticker.wait_with(k, || {
+            if let Some(t) = truth.take() {
+                sent = ports.truth.send(&t).map_err(Into::into);
+            }
+        });
+        std::mem::replace(&mut sent, Ok(()))?;
+        while let Some(cmd) = ports.commands.recv()? {
+            inst.apply(&cmd);
+        }
+        let mut f = end_flag(k, budget);
+        if late_ns > PERIOD_NS {
+            f |= flags::LATE;
+        }
+        truth = Some(ports.publish(inst, k, ticker.due_ns(k), f)?);
+        shell.handled(&Default::default());
+        k += 1;
+    }
+    if let Some(t) = truth {
+        ports.truth.send(&t)?;
+    }
+    Ok(())
+}
+
+fn lockstep(
+    shell: &mut Shell,
+    ports: &Ports,
+    inst: &mut Instrument,
+    budget: u64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    if budget == 0 {
+        return Ok(());
+    }
+    let mut k = 0u64;
+    let truth = ports.publish(inst, k, now_ns(), end_flag(k, budget))?;
+    ports.truth.send(&truth)?;
+    let mut sent_ns = now_ns();
+    let mut result: Result<(), Box<dyn std::error::Error>> = Ok(());
+    wait_loop(&ports.commands, IDLE_WAKE, |wake| {
+        let mut answered = false;
+        while let Some(cmd) = ports.commands.recv()? {
+            inst.apply(&cmd);
+            answered |= cmd.header.seq == k;
+        }
+        if wake == Wake::Signal {
+            return Ok(false);
+        }
+        if answered || now_ns() - sent_ns > LOCKSTEP_WAIT_NS {
+            shell.handled(&Default::default());
+            k += 1;
+            if k >= budget {
+                return Ok(false);
+            }
+            match ports.publish(inst, k, now_ns(), end_flag(k, budget)) {
+                Ok(truth) => ports.truth.send(&truth)?,
+                Err(e) => {
+                    result = Err(e);
+                    return Ok(false);
+                }
+            }
+            sent_ns = now_ns();
+        }
+        shell.health_tick();
+        Ok(true)
+    })?;
+    result
+}
+
+fn main() {
+    exit_on_error("instrument", run(Cli::parse()));
+}

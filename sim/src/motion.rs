@@ -1,0 +1,263 @@
+//! The surgeon's hand: pose of the instrument as a pure function of time.
+//!
+//! All randomness is drawn once, when the motion is built; afterwards every quantity is a closed
+//! form of `t`. That makes the motion reproducible at any sample index without replaying the
+//! past (fast-forward after a restart) and lets the accelerometer model differentiate positions
+//! numerically at any instant.
+
+use std::f64::consts::{PI, TAU};
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{Scenario, SimConfig};
+
+/// Period between pointing targets.
+pub const POINTING_PERIOD_S: f64 = 2.0;
+/// Duration of each minimum-jerk pointing move (the rest of the period is a dwell).
+pub const POINTING_MOVE_S: f64 = 1.0;
+/// Distance of each pointing target from home; consecutive targets lie roughly on opposite
+/// sides of home, so the moves are ~0.8–1 mm long.
+pub const POINTING_RADIUS_M: f64 = 0.5e-3;
+/// Radius of the `circle` scenario (Ø 200 µm, as in the NTU manipulator tracking test).
+pub const CIRCLE_RADIUS_M: f64 = 100e-6;
+/// Frequency of the `circle` scenario.
+pub const CIRCLE_FREQ_HZ: f64 = 0.25;
+
+/// One tremor oscillator: a sinusoid whose frequency and amplitude wander slowly.
+///
+/// Instantaneous frequency `f(t) = f0 + Δf·sin(2π t/T_f + φ_f)`; its phase is integrated in closed
+/// form, `θ(t) = φ0 + 2π f0 t − Δf·T_f·(cos(2π t/T_f + φ_f) − cos φ_f)`, so `θ` is a pure function
+/// of `t`. The envelope `1 + m·sin(2π t/T_a + φ_a)` is normalised so the RMS is `rms`.
+#[derive(Debug, Clone)]
+struct Oscillator {
+    f0_hz: f64,
+    spread_hz: f64,
+    phase0_rad: f64,
+    freq_period_s: f64,
+    freq_phase_rad: f64,
+    amp_period_s: f64,
+    amp_phase_rad: f64,
+    /// Peak amplitude of the unmodulated carrier: `rms·√2/√(1 + m²/2)`.
+    peak: f64,
+    modulation: f64,
+}
+
+impl Oscillator {
+    fn draw(rng: &mut ChaCha8Rng, f0_hz: f64, spread_hz: f64, rms: f64, modulation: f64) -> Self {
+        // Draw every parameter unconditionally so the stream position never depends on config.
+        let phase0_rad = rng.random_range(0.0..TAU);
+        let freq_period_s = rng.random_range(5.0..10.0);
+        let freq_phase_rad = rng.random_range(0.0..TAU);
+        let amp_period_s = rng.random_range(3.0..8.0);
+        let amp_phase_rad = rng.random_range(0.0..TAU);
+        Self {
+            f0_hz,
+            spread_hz,
+            phase0_rad,
+            freq_period_s,
+            freq_phase_rad,
+            amp_period_s,
+            amp_phase_rad,
+            peak: rms * 2f64.sqrt() / (1.0 + 0.5 * modulation * modulation).sqrt(),
+            modulation,
+        }
+    }
+
+    fn phase_rad(&self, t_s: f64) -> f64 {
+        let arg = TAU * t_s / self.freq_period_s + self.freq_phase_rad;
+        self.phase0_rad + TAU * self.f0_hz * t_s
+            - self.spread_hz * self.freq_period_s * (arg.cos() - self.freq_phase_rad.cos())
+    }
+
+    fn value(&self, t_s: f64) -> f64 {
+        let envelope =
+            1.0 + self.modulation * (TAU * t_s / self.amp_period_s + self.amp_phase_rad).sin();
+        self.peak * envelope * self.phase_rad(t_s).sin()
+    }
+}
+
+/// A slow smooth wander: two sinusoids in 0.02–0.2 Hz with weights 0.6 and 0.4, so the peak is at
+/// most `amp`.
+#[derive(Debug, Clone)]
+struct Wander {
+    f_hz: [f64; 2],
+    phase_rad: [f64; 2],
+    amp: f64,
+}
+
+impl Wander {
+    fn draw(rng: &mut ChaCha8Rng, amp: f64) -> Self {
+        let f_hz = [rng.random_range(0.02..0.2), rng.random_range(0.02..0.2)];
+        let phase_rad = [rng.random_range(0.0..TAU), rng.random_range(0.0..TAU)];
+        Self {
+            f_hz,
+            phase_rad,
+            amp,
+        }
+    }
+
+    fn value(&self, t_s: f64) -> f64 {
+        self.amp
+            * (0.6 * (TAU * self.f_hz[0] * t_s + self.phase_rad[0]).sin()
+                + 0.4 * (TAU * self.f_hz[1] * t_s + self.phase_rad[1]).sin())
+    }
+}
+
+/// SplitMix64: a tiny stateless hash, used to derive the n-th pointing target from a key so
+/// that targets exist for every segment without storing them.
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Uniform in [0, 1) from a hash.
+fn unit(h: u64) -> f64 {
+    (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// The pose of the hand at one instant and its decomposition.
+#[derive(Debug, Clone, Copy)]
+pub struct HandPose {
+    /// `p0 + intent(t)`: where the surgeon means the tip to be.
+    pub intent_pos_m: Vector3<f64>,
+    /// Tremor at the tip.
+    pub tremor_m: Vector3<f64>,
+    /// Slow drift at the tip (in neither intent nor tremor).
+    pub drift_m: Vector3<f64>,
+    /// `intent + tremor + drift`: the tip with the manipulator at neutral.
+    pub null_tip_pos_m: Vector3<f64>,
+    /// Handle marker position.
+    pub handle_pos_m: Vector3<f64>,
+    /// World-from-body orientation of the handle.
+    pub orientation: UnitQuaternion<f64>,
+}
+
+/// Seeded hand motion; see the module documentation.
+#[derive(Debug, Clone)]
+pub struct HandMotion {
+    scenario: Scenario,
+    home_m: Vector3<f64>,
+    tip_offset_body_m: Vector3<f64>,
+    tremor: [Oscillator; 3],
+    angular_tremor: [Oscillator; 3],
+    drift: [Wander; 3],
+    wander: [Wander; 3],
+    base: UnitQuaternion<f64>,
+    target_key: u64,
+}
+
+impl HandMotion {
+    /// Draw the motion parameters from `rng` in a fixed order.
+    pub fn new(cfg: &SimConfig, rng: &mut ChaCha8Rng) -> Self {
+        let f0 = cfg.tremor_freq_hz;
+        let df = cfg.tremor_freq_spread_hz;
+        let m = cfg.tremor_amp_modulation;
+        let tremor = std::array::from_fn(|_| Oscillator::draw(rng, f0, df, cfg.tremor_amp_m, m));
+        let angular_tremor =
+            std::array::from_fn(|_| Oscillator::draw(rng, f0, df, cfg.angular_tremor_rad, m));
+        let drift = std::array::from_fn(|_| Wander::draw(rng, cfg.drift_m));
+        let wander = std::array::from_fn(|_| Wander::draw(rng, cfg.orientation_wander_rad));
+        let target_key = rng.random::<u64>();
+        Self {
+            scenario: cfg.scenario,
+            home_m: Vector3::from(cfg.tip_home_m),
+            tip_offset_body_m: Vector3::from(cfg.tip_offset_body_m),
+            tremor,
+            angular_tremor,
+            drift,
+            wander,
+            base: UnitQuaternion::from_axis_angle(&Vector3::x_axis(), cfg.tilt_deg.to_radians()),
+            target_key,
+        }
+    }
+
+    /// Pointing target `n` relative to home: home for n = 0, else on a circle of radius
+    /// [`POINTING_RADIUS_M`] (±15° elevation) at azimuth `φ_n = φ_key + n·(π + 0.6) ± 0.4 rad`.
+    /// Consecutive targets are thus 170°–260° apart in azimuth, i.e. every move is about
+    /// 0.77–1 mm long (never a degenerate tiny move), and the direction keeps changing.
+    pub fn pointing_target_m(&self, n: u64) -> Vector3<f64> {
+        if n == 0 {
+            return Vector3::zeros();
+        }
+        let h1 = splitmix64(self.target_key ^ splitmix64(n));
+        let h2 = splitmix64(h1);
+        let base = TAU * unit(splitmix64(self.target_key));
+        let azimuth = base + n as f64 * (PI + 0.6) + 0.8 * (unit(h1) - 0.5);
+        let elevation = (unit(h2) - 0.5) * (PI / 6.0);
+        POINTING_RADIUS_M
+            * Vector3::new(
+                elevation.cos() * azimuth.cos(),
+                elevation.cos() * azimuth.sin(),
+                elevation.sin(),
+            )
+    }
+
+    /// Voluntary motion relative to home.
+    pub fn intent_offset_m(&self, t_s: f64) -> Vector3<f64> {
+        match self.scenario {
+            Scenario::Hold => Vector3::zeros(),
+            Scenario::Circle => {
+                let a = TAU * CIRCLE_FREQ_HZ * t_s;
+                CIRCLE_RADIUS_M * Vector3::new(a.cos() - 1.0, a.sin(), 0.0)
+            }
+            Scenario::Pointing => {
+                let t = t_s.max(0.0);
+                let seg = (t / POINTING_PERIOD_S).floor();
+                // Saturating float → int conversion: no panic even for absurd times.
+                let n = seg as u64;
+                let tau = ((t - seg * POINTING_PERIOD_S) / POINTING_MOVE_S).clamp(0.0, 1.0);
+                // Minimum-jerk profile: zero velocity and acceleration at both ends.
+                let s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
+                let from = self.pointing_target_m(n);
+                let to = self.pointing_target_m(n.saturating_add(1));
+                from + (to - from) * s
+            }
+        }
+    }
+
+    /// The full pose at `t_s`.
+    pub fn pose(&self, t_s: f64) -> HandPose {
+        let intent_pos_m = self.home_m + self.intent_offset_m(t_s);
+        let tremor_m = Vector3::from_fn(|i, _| self.tremor[i].value(t_s));
+        let drift_m = Vector3::from_fn(|i, _| self.drift[i].value(t_s));
+        let null_tip_pos_m = intent_pos_m + tremor_m + drift_m;
+        let rot_body =
+            Vector3::from_fn(|i, _| self.angular_tremor[i].value(t_s) + self.wander[i].value(t_s));
+        let orientation = self.base * UnitQuaternion::from_scaled_axis(rot_body);
+        let handle_pos_m = null_tip_pos_m - orientation * self.tip_offset_body_m;
+        HandPose {
+            intent_pos_m,
+            tremor_m,
+            drift_m,
+            null_tip_pos_m,
+            handle_pos_m,
+            orientation,
+        }
+    }
+}
+
+/// Central second difference `(f(t+h) − 2f(t) + f(t−h))/h²`.
+///
+/// Truncation error is `h²/12·f⁗`: for a 10 Hz sinusoid and h = 1 ms that is a relative
+/// `(2π·10·h)²/12 ≈ 3.3·10⁻⁴`, and the round-off `ε·|f|/h²` is ~10⁻¹⁰ m/s² for |f| ≲ 1 m — both
+/// far below the ADXL-203 noise of 22 mm/s².
+pub fn second_difference<F>(f: F, t_s: f64, h_s: f64) -> Vector3<f64>
+where
+    F: Fn(f64) -> Vector3<f64>,
+{
+    second_difference_of(f(t_s - h_s), f(t_s), f(t_s + h_s), h_s)
+}
+
+/// [`second_difference`] from the three values already evaluated at `t − h`, `t`, `t + h`.
+pub fn second_difference_of(
+    minus: Vector3<f64>,
+    centre: Vector3<f64>,
+    plus: Vector3<f64>,
+    h_s: f64,
+) -> Vector3<f64> {
+    (plus - 2.0 * centre + minus) / (h_s * h_s)
+}
