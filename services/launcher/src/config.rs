@@ -83,6 +83,8 @@ pub struct RunSection {
     pub handoff: bool,
     /// mlockall in every process.
     pub lock_memory: bool,
+    /// The instrument spins this long before each sample deadline instead of sleeping.
+    pub timer_spin_us: u64,
     /// How long every process has to come up before the run is refused.
     pub startup_timeout_s: f64,
 }
@@ -99,6 +101,7 @@ impl Default for RunSection {
             logger_cpu: None,
             handoff: false,
             lock_memory: false,
+            timer_spin_us: steadytip_runtime::clock::DEFAULT_SPIN_NS / 1000,
             startup_timeout_s: 10.0,
         }
     }
@@ -166,6 +169,12 @@ impl RunConfig {
                     "must be in 0..1e7 s (0 = until Ctrl-C); got {}",
                     r.duration_s
                 ),
+            ));
+        }
+        if r.timer_spin_us >= steadytip_contract::PERIOD_NS / 1000 {
+            return Err(bad(
+                "run.timer_spin_us",
+                format!("must be below the period (500 µs); got {}", r.timer_spin_us),
             ));
         }
         if !(r.startup_timeout_s.is_finite() && r.startup_timeout_s > 0.0) {

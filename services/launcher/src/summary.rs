@@ -39,12 +39,15 @@ pub struct Summary {
     pub late_samples: u64,
     /// Instrument sample time → command publish, µs (tracking commands only).
     pub latency_us: Percentiles,
+    /// The same over samples the instrument delivered on time: the pipeline's own latency,
+    /// without the host stalls that delayed whole batches of samples (see `late_samples`).
+    pub latency_on_time_us: Percentiles,
     /// Previous stage's publish → this stage's publish, µs.
     pub hop_latency_us: BTreeMap<String, Percentiles>,
     /// Commands issued by the safe state while the input was stale (hold / ramp to neutral),
     /// each repeating the last input's `seq`.
     pub safe_state_commands: u64,
-    /// RMS of true tip − true intended position, from `truth`, after the first second.
+    /// RMS of true tip − true intended position, from `truth`, after the first 0.5 s.
     pub tip_error_rms_um: f64,
     /// RMS of the uncompensated hand motion at the tip (null tip − intent) over the same span:
     /// what the tip error would be with the manipulator switched off.
@@ -65,6 +68,7 @@ struct Acc {
     commands_seen: HashSet<u64>,
     truth_seen: HashSet<u64>,
     latency: Hist,
+    latency_on_time: Hist,
     hops: [Hist; 4],
     deadline_misses: u64,
     late_samples: u64,
@@ -86,7 +90,11 @@ impl Acc {
             return;
         }
         let t_cmd = h.t_pub_ns[Stage::Actuation as usize];
-        self.latency.record(t_cmd.saturating_sub(h.t_sample_ns));
+        let latency_ns = t_cmd.saturating_sub(h.t_sample_ns);
+        self.latency.record(latency_ns);
+        if h.flags & flags::LATE == 0 {
+            self.latency_on_time.record(latency_ns);
+        }
         if t_cmd > h.t_sample_ns + PERIOD_NS {
             self.deadline_misses += 1;
         }
@@ -151,6 +159,7 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
     s.deadline_misses = acc.deadline_misses;
     s.late_samples = acc.late_samples;
     s.latency_us = acc.latency.percentiles_us();
+    s.latency_on_time_us = acc.latency_on_time.percentiles_us();
     for (i, st) in [
         Stage::Sensing,
         Stage::Estimation,
@@ -245,11 +254,15 @@ impl Summary {
                 self.seq_gaps.get(ch).copied().unwrap_or(0)
             ));
         }
-        let l = &self.latency_us;
-        o.push_str(&format!(
-            "latency sample→command µs: p50 {:.1}  p90 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}  (n={})\n",
-            l.p50, l.p90, l.p99, l.p999, l.max, l.count
-        ));
+        for (what, l) in [
+            ("all samples", &self.latency_us),
+            ("on time    ", &self.latency_on_time_us),
+        ] {
+            o.push_str(&format!(
+                "latency sample→command µs, {what}: p50 {:.1}  p90 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}  (n={})\n",
+                l.p50, l.p90, l.p99, l.p999, l.max, l.count
+            ));
+        }
         for (hop, p) in &self.hop_latency_us {
             o.push_str(&format!(
                 "  hop →{:<10} p50 {:>6.1}  p99 {:>7.1}  max {:>8.1}\n",

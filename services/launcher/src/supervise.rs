@@ -346,7 +346,12 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         match name {
             "logger" => a.extend(["--out-dir".into(), run_dir.display().to_string()]),
             // `--epoch-ns` is added at the first start: see `start_and_supervise`.
-            "instrument" => a.extend(["--samples".into(), cfg.samples().to_string()]),
+            "instrument" => a.extend([
+                "--samples".into(),
+                cfg.samples().to_string(),
+                "--spin-us".into(),
+                cfg.run.timer_spin_us.to_string(),
+            ]),
             _ => {}
         }
         a

@@ -48,6 +48,11 @@ pub fn sleep_until_before(deadline_ns: u64, spin_ns: u64) {
     }
 }
 
+/// How long before each deadline the ticker stops sleeping and spins. Measured here (10 s
+/// realtime runs, side by side): 50 µs gave an on-time p99 latency of 150–270 µs, 150 µs gave
+/// 115 µs, because clock_nanosleep wakes up to ~150 µs late on this VM.
+pub const DEFAULT_SPIN_NS: u64 = 150_000;
+
 /// Absolute-deadline periodic clock: tick k is due at `epoch_ns + k * period_ns`, so jitter
 /// never accumulates into drift.
 #[derive(Debug, Clone)]
@@ -62,7 +67,7 @@ impl Ticker {
         Ticker {
             epoch_ns,
             period_ns,
-            spin_ns: 50_000,
+            spin_ns: DEFAULT_SPIN_NS,
         }
     }
     pub fn due_ns(&self, k: u64) -> u64 {

@@ -31,6 +31,9 @@ struct Cli {
     /// resumes at the sample now due instead of starting over. Default: now.
     #[arg(long)]
     epoch_ns: Option<u64>,
+    /// Spin this long before each deadline instead of sleeping (the kernel wakes late).
+    #[arg(long, default_value_t = steadytip_runtime::clock::DEFAULT_SPIN_NS / 1000)]
+    spin_us: u64,
 }
 
 struct Ports {
@@ -87,7 +90,14 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         cli.samples
     };
     match cli.svc.clock {
-        ClockMode::Realtime => realtime(&mut shell, &ports, &mut inst, budget, cli.epoch_ns),
+        ClockMode::Realtime => realtime(
+            &mut shell,
+            &ports,
+            &mut inst,
+            budget,
+            cli.epoch_ns,
+            cli.spin_us * 1000,
+        ),
         ClockMode::Lockstep => lockstep(&mut shell, &ports, &mut inst, budget),
     }
 }
@@ -98,8 +108,9 @@ fn realtime(
     inst: &mut Instrument,
     budget: u64,
     epoch_ns: Option<u64>,
+    spin_ns: u64,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let (ticker, mut k) = match epoch_ns {
+    let (mut ticker, mut k) = match epoch_ns {
         // A restart: resume at the first sample not yet due on the original clock.
         Some(e) => {
             let t = Ticker::new(e, PERIOD_NS);
@@ -109,6 +120,7 @@ fn realtime(
         }
         None => (Ticker::new(now_ns(), PERIOD_NS), 0),
     };
+    ticker.spin_ns = spin_ns;
     let mut truth: Option<TruthSample> = None;
     let mut sent: Result<(), Box<dyn std::error::Error>> = Ok(());
     while k < budget && !signals::requested() {
