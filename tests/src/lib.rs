@@ -101,3 +101,36 @@ pub fn exclusive() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|p| p.into_inner())
 }
+
+/// The outside contract every service binary keeps: it explains itself, and refuses a bad
+/// config section naming the field, without panicking and before touching the bus.
+pub mod service_cli {
+    use std::process::Command;
+
+    pub fn help_names_section(bin: &str, section: &str) {
+        let o = Command::new(bin)
+            .arg("--help")
+            .output()
+            .expect("binary runs");
+        assert!(o.status.success());
+        assert!(String::from_utf8_lossy(&o.stdout).contains(&format!("[{section}]")));
+    }
+
+    pub fn refuses_unknown_key(bin: &str, section: &str) {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let cfg = dir.path().join("bad.toml");
+        std::fs::write(&cfg, format!("[{section}]\nno_such_field = 1\n")).expect("write");
+        let o = Command::new(bin)
+            .args(["--instance", "cli-test", "--config"])
+            .arg(&cfg)
+            .output()
+            .expect("binary runs");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains(&format!("steadytip-{section}: error")) && err.contains("no_such_field"),
+            "{err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}

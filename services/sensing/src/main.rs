@@ -2,8 +2,8 @@
 
 use clap::Parser;
 use steadytip_contract::{CalibratedSample, RawSample, Stage};
-use steadytip_models::{Sensing, SensingConfig};
-use steadytip_runtime::{exit_on_error, pipe::run_pipe, ServiceArgs, Shell};
+use steadytip_models::Sensing;
+use steadytip_runtime::{exit_on_error, pipe::serve, ServiceArgs};
 
 /// steadytip sensing: subscribes `raw`, publishes `calibrated` (config section `[sensing]`).
 #[derive(Parser)]
@@ -13,14 +13,15 @@ struct Cli {
     svc: ServiceArgs,
 }
 
-fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
-    let cfg: SensingConfig = cli.svc.section("sensing")?;
-    let mut stage = Sensing::new(&cfg)?;
-    let mut shell = Shell::start("sensing", &cli.svc)?;
-    run_pipe::<RawSample, CalibratedSample>(&mut shell, Stage::Sensing, |s| stage.step(s))?;
-    Ok(())
-}
-
 fn main() {
-    exit_on_error("sensing", run(Cli::parse()));
+    let cli = Cli::parse();
+    exit_on_error(
+        "sensing",
+        serve::<RawSample, CalibratedSample, _, _, _>(
+            &cli.svc,
+            Stage::Sensing,
+            Sensing::new,
+            Sensing::step,
+        ),
+    );
 }

@@ -2,7 +2,7 @@
 //! event, run the pure stage on every queued sample in order, stamp, publish.
 
 use crate::clock::now_ns;
-use crate::{wait_loop, Role, RuntimeError, Shell, Wake};
+use crate::{wait_loop, Role, RuntimeError, ServiceArgs, Shell, Wake};
 use std::time::Duration;
 use steadytip_contract::{Payload, Stage};
 
@@ -30,4 +30,23 @@ pub fn run_pipe<I: Payload, O: Payload>(
         shell.health_tick();
         Ok(wake != Wake::Signal)
     })
+}
+
+/// The whole body of a one-input, one-output service: read the config section named after the
+/// stage, build the stage (bad config is refused before the bus is touched), run it.
+pub fn serve<I: Payload, O: Payload, C, S, E>(
+    args: &ServiceArgs,
+    stage: Stage,
+    build: impl FnOnce(&C) -> Result<S, E>,
+    mut step: impl FnMut(&mut S, &I) -> O,
+) -> Result<(), Box<dyn std::error::Error>>
+where
+    C: serde::de::DeserializeOwned + Default,
+    E: std::error::Error + 'static,
+{
+    let cfg: C = args.section(stage.name())?;
+    let mut s = build(&cfg)?;
+    let mut shell = Shell::start(stage.name(), args)?;
+    run_pipe::<I, O>(&mut shell, stage, |input| step(&mut s, input))?;
+    Ok(())
 }
