@@ -6,12 +6,16 @@ use steadytip_contract::{flags, CommandSample, IntentSample, Stage, StateSample,
 use steadytip_models::{Controller, ControllerConfig};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::pipe::IDLE_WAKE;
-use steadytip_runtime::{exit_on_error, wait_loop, ClockMode, Role, ServiceArgs, Shell, Wake};
+use steadytip_runtime::{
+    exit_on_error, wait_loop, ClockMode, Role, RuntimeError, ServiceArgs, Shell, Wake,
+};
 
 /// Input older than this is stale (ARCHITECTURE.md principle 4: two periods).
 const STALE_NS: u64 = 2 * PERIOD_NS;
 /// How long an intent waits for the state of the same sample before acting on an older one.
 const PAIR_WAIT_NS: u64 = PERIOD_NS;
+/// How long to poll for a state that is being published at this moment.
+const PAIR_SPIN_NS: u64 = 50_000;
 /// States kept for pairing: covers any reordering between the two queues.
 const STATE_RING: usize = 16;
 
@@ -50,31 +54,43 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let mut pending: VecDeque<(IntentSample, u64)> = VecDeque::new();
     let mut last_input_ns: Option<u64> = None;
     let mut next_stale_ns = 0u64;
-    wait_loop(&intents, timeout, |wake| {
+    let drain_states = |states: &mut VecDeque<StateSample>| -> Result<bool, RuntimeError> {
+        let mut got = false;
         while let Some(s) = states_in.recv()? {
             if states.len() == STATE_RING {
                 states.pop_front();
             }
             states.push_back(s);
+            got = true;
         }
+        Ok(got)
+    };
+    wait_loop(&intents, timeout, |wake| {
+        drain_states(&mut states)?;
         while let Some(intent) = intents.recv()? {
             pending.push_back((intent, now_ns()));
         }
         while let Some((intent, since_ns)) = pending.front().copied() {
             let k = intent.header.seq;
-            let newest = states.back().map(|s| s.header.seq);
-            let state = match states.iter().rev().find(|s| s.header.seq <= k) {
-                Some(s) if s.header.seq == k => *s,
-                // State k was lost or is late beyond reason: act on the newest one before it.
-                Some(s) if newest > Some(k) || now_ns() - since_ns > PAIR_WAIT_NS => *s,
-                _ if states.is_empty() && now_ns() - since_ns <= PAIR_WAIT_NS => break,
-                None if now_ns() - since_ns > PAIR_WAIT_NS => {
-                    pending.pop_front();
-                    continue;
+            if !states.iter().any(|s| s.header.seq >= k) {
+                // Estimation is writing state k into our queue right now (the race above):
+                // it is microseconds away, and nothing else would wake us for it.
+                let until = now_ns() + PAIR_SPIN_NS;
+                while now_ns() < until && !drain_states(&mut states)? {
+                    std::thread::yield_now();
                 }
-                _ => break,
-            };
+            }
+            // State k, or the newest one before it if k was lost or is late beyond reason.
+            let state = states.iter().rev().find(|s| s.header.seq <= k).copied();
+            let newer_exists = states.iter().any(|s| s.header.seq > k);
+            let matched = state.is_some_and(|s| s.header.seq == k);
+            if !matched && !newer_exists && now_ns() - since_ns <= PAIR_WAIT_NS {
+                break;
+            }
             pending.pop_front();
+            let Some(state) = state else {
+                continue; // no state at all for this intent: nothing to act on
+            };
             let mut cmd = ctl.step(&intent, &state);
             cmd.header.t_pub_ns[Stage::Actuation as usize] = now_ns();
             commands.send(&cmd)?;
