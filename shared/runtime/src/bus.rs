@@ -99,14 +99,6 @@ impl Bus {
         self.handoff = on;
     }
 
-    pub fn mode(&self) -> ClockMode {
-        self.mode
-    }
-
-    pub fn instance(&self) -> &str {
-        &self.instance
-    }
-
     fn service_name(&self, channel: &str) -> Result<ServiceName, RuntimeError> {
         let full = steadytip_contract::service_name(&self.instance, channel);
         ServiceName::new(&full).map_err(|e| RuntimeError::bus(format!("service name {full}"), e))

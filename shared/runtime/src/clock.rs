@@ -11,15 +11,6 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// Sleep until an absolute CLOCK_MONOTONIC time.
-///
-/// The kernel wakes us up to ~50 µs late on this VM even with 1 ns timer slack, so we sleep
-/// to `deadline - spin_ns` and spin the rest (ARCHITECTURE.md: measured here).
-pub fn sleep_until(deadline_ns: u64, spin_ns: u64) {
-    sleep_until_before(deadline_ns, spin_ns);
-    spin_until(deadline_ns);
-}
-
 /// Spin until an absolute time (the precise last part of a deadline wait).
 pub fn spin_until(deadline_ns: u64) {
     while now_ns() < deadline_ns {
@@ -27,7 +18,9 @@ pub fn spin_until(deadline_ns: u64) {
     }
 }
 
-/// Sleep in the kernel until `spin_ns` before the deadline (the coarse part of a wait).
+/// Sleep in the kernel until `spin_ns` before the deadline (the coarse part of a wait): the
+/// kernel wakes us up to ~150 µs late on this VM even with 1 ns timer slack, so the rest is
+/// spun ([`spin_until`]).
 pub fn sleep_until_before(deadline_ns: u64, spin_ns: u64) {
     let wake = deadline_ns.saturating_sub(spin_ns);
     if now_ns() < wake {
@@ -73,13 +66,6 @@ impl Ticker {
     pub fn due_ns(&self, k: u64) -> u64 {
         self.epoch_ns + k * self.period_ns
     }
-    /// Wait for tick k; returns how late we woke (0 if on time).
-    pub fn wait(&self, k: u64) -> u64 {
-        let due = self.due_ns(k);
-        sleep_until(due, self.spin_ns);
-        now_ns().saturating_sub(due)
-    }
-
     /// Wait for tick k in two parts, running `early` in between (in the window that would
     /// otherwise be spun away); returns how late the tick was met.
     pub fn wait_with(&self, k: u64, early: impl FnOnce()) -> u64 {
@@ -103,7 +89,7 @@ mod tests {
     fn ticker_never_wakes_early_and_does_not_drift() {
         let t = Ticker::new(now_ns() + 1_000_000, 500_000);
         for k in 0..20 {
-            t.wait(k);
+            t.wait_with(k, || {});
             assert!(now_ns() >= t.due_ns(k));
         }
         assert_eq!(t.next_tick_at(t.epoch_ns), 0);

@@ -28,8 +28,3 @@ pub fn install() {
 pub fn requested() -> bool {
     REQUESTED.load(Ordering::SeqCst)
 }
-
-/// Ask the own loop to stop (e.g. the run's sample budget is spent).
-pub fn request() {
-    REQUESTED.store(true, Ordering::SeqCst);
-}
