@@ -53,7 +53,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let mut states: VecDeque<StateSample> = VecDeque::with_capacity(STATE_RING);
     let mut pending: VecDeque<(IntentSample, u64)> = VecDeque::new();
     let mut last_input_ns: Option<u64> = None;
-    let mut next_stale_ns = 0u64;
+    // Safe-state steps taken since the input last arrived.
+    let mut stale_steps = 0u64;
     let drain_states = |states: &mut VecDeque<StateSample>| -> Result<bool, RuntimeError> {
         let mut got = false;
         while let Some(s) = states_in.recv()? {
@@ -97,27 +98,23 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             shell.handled(&cmd.header);
             // After the end of the run, silence is not a fault.
             last_input_ns = (intent.header.flags & flags::END_OF_RUN == 0).then(now_ns);
+            stale_steps = 0;
         }
         if realtime {
             if let Some(t) = last_input_ns {
+                // One safe-state step per period elapsed since the input went stale; after a
+                // late wake-up the missed steps are taken at once and one command sent for them.
                 let now = now_ns();
-                if now.saturating_sub(t) > STALE_NS && now >= next_stale_ns {
-                    // One safe-state step per elapsed period, one command for all of them.
-                    let periods = if next_stale_ns == 0 {
-                        1
-                    } else {
-                        1 + (now - next_stale_ns) / PERIOD_NS
-                    };
+                let due = now.saturating_sub(t + STALE_NS).div_ceil(PERIOD_NS);
+                if due > stale_steps {
                     let mut cmd = ctl.on_stale();
-                    for _ in 1..periods.min(1000) {
+                    for _ in stale_steps + 1..due.min(stale_steps + 1000) {
                         cmd = ctl.on_stale();
                     }
+                    stale_steps = due;
                     cmd.header.t_pub_ns[Stage::Actuation as usize] = now;
                     commands.send(&cmd)?;
                     shell.handled(&cmd.header);
-                    next_stale_ns = now + PERIOD_NS;
-                } else if now.saturating_sub(t) <= STALE_NS {
-                    next_stale_ns = 0;
                 }
             }
         }
