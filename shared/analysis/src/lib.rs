@@ -1,0 +1,1 @@
+//! `steadytip-analysis`: offline signal analysis for the bench (no clock, no IPC).
