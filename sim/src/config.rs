@@ -27,7 +27,9 @@ pub enum SimError {
 }
 
 /// The voluntary motion the simulated surgeon performs.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Scenario {
     /// Hold the tip still at the home position (only tremor and drift move it).
@@ -43,7 +45,7 @@ pub enum Scenario {
 ///
 /// World frame: z up (gravity is −z), x points to magnetic north. Body frame: z along the tool
 /// from the handle marker toward the tip.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
     /// Seed of every random draw (motion parameters and measurement noise).

@@ -29,6 +29,7 @@ pub mod config;
 pub mod instrument;
 pub mod manipulator;
 pub mod motion;
+pub mod scenarios;
 
 pub use config::{Scenario, SimConfig, SimError};
 pub use instrument::{period_s, sample_time_s, Instrument, ACCEL_FD_STEP_S, G_MPS2};

@@ -1,10 +1,15 @@
 //! `steadytip`: one command line for the bench.
 
-use clap::{Parser, Subcommand};
+mod error;
+mod export;
+mod sim;
+
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+pub use error::CliError;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use steadytip_launcher::supervise::{self, LaunchOptions};
-use steadytip_launcher::{compare, inprocess, summary, LaunchError, RunConfig};
+use steadytip_launcher::{compare, inprocess, summary, RunConfig};
 use steadytip_runtime::ClockMode;
 
 #[derive(Parser)]
@@ -48,6 +53,11 @@ enum Cmd {
         #[arg(long)]
         markdown: bool,
     },
+    /// Make a dataset with the simulated instrument, open loop (no pipeline): a scenario,
+    /// every sensor and actuator effect switchable with --set. Writes raw + truth to MCAP.
+    Sim(sim::SimArgs),
+    /// Write one channel of a log as CSV (header row, one column per field, `t` in s first).
+    Export(export::ExportArgs),
 }
 
 #[derive(clap::Args)]
@@ -82,7 +92,7 @@ struct RunArgs {
     quiet: bool,
 }
 
-fn run(a: RunArgs) -> Result<bool, LaunchError> {
+fn run(a: RunArgs) -> Result<bool, CliError> {
     let mut cfg = RunConfig::load(a.config.as_deref())?;
     if let Some(d) = a.duration {
         cfg.run.duration_s = d;
@@ -97,7 +107,7 @@ fn run(a: RunArgs) -> Result<bool, LaunchError> {
     let s = if a.in_process {
         let rec = a
             .record
-            .ok_or_else(|| LaunchError::Config("--in-process needs --record FILE.mcap".into()))?;
+            .ok_or_else(|| CliError::Usage("--in-process needs --record FILE.mcap".into()))?;
         inprocess::run(&cfg, &rec)?
     } else {
         supervise::run(LaunchOptions {
@@ -111,48 +121,54 @@ fn run(a: RunArgs) -> Result<bool, LaunchError> {
     if let Some(p) = a.summary_json {
         let text = serde_json::to_string_pretty(&s).expect("the summary is plain data");
         std::fs::write(&p, text + "\n")
-            .map_err(|e| LaunchError::Io(format!("write {}: {e}", p.display())))?;
+            .map_err(|e| CliError::Io(format!("write {}: {e}", p.display())))?;
     }
     Ok(s.failure.is_none())
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    let r: Result<bool, LaunchError> = match cli.cmd {
+    let cmd = Cli::command().mut_subcommand("sim", |c| c.after_long_help(sim::help_text()));
+    let cli = match Cli::from_arg_matches(&cmd.get_matches()) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    let r: Result<bool, CliError> = match cli.cmd {
         Cmd::Run(a) => run(a),
         Cmd::Recover { input, output } => steadytip_record::recover(&input, &output)
             .map(|r| {
                 println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
                 true
             })
-            .map_err(LaunchError::from),
-        Cmd::Compare { left, right, json } => compare::compare(&left, &right).map(|c| {
-            if json {
-                println!("{}", serde_json::to_string_pretty(&c).unwrap_or_default());
-            } else {
-                for (ch, d) in &c.channels {
-                    println!(
-                        "{ch:<11} left {:>7}  right {:>7}  identical {:>7}",
-                        d.left, d.right, d.identical
-                    );
-                    if let Some((seq, l, r)) = &d.first_difference {
+            .map_err(CliError::from),
+        Cmd::Compare { left, right, json } => compare::compare(&left, &right)
+            .map_err(CliError::from)
+            .map(|c| {
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&c).unwrap_or_default());
+                } else {
+                    for (ch, d) in &c.channels {
                         println!(
-                            "  first difference at seq {seq}:\n    left:  {l}\n    right: {r}"
+                            "{ch:<11} left {:>7}  right {:>7}  identical {:>7}",
+                            d.left, d.right, d.identical
                         );
+                        if let Some((seq, l, r)) = &d.first_difference {
+                            println!(
+                                "  first difference at seq {seq}:\n    left:  {l}\n    right: {r}"
+                            );
+                        }
                     }
+                    println!(
+                        "{}",
+                        if c.identical {
+                            "IDENTICAL"
+                        } else {
+                            "DIFFERENT"
+                        }
+                    );
                 }
-                println!(
-                    "{}",
-                    if c.identical {
-                        "IDENTICAL"
-                    } else {
-                        "DIFFERENT"
-                    }
-                );
-            }
-            c.identical
-        }),
-        Cmd::Summary { files, json } => summary::analyze(&files).map(|s| {
+                c.identical
+            }),
+        Cmd::Summary { files, json } => summary::analyze(&files).map_err(CliError::from).map(|s| {
             if json {
                 println!("{}", serde_json::to_string_pretty(&s).unwrap_or_default());
             } else {
@@ -170,16 +186,36 @@ fn main() -> ExitCode {
             }
             Ok(true)
         }
+        Cmd::Sim(a) => sim::run(&a).map(|r| {
+            if let Some(rec) = &r.record {
+                println!(
+                    "{} samples ({:.1} s simulated) in {:.2} s wall -> {rec}",
+                    r.samples, r.sim_s, r.wall_s
+                );
+            }
+            true
+        }),
+        Cmd::Export(a) => export::export(&a).map(|r| {
+            eprintln!(
+                "{} rows x {} columns -> {}{}",
+                r.rows,
+                r.columns,
+                a.csv.display(),
+                if r.duplicates > 0 {
+                    format!(" ({} overlapping samples skipped)", r.duplicates)
+                } else {
+                    String::new()
+                }
+            );
+            true
+        }),
     };
     match r {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(e) => {
             eprintln!("steadytip: error: {e}");
-            ExitCode::from(match e {
-                LaunchError::Config(_) => 2,
-                _ => 1,
-            })
+            ExitCode::from(e.exit_code())
         }
     }
 }
