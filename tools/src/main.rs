@@ -1,7 +1,9 @@
 //! `steadytip`: one command line for the bench.
 
+mod baseline;
 mod error;
 mod export;
+mod latency;
 mod sim;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
@@ -58,6 +60,21 @@ enum Cmd {
     Sim(sim::SimArgs),
     /// Write one channel of a log as CSV (header row, one column per field, `t` in s first).
     Export(export::ExportArgs),
+    /// Latency per hop and end to end (p50 … max), deadline misses and clock jitter, of a log
+    /// or a fresh realtime run (--live); --baseline adds the bare timer and a UDP chain.
+    Latency(latency::LatencyArgs),
+    /// One hop of the UDP baseline chain (started by `latency --baseline`).
+    #[command(hide = true)]
+    UdpHop {
+        #[arg(long)]
+        listen: String,
+        #[arg(long)]
+        forward: String,
+        #[arg(long)]
+        stage: usize,
+        #[arg(long)]
+        cpu: Option<usize>,
+    },
 }
 
 #[derive(clap::Args)]
@@ -195,6 +212,25 @@ fn main() -> ExitCode {
             }
             true
         }),
+        Cmd::Latency(a) => latency::run(&a).and_then(|(rep, series)| {
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&rep).unwrap_or_default());
+            } else {
+                print!("{}", rep.table());
+            }
+            if let Some(dir) = &a.plot {
+                for p in latency::plot(dir, &series)? {
+                    eprintln!("wrote {}", p.display());
+                }
+            }
+            Ok(true)
+        }),
+        Cmd::UdpHop {
+            listen,
+            forward,
+            stage,
+            cpu,
+        } => baseline::hop(&listen, &forward, stage, cpu).map(|_| true),
         Cmd::Export(a) => export::export(&a).map(|r| {
             eprintln!(
                 "{} rows x {} columns -> {}{}",

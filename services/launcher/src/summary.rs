@@ -60,6 +60,23 @@ pub struct Summary {
     pub truncated_segments: usize,
     pub record: Option<String>,
     pub failure: Option<String>,
+    /// The histograms behind the latency figures, for tools that plot or merge them.
+    #[serde(skip)]
+    pub hists: LatencyHists,
+}
+
+/// Latency histograms of a log (ns).
+#[derive(Debug, Clone, Default)]
+pub struct LatencyHists {
+    /// Sample time → command publish (tracking commands, each `seq` once).
+    pub end_to_end: Hist,
+    /// Per hop (sensing, estimation, tremor, actuation): previous publish → this publish.
+    pub hops: [Hist; 4],
+    /// Sample time → the instrument's publish of `raw`: its 2 kHz clock's jitter plus its
+    /// own work before publishing.
+    pub instrument_late: Hist,
+    /// Distinct raw samples.
+    pub raw_samples: u64,
 }
 
 #[derive(Default)]
@@ -70,6 +87,8 @@ struct Acc {
     latency: Hist,
     latency_on_time: Hist,
     hops: [Hist; 4],
+    instrument_late: Hist,
+    raw_seen: HashSet<u64>,
     deadline_misses: u64,
     late_samples: u64,
     safe_state: u64,
@@ -132,10 +151,16 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
             match m.topic.as_str() {
                 "command" => acc.command(&m.decode()?),
                 "truth" => acc.truth(&m.decode()?),
-                "raw" => {
-                    let f = json["header"]["flags"].as_u64().unwrap_or(0) as u32;
+                "raw" if acc.raw_seen.insert(seq) => {
+                    let h = &json["header"];
+                    let f = h["flags"].as_u64().unwrap_or(0) as u32;
                     if f & flags::LATE != 0 {
                         acc.late_samples += 1;
+                    }
+                    let t_sample = h["t_sample_ns"].as_u64().unwrap_or(0);
+                    let t_pub = h["t_pub_ns"][Stage::Instrument as usize].as_u64();
+                    if let Some(t_pub) = t_pub.filter(|t| *t > 0) {
+                        acc.instrument_late.record(t_pub.saturating_sub(t_sample));
                     }
                 }
                 _ => {}
@@ -160,6 +185,7 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
     s.late_samples = acc.late_samples;
     s.latency_us = acc.latency.percentiles_us();
     s.latency_on_time_us = acc.latency_on_time.percentiles_us();
+    let hop_p = acc.hops.clone().map(|h| h.percentiles_us());
     for (i, st) in [
         Stage::Sensing,
         Stage::Estimation,
@@ -169,10 +195,15 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
     .iter()
     .enumerate()
     {
-        s.hop_latency_us
-            .insert(st.name().to_string(), acc.hops[i].percentiles_us());
+        s.hop_latency_us.insert(st.name().to_string(), hop_p[i]);
     }
     s.safe_state_commands = acc.safe_state;
+    s.hists = LatencyHists {
+        raw_samples: acc.raw_seen.len() as u64,
+        end_to_end: acc.latency,
+        hops: acc.hops,
+        instrument_late: acc.instrument_late,
+    };
     if acc.truth_n > 0 {
         s.tip_error_rms_um = (acc.err_sq / acc.truth_n as f64).sqrt() * 1e6;
         s.hand_error_rms_um = (acc.hand_sq / acc.truth_n as f64).sqrt() * 1e6;

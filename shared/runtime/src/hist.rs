@@ -57,6 +57,11 @@ impl Hist {
         self.sum_ns += v_ns as u128;
     }
 
+    /// Every non-empty bin as (bin centre ns, count), ascending.
+    pub fn bins_ns(&self) -> Vec<(u64, u64)> {
+        self.bins.iter().map(|(b, n)| (value_of(*b), *n)).collect()
+    }
+
     pub fn merge(&mut self, other: &Hist) {
         for (b, n) in &other.bins {
             *self.bins.entry(*b).or_insert(0) += n;

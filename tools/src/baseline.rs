@@ -1,0 +1,263 @@
+//! Baselines for `steadytip latency --baseline`, measured in the same invocation as the pipeline
+//! so that a noisy machine affects all three alike:
+//! - the bare 2 kHz timer: the same absolute-deadline [`Ticker`] (sleep, then spin) doing
+//!   nothing — the floor no chain can beat;
+//! - the same five-hop chain over UDP loopback: a source ticking like the instrument, four hop
+//!   processes (sensing, estimation, tremor, actuation) that forward each datagram at once, and
+//!   the source's sink for the "command" — the same process count, CPU placement, payload size
+//!   (a `RawSample`) and yield-after-send handoff as the iceoryx2 pipeline, only the transport
+//!   differs.
+//!
+//! A deadline miss is the same for every chain: its last hop published more than one period
+//! after the sample was due (for the bare timer: it woke that late).
+
+use crate::CliError;
+use std::net::UdpSocket;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+use steadytip_contract::{RawSample, PERIOD_NS, STAGES};
+use steadytip_runtime::clock::{now_ns, Ticker};
+use steadytip_runtime::hist::Hist;
+
+/// Bytes of every datagram: the size of the first hop's payload.
+const PACKET_BYTES: usize = std::mem::size_of::<RawSample>();
+/// Stamps carried in a datagram: seq, t_sample_ns, one publish time per stage.
+const STAMPS: usize = 2 + STAGES;
+/// A datagram this short tells a hop to pass it on and exit.
+const STOP_BYTES: usize = 1;
+
+/// What one chain measured.
+#[derive(Debug, Clone, Default)]
+pub struct ChainHists {
+    pub samples: u64,
+    pub end_to_end: Hist,
+    /// Wake-up lateness of the source's timer.
+    pub timer_late: Hist,
+    /// `hops[i]`: publish of stage i+1 minus publish of stage i.
+    pub hops: Vec<Hist>,
+    pub deadline_misses: u64,
+}
+
+/// Run the 2 kHz ticker alone for `samples` ticks on `cpu`.
+pub fn bare_timer(samples: u64, cpu: Option<usize>, spin_ns: u64) -> ChainHists {
+    let (tx, rx) = std::sync::mpsc::channel();
+    // A thread of its own so the pinning does not stay on the caller.
+    std::thread::spawn(move || {
+        steadytip_runtime::rt::setup(cpu, false);
+        let mut t = Ticker::new(now_ns() + 2_000_000, PERIOD_NS);
+        t.spin_ns = spin_ns;
+        let mut h = ChainHists {
+            samples,
+            ..Default::default()
+        };
+        for k in 0..samples {
+            let late = t.wait_with(k, || {});
+            h.timer_late.record(late);
+            h.end_to_end.record(late);
+            if late > PERIOD_NS {
+                h.deadline_misses += 1;
+            }
+        }
+        let _ = tx.send(h);
+    });
+    rx.recv().unwrap_or_default()
+}
+
+fn encode(stamps: &[u64; STAMPS], buf: &mut [u8; PACKET_BYTES]) {
+    for (i, s) in stamps.iter().enumerate() {
+        buf[i * 8..i * 8 + 8].copy_from_slice(&s.to_le_bytes());
+    }
+}
+
+fn decode(buf: &[u8]) -> Option<[u64; STAMPS]> {
+    if buf.len() < STAMPS * 8 {
+        return None;
+    }
+    let mut s = [0u64; STAMPS];
+    for (i, v) in s.iter_mut().enumerate() {
+        *v = u64::from_le_bytes(buf[i * 8..i * 8 + 8].try_into().ok()?);
+    }
+    Some(s)
+}
+
+fn io(what: &str, e: std::io::Error) -> CliError {
+    CliError::Io(format!("udp baseline: {what}: {e}"))
+}
+
+/// One hop process: receive on `listen`, stamp stage `stage`, send to `forward`, yield.
+pub fn hop(listen: &str, forward: &str, stage: usize, cpu: Option<usize>) -> Result<(), CliError> {
+    steadytip_runtime::rt::setup(cpu, false);
+    let s = UdpSocket::bind(listen).map_err(|e| io(listen, e))?;
+    let forward: std::net::SocketAddr = forward
+        .parse()
+        .map_err(|e| CliError::Usage(format!("--forward {forward}: {e}")))?;
+    // The hop must not outlive a source that died without sending stop.
+    s.set_read_timeout(Some(Duration::from_secs(5)))
+        .map_err(|e| io("timeout", e))?;
+    let mut buf = [0u8; PACKET_BYTES];
+    loop {
+        // Not connected: a connected UDP socket only accepts datagrams from its peer, and
+        // ours come from the previous hop.
+        let n = s.recv(&mut buf).map_err(|e| io("recv", e))?;
+        if n == STOP_BYTES {
+            let _ = s.send_to(&buf[..n], forward);
+            return Ok(());
+        }
+        if let Some(mut stamps) = decode(&buf[..n]) {
+            if stage < STAGES {
+                stamps[2 + stage] = now_ns();
+            }
+            let mut out = [0u8; PACKET_BYTES];
+            encode(&stamps, &mut out);
+            // A send refused (the next hop not bound yet, during the probes) is a lost
+            // sample, counted as a miss by the sink; not a reason to stop.
+            let _ = s.send_to(&out, forward);
+            std::thread::yield_now();
+        }
+    }
+}
+
+struct Hops(Vec<Child>);
+
+impl Drop for Hops {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The five-hop chain over UDP loopback for `samples` samples.
+pub fn udp_chain(samples: u64, cpu: Option<usize>, spin_ns: u64) -> Result<ChainHists, CliError> {
+    let sink = UdpSocket::bind("127.0.0.1:0").map_err(|e| io("bind sink", e))?;
+    let source = UdpSocket::bind("127.0.0.1:0").map_err(|e| io("bind source", e))?;
+    // Ports for the four hops: bind to port 0 to learn free ones, then hand them over.
+    let mut ports = Vec::new();
+    for _ in 0..4 {
+        let s = UdpSocket::bind("127.0.0.1:0").map_err(|e| io("bind", e))?;
+        ports.push(s.local_addr().map_err(|e| io("addr", e))?.to_string());
+    }
+    let sink_addr = sink.local_addr().map_err(|e| io("addr", e))?.to_string();
+    let exe = std::env::current_exe().map_err(|e| io("current_exe", e))?;
+    let mut hops = Hops(Vec::new());
+    for i in 0..4 {
+        let forward = if i == 3 { &sink_addr } else { &ports[i + 1] };
+        let mut c = Command::new(&exe);
+        c.args(["udp-hop", "--listen", &ports[i], "--forward", forward])
+            .args(["--stage", &(i + 1).to_string()])
+            .stdout(Stdio::null());
+        if let Some(cpu) = cpu {
+            c.args(["--cpu", &cpu.to_string()]);
+        }
+        hops.0.push(c.spawn().map_err(|e| io("spawn hop", e))?);
+    }
+    source.connect(&ports[0]).map_err(|e| io("connect", e))?;
+    // Let the hops bind before the first datagram (an unbound port drops it).
+    let mut ready = false;
+    let mut buf = [0u8; PACKET_BYTES];
+    sink.set_read_timeout(Some(Duration::from_millis(20)))
+        .map_err(|e| io("timeout", e))?;
+    for _ in 0..250 {
+        let probe = [u64::MAX; STAMPS];
+        encode(&probe, &mut buf);
+        let _ = source.send(&buf);
+        if sink.recv(&mut buf).is_ok() {
+            ready = true;
+            break;
+        }
+    }
+    if !ready {
+        return Err(CliError::Io(
+            "udp baseline: the hop processes did not answer within 5 s".into(),
+        ));
+    }
+    // Drain probes still in flight.
+    while sink.recv(&mut buf).is_ok() {}
+    sink.set_read_timeout(Some(Duration::from_secs(2)))
+        .map_err(|e| io("timeout", e))?;
+    let collector = std::thread::spawn(move || {
+        steadytip_runtime::rt::setup(cpu, false);
+        let mut h = ChainHists {
+            samples,
+            hops: vec![Hist::default(); STAGES - 1],
+            ..Default::default()
+        };
+        let mut buf = [0u8; PACKET_BYTES];
+        let mut got = 0u64;
+        while let Ok(n) = sink.recv(&mut buf) {
+            if n == STOP_BYTES {
+                break;
+            }
+            let Some(s) = decode(&buf[..n]) else { continue };
+            if s[0] == u64::MAX {
+                continue;
+            }
+            got += 1;
+            let t_sample = s[1];
+            let t_cmd = s[2 + STAGES - 1];
+            h.end_to_end.record(t_cmd.saturating_sub(t_sample));
+            if t_cmd > t_sample + PERIOD_NS {
+                h.deadline_misses += 1;
+            }
+            for i in 1..STAGES {
+                h.hops[i - 1].record(s[2 + i].saturating_sub(s[2 + i - 1]));
+            }
+        }
+        // A sample that never arrived missed its deadline too.
+        h.deadline_misses += samples.saturating_sub(got);
+        h
+    });
+    let producer = std::thread::spawn(move || {
+        steadytip_runtime::rt::setup(cpu, false);
+        let mut t = Ticker::new(now_ns() + 2_000_000, PERIOD_NS);
+        t.spin_ns = spin_ns;
+        let mut late = Hist::default();
+        let mut buf = [0u8; PACKET_BYTES];
+        for k in 0..samples {
+            late.record(t.wait_with(k, || {}));
+            let mut stamps = [0u64; STAMPS];
+            stamps[0] = k;
+            stamps[1] = t.due_ns(k);
+            stamps[2] = now_ns();
+            encode(&stamps, &mut buf);
+            let _ = source.send(&buf);
+            std::thread::yield_now();
+        }
+        let _ = source.send(&[0u8; STOP_BYTES]);
+        late
+    });
+    let late = producer
+        .join()
+        .map_err(|_| CliError::Io("udp baseline: source thread panicked".into()))?;
+    let mut h = collector
+        .join()
+        .map_err(|_| CliError::Io("udp baseline: sink thread panicked".into()))?;
+    h.timer_late = late;
+    for c in &mut hops.0 {
+        let _ = c.wait();
+    }
+    hops.0.clear();
+    Ok(h)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stamps_round_trip_and_short_datagrams_are_refused() {
+        let s: [u64; STAMPS] = std::array::from_fn(|i| i as u64 * 1_000_003);
+        let mut b = [0u8; PACKET_BYTES];
+        encode(&s, &mut b);
+        assert_eq!(decode(&b), Some(s));
+        assert_eq!(decode(&b[..STAMPS * 8 - 1]), None);
+    }
+
+    #[test]
+    fn the_bare_timer_is_never_early_and_counts_every_tick() {
+        let h = bare_timer(200, None, steadytip_runtime::clock::DEFAULT_SPIN_NS);
+        assert_eq!(h.samples, 200);
+        assert_eq!(h.end_to_end.count, 200);
+    }
+}

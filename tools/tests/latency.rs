@@ -1,0 +1,97 @@
+//! `steadytip latency` measures logs and live runs, with the baselines in the same invocation.
+
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
+
+fn st(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().unwrap()
+}
+
+fn json(o: &Output) -> serde_json::Value {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn needs_exactly_one_source() {
+    for args in [vec!["latency"], vec!["latency", "x.mcap", "--live"]] {
+        let o = st(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+    }
+    let o = st(&["latency", "/nonexistent.mcap"]);
+    assert_ne!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nonexistent"));
+}
+
+#[test]
+fn a_recorded_run_gives_every_hop_and_counts_every_sample() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("run.mcap");
+    let inst = format!("lat-rec-{}", std::process::id());
+    let o = st(&[
+        "run",
+        "-q",
+        "--clock",
+        "lockstep",
+        "--duration",
+        "1",
+        "--instance",
+        &inst,
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = json(&st(&["latency", rec.to_str().unwrap(), "--json"]));
+    let p = &r["pipeline"];
+    assert_eq!(p["samples"], 2000);
+    assert_eq!(p["end_to_end_us"]["count"], 2000);
+    for hop in ["sensing", "estimation", "tremor", "actuation"] {
+        assert_eq!(p["hops_us"][hop]["count"], 2000, "{hop}");
+    }
+    assert!(r.get("ratios").is_none(), "no baseline asked");
+}
+
+#[test]
+fn live_with_baselines_reports_all_three_chains_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("run.toml");
+    std::fs::write(
+        &cfg,
+        format!("[run]\ninstance = \"lat-live-{}\"\n", std::process::id()),
+    )
+    .unwrap();
+    let plots = dir.path().join("plots");
+    let r = json(&st(&[
+        "latency",
+        "--live",
+        "--baseline",
+        "--duration",
+        "1",
+        "--json",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--plot",
+        plots.to_str().unwrap(),
+    ]));
+    for chain in ["pipeline", "udp_chain", "bare_timer"] {
+        let c = &r[chain];
+        let n = c["samples"].as_u64().unwrap();
+        assert!(n >= 1900, "{chain}: {n} samples in 1 s at 2 kHz");
+        let e2e = &c["end_to_end_us"];
+        assert!(e2e["p50"].as_f64().unwrap() <= e2e["p99"].as_f64().unwrap());
+        assert!(c["deadline_miss_rate"].as_f64().unwrap() <= 1.0);
+    }
+    // Datagrams crossed all four hop processes (UDP may drop a few on a loaded machine).
+    let crossed = r["udp_chain"]["hops_us"]["actuation"]["count"]
+        .as_u64()
+        .unwrap();
+    assert!(crossed > 1000, "{crossed} datagrams reached the sink");
+    assert!(r["ratios"]["udp_over_pipeline_p99"].as_f64().unwrap() > 0.0);
+    for name in ["pipeline", "udp-chain", "bare-timer"] {
+        assert!(
+            plots.join(format!("latency-{name}.svg")).is_file(),
+            "{name}"
+        );
+    }
+}
