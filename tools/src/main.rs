@@ -4,6 +4,7 @@ mod baseline;
 mod error;
 mod export;
 mod latency;
+mod logcheck;
 mod sim;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
@@ -63,6 +64,9 @@ enum Cmd {
     /// Latency per hop and end to end (p50 … max), deadline misses and clock jitter, of a log
     /// or a fresh realtime run (--live); --baseline adds the bare timer and a UDP chain.
     Latency(latency::LatencyArgs),
+    /// Check a run's log segments for lost samples: per-channel seq continuity across
+    /// segments (overlap counted once), every gap listed. Exit code 1 if anything is missing.
+    Logcheck(logcheck::LogcheckArgs),
     /// One hop of the UDP baseline chain (started by `latency --baseline`).
     #[command(hide = true)]
     UdpHop {
@@ -224,6 +228,14 @@ fn main() -> ExitCode {
                 }
             }
             Ok(true)
+        }),
+        Cmd::Logcheck(a) => logcheck::run(&a).map(|r| {
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+            } else {
+                print!("{}", r.table());
+            }
+            r.ok
         }),
         Cmd::UdpHop {
             listen,

@@ -1,0 +1,120 @@
+//! `steadytip logcheck`: is anything missing from the log of a run? Per channel `seq`
+//! continuity across every segment given (a restarted logger's overlap is counted once), every
+//! gap listed, and each segment's span, so a loss can be traced to the segment boundary (or the
+//! stall) where it happened.
+
+use crate::CliError;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use steadytip_record::{read_messages, SeqTracker, TopicStats};
+
+#[derive(clap::Args)]
+pub struct LogcheckArgs {
+    /// Log files (MCAP segments of one run, any order).
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// Also check the health channels (each process numbers its own; a restart starts again).
+    #[arg(long)]
+    pub health: bool,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SegmentSpan {
+    pub file: String,
+    pub messages: u64,
+    /// Lowest and highest `raw` seq in the segment (None: no raw samples).
+    pub raw_seq: Option<(u64, u64)>,
+    /// False: the segment ends without a valid footer (its logger was killed); every whole
+    /// chunk was still read.
+    pub complete: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LogcheckReport {
+    pub channels: BTreeMap<String, TopicStats>,
+    /// Every missing range `(channel, from_seq, to_seq)`, inclusive.
+    pub gaps: Vec<(String, u64, u64)>,
+    pub missing_samples: u64,
+    pub segments: Vec<SegmentSpan>,
+    /// No channel has a gap.
+    pub ok: bool,
+}
+
+pub fn run(a: &LogcheckArgs) -> Result<LogcheckReport, CliError> {
+    let mut seq = SeqTracker::new();
+    let mut segments = Vec::new();
+    for f in &a.files {
+        let mut reader = read_messages(f)?;
+        let mut span = SegmentSpan {
+            file: f.display().to_string(),
+            messages: 0,
+            raw_seq: None,
+            complete: false,
+        };
+        for m in reader.by_ref() {
+            let m = m?;
+            if m.topic.starts_with("health/") && !a.health {
+                continue;
+            }
+            // The MCAP sequence is header.seq truncated to u32; the header has all of it.
+            let s = m.json()?["header"]["seq"].as_u64().unwrap_or(m.seq as u64);
+            seq.observe(&m.topic, s);
+            span.messages += 1;
+            if m.topic == "raw" {
+                span.raw_seq = Some(match span.raw_seq {
+                    Some((lo, hi)) => (lo.min(s), hi.max(s)),
+                    None => (s, s),
+                });
+            }
+        }
+        span.complete = reader.complete();
+        segments.push(span);
+    }
+    let gaps = seq.gaps();
+    Ok(LogcheckReport {
+        missing_samples: seq.total_gaps(),
+        ok: gaps.is_empty(),
+        channels: seq.summary(),
+        gaps,
+        segments,
+    })
+}
+
+impl LogcheckReport {
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        for seg in &self.segments {
+            s += &format!(
+                "segment {}: {} messages, raw seq {}{}\n",
+                seg.file,
+                seg.messages,
+                seg.raw_seq
+                    .map_or("none".to_string(), |(a, b)| format!("{a}..={b}")),
+                if seg.complete {
+                    ""
+                } else {
+                    " (truncated: recovered up to the last chunk)"
+                }
+            );
+        }
+        for (ch, t) in &self.channels {
+            s += &format!(
+                "{ch:<18} seq {}..={}  samples {}  missing {}  duplicates {}\n",
+                t.first_seq, t.last_seq, t.samples, t.gaps, t.duplicates
+            );
+        }
+        for (ch, a, b) in &self.gaps {
+            s += &format!("GAP {ch}: seq {a}..={b} ({} samples)\n", b - a + 1);
+        }
+        s += if self.ok {
+            "OK: no gaps\n"
+        } else {
+            "GAPS FOUND\n"
+        };
+        s
+    }
+}
