@@ -3,9 +3,11 @@
 mod baseline;
 mod error;
 mod export;
+mod inject;
 mod latency;
 mod logcheck;
 mod sim;
+mod soak;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 pub use error::CliError;
@@ -67,6 +69,11 @@ enum Cmd {
     /// Check a run's log segments for lost samples: per-channel seq continuity across
     /// segments (overlap counted once), every gap listed. Exit code 1 if anything is missing.
     Logcheck(logcheck::LogcheckArgs),
+    /// A realtime run with random kills and stalls of every process; reports recovery
+    /// times, unsafe commands, logger losses and crashes. Exit code 1 if any check fails.
+    Soak(soak::SoakArgs),
+    /// Kill or stall one process of a running pipeline (found by its health channel).
+    Inject(inject::InjectArgs),
     /// One hop of the UDP baseline chain (started by `latency --baseline`).
     #[command(hide = true)]
     UdpHop {
@@ -228,6 +235,18 @@ fn main() -> ExitCode {
                 }
             }
             Ok(true)
+        }),
+        Cmd::Soak(a) => soak::run(&a).map(|r| {
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+            } else {
+                print!("{}", r.table());
+            }
+            r.passed()
+        }),
+        Cmd::Inject(a) => inject::run(&a).map(|m| {
+            println!("{m}");
+            true
         }),
         Cmd::Logcheck(a) => logcheck::run(&a).map(|r| {
             if a.json {

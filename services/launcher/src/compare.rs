@@ -1,5 +1,6 @@
 //! Compare the stage outputs of two logs sample by sample, ignoring only the wall-clock
-//! fields (`header.t_sample_ns`, `header.t_pub_ns`), which no two runs share.
+//! fields (`header.t_sample_ns`, `header.t_pub_ns`), which no two runs share, and the
+//! transport's `header.pub_count` (an in-process run has no bus).
 
 use crate::LaunchError;
 use serde::Serialize;
@@ -36,6 +37,7 @@ fn load(path: &Path) -> Result<BTreeMap<String, BTreeMap<u64, Value>>, LaunchErr
         if let Some(h) = v.get_mut("header").and_then(Value::as_object_mut) {
             h.remove("t_sample_ns");
             h.remove("t_pub_ns");
+            h.remove("pub_count");
         }
         // The first occurrence of a seq is the tracking output; repeats are safe-state commands.
         out.entry(m.topic.clone())

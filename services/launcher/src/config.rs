@@ -2,6 +2,7 @@
 //! (through `steadytip_runtime::config`); the launcher validates the whole file first so that a
 //! bad field is refused before anything starts, with the field named.
 
+use crate::faults::{ChaosConfig, FaultSpec};
 use crate::LaunchError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -41,6 +42,9 @@ pub struct ProcessPolicy {
     /// Delay before the first restart; doubles with each restart of the same process.
     pub backoff_ms: u64,
     pub backoff_max_ms: u64,
+    /// A process that ran this long before dying was healthy: its backoff starts again from
+    /// `backoff_ms` (a crash loop backs off, an isolated fault restarts at once).
+    pub healthy_after_s: f64,
 }
 
 impl Default for ProcessPolicy {
@@ -50,6 +54,7 @@ impl Default for ProcessPolicy {
             max_restarts: 5,
             backoff_ms: 10,
             backoff_max_ms: 1000,
+            healthy_after_s: 5.0,
         }
     }
 }
@@ -119,6 +124,10 @@ pub struct RunConfig {
     pub actuation: ControllerConfig,
     /// Restart policy per process name (see [`PROCESSES`]); missing ones get the default.
     pub processes: BTreeMap<String, ProcessPolicy>,
+    /// Faults to inject at given times (`[[faults]]` tables).
+    pub faults: Vec<FaultSpec>,
+    /// Random faults drawn from a seed.
+    pub chaos: ChaosConfig,
 }
 
 fn bad(field: &str, reason: String) -> LaunchError {
@@ -207,6 +216,12 @@ impl RunConfig {
             }
         }
         for (name, p) in &self.processes {
+            if !(p.healthy_after_s.is_finite() && p.healthy_after_s >= 0.0) {
+                return Err(bad(
+                    &format!("processes.{name}.healthy_after_s"),
+                    format!("must be ≥ 0; got {}", p.healthy_after_s),
+                ));
+            }
             if p.backoff_ms > p.backoff_max_ms {
                 return Err(bad(
                     &format!("processes.{name}.backoff_ms"),
@@ -214,6 +229,7 @@ impl RunConfig {
                 ));
             }
         }
+        crate::faults::validate(&self.faults, &self.chaos, self.run.duration_s)?;
         self.sim
             .validate()
             .map_err(|e| LaunchError::Config(e.to_string()))?;

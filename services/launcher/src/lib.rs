@@ -6,6 +6,7 @@
 pub mod compare;
 pub mod config;
 pub mod error;
+pub mod faults;
 pub mod inprocess;
 pub mod summary;
 pub mod supervise;

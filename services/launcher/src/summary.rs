@@ -20,6 +20,8 @@ pub struct Death {
     pub process: String,
     pub pid: i32,
     pub at_s: f64,
+    /// CLOCK_MONOTONIC when the launcher reaped it, ns.
+    pub t_ns: u64,
     pub reason: String,
     pub restarted: bool,
 }
@@ -54,6 +56,12 @@ pub struct Summary {
     pub hand_error_rms_um: f64,
     pub restarts: BTreeMap<String, u32>,
     pub deaths: Vec<Death>,
+    /// Commands a safe actuator must never receive (see `faults::unsafe_commands`).
+    pub unsafe_commands: u64,
+    /// Samples missing from the log that no process death explains.
+    pub logger_samples_lost: u64,
+    /// Injected faults and their outcome (recovery, safe state).
+    pub faults: Vec<crate::faults::FaultEvent>,
     pub segments: usize,
     /// Segments that ended without a valid MCAP footer (a killed logger), read up to the last
     /// complete chunk.
@@ -321,6 +329,29 @@ impl Summary {
                 ));
             }
         }
+        if !self.faults.is_empty() {
+            o.push_str("injected faults:\n");
+            for f in &self.faults {
+                let ms = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2} ms"));
+                o.push_str(&format!(
+                    "  {:<11} {:?} at {:>7.3} s{}  recovery {}  safe state {}\n",
+                    f.process,
+                    f.action,
+                    f.at_s,
+                    if f.skipped {
+                        " (skipped: not running)"
+                    } else {
+                        ""
+                    },
+                    ms(f.recovery_ms),
+                    ms(f.safe_state_ms)
+                ));
+            }
+        }
+        o.push_str(&format!(
+            "unsafe commands: {}   samples the log lost: {}\n",
+            self.unsafe_commands, self.logger_samples_lost
+        ));
         if let Some(f) = &self.failure {
             o.push_str(&format!("FAILED: {f}\n"));
         }

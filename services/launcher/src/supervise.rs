@@ -4,6 +4,7 @@
 //! every queued sample is processed and logged.
 
 use crate::config::{ProcessPolicy, Restart, RunConfig, PROCESSES};
+use crate::faults::{self, FaultAction, FaultEvent, FaultSpec};
 use crate::summary::{self, Death, Summary};
 use crate::LaunchError;
 use std::collections::BTreeMap;
@@ -55,6 +56,8 @@ struct Proc {
     pid: Option<i32>,
     started: Instant,
     restarts: u32,
+    /// Doublings of the backoff so far (reset after a healthy life).
+    backoff_level: u32,
     restart_at: Option<Instant>,
     /// Exited with 0 (the instrument at the end of its sample budget).
     finished: bool,
@@ -106,6 +109,10 @@ fn spawn_reaper() -> mpsc::Receiver<(i32, i32)> {
 
 pub struct Supervisor {
     procs: Vec<Proc>,
+    /// Faults still to inject, in time order, and stopped processes to continue: (when, pid).
+    faults: std::collections::VecDeque<FaultSpec>,
+    to_continue: Vec<(Instant, i32)>,
+    fault_events: Vec<FaultEvent>,
     reaper: mpsc::Receiver<(i32, i32)>,
     t0: Instant,
     deaths: Vec<Death>,
@@ -171,7 +178,12 @@ impl Supervisor {
         let lived = p.started.elapsed().as_secs_f64();
         let mut fatal = None;
         if restart {
-            let backoff = (p.policy.backoff_ms << p.restarts.min(20)).min(p.policy.backoff_max_ms);
+            if lived >= p.policy.healthy_after_s {
+                p.backoff_level = 0;
+            }
+            let backoff =
+                (p.policy.backoff_ms << p.backoff_level.min(20)).min(p.policy.backoff_max_ms);
+            p.backoff_level += 1;
             p.restarts += 1;
             p.restart_at = Some(Instant::now() + Duration::from_millis(backoff));
             let n = p.restarts;
@@ -194,6 +206,7 @@ impl Supervisor {
             process: name.to_string(),
             pid,
             at_s,
+            t_ns: steadytip_runtime::clock::now_ns(),
             reason,
             restarted: restart,
         });
@@ -210,6 +223,83 @@ impl Supervisor {
             }
         }
         fatal
+    }
+
+    /// How long the supervision loop may block: 10 ms, less when a fault or a continue is due
+    /// sooner, so faults land on time.
+    fn next_wait(&self, since_up: Duration) -> Duration {
+        let mut w = Duration::from_millis(10);
+        if let Some(f) = self.faults.front() {
+            w = w.min(Duration::from_secs_f64(f.at_s).saturating_sub(since_up));
+        }
+        let now = Instant::now();
+        for (when, _) in &self.to_continue {
+            w = w.min(when.saturating_duration_since(now));
+        }
+        w
+    }
+
+    /// Inject the faults due `since_up` after the pipeline came up, and continue stopped
+    /// processes whose stall is over.
+    fn inject_due(&mut self, since_up: Duration) {
+        let now = Instant::now();
+        self.to_continue.retain(|(when, pid)| {
+            if *when <= now {
+                // SAFETY: signalling our own child.
+                unsafe { libc::kill(*pid, libc::SIGCONT) };
+                false
+            } else {
+                true
+            }
+        });
+        while self
+            .faults
+            .front()
+            .is_some_and(|f| f.at_s <= since_up.as_secs_f64())
+        {
+            let f = self.faults.pop_front().expect("checked");
+            let pid = self
+                .procs
+                .iter()
+                .find(|p| p.name == f.process)
+                .and_then(|p| p.pid);
+            let stopped = pid.is_some_and(|pid| self.to_continue.iter().any(|c| c.1 == pid));
+            let skipped = pid.is_none() || (stopped && f.action == FaultAction::Stop);
+            let t_ns = steadytip_runtime::clock::now_ns();
+            if let (Some(pid), false) = (pid, skipped) {
+                let sig = match f.action {
+                    FaultAction::Kill => libc::SIGKILL,
+                    FaultAction::Stop => libc::SIGSTOP,
+                };
+                // SAFETY: signalling our own child.
+                unsafe { libc::kill(pid, sig) };
+                if f.action == FaultAction::Stop {
+                    self.to_continue
+                        .push((now + Duration::from_secs_f64(f.for_s), pid));
+                }
+            }
+            self.log(&format!(
+                "fault: {:?} {}{}",
+                f.action,
+                f.process,
+                if skipped {
+                    " skipped (not running)"
+                } else {
+                    ""
+                }
+            ));
+            self.fault_events.push(FaultEvent {
+                process: f.process.clone(),
+                action: f.action,
+                at_s: self.t0.elapsed().as_secs_f64(),
+                t_ns,
+                pid: pid.unwrap_or(0),
+                for_s: f.for_s,
+                skipped,
+                recovery_ms: None,
+                safe_state_ms: None,
+            });
+        }
     }
 
     fn restart_due(&mut self) -> Result<(), LaunchError> {
@@ -232,6 +322,11 @@ impl Supervisor {
     /// queued samples flow through and the logger, last, writes them all.
     fn stop_all(&mut self) {
         self.stopping = true;
+        // A stopped process cannot hear SIGTERM.
+        for (_, pid) in self.to_continue.drain(..) {
+            // SAFETY: signalling our own child.
+            unsafe { libc::kill(pid, libc::SIGCONT) };
+        }
         let order = [
             "instrument",
             "sensing",
@@ -366,12 +461,16 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
             pid: None,
             started: Instant::now(),
             restarts: 0,
+            backoff_level: 0,
             restart_at: None,
             finished: false,
         })
         .collect();
     let mut sup = Supervisor {
         procs,
+        faults: faults::schedule(&cfg.faults, &cfg.chaos, cfg.run.duration_s).into(),
+        to_continue: Vec::new(),
+        fault_events: Vec::new(),
         reaper: spawn_reaper(),
         t0,
         deaths: Vec::new(),
@@ -396,6 +495,14 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         .map(|p| (p.name.to_string(), p.restarts))
         .collect::<BTreeMap<_, _>>();
     s.deaths = sup.deaths.clone();
+    s.faults = std::mem::take(&mut sup.fault_events);
+    faults::outcomes(&segments, &mut s.faults)?;
+    s.unsafe_commands = faults::unsafe_commands(
+        &segments,
+        cfg.actuation.manipulator.volts_per_stroke,
+        cfg.actuation.max_slew_m_per_s,
+    )?;
+    s.logger_samples_lost = faults::logger_losses(&segments)?;
     s.failure = failure.clone();
     if let Some(out) = &opts.record {
         summary::merge_segments(&segments, out)?;
@@ -472,7 +579,9 @@ fn start_and_supervise(
             format!("{} samples", cfg.samples())
         }
     ));
+    let up = Instant::now();
     loop {
+        sup.inject_due(up.elapsed());
         for (_, h) in health {
             while let Ok(Some(_)) = h.recv() {}
         }
@@ -483,7 +592,7 @@ fn start_and_supervise(
                 .extend(["--epoch-ns".into(), epoch_ns.to_string()]);
             raw_in = None;
         }
-        if let Some(f) = sup.pump(Duration::from_millis(10)) {
+        if let Some(f) = sup.pump(sup.next_wait(up.elapsed())) {
             return Some(f);
         }
         if sup.procs[instrument].finished {

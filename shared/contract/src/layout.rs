@@ -50,7 +50,7 @@ fn layout<T: Payload>(fields: Vec<Field>) -> Layout {
 
 /// The header's own fields (offsets relative to the payload start, since it is always first).
 pub fn header() -> Vec<Field> {
-    fields!(Header; seq: "u64", t_sample_ns: "u64", t_pub_ns: "u64[5]", flags: "u32", reserved: "u32")
+    fields!(Header; seq: "u64", t_sample_ns: "u64", t_pub_ns: "u64[5]", flags: "u32", pub_count: "u32")
 }
 
 /// Every payload's layout, in process-graph order.

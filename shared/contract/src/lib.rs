@@ -91,8 +91,10 @@ pub struct Header {
     pub t_pub_ns: [u64; STAGES],
     /// [`flags`] bits.
     pub flags: u32,
-    /// Keeps the layout free of implicit padding.
-    pub reserved: u32,
+    /// The publisher's count of its own sends on this channel since it started (wraps). Set
+    /// by the bus at send: consecutive within one process life, so a log shows exactly which
+    /// published samples it lacks, whatever the stages skipped by design.
+    pub pub_count: u32,
 }
 
 impl Header {

@@ -175,6 +175,7 @@ impl Bus {
             publisher,
             notifier,
             handoff: self.handoff,
+            sent: std::cell::Cell::new(0),
         })
     }
 
@@ -222,6 +223,8 @@ pub struct Output<T: Payload> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     handoff: bool,
+    /// Sends so far: stamped into each header as `pub_count`.
+    sent: std::cell::Cell<u32>,
 }
 
 impl<T: Payload> Output<T> {
@@ -231,8 +234,11 @@ impl<T: Payload> Output<T> {
             .publisher
             .loan_uninit()
             .map_err(|e| RuntimeError::bus(format!("loan {}", T::CHANNEL), e))?;
+        let mut value = *value;
+        value.header_mut().pub_count = self.sent.get();
+        self.sent.set(self.sent.get().wrapping_add(1));
         sample
-            .write_payload(*value)
+            .write_payload(value)
             .send()
             .map_err(|e| RuntimeError::bus(format!("send {}", T::CHANNEL), e))?;
         // A failed wake-up is not a lost sample: the consumer still drains on its next wake.

@@ -1,0 +1,545 @@
+//! Fault injection written in the run config: `[[faults]]` at given times and a `[chaos]`
+//! schedule drawn from a seed, both executed by the supervisor (it is every process's parent),
+//! and the outcome of each fault read back from the log — recovery time to the first fresh
+//! output of the killed process, and how soon actuation went to its safe state.
+
+use crate::config::PROCESSES;
+use crate::LaunchError;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use steadytip_contract::{flags, Stage, PERIOD_NS};
+use steadytip_record::read_messages;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FaultAction {
+    /// SIGKILL: the process dies at once, without cleaning up.
+    Kill,
+    /// SIGSTOP, then SIGCONT after `for_s`: a stall (a page fault storm, a debugger).
+    Stop,
+}
+
+/// One scheduled fault.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultSpec {
+    /// Seconds after the pipeline is up.
+    pub at_s: f64,
+    /// One of the processes (see `PROCESSES`).
+    pub process: String,
+    pub action: FaultAction,
+    /// Length of a stop, s (ignored for kill).
+    #[serde(default)]
+    pub for_s: f64,
+}
+
+/// Random faults: `kills` and `stops` (of 2 ms up to `stop_max_s`), uniformly in time over
+/// `start_s..end_s`, each on a process drawn from `processes`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ChaosConfig {
+    pub kills: u32,
+    pub stops: u32,
+    pub seed: u64,
+    pub start_s: f64,
+    /// 0 = one second before the end of the run.
+    pub end_s: f64,
+    /// Empty = every process.
+    pub processes: Vec<String>,
+    pub stop_max_s: f64,
+}
+
+impl Default for ChaosConfig {
+    fn default() -> Self {
+        ChaosConfig {
+            kills: 0,
+            stops: 0,
+            seed: 1,
+            start_s: 1.0,
+            end_s: 0.0,
+            processes: Vec::new(),
+            stop_max_s: 0.05,
+        }
+    }
+}
+
+fn bad(field: &str, reason: String) -> LaunchError {
+    LaunchError::Config(format!("{field}: {reason}"))
+}
+
+fn check_process(field: &str, p: &str) -> Result<(), LaunchError> {
+    if PROCESSES.contains(&p) {
+        Ok(())
+    } else {
+        Err(bad(
+            field,
+            format!(
+                "unknown process {p:?}; expected one of {}",
+                PROCESSES.join(", ")
+            ),
+        ))
+    }
+}
+
+/// Validate the explicit faults and the chaos section against a run of `duration_s`
+/// (0 = unbounded).
+pub fn validate(
+    faults: &[FaultSpec],
+    chaos: &ChaosConfig,
+    duration_s: f64,
+) -> Result<(), LaunchError> {
+    for (i, f) in faults.iter().enumerate() {
+        let field = format!("faults[{i}]");
+        check_process(&format!("{field}.process"), &f.process)?;
+        if !(f.at_s.is_finite() && f.at_s >= 0.0) {
+            return Err(bad(
+                &format!("{field}.at_s"),
+                format!("must be ≥ 0; got {}", f.at_s),
+            ));
+        }
+        if !(f.for_s.is_finite() && (0.0..=60.0).contains(&f.for_s)) {
+            return Err(bad(
+                &format!("{field}.for_s"),
+                format!("must be in 0..=60 s; got {}", f.for_s),
+            ));
+        }
+        if f.action == FaultAction::Stop && f.for_s <= 0.0 {
+            return Err(bad(
+                &format!("{field}.for_s"),
+                "a stop needs a length > 0".into(),
+            ));
+        }
+    }
+    if chaos.kills + chaos.stops > 0 {
+        for (i, p) in chaos.processes.iter().enumerate() {
+            check_process(&format!("chaos.processes[{i}]"), p)?;
+        }
+        let end = chaos_end_s(chaos, duration_s);
+        if duration_s == 0.0 && chaos.end_s == 0.0 {
+            return Err(bad(
+                "chaos.end_s",
+                "needed when the run has no duration".into(),
+            ));
+        }
+        if !(chaos.start_s.is_finite() && chaos.start_s >= 0.0 && end > chaos.start_s) {
+            return Err(bad(
+                "chaos.start_s",
+                format!(
+                    "must be ≥ 0 and before the end of the chaos window ({end} s); got {}",
+                    chaos.start_s
+                ),
+            ));
+        }
+        if !(chaos.stop_max_s.is_finite() && chaos.stop_max_s > 0.0 && chaos.stop_max_s <= 60.0) {
+            return Err(bad(
+                "chaos.stop_max_s",
+                format!("must be in (0, 60] s; got {}", chaos.stop_max_s),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn chaos_end_s(chaos: &ChaosConfig, duration_s: f64) -> f64 {
+    if chaos.end_s > 0.0 {
+        chaos.end_s
+    } else {
+        duration_s - 1.0
+    }
+}
+
+/// Every fault of the run, explicit and random, in time order. Deterministic for a seed.
+pub fn schedule(faults: &[FaultSpec], chaos: &ChaosConfig, duration_s: f64) -> Vec<FaultSpec> {
+    let mut all = faults.to_vec();
+    if chaos.kills + chaos.stops > 0 {
+        let mut rng = ChaCha8Rng::seed_from_u64(chaos.seed);
+        let procs: Vec<String> = if chaos.processes.is_empty() {
+            PROCESSES.iter().map(|p| p.to_string()).collect()
+        } else {
+            chaos.processes.clone()
+        };
+        let end = chaos_end_s(chaos, duration_s);
+        for i in 0..chaos.kills + chaos.stops {
+            let at_s = rng.random_range(chaos.start_s..end);
+            let process = procs[rng.random_range(0..procs.len())].clone();
+            let stop = i >= chaos.kills;
+            all.push(FaultSpec {
+                at_s,
+                process,
+                action: if stop {
+                    FaultAction::Stop
+                } else {
+                    FaultAction::Kill
+                },
+                for_s: if stop {
+                    rng.random_range(0.002..=chaos.stop_max_s)
+                } else {
+                    0.0
+                },
+            });
+        }
+    }
+    all.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    all
+}
+
+/// A fault as it was carried out, and what it did.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultEvent {
+    pub process: String,
+    pub action: FaultAction,
+    /// Seconds after the launcher started.
+    pub at_s: f64,
+    /// CLOCK_MONOTONIC of the signal, ns (the time base of every header).
+    pub t_ns: u64,
+    pub pid: i32,
+    pub for_s: f64,
+    /// Not carried out: the process was not running (dead, restarting, or already stopped).
+    pub skipped: bool,
+    /// Kill → the first output the process published afterwards (its restarted self), ms.
+    pub recovery_ms: Option<f64>,
+    /// Actuation's input went stale (two periods after the last intent before the fault) →
+    /// its first safe-state command, ms. For faults upstream of actuation.
+    pub safe_state_ms: Option<f64>,
+}
+
+/// The channel a process publishes and the header stamp of its publish.
+fn output_of(process: &str) -> Option<(&'static str, usize)> {
+    Some(match process {
+        "instrument" => ("raw", Stage::Instrument as usize),
+        "sensing" => ("calibrated", Stage::Sensing as usize),
+        "estimation" => ("state", Stage::Estimation as usize),
+        "tremor" => ("intent", Stage::Tremor as usize),
+        "actuation" => ("command", Stage::Actuation as usize),
+        // The logger publishes only its health: t_sample_ns is the send time.
+        "logger" => ("health/logger", 0),
+        _ => return None,
+    })
+}
+
+fn first_after(sorted: &[u64], t: u64) -> Option<u64> {
+    let i = sorted.partition_point(|x| *x <= t);
+    sorted.get(i).copied()
+}
+
+fn last_at_or_before(sorted: &[u64], t: u64) -> Option<u64> {
+    let i = sorted.partition_point(|x| *x <= t);
+    i.checked_sub(1).map(|i| sorted[i])
+}
+
+/// Fill in `recovery_ms` and `safe_state_ms` of each event from the run's log.
+pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), LaunchError> {
+    if events.is_empty() {
+        return Ok(());
+    }
+    // Publish times per channel, and of the safe-state commands.
+    let mut pubs: BTreeMap<&'static str, Vec<u64>> = BTreeMap::new();
+    let mut safe_cmds = Vec::new();
+    let wanted: Vec<(&str, usize)> = PROCESSES.iter().filter_map(|p| output_of(p)).collect();
+    for path in segments {
+        for m in read_messages(path)? {
+            let m = m?;
+            let Some(&(ch, stamp)) = wanted.iter().find(|(c, _)| *c == m.topic) else {
+                continue;
+            };
+            let h = m.json()?;
+            let h = &h["header"];
+            let t = if ch == "health/logger" {
+                h["t_sample_ns"].as_u64()
+            } else {
+                h["t_pub_ns"][stamp].as_u64()
+            }
+            .unwrap_or(0);
+            if t == 0 {
+                continue;
+            }
+            if ch == "command" && h["flags"].as_u64().unwrap_or(0) & flags::STALE_INPUT as u64 != 0
+            {
+                safe_cmds.push(t);
+            }
+            pubs.entry(ch).or_default().push(t);
+        }
+    }
+    for v in pubs.values_mut() {
+        v.sort_unstable();
+        v.dedup();
+    }
+    safe_cmds.sort_unstable();
+    let empty = Vec::new();
+    let intents = pubs.get("intent").unwrap_or(&empty);
+    for e in events.iter_mut().filter(|e| !e.skipped) {
+        let Some((ch, _)) = output_of(&e.process) else {
+            continue;
+        };
+        let times = pubs.get(ch).unwrap_or(&empty);
+        if e.action == FaultAction::Kill {
+            e.recovery_ms = first_after(times, e.t_ns).map(|t| (t - e.t_ns) as f64 / 1e6);
+        }
+        // Upstream of actuation, the fault starves it: its input goes stale two periods
+        // after the last intent it got.
+        if matches!(
+            e.process.as_str(),
+            "instrument" | "sensing" | "estimation" | "tremor"
+        ) {
+            if let Some(last) = last_at_or_before(intents, e.t_ns) {
+                let stale_at = last + 2 * PERIOD_NS;
+                // Only if the input really went stale (no fresh intent within two periods).
+                let resumed = first_after(intents, last).unwrap_or(u64::MAX);
+                if resumed > stale_at {
+                    e.safe_state_ms = first_after(&safe_cmds, last)
+                        .filter(|t| *t <= resumed)
+                        .map(|t| (t as f64 - stale_at as f64) / 1e6);
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Commands that a safe actuator must never receive: a non-finite drive, a drive outside
+/// `0..=max_v`, or a commanded tip displacement that moves faster than `max_slew_m_per_s`
+/// between consecutive commands (over however long the gap between them was).
+pub fn unsafe_commands(
+    segments: &[PathBuf],
+    max_v: f64,
+    max_slew_m_per_s: f64,
+) -> Result<u64, LaunchError> {
+    // (publish time, drive V, commanded tip offset m); None = logged as null (non-finite).
+    type Axes = [Option<f64>; 3];
+    let mut cmds: Vec<(u64, Axes, Axes)> = Vec::new();
+    for path in segments {
+        for m in read_messages(path)? {
+            let m = m?;
+            if m.topic != "command" {
+                continue;
+            }
+            let v = m.json()?;
+            let t = v["header"]["t_pub_ns"][Stage::Actuation as usize]
+                .as_u64()
+                .unwrap_or(0);
+            let get = |k: &str| -> [Option<f64>; 3] { std::array::from_fn(|i| v[k][i].as_f64()) };
+            cmds.push((t, get("piezo_v"), get("tip_offset_m")));
+        }
+    }
+    // Segments overlap after a logger restart: each publish once, in publish order.
+    cmds.sort_by_key(|c| c.0);
+    cmds.dedup_by_key(|c| c.0);
+    let mut bad = 0;
+    let mut prev: Option<(u64, Axes)> = None;
+    for (t, volts, offset) in &cmds {
+        let volts_ok = volts
+            .iter()
+            .all(|v| v.is_some_and(|v| v.is_finite() && (0.0..=max_v).contains(&v)));
+        let offset_ok = offset.iter().all(|o| o.is_some_and(f64::is_finite));
+        let slew_ok = match prev {
+            Some((tp, po)) if offset_ok => {
+                let dt_s = ((t - tp) as f64 * 1e-9).max(PERIOD_NS as f64 * 1e-9);
+                // 1 nm of slack for the rounding of a limiter that lands exactly on the limit.
+                let max_step = max_slew_m_per_s * dt_s + 1e-9;
+                (0..3).all(|i| match (offset[i], po[i]) {
+                    (Some(a), Some(b)) => (a - b).abs() <= max_step,
+                    _ => true,
+                })
+            }
+            _ => true,
+        };
+        if !(volts_ok && offset_ok && slew_ok) {
+            bad += 1;
+        }
+        if offset_ok {
+            prev = Some((*t, *offset));
+        }
+    }
+    Ok(bad)
+}
+
+/// Samples the logger lost: published but not in the log. Every send stamps the publisher's
+/// own count (`header.pub_count`, from 0 at each process start), so within one publisher life
+/// a missing count is a lost sample — exactly, whatever the stages skipped by design.
+/// Publisher lives are told apart by the count starting again at 0; messages are taken in
+/// publish-time order, each once (segments overlap after a logger restart).
+pub fn logger_losses(segments: &[PathBuf]) -> Result<u64, LaunchError> {
+    let mut per_channel: BTreeMap<String, Vec<(u64, u32)>> = BTreeMap::new();
+    for path in segments {
+        for m in read_messages(path)? {
+            let m = m?;
+            let v = m.json()?;
+            let h = &v["header"];
+            let Some(count) = h["pub_count"].as_u64() else {
+                continue;
+            };
+            // The publish time of the channel's own publisher: the latest stamp.
+            let t = h["t_pub_ns"]
+                .as_array()
+                .and_then(|a| a.iter().filter_map(|x| x.as_u64()).max())
+                .filter(|t| *t > 0)
+                .or_else(|| h["t_sample_ns"].as_u64())
+                .unwrap_or(0);
+            per_channel
+                .entry(m.topic.clone())
+                .or_default()
+                .push((t, count as u32));
+        }
+    }
+    let mut lost = 0u64;
+    for msgs in per_channel.values_mut() {
+        msgs.sort_unstable();
+        msgs.dedup();
+        let mut prev: Option<u32> = None;
+        for &(_, c) in msgs.iter() {
+            match prev {
+                Some(p) if c == 0 && p != u32::MAX => {} // a restarted publisher
+                Some(p) if c > p => lost += (c - p - 1) as u64,
+                _ => {}
+            }
+            prev = Some(c);
+        }
+    }
+    Ok(lost)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chaos_is_deterministic_sorted_and_inside_its_window() {
+        let c = ChaosConfig {
+            kills: 40,
+            stops: 10,
+            seed: 7,
+            ..ChaosConfig::default()
+        };
+        let a = schedule(&[], &c, 20.0);
+        assert_eq!(a, schedule(&[], &c, 20.0));
+        assert_ne!(
+            a,
+            schedule(
+                &[],
+                &ChaosConfig {
+                    seed: 8,
+                    ..c.clone()
+                },
+                20.0
+            )
+        );
+        assert_eq!(a.len(), 50);
+        assert!(a.windows(2).all(|w| w[0].at_s <= w[1].at_s));
+        assert!(a.iter().all(|f| f.at_s >= 1.0 && f.at_s < 19.0));
+        assert_eq!(
+            a.iter().filter(|f| f.action == FaultAction::Stop).count(),
+            10
+        );
+        assert!(a
+            .iter()
+            .filter(|f| f.action == FaultAction::Stop)
+            .all(|f| f.for_s > 0.0 && f.for_s <= 0.05));
+    }
+
+    #[test]
+    fn bad_faults_are_named() {
+        let f = |p: &str, at: f64, a: FaultAction, d: f64| FaultSpec {
+            at_s: at,
+            process: p.into(),
+            action: a,
+            for_s: d,
+        };
+        let c = ChaosConfig::default();
+        let e = validate(&[f("sensin", 1.0, FaultAction::Kill, 0.0)], &c, 10.0).unwrap_err();
+        assert!(e.to_string().contains("faults[0].process"), "{e}");
+        let e = validate(&[f("sensing", -1.0, FaultAction::Kill, 0.0)], &c, 10.0).unwrap_err();
+        assert!(e.to_string().contains("faults[0].at_s"), "{e}");
+        let e = validate(&[f("sensing", 1.0, FaultAction::Stop, 0.0)], &c, 10.0).unwrap_err();
+        assert!(e.to_string().contains("faults[0].for_s"), "{e}");
+        let c = ChaosConfig {
+            kills: 3,
+            ..ChaosConfig::default()
+        };
+        let e = validate(&[], &c, 0.0).unwrap_err();
+        assert!(e.to_string().contains("chaos.end_s"), "{e}");
+        let e = validate(&[], &c, 1.5).unwrap_err();
+        assert!(e.to_string().contains("chaos.start_s"), "{e}");
+        assert!(validate(&[], &c, 10.0).is_ok());
+    }
+
+    #[test]
+    fn neighbours_in_sorted_times() {
+        let v = [10, 20, 30];
+        assert_eq!(first_after(&v, 5), Some(10));
+        assert_eq!(first_after(&v, 20), Some(30));
+        assert_eq!(first_after(&v, 30), None);
+        assert_eq!(last_at_or_before(&v, 20), Some(20));
+        assert_eq!(last_at_or_before(&v, 5), None);
+    }
+
+    fn command_log(dir: &std::path::Path, cmds: &[(u64, u32, [f64; 3], [f64; 3])]) -> PathBuf {
+        use steadytip_contract::{CommandSample, Payload};
+        let p = dir.join("c.mcap");
+        let mut w =
+            steadytip_record::LogWriter::create(&p, steadytip_record::LogOptions::default())
+                .unwrap();
+        for (i, (t, count, v, off)) in cmds.iter().enumerate() {
+            let mut c = CommandSample::default();
+            c.header.seq = i as u64;
+            c.header.t_pub_ns[Stage::Actuation as usize] = *t;
+            c.header.pub_count = *count;
+            c.piezo_v = *v;
+            c.tip_offset_m = *off;
+            w.write(CommandSample::CHANNEL, &c, *t).unwrap();
+        }
+        w.finish().unwrap();
+        p
+    }
+
+    #[test]
+    fn unsafe_commands_are_non_finite_out_of_range_or_too_fast() {
+        let d = tempfile::tempdir().unwrap();
+        let ms = 1_000_000;
+        let ok = [50.0; 3];
+        let log = command_log(
+            d.path(),
+            &[
+                (ms, 0, ok, [0.0; 3]),
+                // 0.05 m/s over 0.5 ms allows 25 µm: 20 µm is fine.
+                (ms + PERIOD_NS, 1, ok, [20e-6, 0.0, 0.0]),
+                (
+                    ms + 2 * PERIOD_NS,
+                    2,
+                    [f64::NAN, 50.0, 50.0],
+                    [20e-6, 0.0, 0.0],
+                ),
+                (
+                    ms + 3 * PERIOD_NS,
+                    3,
+                    [50.0, 101.0, 50.0],
+                    [20e-6, 0.0, 0.0],
+                ),
+                (ms + 4 * PERIOD_NS, 4, ok, [60e-6, 0.0, 0.0]),
+                // After a 10 ms gap (a restart) 500 µm would be allowed.
+                (ms + 4 * PERIOD_NS + 10 * ms, 0, ok, [0.0; 3]),
+            ],
+        );
+        assert_eq!(unsafe_commands(&[log.clone()], 100.0, 0.05).unwrap(), 3);
+        // The restarted publisher's count starts again: nothing lost.
+        assert_eq!(logger_losses(&[log]).unwrap(), 0);
+    }
+
+    #[test]
+    fn a_missing_publish_count_is_a_lost_sample() {
+        let d = tempfile::tempdir().unwrap();
+        let ok = [50.0; 3];
+        let log = command_log(
+            d.path(),
+            &[
+                (1_000, 0, ok, [0.0; 3]),
+                (2_000, 1, ok, [0.0; 3]),
+                (5_000, 4, ok, [0.0; 3]),
+                (6_000, 5, ok, [0.0; 3]),
+            ],
+        );
+        assert_eq!(logger_losses(&[log]).unwrap(), 2);
+    }
+}

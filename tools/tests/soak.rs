@@ -1,0 +1,42 @@
+//! The short soak of CI: kills and stalls of every process during a realtime run leave no
+//! unsafe command, no lost log sample and no crash, and every restart is an injected kill.
+
+use std::process::Command;
+
+#[test]
+fn ten_kills_leave_the_pipeline_safe_and_the_log_whole() {
+    let o = Command::new(env!("CARGO_BIN_EXE_steadytip"))
+        .args([
+            "soak",
+            "--duration",
+            "8",
+            "--kills",
+            "10",
+            "--stalls",
+            "3",
+            "--seed",
+            "11",
+        ])
+        .args([
+            "--json",
+            "--instance",
+            &format!("soak-ci-{}", std::process::id()),
+        ])
+        .output()
+        .unwrap();
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+        panic!("{e}: {}", String::from_utf8_lossy(&o.stderr));
+    });
+    assert_eq!(r["failure"], serde_json::Value::Null, "{r}");
+    // A fault lands on a process already down (restarting) at most now and then.
+    assert!(
+        r["kills"].as_u64().unwrap() + r["skipped"].as_u64().unwrap() >= 10,
+        "{r}"
+    );
+    assert_eq!(r["unsafe_commands"], 0, "{r}");
+    assert_eq!(r["logger_samples_lost"], 0, "{r}");
+    assert_eq!(r["crashes"], 0, "{r}");
+    assert_eq!(r["unrecovered"], 0, "{r}");
+    assert_eq!(r["restarts_accounted"], true, "{r}");
+    assert!(o.status.success(), "{r}");
+}
