@@ -522,7 +522,7 @@ mod tests {
                 (ms + 4 * PERIOD_NS + 10 * ms, 0, ok, [0.0; 3]),
             ],
         );
-        assert_eq!(unsafe_commands(&[log.clone()], 100.0, 0.05).unwrap(), 3);
+        assert_eq!(unsafe_commands(std::slice::from_ref(&log), 100.0, 0.05).unwrap(), 3);
         // The restarted publisher's count starts again: nothing lost.
         assert_eq!(logger_losses(&[log]).unwrap(), 0);
     }
