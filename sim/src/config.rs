@@ -7,8 +7,12 @@
 //! nominal calibration numbers, so changing a sensor default here means the pipeline will see a
 //! mis-calibrated sensor — which is sometimes exactly what a test wants.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
+
+pub use crate::imu::ImuConfig;
+pub use crate::tracker::TrackerConfig;
 
 /// Errors of the simulator. Configuration errors name the field as `sim.<field>` so a user can
 /// find it in the TOML file.
@@ -26,86 +30,139 @@ pub enum SimError {
     },
 }
 
-/// The voluntary motion the simulated surgeon performs.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// What the simulated surgeon (or fixture) does with the instrument.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Scenario {
-    /// Hold the tip still at the home position (only tremor and drift move it).
+    /// Hold the tip still at the home position (only tremor, jerks and drift move it).
     #[default]
     Hold,
     /// Point at a new target ~1 mm away every 2 s with a minimum-jerk move.
     Pointing,
     /// Trace a Ø 200 µm circle in the world x-y plane at 0.25 Hz (the NTU tracking test).
+    /// `tracing` is accepted as another name.
+    #[serde(alias = "tracing")]
     Circle,
+    /// The instrument on a calibration fixture, not in a hand: the six-position static
+    /// sequence (each body axis up, then down, held still) followed by slow rolls about the
+    /// tool axis at fixed tilts (the seed's α/β experiment); see [`CalibrationConfig`]. No
+    /// tremor, jerks, drift or wander.
+    Calibration,
+    /// The handle clamped in a vise (the CMU "clamped" floor): no hand motion at all, only
+    /// sensor noise and whatever the actuators do.
+    Clamped,
+}
+
+/// Aperiodic myoclonic jerks: short involuntary excursions of the whole hand (seed 000:
+/// "aperiodic, may be in the same frequency band as voluntary motion, > 100 µm").
+///
+/// Arrivals are a Poisson process; each jerk is a smooth out-and-back excursion
+/// `A·sin⁴(π·τ/D)` along a random direction, peak `A` at `τ = D/2`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct JerkConfig {
+    /// Jerks happen at all.
+    pub enabled: bool,
+    /// Mean number of jerks per second (Poisson rate), 1/s.
+    pub rate_per_s: f64,
+    /// Smallest peak excursion at the tip, m (seed: > 100 µm).
+    pub amp_min_m: f64,
+    /// Largest peak excursion at the tip, m (uniform between min and max).
+    pub amp_max_m: f64,
+    /// Duration of one jerk (out and back), s.
+    pub duration_s: f64,
+}
+
+impl Default for JerkConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            rate_per_s: 0.1,
+            amp_min_m: 120e-6,
+            amp_max_m: 300e-6,
+            duration_s: 0.15,
+        }
+    }
+}
+
+/// Timing of the `calibration` scenario. The sequence is: hold body +z up, then +x, −z, −x,
+/// +y, −y up (each reached by a minimum-jerk rotation of `transition_s` and held still for
+/// `hold_s`), then for each tilt α of `sweep_tilts_deg`: rotate to `Rx(α)·Rz(−180°)` and roll
+/// about the tool (body z) axis from β = −180° to +180° in `sweep_s` (minimum-jerk in β), i.e.
+/// the seed's "α = 90°, β = −180° to 180°" and "α = 30° & 150°" experiments. After the last
+/// sweep the orientation is held. The tip stays at `tip_home_m` throughout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationConfig {
+    /// Time each of the six static orientations is held still, s.
+    pub hold_s: f64,
+    /// Duration of each rotation between two orientations, s.
+    pub transition_s: f64,
+    /// Duration of each 360° roll about the tool axis, s.
+    pub sweep_s: f64,
+    /// Tilt α of the tool axis from vertical for each roll, degrees.
+    pub sweep_tilts_deg: Vec<f64>,
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        Self {
+            hold_s: 4.0,
+            transition_s: 2.0,
+            sweep_s: 20.0,
+            sweep_tilts_deg: vec![90.0, 30.0, 150.0],
+        }
+    }
 }
 
 /// Parameters of the simulated instrument. Units are in the field names.
 ///
 /// World frame: z up (gravity is −z), x points to magnetic north. Body frame: z along the tool
 /// from the handle marker toward the tip.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// Sections: the hand motion is flat in `[sim]`; `[sim.jerks]`, `[sim.calibration]`, the IMU
+/// `[sim.imu]` (with one sub-table per sensor error effect) and the optical tracker
+/// `[sim.tracker]` are tables of their own.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
     /// Seed of every random draw (motion parameters and measurement noise).
     pub seed: u64,
-    /// Voluntary motion.
+    /// What the hand (or fixture) does: hold, pointing, circle (= tracing), calibration,
+    /// clamped.
     pub scenario: Scenario,
     /// Where the null tip starts (and returns to in `hold`), world frame, m.
     pub tip_home_m: [f64; 3],
 
-    /// Centre frequency of the physiological tremor (8–12 Hz in healthy hands).
+    /// Centre frequency of the physiological tremor, Hz (8–12 Hz in healthy hands).
     pub tremor_freq_hz: f64,
-    /// The instantaneous tremor frequency wanders slowly by up to ± this around the centre.
+    /// The instantaneous tremor frequency of each axis wanders slowly (periods 5–10 s) by up
+    /// to ± this around the centre, Hz.
     pub tremor_freq_spread_hz: f64,
-    /// RMS tremor amplitude per axis at the tip (≤ 50 µm in healthy hands).
+    /// RMS tremor amplitude per axis at the tip, m (≤ 50 µm in healthy hands; 0 = none).
     pub tremor_amp_m: f64,
-    /// Depth of the slow amplitude modulation of the tremor (0 = constant envelope). The RMS is
-    /// kept at `tremor_amp_m` whatever the depth.
+    /// Depth of the slow (periods 3–8 s) amplitude modulation of each axis' tremor, fraction
+    /// (0 = constant envelope). The RMS is kept at `tremor_amp_m` whatever the depth.
     pub tremor_amp_modulation: f64,
-    /// RMS angular tremor of the handle per axis, at the tremor frequency.
+    /// RMS angular tremor of the handle per axis, at the tremor frequency, rad.
     pub angular_tremor_rad: f64,
-    /// Peak amplitude of the slow (≤ 0.2 Hz) translational drift per axis at the tip.
+    /// Peak amplitude of the slow (≤ 0.2 Hz) translational drift per axis at the tip, m.
     pub drift_m: f64,
-    /// Constant tilt of the handle about the world x axis (how the tool is held).
+    /// Constant tilt of the handle about the world x axis (how the tool is held), degrees.
     pub tilt_deg: f64,
-    /// Peak amplitude of the slow (≤ 0.2 Hz) orientation wander per axis.
+    /// Peak amplitude of the slow (≤ 0.2 Hz) orientation wander per axis, rad.
     pub orientation_wander_rad: f64,
-    /// Handle marker → neutral tip, body frame.
+    /// Handle marker → neutral tip, body frame, m.
     pub tip_offset_body_m: [f64; 3],
+    /// Myoclonic jerks.
+    pub jerks: JerkConfig,
+    /// Timing of the `calibration` scenario.
+    pub calibration: CalibrationConfig,
 
-    /// Position of each dual-axis accelerometer relative to the handle marker, body frame.
-    pub accel_pos_body_m: [[f64; 3]; 3],
-    /// Accelerometer output at 0 g.
-    pub accel_bias_v: f64,
-    /// Accelerometer sensitivity.
-    pub accel_scale_v_per_g: f64,
-    /// White noise per accelerometer channel, RMS (ADXL-203: 22.1 mm/s²).
-    pub accel_noise_mps2: f64,
-    /// Output rails `[low, high]`: the output saturates there.
-    pub accel_rail_v: [f64; 2],
-
-    /// Magnitude of the Earth's magnetic field.
-    pub mag_field_ut: f64,
-    /// Inclination (dip) of the field below the horizontal, toward north.
-    pub mag_inclination_deg: f64,
-    /// Magnetometer output at 0 µT.
-    pub mag_bias_v: f64,
-    /// Magnetometer sensitivity.
-    pub mag_scale_v_per_ut: f64,
-    /// White noise per magnetometer axis, RMS.
-    pub mag_noise_ut: f64,
-
-    /// Sensor temperature (constant in this model).
-    pub temp_c: f64,
-    /// Temperature sensor output at 0 °C.
-    pub temp_offset_v: f64,
-    /// Temperature sensor sensitivity.
-    pub temp_scale_v_per_c: f64,
-
-    /// Optical tracker position noise per axis, RMS.
-    pub tracker_noise_m: f64,
-    /// Optical tracker orientation noise per axis (small rotation), RMS.
-    pub tracker_quat_noise_rad: f64,
+    /// The all-accelerometer IMU, magnetometer and temperature sensor, with their error effects.
+    pub imu: ImuConfig,
+    /// The ASAP-like optical tracker.
+    pub tracker: TrackerConfig,
 
     /// Motion amplification of the parallel manipulator.
     pub amplification: f64,
@@ -134,21 +191,10 @@ impl Default for SimConfig {
             tilt_deg: 10.0,
             orientation_wander_rad: 5e-3,
             tip_offset_body_m: [0.0, 0.0, 0.18],
-            accel_pos_body_m: [[0.0, 0.0, 0.0], [0.0, 0.0, 0.05], [0.01, 0.0, 0.02]],
-            accel_bias_v: 2.5,
-            accel_scale_v_per_g: 1.0,
-            accel_noise_mps2: 0.0221,
-            accel_rail_v: [0.0, 5.0],
-            mag_field_ut: 50.0,
-            mag_inclination_deg: 60.0,
-            mag_bias_v: 2.5,
-            mag_scale_v_per_ut: 0.01,
-            mag_noise_ut: 0.1,
-            temp_c: 25.0,
-            temp_offset_v: 0.5,
-            temp_scale_v_per_c: 0.01,
-            tracker_noise_m: 10e-6,
-            tracker_quat_noise_rad: 1e-5,
+            jerks: JerkConfig::default(),
+            calibration: CalibrationConfig::default(),
+            imu: ImuConfig::default(),
+            tracker: TrackerConfig::default(),
             amplification: 9.4,
             stroke_m: 12.5e-6,
             volts_per_stroke: 100.0,
@@ -158,7 +204,7 @@ impl Default for SimConfig {
     }
 }
 
-fn bad(field: &str, reason: &str, got: impl std::fmt::Debug) -> SimError {
+pub(crate) fn bad(field: &str, reason: &str, got: impl std::fmt::Debug) -> SimError {
     SimError::InvalidConfig {
         field: format!("sim.{field}"),
         reason: reason.to_string(),
@@ -167,7 +213,7 @@ fn bad(field: &str, reason: &str, got: impl std::fmt::Debug) -> SimError {
 }
 
 /// `lo <= v <= hi` and finite.
-fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SimError> {
+pub(crate) fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SimError> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
     } else {
@@ -180,7 +226,7 @@ fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SimError> {
 }
 
 /// `0 < v <= hi` and finite (a divisor or a scale that must not vanish).
-fn positive(field: &str, v: f64, hi: f64) -> Result<(), SimError> {
+pub(crate) fn positive(field: &str, v: f64, hi: f64) -> Result<(), SimError> {
     if v.is_finite() && v > 0.0 && v <= hi {
         Ok(())
     } else {
@@ -188,7 +234,7 @@ fn positive(field: &str, v: f64, hi: f64) -> Result<(), SimError> {
     }
 }
 
-fn finite(field: &str, v: f64) -> Result<(), SimError> {
+pub(crate) fn finite(field: &str, v: f64) -> Result<(), SimError> {
     if v.is_finite() {
         Ok(())
     } else {
@@ -196,7 +242,7 @@ fn finite(field: &str, v: f64) -> Result<(), SimError> {
     }
 }
 
-fn vec_in_range(field: &str, v: &[f64], lo: f64, hi: f64) -> Result<(), SimError> {
+pub(crate) fn vec_in_range(field: &str, v: &[f64], lo: f64, hi: f64) -> Result<(), SimError> {
     if v.iter().all(|x| x.is_finite() && *x >= lo && *x <= hi) {
         Ok(())
     } else {
@@ -251,35 +297,34 @@ impl SimConfig {
             0.2,
         )?;
         vec_in_range("tip_offset_body_m", &self.tip_offset_body_m, -1.0, 1.0)?;
-        for (i, p) in self.accel_pos_body_m.iter().enumerate() {
-            vec_in_range(&format!("accel_pos_body_m[{i}]"), p, -1.0, 1.0)?;
-        }
-        finite("accel_bias_v", self.accel_bias_v)?;
-        positive("accel_scale_v_per_g", self.accel_scale_v_per_g, 1e3)?;
-        in_range("accel_noise_mps2", self.accel_noise_mps2, 0.0, 100.0)?;
-        let [lo, hi] = self.accel_rail_v;
-        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+        let j = &self.jerks;
+        in_range("jerks.rate_per_s", j.rate_per_s, 0.0, 100.0)?;
+        in_range("jerks.amp_min_m", j.amp_min_m, 0.0, 1e-2)?;
+        in_range("jerks.amp_max_m", j.amp_max_m, j.amp_min_m, 1e-2)?;
+        positive(
+            "jerks.duration_s",
+            j.duration_s,
+            crate::motion::JERK_MAX_DURATION_S,
+        )?;
+        let cal = &self.calibration;
+        in_range("calibration.hold_s", cal.hold_s, 0.0, 3600.0)?;
+        in_range("calibration.transition_s", cal.transition_s, 0.0, 3600.0)?;
+        in_range("calibration.sweep_s", cal.sweep_s, 0.0, 3600.0)?;
+        if cal.sweep_tilts_deg.len() > 64 {
             return Err(bad(
-                "accel_rail_v",
-                "must be finite with low < high",
-                self.accel_rail_v,
+                "calibration.sweep_tilts_deg",
+                "at most 64 tilts",
+                cal.sweep_tilts_deg.len(),
             ));
         }
-        in_range("mag_field_ut", self.mag_field_ut, 0.0, 1e3)?;
-        in_range("mag_inclination_deg", self.mag_inclination_deg, -90.0, 90.0)?;
-        finite("mag_bias_v", self.mag_bias_v)?;
-        positive("mag_scale_v_per_ut", self.mag_scale_v_per_ut, 1e3)?;
-        in_range("mag_noise_ut", self.mag_noise_ut, 0.0, 1e3)?;
-        in_range("temp_c", self.temp_c, -100.0, 200.0)?;
-        finite("temp_offset_v", self.temp_offset_v)?;
-        finite("temp_scale_v_per_c", self.temp_scale_v_per_c)?;
-        in_range("tracker_noise_m", self.tracker_noise_m, 0.0, 0.1)?;
-        in_range(
-            "tracker_quat_noise_rad",
-            self.tracker_quat_noise_rad,
-            0.0,
-            0.1,
+        vec_in_range(
+            "calibration.sweep_tilts_deg",
+            &cal.sweep_tilts_deg,
+            -180.0,
+            180.0,
         )?;
+        self.imu.validate()?;
+        self.tracker.validate()?;
         positive("amplification", self.amplification, 1e3)?;
         positive("stroke_m", self.stroke_m, 1e-2)?;
         positive("volts_per_stroke", self.volts_per_stroke, 1e4)?;

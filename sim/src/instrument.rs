@@ -4,20 +4,21 @@ use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use steadytip_contract::{CommandSample, Header, RawSample, TruthSample, ACCEL_AXES, PERIOD_NS};
+use steadytip_contract::{CommandSample, Header, RawSample, TruthSample, PERIOD_NS};
 
 use crate::config::{SimConfig, SimError};
+use crate::imu::{ImuModel, G_MPS2};
 use crate::manipulator::Manipulator;
 use crate::motion::{second_difference_of, HandMotion, HandPose};
-
-/// Standard gravity, m/s². One "g" of the accelerometer scale.
-pub const G_MPS2: f64 = 9.80665;
+use crate::tracker::Dropouts;
 /// Step of the central difference that gives the accelerometers' true acceleration (see
 /// [`crate::motion::second_difference`] for the error budget).
 pub const ACCEL_FD_STEP_S: f64 = 1e-3;
 /// ChaCha stream of the motion parameters; sample `seq` uses stream `seq` for its noise, so
 /// noise of any sample is reachable without drawing the noise of the samples before it.
 const PARAM_STREAM: u64 = u64::MAX;
+/// ChaCha stream of the IMU's stateful noise (random walk, bias instability), drawn in order.
+const DRIFT_STREAM: u64 = u64::MAX - 1;
 
 /// Sample period, s.
 pub fn period_s() -> f64 {
@@ -43,8 +44,11 @@ fn quat_arr(q: &UnitQuaternion<f64>) -> [f64; 4] {
 /// the hand moves the null tip (`p0 + intent + tremor + drift`) and orients the handle; the handle
 /// marker is `null_tip − R·tip_offset`. Each accelerometer at body position `P_i` measures the
 /// specific force `Rᵀ(p̈_i − g)` of its world position `handle + R·P_i` (which contains
-/// `A_CG + Ω×Ω×P_i + Ω̇×P_i`). The magnetometer measures the Earth field in the body frame. The
-/// piezo stacks lag their drive; their extensions displace the tip in the body frame.
+/// `A_CG + Ω×Ω×P_i + Ω̇×P_i`); [`ImuModel`] turns that into volts with the configured error
+/// effects. The magnetometer measures the Earth field in the body frame. The piezo stacks lag
+/// their drive; their extensions displace the tip in the body frame. The tracker reports the
+/// pose of `latency_samples` ago, so the manipulator displacement of the last few samples is
+/// kept.
 #[derive(Debug, Clone)]
 pub struct Instrument {
     cfg: SimConfig,
@@ -54,9 +58,12 @@ pub struct Instrument {
     piezo_seq: u64,
     /// Seed of the per-sample noise streams.
     noise_seed: [u8; 32],
-    /// Earth field, world frame, µT.
-    mag_world_ut: Vector3<f64>,
     accel_pos_body_m: [Vector3<f64>; 3],
+    imu: ImuModel,
+    dropouts: Dropouts,
+    /// Manipulator displacement (body frame) of the last `latency + 1` samples, indexed by
+    /// `seq % len`, with the seq it belongs to.
+    disp_history: Vec<(u64, Vector3<f64>)>,
 }
 
 impl Instrument {
@@ -67,18 +74,69 @@ impl Instrument {
         let noise_seed = params.get_seed();
         params.set_stream(PARAM_STREAM);
         let motion = HandMotion::new(cfg, &mut params);
-        let inc = cfg.mag_inclination_deg.to_radians();
-        // North (+x) and down (−z): positive inclination dips the field below the horizon.
-        let mag_world_ut = cfg.mag_field_ut * Vector3::new(inc.cos(), 0.0, -inc.sin());
+        let dropout_key = params.random::<u64>();
+        let imu = ImuModel::new(&cfg.imu, period_s(), noise_seed, DRIFT_STREAM);
+        let manipulator = Manipulator::new(cfg, period_s());
+        let len = cfg.tracker.latency_samples as usize + 1;
+        let disp_history = vec![(0, manipulator.displacement_body_m()); len];
         Ok(Self {
             cfg: cfg.clone(),
             motion,
-            manipulator: Manipulator::new(cfg, period_s()),
+            manipulator,
             piezo_seq: 0,
             noise_seed,
-            mag_world_ut,
-            accel_pos_body_m: cfg.accel_pos_body_m.map(Vector3::from),
+            accel_pos_body_m: cfg.imu.accel_pos_body_m.map(Vector3::from),
+            imu,
+            dropouts: Dropouts::new(&cfg.tracker.dropout, dropout_key),
+            disp_history,
         })
+    }
+
+    /// The IMU sensor model (its actual sensing axes, temperature law, …).
+    pub fn imu(&self) -> &ImuModel {
+        &self.imu
+    }
+
+    /// True specific force `Rᵀ(p̈_i − g)` of each accelerometer at `t_s`, body frame, m/s²:
+    /// what an ideal sensor along each body axis would read (`A_CG + g + Ω×Ω×P_i + Ω̇×P_i` in
+    /// the seed's notation, its g being the reaction to gravity).
+    pub fn specific_force_body_mps2(&self, t_s: f64) -> [Vector3<f64>; 3] {
+        let pose = self.motion.pose(t_s);
+        self.specific_force_at(t_s, &pose)
+    }
+
+    fn specific_force_at(&self, t_s: f64, pose: &HandPose) -> [Vector3<f64>; 3] {
+        // The second derivative of the sensors' world positions, which are pure functions of
+        // time.
+        let h = ACCEL_FD_STEP_S;
+        let (before, after) = (self.motion.pose(t_s - h), self.motion.pose(t_s + h));
+        let pos =
+            |p: &HandPose, i: usize| p.handle_pos_m + p.orientation * self.accel_pos_body_m[i];
+        let gravity_w = Vector3::new(0.0, 0.0, -G_MPS2);
+        let r_inv = pose.orientation.inverse();
+        std::array::from_fn(|i| {
+            let acc_w = second_difference_of(pos(&before, i), pos(pose, i), pos(&after, i), h);
+            r_inv * (acc_w - gravity_w)
+        })
+    }
+
+    /// Remember the manipulator displacement for seqs `from..=to` (all equal to the current
+    /// one: either a single step, or a stretch over which the lag sat at its fixed point).
+    fn record_displacement(&mut self, from: u64, to: u64) {
+        let len = self.disp_history.len() as u64;
+        let d = self.manipulator.displacement_body_m();
+        for s in from.max(to.saturating_sub(len - 1))..=to {
+            self.disp_history[(s % len) as usize] = (s, d);
+        }
+    }
+
+    /// Manipulator displacement at `seq` if still remembered, else the current one.
+    fn displacement_at(&self, seq: u64) -> Vector3<f64> {
+        let len = self.disp_history.len() as u64;
+        match self.disp_history[(seq % len) as usize] {
+            (s, d) if s == seq => d,
+            _ => self.manipulator.displacement_body_m(),
+        }
     }
 
     /// The configuration this instrument was built from.
@@ -109,38 +167,41 @@ impl Instrument {
         noise.set_stream(seq);
         let mut gauss = || noise.sample::<f64, _>(StandardNormal);
 
-        // True accelerations of the three sensors: the second derivative of their world
-        // positions, which are pure functions of time.
-        let h = ACCEL_FD_STEP_S;
-        let (before, after) = (self.motion.pose(t_s - h), self.motion.pose(t_s + h));
-        let pos =
-            |p: &HandPose, i: usize| p.handle_pos_m + p.orientation * self.accel_pos_body_m[i];
-        let gravity_w = Vector3::new(0.0, 0.0, -G_MPS2);
-        let specific_force_body: [Vector3<f64>; 3] = std::array::from_fn(|i| {
-            let acc_w = second_difference_of(pos(&before, i), pos(&pose, i), pos(&after, i), h);
-            r_inv * (acc_w - gravity_w)
-        });
-        let c = &self.cfg;
-        let [rail_lo, rail_hi] = c.accel_rail_v;
-        let accel_noise_v = c.accel_noise_mps2 / G_MPS2 * c.accel_scale_v_per_g;
-        let accel_v: [f64; 6] = std::array::from_fn(|j| {
-            let f = specific_force_body[j / 2][ACCEL_AXES[j]];
-            let v = c.accel_bias_v + c.accel_scale_v_per_g * f / G_MPS2 + accel_noise_v * gauss();
-            v.clamp(rail_lo, rail_hi)
-        });
-
-        let mag_body_ut = r_inv * self.mag_world_ut;
-        let mag_v: [f64; 3] = std::array::from_fn(|j| {
-            c.mag_bias_v + c.mag_scale_v_per_ut * (mag_body_ut[j] + c.mag_noise_ut * gauss())
-        });
-        let temp_v = c.temp_offset_v + c.temp_scale_v_per_c * c.temp_c;
+        // Fixed draw order: 6 accelerometer, 3 magnetometer, 1 temperature, 3 tip, 3 handle,
+        // 3 rotation — always drawn, so the stream position never depends on the config.
+        let specific_force_body = self.specific_force_at(t_s, &pose);
+        let accel_v = self.imu.accel_v(seq, t_s, &specific_force_body, &mut gauss);
+        let mag_v = self.imu.mag_v(&r_inv, &mut gauss);
+        let temp_v = self.imu.temp_v(t_s, &mut gauss);
 
         let tip_pos_m = pose.null_tip_pos_m + r * self.manipulator.displacement_body_m();
-        let tracker_tip = tip_pos_m + Vector3::from_fn(|_, _| c.tracker_noise_m * gauss());
-        let tracker_handle =
-            pose.handle_pos_m + Vector3::from_fn(|_, _| c.tracker_noise_m * gauss());
-        let dtheta = Vector3::from_fn(|_, _| c.tracker_quat_noise_rad * gauss());
-        let tracker_quat = r * UnitQuaternion::from_scaled_axis(dtheta);
+        let tc = &self.cfg.tracker;
+        let (pos_sd, rot_sd) = if tc.noise.enabled {
+            (tc.noise.pos_m, tc.noise.rot_rad)
+        } else {
+            (0.0, 0.0)
+        };
+        let tip_noise = Vector3::from_fn(|_, _| pos_sd * gauss());
+        let handle_noise = Vector3::from_fn(|_, _| pos_sd * gauss());
+        let dtheta = Vector3::from_fn(|_, _| rot_sd * gauss());
+        let seen_seq = seq.saturating_sub(u64::from(tc.latency_samples));
+        let seen = if seen_seq == seq {
+            pose
+        } else {
+            self.motion.pose(sample_time_s(seen_seq))
+        };
+        let seen_tip = seen.null_tip_pos_m + seen.orientation * self.displacement_at(seen_seq);
+        let tracker_valid = !self.dropouts.lost(sample_time_s(seen_seq));
+        let (tracker_tip, tracker_handle, tracker_quat) = if tracker_valid {
+            (
+                arr(seen_tip + tip_noise),
+                arr(seen.handle_pos_m + handle_noise),
+                quat_arr(&(seen.orientation * UnitQuaternion::from_scaled_axis(dtheta))),
+            )
+        } else {
+            // Occluded: there is no measurement to report.
+            ([f64::NAN; 3], [f64::NAN; 3], [f64::NAN; 4])
+        };
 
         let header = Header {
             seq,
@@ -151,10 +212,10 @@ impl Instrument {
             accel_v,
             mag_v,
             temp_v,
-            tracker_tip_pos_m: arr(tracker_tip),
-            tracker_handle_pos_m: arr(tracker_handle),
-            tracker_handle_quat: quat_arr(&tracker_quat),
-            tracker_valid: 1,
+            tracker_tip_pos_m: tracker_tip,
+            tracker_handle_pos_m: tracker_handle,
+            tracker_handle_quat: tracker_quat,
+            tracker_valid: u32::from(tracker_valid),
             reserved: 0,
         };
         let truth = TruthSample {
@@ -162,7 +223,8 @@ impl Instrument {
             tip_pos_m: arr(tip_pos_m),
             null_tip_pos_m: arr(pose.null_tip_pos_m),
             intent_pos_m: arr(pose.intent_pos_m),
-            tremor_m: arr(pose.tremor_m),
+            // Involuntary motion the pipeline should cancel: tremor and jerks (not drift).
+            tremor_m: arr(pose.tremor_m + pose.jerk_m),
             handle_pos_m: arr(pose.handle_pos_m),
             handle_quat: quat_arr(&r),
             piezo_ext_m: self.manipulator.extension_m(),
@@ -188,9 +250,12 @@ impl Instrument {
     pub fn fast_forward(&mut self, seq: u64) {
         while self.piezo_seq < seq {
             self.piezo_seq += 1;
+            let from = self.piezo_seq;
             if !self.manipulator.step() {
                 self.piezo_seq = seq;
             }
+            self.record_displacement(from, self.piezo_seq);
         }
+        self.imu.advance_to(seq);
     }
 }

@@ -15,22 +15,37 @@
 //!   scenario's voluntary motion; `tremor_m` is `null_tip − intent − drift`, the physiological
 //!   tremor alone. The slow drift (≤ 0.2 Hz) is in neither: it is involuntary, but not something
 //!   the tremor filter should cancel, and it can be recovered as `null_tip − intent − tremor`.
-//! - Determinism: everything random comes from a ChaCha8 generator seeded with
-//!   [`SimConfig::seed`]. Motion parameters are drawn once in [`Instrument::new`]; the noise of
-//!   sample `seq` comes from its own ChaCha stream in a fixed order (6 accelerometer channels,
-//!   3 magnetometer axes, tracker tip xyz, tracker handle xyz, tracker rotation xyz), so the same
-//!   config and the same interleaving of `apply` give bit-identical outputs.
+//! - Truth: `tremor_m` carries the physiological tremor plus the myoclonic jerks (the
+//!   involuntary motion the pipeline should cancel); the slow drift is in neither intent nor
+//!   tremor.
+//! - Determinism: everything random comes from ChaCha8 generators seeded with
+//!   [`SimConfig::seed`]. Motion parameters are drawn once in [`Instrument::new`]; jerks and
+//!   tracker dropouts are Poisson events hashed per one-second slot (pure functions of time);
+//!   the white noise of sample `seq` comes from its own ChaCha stream in a fixed order
+//!   (6 accelerometer channels, 3 magnetometer axes, temperature, tracker tip xyz, tracker
+//!   handle xyz, tracker rotation xyz); the IMU's random walk and bias instability come from one
+//!   sequential stream advanced in 10 ms blocks. So the same config and the same interleaving
+//!   of `apply` give bit-identical outputs, and [`Instrument::fast_forward`] gives exactly what
+//!   sampling every skipped seq would have.
+//! - Sensor errors (`[sim.imu.*]`, `[sim.tracker.*]`) are silent: the pipeline's sensing stage
+//!   keeps its nominal calibration and sees a mis-calibrated, noisy, drifting sensor, as with
+//!   hardware.
 //!
-//! Simplifications: no piezo hysteresis or creep, no accelerometer cross-axis coupling, bias
-//! drift or temperature dependence, a constant temperature, linearised manipulator kinematics,
-//! an always-valid tracker with white noise and no latency.
+//! Simplifications: no piezo hysteresis or creep, linearised manipulator kinematics.
 
 pub mod config;
+pub mod imu;
 pub mod instrument;
 pub mod manipulator;
 pub mod motion;
+pub mod tracker;
 
-pub use config::{Scenario, SimConfig, SimError};
-pub use instrument::{period_s, sample_time_s, Instrument, ACCEL_FD_STEP_S, G_MPS2};
+pub use config::{CalibrationConfig, JerkConfig, Scenario, SimConfig, SimError};
+pub use imu::{ImuConfig, ImuModel, G_MPS2};
+pub use instrument::{period_s, sample_time_s, Instrument, ACCEL_FD_STEP_S};
 pub use manipulator::Manipulator;
-pub use motion::{second_difference, second_difference_of, HandMotion, HandPose};
+pub use motion::{
+    calibration_schedule, second_difference, second_difference_of, CalMotion, CalSegment,
+    HandMotion, HandPose,
+};
+pub use tracker::TrackerConfig;

@@ -11,7 +11,8 @@ use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{Scenario, SimConfig};
+use crate::config::{CalibrationConfig, Scenario, SimConfig};
+use crate::tracker::PoissonEvents;
 
 /// Period between pointing targets.
 pub const POINTING_PERIOD_S: f64 = 2.0;
@@ -24,6 +25,8 @@ pub const POINTING_RADIUS_M: f64 = 0.5e-3;
 pub const CIRCLE_RADIUS_M: f64 = 100e-6;
 /// Frequency of the `circle` scenario.
 pub const CIRCLE_FREQ_HZ: f64 = 0.25;
+/// Longest allowed myoclonic jerk, s (they are short; this also bounds the look-back).
+pub const JERK_MAX_DURATION_S: f64 = 0.5;
 
 /// One tremor oscillator: a sinusoid whose frequency and amplitude wander slowly.
 ///
@@ -124,11 +127,13 @@ fn unit(h: u64) -> f64 {
 pub struct HandPose {
     /// `p0 + intent(t)`: where the surgeon means the tip to be.
     pub intent_pos_m: Vector3<f64>,
-    /// Tremor at the tip.
+    /// Physiological tremor at the tip.
     pub tremor_m: Vector3<f64>,
+    /// Myoclonic jerks at the tip (the whole hand moves).
+    pub jerk_m: Vector3<f64>,
     /// Slow drift at the tip (in neither intent nor tremor).
     pub drift_m: Vector3<f64>,
-    /// `intent + tremor + drift`: the tip with the manipulator at neutral.
+    /// `intent + tremor + jerk + drift`: the tip with the manipulator at neutral.
     pub null_tip_pos_m: Vector3<f64>,
     /// Handle marker position.
     pub handle_pos_m: Vector3<f64>,
@@ -148,6 +153,172 @@ pub struct HandMotion {
     wander: [Wander; 3],
     base: UnitQuaternion<f64>,
     target_key: u64,
+    jerks: Option<Jerks>,
+    calibration: Vec<CalSegment>,
+}
+
+/// Myoclonic jerks: Poisson arrivals, `A·sin⁴(π·τ/D)` along a random unit direction.
+#[derive(Debug, Clone)]
+struct Jerks {
+    events: PoissonEvents,
+    amp_min_m: f64,
+    amp_max_m: f64,
+    duration_s: f64,
+}
+
+impl Jerks {
+    fn value(&self, t_s: f64) -> Vector3<f64> {
+        let mut sum = Vector3::zeros();
+        let d = self.duration_s;
+        self.events.for_each_in(t_s - d, t_s, |e| {
+            let tau = t_s - e.t_s;
+            if tau < 0.0 || tau > d {
+                return;
+            }
+            let amp = self.amp_min_m + (self.amp_max_m - self.amp_min_m) * e.u[0];
+            // Uniform direction on the sphere from two uniforms.
+            let z = 2.0 * e.u[1] - 1.0;
+            let phi = TAU * e.u[2];
+            let r = (1.0 - z * z).max(0.0).sqrt();
+            let dir = Vector3::new(r * phi.cos(), r * phi.sin(), z);
+            // sin⁴ starts and ends with zero velocity, acceleration and jerk: the accelerometers
+            // see a smooth (if violent) motion, not a step.
+            let s = (PI * tau / d).sin();
+            sum += dir * (amp * s * s * s * s);
+        });
+        sum
+    }
+}
+
+/// What a segment of the calibration schedule does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CalMotion {
+    /// Held still at `orientation`.
+    Hold {
+        /// World-from-body orientation.
+        orientation: UnitQuaternion<f64>,
+        /// Which body axis points up (0 = x, 1 = y, 2 = z) and its sign (±1).
+        up_axis: usize,
+        /// +1: the axis points up (reads +1 g), −1: down.
+        up_sign: f64,
+    },
+    /// Minimum-jerk rotation from one orientation to another.
+    Move {
+        /// Start orientation.
+        from: UnitQuaternion<f64>,
+        /// End orientation.
+        to: UnitQuaternion<f64>,
+    },
+    /// Roll about the tool axis at tilt α: `Rx(α)·Rz(β)`, β from −180° to 180°.
+    Sweep {
+        /// Tilt of the tool axis from vertical, rad.
+        tilt_rad: f64,
+    },
+}
+
+/// One segment of the calibration schedule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalSegment {
+    /// Start time, s.
+    pub start_s: f64,
+    /// Duration, s.
+    pub duration_s: f64,
+    /// What happens.
+    pub motion: CalMotion,
+}
+
+fn min_jerk(tau: f64) -> f64 {
+    let tau = tau.clamp(0.0, 1.0);
+    tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+}
+
+fn sweep_orientation(tilt_rad: f64, beta_rad: f64) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt_rad)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), beta_rad)
+}
+
+/// The schedule of the `calibration` scenario (see [`CalibrationConfig`]).
+pub fn calibration_schedule(cfg: &CalibrationConfig) -> Vec<CalSegment> {
+    let rx = |deg: f64| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), deg.to_radians());
+    let ry = |deg: f64| UnitQuaternion::from_axis_angle(&Vector3::y_axis(), deg.to_radians());
+    // World-from-body orientations that point body +z, +x, −z, −x, +y, −y up.
+    let six = [
+        (UnitQuaternion::identity(), 2, 1.0),
+        (ry(-90.0), 0, 1.0),
+        (rx(180.0), 2, -1.0),
+        (ry(90.0), 0, -1.0),
+        (rx(90.0), 1, 1.0),
+        (rx(-90.0), 1, -1.0),
+    ];
+    let mut out = Vec::new();
+    let mut t = 0.0;
+    let mut push = |out: &mut Vec<CalSegment>, d: f64, motion: CalMotion| {
+        out.push(CalSegment {
+            start_s: t,
+            duration_s: d,
+            motion,
+        });
+        t += d;
+    };
+    let mut prev: Option<UnitQuaternion<f64>> = None;
+    for (q, axis, sign) in six {
+        if let Some(p) = prev {
+            push(
+                &mut out,
+                cfg.transition_s,
+                CalMotion::Move { from: p, to: q },
+            );
+        }
+        push(
+            &mut out,
+            cfg.hold_s,
+            CalMotion::Hold {
+                orientation: q,
+                up_axis: axis,
+                up_sign: sign,
+            },
+        );
+        prev = Some(q);
+    }
+    for &tilt in &cfg.sweep_tilts_deg {
+        let tilt_rad = tilt.to_radians();
+        let start = sweep_orientation(tilt_rad, -PI);
+        if let Some(p) = prev {
+            push(
+                &mut out,
+                cfg.transition_s,
+                CalMotion::Move { from: p, to: start },
+            );
+        }
+        push(&mut out, cfg.sweep_s, CalMotion::Sweep { tilt_rad });
+        prev = Some(sweep_orientation(tilt_rad, PI));
+    }
+    out
+}
+
+/// Orientation of the calibration schedule at `t_s` (the last one is held afterwards).
+fn calibration_orientation(schedule: &[CalSegment], t_s: f64) -> UnitQuaternion<f64> {
+    let i = schedule
+        .partition_point(|s| s.start_s <= t_s)
+        .saturating_sub(1);
+    let Some(seg) = schedule.get(i) else {
+        return UnitQuaternion::identity();
+    };
+    let tau = if seg.duration_s > 0.0 {
+        ((t_s - seg.start_s) / seg.duration_s).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    match seg.motion {
+        CalMotion::Hold { orientation, .. } => orientation,
+        CalMotion::Move { from, to } => {
+            let delta = (from.inverse() * to).scaled_axis();
+            from * UnitQuaternion::from_scaled_axis(delta * min_jerk(tau))
+        }
+        CalMotion::Sweep { tilt_rad } => {
+            sweep_orientation(tilt_rad, -PI + 2.0 * PI * min_jerk(tau))
+        }
+    }
 }
 
 impl HandMotion {
@@ -162,6 +333,22 @@ impl HandMotion {
         let drift = std::array::from_fn(|_| Wander::draw(rng, cfg.drift_m));
         let wander = std::array::from_fn(|_| Wander::draw(rng, cfg.orientation_wander_rad));
         let target_key = rng.random::<u64>();
+        // Drawn unconditionally, after everything else, so adding jerks did not change the
+        // other motion parameters of a seed.
+        let jerk_key = rng.random::<u64>();
+        let j = &cfg.jerks;
+        let hand_moves = !matches!(cfg.scenario, Scenario::Calibration | Scenario::Clamped);
+        let jerks = (hand_moves && j.enabled && j.rate_per_s > 0.0).then(|| Jerks {
+            events: PoissonEvents::new(jerk_key, j.rate_per_s, 1.0),
+            amp_min_m: j.amp_min_m,
+            amp_max_m: j.amp_max_m,
+            duration_s: j.duration_s,
+        });
+        let calibration = if cfg.scenario == Scenario::Calibration {
+            calibration_schedule(&cfg.calibration)
+        } else {
+            Vec::new()
+        };
         Self {
             scenario: cfg.scenario,
             home_m: Vector3::from(cfg.tip_home_m),
@@ -172,7 +359,15 @@ impl HandMotion {
             wander,
             base: UnitQuaternion::from_axis_angle(&Vector3::x_axis(), cfg.tilt_deg.to_radians()),
             target_key,
+            jerks,
+            calibration,
         }
+    }
+
+    /// True when a hand holds the instrument (tremor, jerks, drift and wander apply); false on
+    /// the calibration fixture and in the vise.
+    pub fn hand_moves(&self) -> bool {
+        !matches!(self.scenario, Scenario::Calibration | Scenario::Clamped)
     }
 
     /// Pointing target `n` relative to home: home for n = 0, else on a circle of radius
@@ -199,7 +394,7 @@ impl HandMotion {
     /// Voluntary motion relative to home.
     pub fn intent_offset_m(&self, t_s: f64) -> Vector3<f64> {
         match self.scenario {
-            Scenario::Hold => Vector3::zeros(),
+            Scenario::Hold | Scenario::Calibration | Scenario::Clamped => Vector3::zeros(),
             Scenario::Circle => {
                 let a = TAU * CIRCLE_FREQ_HZ * t_s;
                 CIRCLE_RADIUS_M * Vector3::new(a.cos() - 1.0, a.sin(), 0.0)
@@ -222,16 +417,31 @@ impl HandMotion {
     /// The full pose at `t_s`.
     pub fn pose(&self, t_s: f64) -> HandPose {
         let intent_pos_m = self.home_m + self.intent_offset_m(t_s);
-        let tremor_m = Vector3::from_fn(|i, _| self.tremor[i].value(t_s));
-        let drift_m = Vector3::from_fn(|i, _| self.drift[i].value(t_s));
-        let null_tip_pos_m = intent_pos_m + tremor_m + drift_m;
-        let rot_body =
-            Vector3::from_fn(|i, _| self.angular_tremor[i].value(t_s) + self.wander[i].value(t_s));
-        let orientation = self.base * UnitQuaternion::from_scaled_axis(rot_body);
+        let (tremor_m, jerk_m, drift_m, orientation) = if self.hand_moves() {
+            let tremor_m = Vector3::from_fn(|i, _| self.tremor[i].value(t_s));
+            let jerk_m = self
+                .jerks
+                .as_ref()
+                .map_or_else(Vector3::zeros, |j| j.value(t_s));
+            let drift_m = Vector3::from_fn(|i, _| self.drift[i].value(t_s));
+            let rot_body = Vector3::from_fn(|i, _| {
+                self.angular_tremor[i].value(t_s) + self.wander[i].value(t_s)
+            });
+            let q = self.base * UnitQuaternion::from_scaled_axis(rot_body);
+            (tremor_m, jerk_m, drift_m, q)
+        } else if self.scenario == Scenario::Calibration {
+            let z = Vector3::zeros();
+            (z, z, z, calibration_orientation(&self.calibration, t_s))
+        } else {
+            let z = Vector3::zeros();
+            (z, z, z, self.base)
+        };
+        let null_tip_pos_m = intent_pos_m + tremor_m + jerk_m + drift_m;
         let handle_pos_m = null_tip_pos_m - orientation * self.tip_offset_body_m;
         HandPose {
             intent_pos_m,
             tremor_m,
+            jerk_m,
             drift_m,
             null_tip_pos_m,
             handle_pos_m,

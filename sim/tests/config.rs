@@ -14,9 +14,13 @@ fn defaults_are_valid_and_match_the_pipeline_nominals() {
     c.validate().unwrap();
     assert_eq!(c.seed, 1);
     assert_eq!(c.scenario, Scenario::Hold);
-    assert_eq!((c.accel_bias_v, c.accel_scale_v_per_g), (2.5, 1.0));
-    assert_eq!((c.mag_bias_v, c.mag_scale_v_per_ut), (2.5, 0.01));
-    assert_eq!((c.temp_offset_v, c.temp_scale_v_per_c), (0.5, 0.01));
+    let i = &c.imu;
+    assert_eq!((i.accel_bias_v, i.accel_scale_v_per_g), (2.5, 1.0));
+    assert_eq!((i.mag_bias_v, i.mag_scale_v_per_ut), (2.5, 0.01));
+    assert_eq!((i.temp_offset_v, i.temp_scale_v_per_c), (0.5, 0.01));
+    // The sensing stage flags readings at its rails 0.05 / 4.95 V as saturated: the simulated
+    // sensor clips exactly there.
+    assert_eq!(i.saturation.accel_rail_v, [0.05, 4.95]);
     assert_eq!(
         (c.amplification, c.stroke_m, c.volts_per_stroke),
         (9.4, 12.5e-6, 100.0)
@@ -46,6 +50,10 @@ fn unknown_key_or_scenario_is_refused() {
     assert!(e.to_string().contains("tremor_amp"), "{e}");
     let e = toml::from_str::<SimConfig>("scenario = \"spiral\"").unwrap_err();
     assert!(e.to_string().contains("spiral"), "{e}");
+    let e = toml::from_str::<SimConfig>("[imu.noise]\nvrw = 1e-4\n").unwrap_err();
+    assert!(e.to_string().contains("vrw"), "{e}");
+    let e = toml::from_str::<SimConfig>("[imu.cross_axis]\nenabled = 1\n").unwrap_err();
+    assert!(e.to_string().contains("enabled"), "{e}");
 }
 
 #[test]
@@ -67,21 +75,110 @@ fn bad_values_name_the_field() {
             |c| c.tremor_amp_modulation = 1.0,
             "sim.tremor_amp_modulation",
         ),
-        (|c| c.accel_rail_v = [5.0, 0.0], "sim.accel_rail_v"),
-        (|c| c.accel_rail_v = [1.0, 1.0], "sim.accel_rail_v"),
-        (|c| c.accel_noise_mps2 = -0.1, "sim.accel_noise_mps2"),
-        (|c| c.accel_scale_v_per_g = 0.0, "sim.accel_scale_v_per_g"),
         (
-            |c| c.accel_pos_body_m[2][1] = f64::NAN,
-            "sim.accel_pos_body_m[2]",
+            |c| c.imu.saturation.accel_rail_v = [5.0, 0.0],
+            "sim.imu.saturation.accel_rail_v",
+        ),
+        (
+            |c| c.imu.saturation.accel_rail_v = [1.0, 1.0],
+            "sim.imu.saturation.accel_rail_v",
+        ),
+        (
+            |c| c.imu.noise.vrw_mps2_per_sqrt_hz = -0.1,
+            "sim.imu.noise.vrw_mps2_per_sqrt_hz",
+        ),
+        (
+            |c| c.imu.noise.arw_mps2_per_sqrt_s = f64::NAN,
+            "sim.imu.noise.arw_mps2_per_sqrt_s",
+        ),
+        (
+            |c| c.imu.noise.bias_instability_tau_min_s = 0.001,
+            "sim.imu.noise.bias_instability_tau_min_s",
+        ),
+        (
+            |c| c.imu.noise.bias_instability_tau_max_s = 0.2,
+            "sim.imu.noise.bias_instability_tau_max_s",
+        ),
+        (
+            |c| c.imu.accel_scale_v_per_g = 0.0,
+            "sim.imu.accel_scale_v_per_g",
+        ),
+        (
+            |c| c.imu.accel_pos_body_m[2][1] = f64::NAN,
+            "sim.imu.accel_pos_body_m[2]",
+        ),
+        (
+            |c| c.imu.cross_axis.scale_normal_per_g[3] = 0.5,
+            "sim.imu.cross_axis.scale_normal_per_g",
+        ),
+        (
+            |c| c.imu.bias_scale.scale_error[0] = -0.9,
+            "sim.imu.bias_scale.scale_error",
+        ),
+        (
+            |c| c.imu.temperature.warmup_tau_s = 0.0,
+            "sim.imu.temperature.warmup_tau_s",
+        ),
+        (
+            |c| c.imu.temperature.time_scale = -1.0,
+            "sim.imu.temperature.time_scale",
+        ),
+        (
+            |c| c.imu.misalignment.axis_rotation_rad[4][0] = 1.0,
+            "sim.imu.misalignment.axis_rotation_rad[4]",
+        ),
+        (|c| c.imu.quantisation.bits = 0, "sim.imu.quantisation.bits"),
+        (
+            |c| c.imu.quantisation.bits = 33,
+            "sim.imu.quantisation.bits",
+        ),
+        (
+            |c| c.imu.quantisation.range_v = [5.0, 0.0],
+            "sim.imu.quantisation.range_v",
+        ),
+        (
+            |c| c.imu.mag_iron.soft_iron = [[0.0; 3]; 3],
+            "sim.imu.mag_iron.soft_iron",
+        ),
+        (
+            |c| c.imu.mag_iron.hard_iron_ut[1] = f64::INFINITY,
+            "sim.imu.mag_iron.hard_iron_ut",
+        ),
+        (
+            |c| c.tracker.latency_samples = 5000,
+            "sim.tracker.latency_samples",
+        ),
+        (
+            |c| c.tracker.dropout.duration_max_s = 100.0,
+            "sim.tracker.dropout.duration_max_s",
+        ),
+        (|c| c.jerks.amp_max_m = 1e-6, "sim.jerks.amp_max_m"),
+        (|c| c.jerks.duration_s = 0.0, "sim.jerks.duration_s"),
+        (|c| c.jerks.rate_per_s = -1.0, "sim.jerks.rate_per_s"),
+        (
+            |c| c.calibration.hold_s = f64::NAN,
+            "sim.calibration.hold_s",
+        ),
+        (
+            |c| c.calibration.sweep_tilts_deg = vec![400.0],
+            "sim.calibration.sweep_tilts_deg",
         ),
         (
             |c| c.tip_offset_body_m[2] = f64::NAN,
             "sim.tip_offset_body_m",
         ),
-        (|c| c.mag_noise_ut = -1.0, "sim.mag_noise_ut"),
-        (|c| c.mag_inclination_deg = 95.0, "sim.mag_inclination_deg"),
-        (|c| c.tracker_noise_m = f64::NAN, "sim.tracker_noise_m"),
+        (
+            |c| c.imu.noise.mag_white_ut = -1.0,
+            "sim.imu.noise.mag_white_ut",
+        ),
+        (
+            |c| c.imu.mag_inclination_deg = 95.0,
+            "sim.imu.mag_inclination_deg",
+        ),
+        (
+            |c| c.tracker.noise.pos_m = f64::NAN,
+            "sim.tracker.noise.pos_m",
+        ),
         (|c| c.stroke_m = -12.5e-6, "sim.stroke_m"),
         (|c| c.volts_per_stroke = 0.0, "sim.volts_per_stroke"),
         (|c| c.amplification = f64::NAN, "sim.amplification"),
@@ -93,7 +190,10 @@ fn bad_values_name_the_field() {
             |c| c.actuator_angles_deg[0] = f64::INFINITY,
             "sim.actuator_angles_deg",
         ),
-        (|c| c.temp_c = f64::NAN, "sim.temp_c"),
+        (
+            |c| c.imu.temperature.ambient_c = f64::NAN,
+            "sim.imu.temperature.ambient_c",
+        ),
     ];
     for (edit, field) in cases {
         let mut c = SimConfig::default();

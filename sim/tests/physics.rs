@@ -10,26 +10,46 @@ use steadytip_sim::{
     G_MPS2,
 };
 
-/// A hand that does not move at all: identity orientation, no tremor, no drift.
+/// An ideal IMU: nominal bias and scale, no error effect except the white noise.
+fn ideal_imu(mut cfg: SimConfig) -> SimConfig {
+    let imu = &mut cfg.imu;
+    imu.bias_scale.enabled = false;
+    imu.cross_axis.enabled = false;
+    imu.nonlinearity.enabled = false;
+    imu.temperature.enabled = false;
+    imu.misalignment.enabled = false;
+    imu.quantisation.enabled = false;
+    imu.mag_iron.enabled = false;
+    imu.noise.arw_mps2_per_sqrt_s = 0.0;
+    imu.noise.bias_instability_mps2 = 0.0;
+    cfg
+}
+
+/// A hand that does not move at all: identity orientation, no tremor, jerks or drift; an
+/// ideal IMU.
 fn still_cfg() -> SimConfig {
-    SimConfig {
+    let mut cfg = ideal_imu(SimConfig {
         tremor_amp_m: 0.0,
         angular_tremor_rad: 0.0,
         drift_m: 0.0,
         tilt_deg: 0.0,
         orientation_wander_rad: 0.0,
         ..SimConfig::default()
-    }
+    });
+    cfg.jerks.enabled = false;
+    cfg
 }
 
-fn noiseless(cfg: SimConfig) -> SimConfig {
-    SimConfig {
-        accel_noise_mps2: 0.0,
-        mag_noise_ut: 0.0,
-        tracker_noise_m: 0.0,
-        tracker_quat_noise_rad: 0.0,
-        ..cfg
-    }
+fn noiseless(mut cfg: SimConfig) -> SimConfig {
+    cfg = ideal_imu(cfg);
+    cfg.imu.noise.enabled = false;
+    cfg.tracker.noise.enabled = false;
+    cfg
+}
+
+/// White accelerometer noise per sample, V.
+fn accel_sigma_v(cfg: &SimConfig) -> f64 {
+    cfg.imu.noise.vrw_mps2_per_sqrt_hz / period_s().sqrt() / G_MPS2 * cfg.imu.accel_scale_v_per_g
 }
 
 fn cmd(v: [f64; 3]) -> CommandSample {
@@ -54,7 +74,11 @@ fn run(inst: &mut Instrument, n: u64) -> Vec<(RawSample, TruthSample)> {
 #[test]
 fn sensor_at_rest_reads_one_g_up() {
     let cfg = still_cfg();
-    let sigma_v = cfg.accel_noise_mps2 / G_MPS2 * cfg.accel_scale_v_per_g;
+    let sigma_v = accel_sigma_v(&cfg);
+    assert!(
+        (sigma_v * G_MPS2 - 0.0221).abs() < 1e-9,
+        "default: 22.1 mm/s² per sample"
+    );
     let mut inst = Instrument::new(&cfg).unwrap();
     let n = 4000;
     let out = run(&mut inst, n);
@@ -88,6 +112,10 @@ fn magnetometer_and_temperature_read_the_nominal_model() {
     let cfg = noiseless(still_cfg());
     let mut inst = Instrument::new(&cfg).unwrap();
     let (r, _) = inst.sample(0);
+    fn t_handle(inst: &Instrument) -> [f64; 3] {
+        let p = inst.hand_pose(0.0).handle_pos_m;
+        [p.x, p.y, p.z]
+    }
     let inc = 60f64.to_radians();
     let expect = [
         2.5 + 0.01 * 50.0 * inc.cos(),
@@ -99,6 +127,8 @@ fn magnetometer_and_temperature_read_the_nominal_model() {
     }
     assert!((r.temp_v - 0.75).abs() < 1e-12);
     assert_eq!(r.tracker_valid, 1);
+    // With the hand still, the one-sample tracker latency changes nothing.
+    assert_eq!(r.tracker_handle_pos_m, t_handle(&inst));
     assert_eq!(r.header.t_sample_ns, 0);
     assert_eq!(r.header.flags, 0);
 }
@@ -153,10 +183,11 @@ fn accelerometer_sees_analytic_tremor_acceleration() {
 fn rigid_body_sensors_obey_differential_kinematics() {
     // With the handle rotating (angular tremor + wander), the difference between two sensors'
     // specific forces is the rotation-induced term (Ω×Ω× + Ω̇×)·(P_j − P_i) in the body frame.
-    let cfg = noiseless(SimConfig {
+    let mut cfg = noiseless(SimConfig {
         angular_tremor_rad: 5e-3,
         ..SimConfig::default()
     });
+    cfg.jerks.enabled = false;
     let inst = Instrument::new(&cfg).unwrap();
     let h = 1e-4;
     // Body angular rate from the quaternion: Ω = 2·Im(q⁻¹ q̇), by central differences.
@@ -166,7 +197,7 @@ fn rigid_body_sensors_obey_differential_kinematics() {
         (q0.inverse() * q1).scaled_axis() / (2.0 * h)
     };
     let mut inst = inst.clone();
-    let p = cfg.accel_pos_body_m.map(v3);
+    let p = cfg.imu.accel_pos_body_m.map(v3);
     let mut worst: f64 = 0.0;
     let mut scale: f64 = 0.0;
     for k in (0..4000).step_by(7) {
@@ -193,25 +224,29 @@ fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
 }
 
-/// Magnitude of the DFT of `x` (sampled at `fs`) at frequency `f`.
+/// Magnitude of the DFT of `x` (sampled at `fs`) at frequency `f`, by the Goertzel recurrence
+/// (one multiply-add per sample instead of two trigonometric calls).
 fn dft_mag(x: &[f64], fs: f64, f: f64) -> f64 {
-    let (mut re, mut im) = (0.0, 0.0);
     let w = TAU * f / fs;
-    for (k, v) in x.iter().enumerate() {
-        let a = w * k as f64;
-        re += v * a.cos();
-        im -= v * a.sin();
+    let c = 2.0 * w.cos();
+    let (mut s1, mut s2) = (0.0, 0.0);
+    for v in x {
+        let s0 = v + c * s1 - s2;
+        s2 = s1;
+        s1 = s0;
     }
-    (re * re + im * im).sqrt()
+    (s1 * s1 + s2 * s2 - c * s1 * s2).max(0.0).sqrt()
 }
 
 #[test]
 fn tremor_rms_and_spectrum_match_config() {
     for seed in [1, 2, 3] {
-        let cfg = SimConfig {
+        // Jerks off: truth tremor carries them too, and they are not periodic.
+        let mut cfg = SimConfig {
             seed,
             ..SimConfig::default()
         };
+        cfg.jerks.enabled = false;
         let mut inst = Instrument::new(&cfg).unwrap();
         let fs = 1.0 / period_s();
         let n = (20.0 * fs) as u64;

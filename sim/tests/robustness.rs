@@ -8,7 +8,9 @@ fn scenario() -> impl Strategy<Value = Scenario> {
     prop_oneof![
         Just(Scenario::Hold),
         Just(Scenario::Pointing),
-        Just(Scenario::Circle)
+        Just(Scenario::Circle),
+        Just(Scenario::Calibration),
+        Just(Scenario::Clamped)
     ]
 }
 
@@ -20,7 +22,8 @@ proptest! {
         seed in any::<u64>(),
         sc in scenario(),
         volts in prop::collection::vec(prop::array::uniform3(prop::num::f64::ANY), 1..40),
-        start in 0u64..10_000_000,
+        // Up to ~17 min: fast-forwarding the IMU's stateful noise costs ~50 draws per 10 ms block.
+        start in 0u64..2_000_000,
     ) {
         let cfg = SimConfig { seed, scenario: sc, ..SimConfig::default() };
         let mut inst = Instrument::new(&cfg).unwrap();
@@ -29,14 +32,18 @@ proptest! {
             let seq = start + k as u64;
             let (raw, truth) = inst.sample(seq);
             prop_assert_eq!(raw.header.seq, seq);
+            let rail = cfg.imu.saturation.accel_rail_v;
             for a in raw.accel_v {
-                prop_assert!((cfg.accel_rail_v[0]..=cfg.accel_rail_v[1]).contains(&a));
+                // Quantisation may round a railed value by half an LSB.
+                prop_assert!((rail[0] - 1e-4..=rail[1] + 1e-4).contains(&a), "{}", a);
             }
             for e in truth.piezo_ext_m {
                 prop_assert!((0.0..=cfg.stroke_m).contains(&e));
             }
+            prop_assert_eq!(raw.tracker_valid, 1);
             let all = raw.mag_v.iter().chain(&raw.tracker_tip_pos_m).chain(&raw.tracker_handle_pos_m)
-                .chain(&raw.tracker_handle_quat).chain(&truth.tip_pos_m).chain(&truth.handle_quat);
+                .chain(&raw.tracker_handle_quat).chain(&truth.tip_pos_m).chain(&truth.handle_quat)
+                .chain(std::iter::once(&raw.temp_v));
             for x in all {
                 prop_assert!(x.is_finite());
             }
