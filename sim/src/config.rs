@@ -234,14 +234,6 @@ pub(crate) fn positive(field: &str, v: f64, hi: f64) -> Result<(), SimError> {
     }
 }
 
-pub(crate) fn finite(field: &str, v: f64) -> Result<(), SimError> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err(bad(field, "must be finite", v))
-    }
-}
-
 pub(crate) fn vec_in_range(field: &str, v: &[f64], lo: f64, hi: f64) -> Result<(), SimError> {
     if v.iter().all(|x| x.is_finite() && *x >= lo && *x <= hi) {
         Ok(())

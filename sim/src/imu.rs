@@ -38,7 +38,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use steadytip_contract::ACCEL_AXES;
 
-use crate::config::{bad, finite, in_range, positive, vec_in_range, SimError};
+use crate::config::{bad, in_range, positive, vec_in_range, SimError};
 
 /// Standard gravity, m/s². One "g" of the accelerometer scale.
 pub const G_MPS2: f64 = 9.80665;
@@ -546,14 +546,14 @@ impl ImuConfig {
         }
         let s = Matrix3::from_fn(|r, c| m.soft_iron[r][c]);
         let det = s.determinant();
-        if !(det.abs() > 1e-3) {
+        // The rows are finite (checked above), so `det` is finite too.
+        if det.abs() <= 1e-3 {
             return Err(bad(
                 "imu.mag_iron.soft_iron",
                 "must be invertible (|det| > 1e-3)",
                 m.soft_iron,
             ));
         }
-        finite("imu.mag_iron.soft_iron", det)?;
         Ok(())
     }
 }

@@ -44,15 +44,23 @@ fn angular_tremor_is_in_the_tremor_band_and_frequency_wanders_per_axis() {
     let inst = Instrument::new(&cfg).unwrap();
     let fs = 1.0 / period_s();
     let n = (20.0 * fs) as usize;
-    let poses: Vec<_> = (0..n).map(|k| inst.hand_pose(sample_time_s(k as u64))).collect();
+    let poses: Vec<_> = (0..n)
+        .map(|k| inst.hand_pose(sample_time_s(k as u64)))
+        .collect();
     let (lo, hi) = (
         cfg.tremor_freq_hz - cfg.tremor_freq_spread_hz - 0.05,
         cfg.tremor_freq_hz + cfg.tremor_freq_spread_hz + 0.05,
     );
     for axis in 0..3 {
-        let ang: Vec<f64> = poses.iter().map(|p| p.orientation.scaled_axis()[axis]).collect();
+        let ang: Vec<f64> = poses
+            .iter()
+            .map(|p| p.orientation.scaled_axis()[axis])
+            .collect();
         let rms = (ang.iter().map(|a| a * a).sum::<f64>() / n as f64).sqrt();
-        assert!((rms / cfg.angular_tremor_rad - 1.0).abs() < 0.2, "axis {axis}: {rms}");
+        assert!(
+            (rms / cfg.angular_tremor_rad - 1.0).abs() < 0.2,
+            "axis {axis}: {rms}"
+        );
         let f = peak_hz(&ang, fs);
         assert!((lo..=hi).contains(&f), "angular axis {axis}: peak {f} Hz");
     }
@@ -64,7 +72,12 @@ fn angular_tremor_is_in_the_tremor_band_and_frequency_wanders_per_axis() {
         let w = (2.0 * fs) as usize;
         let freqs: Vec<f64> = x
             .chunks(w)
-            .map(|c| c.windows(2).filter(|p| (p[0] < 0.0) != (p[1] < 0.0)).count() as f64 / 4.0)
+            .map(|c| {
+                c.windows(2)
+                    .filter(|p| (p[0] < 0.0) != (p[1] < 0.0))
+                    .count() as f64
+                    / 4.0
+            })
             .collect();
         for f in &freqs {
             // ±0.5 Hz: one crossing more or less in a 2 s window is ±0.25 Hz.
@@ -72,7 +85,10 @@ fn angular_tremor_is_in_the_tremor_band_and_frequency_wanders_per_axis() {
         }
         let spread = freqs.iter().cloned().fold(f64::MIN, f64::max)
             - freqs.iter().cloned().fold(f64::MAX, f64::min);
-        assert!(spread >= 0.5, "axis {axis}: frequency does not wander ({freqs:?})");
+        assert!(
+            spread >= 0.5,
+            "axis {axis}: frequency does not wander ({freqs:?})"
+        );
         per_axis.push(freqs);
     }
     assert!(per_axis[0] != per_axis[1] && per_axis[1] != per_axis[2]);
@@ -111,7 +127,10 @@ fn myoclonic_jerks_are_poisson_short_and_over_100_um() {
     // Poisson count: ±4σ around the mean.
     let tol = 4.0 * expected.sqrt();
     let count = episodes.len() as f64;
-    assert!((count - expected).abs() < tol, "{count} jerks, expected {expected}");
+    assert!(
+        (count - expected).abs() < tol,
+        "{count} jerks, expected {expected}"
+    );
     let max_len = (j.duration_s / period_s()).ceil() as u64 + 1;
     let mut checked = 0;
     for (s, e, peak) in episodes {
@@ -156,7 +175,9 @@ fn clamped_and_calibration_have_no_hand_motion() {
             // The body axis named up points up, and the pose does not move during the hold.
             let up_body = p.orientation.inverse() * Vector3::z();
             assert!((up_body[up_axis] - up_sign).abs() < 1e-12, "{seg:?}");
-            let q_end = cal.hand_pose(seg.start_s + seg.duration_s - 1e-3).orientation;
+            let q_end = cal
+                .hand_pose(seg.start_s + seg.duration_s - 1e-3)
+                .orientation;
             assert!(q_end.angle_to(&p.orientation) < 1e-12);
         }
         if let CalMotion::Sweep { tilt_rad } = seg.motion {
@@ -285,9 +306,10 @@ fn fast_forward_is_exact_with_latency_dropouts_and_commands() {
         b.fast_forward(k);
         let got = b.sample(k);
         // NaN ≠ NaN: compare the bit patterns.
-        let bits = |s: &(steadytip_contract::RawSample, steadytip_contract::TruthSample)| {
-            format!("{:?}", s)
-        };
+        let bits = |s: &(
+            steadytip_contract::RawSample,
+            steadytip_contract::TruthSample,
+        )| { format!("{:?}", s) };
         assert_eq!(bits(&got), bits(last.as_ref().unwrap()), "k {k}");
     }
 }

@@ -60,7 +60,7 @@ fn overlapping_adev(y: &[f64], t0_s: f64, m: usize) -> f64 {
 /// Accelerometer channels of a static recording, m/s² about their mean.
 fn static_channels(cfg: &SimConfig, n: u64) -> Vec<Vec<f64>> {
     let mut inst = Instrument::new(cfg).unwrap();
-    let mut ch = vec![Vec::with_capacity(n as usize); 6];
+    let mut ch: Vec<Vec<f64>> = (0..6).map(|_| Vec::with_capacity(n as usize)).collect();
     for k in 0..n {
         let (r, _) = inst.sample(k);
         for (c, v) in r.accel_v.iter().enumerate() {
@@ -101,7 +101,11 @@ fn allan_deviation_recovers_velocity_random_walk() {
     for tau in [0.005, 0.05] {
         let n_est = adev6(&ch, tau) * f64::sqrt(tau);
         let err = n_est / d.vrw_mps2_per_sqrt_hz - 1.0;
-        println!("VRW at τ = {tau} s: {n_est:.3e} vs {:.3e} ({:+.1} %)", d.vrw_mps2_per_sqrt_hz, err * 100.0);
+        println!(
+            "VRW at τ = {tau} s: {n_est:.3e} vs {:.3e} ({:+.1} %)",
+            d.vrw_mps2_per_sqrt_hz,
+            err * 100.0
+        );
         assert!(err.abs() < 0.1, "τ {tau}: {n_est}");
     }
 }
@@ -116,7 +120,11 @@ fn allan_deviation_recovers_acceleration_random_walk() {
     for tau in [0.25, 0.5, 1.0] {
         let k_est = adev6(&ch, tau) / f64::sqrt(tau / 3.0);
         let err = k_est / d.arw_mps2_per_sqrt_s - 1.0;
-        println!("ARW at τ = {tau} s: {k_est:.3e} vs {:.3e} ({:+.1} %)", d.arw_mps2_per_sqrt_s, err * 100.0);
+        println!(
+            "ARW at τ = {tau} s: {k_est:.3e} vs {:.3e} ({:+.1} %)",
+            d.arw_mps2_per_sqrt_s,
+            err * 100.0
+        );
         assert!(err.abs() < 0.1, "τ {tau}: {k_est}");
     }
 }
@@ -131,7 +139,11 @@ fn allan_deviation_recovers_bias_instability_floor() {
     for tau in [2.0, 4.0, 8.0] {
         let b_est = adev6(&ch, tau) / BIAS_INSTABILITY_FLOOR;
         let err = b_est / d.bias_instability_mps2 - 1.0;
-        println!("bias instability at τ = {tau} s: {b_est:.3e} vs {:.3e} ({:+.1} %)", d.bias_instability_mps2, err * 100.0);
+        println!(
+            "bias instability at τ = {tau} s: {b_est:.3e} vs {:.3e} ({:+.1} %)",
+            d.bias_instability_mps2,
+            err * 100.0
+        );
         assert!(err.abs() < 0.1, "τ {tau}: {b_est}");
     }
 }
@@ -150,7 +162,8 @@ fn default_noise_is_white_at_short_times_and_drifts_at_long_ones() {
     let white = |tau: f64| d.vrw_mps2_per_sqrt_hz / tau.sqrt();
     assert!((adev6(&ch, 0.005) / white(0.005) - 1.0).abs() < 0.1);
     let floor = BIAS_INSTABILITY_FLOOR * d.bias_instability_mps2;
-    let expect = (white(2.0).powi(2) + d.arw_mps2_per_sqrt_s.powi(2) * 2.0 / 3.0 + floor * floor).sqrt();
+    let expect =
+        (white(2.0).powi(2) + d.arw_mps2_per_sqrt_s.powi(2) * 2.0 / 3.0 + floor * floor).sqrt();
     let got = adev6(&ch, 2.0);
     assert!((got / expect - 1.0).abs() < 0.15, "{got} vs {expect}");
     assert!(got > 1.5 * white(2.0));
@@ -213,7 +226,11 @@ fn temperature_warms_up_exponentially_and_drives_the_bias() {
     t.warmup_tau_s = 3600.0;
     let tc = cfg.imu.temperature.clone();
     let mut inst = Instrument::new(&cfg).unwrap();
-    for (seq, frac) in [(0u64, 0.0), (2000, 1.0 - (-1.0f64).exp()), (10_000, 1.0 - (-5.0f64).exp())] {
+    for (seq, frac) in [
+        (0u64, 0.0),
+        (2000, 1.0 - (-1.0f64).exp()),
+        (10_000, 1.0 - (-5.0f64).exp()),
+    ] {
         let (r, _) = inst.sample(seq);
         let want = tc.ambient_c + tc.warmup_rise_c * frac;
         let got = (r.temp_v - cfg.imu.temp_offset_v) / cfg.imu.temp_scale_v_per_c;
@@ -221,12 +238,20 @@ fn temperature_warms_up_exponentially_and_drives_the_bias() {
         // Channel 0 senses body x (horizontal): bias + tempco·ΔT, scale irrelevant at 0 g.
         let d_t = want - tc.reference_c;
         let v0 = cfg.imu.accel_bias_v + tc.bias_tempco_v_per_c[0] * d_t;
-        assert!((r.accel_v[0] - v0).abs() < 1e-9, "seq {seq}: {}", r.accel_v[0]);
+        assert!(
+            (r.accel_v[0] - v0).abs() < 1e-9,
+            "seq {seq}: {}",
+            r.accel_v[0]
+        );
         // Channel 1 senses +z at +1 g: the scale factor's tempco shows.
         let v1 = cfg.imu.accel_bias_v
             + tc.bias_tempco_v_per_c[1] * d_t
             + cfg.imu.accel_scale_v_per_g * (1.0 + tc.scale_tempco_per_c[1] * d_t);
-        assert!((r.accel_v[1] - v1).abs() < 1e-9, "seq {seq}: {}", r.accel_v[1]);
+        assert!(
+            (r.accel_v[1] - v1).abs() < 1e-9,
+            "seq {seq}: {}",
+            r.accel_v[1]
+        );
     }
 }
 
@@ -244,7 +269,11 @@ fn magnetometer_sees_earth_field_through_hard_and_soft_iron() {
     let want = s * (q.inverse() * world) + Vector3::from(m.hard_iron_ut);
     for j in 0..3 {
         let got = (r.mag_v[j] - cfg.imu.mag_bias_v) / cfg.imu.mag_scale_v_per_ut;
-        assert!((got - want[j]).abs() < 1e-9, "axis {j}: {got} vs {}", want[j]);
+        assert!(
+            (got - want[j]).abs() < 1e-9,
+            "axis {j}: {got} vs {}",
+            want[j]
+        );
     }
     // Without iron the field magnitude is the configured one and its dip below the horizontal
     // plane (seen through the known orientation) is the inclination.
@@ -262,9 +291,17 @@ fn quantisation_and_saturation_do_what_an_adc_and_rails_do() {
     cfg.imu.quantisation.bits = 8;
     let lsb = 5.0 / 255.0;
     for (r, _) in run(&cfg, 200) {
-        for v in r.accel_v.iter().chain(&r.mag_v).chain(std::iter::once(&r.temp_v)) {
+        for v in r
+            .accel_v
+            .iter()
+            .chain(&r.mag_v)
+            .chain(std::iter::once(&r.temp_v))
+        {
             let code = v / lsb;
-            assert!((code - code.round()).abs() < 1e-9, "{v} is not on the 8-bit grid");
+            assert!(
+                (code - code.round()).abs() < 1e-9,
+                "{v} is not on the 8-bit grid"
+            );
         }
     }
     let mut cfg = all_off(SimConfig::default());
@@ -290,7 +327,10 @@ fn misalignment_tilts_the_sensing_axes() {
         let nominal = Vector3::from_fn(|i, _| if i == ACCEL_AXES[c] { 1.0 } else { 0.0 });
         let r = Vector3::from(cfg.imu.misalignment.axis_rotation_rad[c]);
         // Small rotation: the axis moves by r × e (to first order), stays a unit vector.
-        assert!(((a - nominal) - r.cross(&nominal)).norm() < 1e-4, "channel {c}");
+        assert!(
+            ((a - nominal) - r.cross(&nominal)).norm() < 1e-4,
+            "channel {c}"
+        );
         assert!((a.norm() - 1.0).abs() < 1e-12);
     }
 }
@@ -300,40 +340,66 @@ type Edit = fn(&mut SimConfig);
 /// Each effect: how to switch it on, and parameters that make it unmistakable.
 fn effects() -> Vec<(&'static str, Edit, Edit)> {
     vec![
-        ("bias_scale", |c| c.imu.bias_scale.enabled = true, |c| {
-            c.imu.bias_scale.bias_offset_v = [0.1; 6]
-        }),
-        ("cross_axis", |c| c.imu.cross_axis.enabled = true, |c| {
-            c.imu.cross_axis.normal_v_per_g = [0.1; 6]
-        }),
-        ("nonlinearity", |c| c.imu.nonlinearity.enabled = true, |c| {
-            c.imu.nonlinearity.cubic_per_g2 = [0.05; 6]
-        }),
-        ("noise", |c| c.imu.noise.enabled = true, |c| {
-            c.imu.noise.vrw_mps2_per_sqrt_hz = 1e-2
-        }),
-        ("temperature", |c| c.imu.temperature.enabled = true, |c| {
-            c.imu.temperature.time_scale = 1e6
-        }),
-        ("misalignment", |c| c.imu.misalignment.enabled = true, |c| {
-            c.imu.misalignment.axis_rotation_rad = [[0.05; 3]; 6]
-        }),
-        ("quantisation", |c| c.imu.quantisation.enabled = true, |c| {
-            c.imu.quantisation.bits = 4
-        }),
-        ("saturation", |c| c.imu.saturation.enabled = true, |c| {
-            c.imu.saturation.accel_rail_v = [2.4, 2.6]
-        }),
-        ("mag_iron", |c| c.imu.mag_iron.enabled = true, |c| {
-            c.imu.mag_iron.hard_iron_ut = [10.0; 3]
-        }),
-        ("tracker.noise", |c| c.tracker.noise.enabled = true, |c| {
-            c.tracker.noise.pos_m = 1e-4
-        }),
-        ("tracker.dropout", |c| c.tracker.dropout.enabled = true, |c| {
-            c.tracker.dropout.rate_per_s = 50.0
-        }),
-        ("jerks", |c| c.jerks.enabled = true, |c| c.jerks.rate_per_s = 50.0),
+        (
+            "bias_scale",
+            |c| c.imu.bias_scale.enabled = true,
+            |c| c.imu.bias_scale.bias_offset_v = [0.1; 6],
+        ),
+        (
+            "cross_axis",
+            |c| c.imu.cross_axis.enabled = true,
+            |c| c.imu.cross_axis.normal_v_per_g = [0.1; 6],
+        ),
+        (
+            "nonlinearity",
+            |c| c.imu.nonlinearity.enabled = true,
+            |c| c.imu.nonlinearity.cubic_per_g2 = [0.05; 6],
+        ),
+        (
+            "noise",
+            |c| c.imu.noise.enabled = true,
+            |c| c.imu.noise.vrw_mps2_per_sqrt_hz = 1e-2,
+        ),
+        (
+            "temperature",
+            |c| c.imu.temperature.enabled = true,
+            |c| c.imu.temperature.time_scale = 1e6,
+        ),
+        (
+            "misalignment",
+            |c| c.imu.misalignment.enabled = true,
+            |c| c.imu.misalignment.axis_rotation_rad = [[0.05; 3]; 6],
+        ),
+        (
+            "quantisation",
+            |c| c.imu.quantisation.enabled = true,
+            |c| c.imu.quantisation.bits = 4,
+        ),
+        (
+            "saturation",
+            |c| c.imu.saturation.enabled = true,
+            |c| c.imu.saturation.accel_rail_v = [2.4, 2.6],
+        ),
+        (
+            "mag_iron",
+            |c| c.imu.mag_iron.enabled = true,
+            |c| c.imu.mag_iron.hard_iron_ut = [10.0; 3],
+        ),
+        (
+            "tracker.noise",
+            |c| c.tracker.noise.enabled = true,
+            |c| c.tracker.noise.pos_m = 1e-4,
+        ),
+        (
+            "tracker.dropout",
+            |c| c.tracker.dropout.enabled = true,
+            |c| c.tracker.dropout.rate_per_s = 50.0,
+        ),
+        (
+            "jerks",
+            |c| c.jerks.enabled = true,
+            |c| c.jerks.rate_per_s = 50.0,
+        ),
     ]
 }
 
@@ -346,10 +412,16 @@ fn every_effect_changes_the_output_only_when_enabled() {
     for (name, enable, perturb) in effects() {
         let mut off = base.clone();
         perturb(&mut off);
-        assert!(run(&off, n) == reference, "{name}: disabled but changed the output");
+        assert!(
+            run(&off, n) == reference,
+            "{name}: disabled but changed the output"
+        );
         let mut on = off.clone();
         enable(&mut on);
-        assert!(run(&on, n) != reference, "{name}: enabled but changed nothing");
+        assert!(
+            run(&on, n) != reference,
+            "{name}: enabled but changed nothing"
+        );
     }
     // Tracker latency is a number, not a switch: 0 reports the same sample's pose.
     let mut no_latency = base.clone();

@@ -5,13 +5,18 @@ use std::path::PathBuf;
 use steadytip_sim::{Instrument, Scenario, SimConfig};
 
 fn repo_file(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(rel)
 }
 
 fn sim_section(path: &PathBuf) -> SimConfig {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut doc: toml::Table = toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let sim = doc.remove("sim").unwrap_or_else(|| panic!("{}: no [sim] table", path.display()));
+    let mut doc: toml::Table =
+        toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let sim = doc
+        .remove("sim")
+        .unwrap_or_else(|| panic!("{}: no [sim] table", path.display()));
     sim.try_into()
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
@@ -28,7 +33,10 @@ fn every_scenario_file_parses_validates_and_names_its_scenario() {
     for (name, scenario) in cases {
         let path = repo_file(&format!("config/scenarios/{name}.toml"));
         let text = std::fs::read_to_string(&path).unwrap();
-        assert!(text.starts_with("# Scenario \""), "{name}: needs a comment header");
+        assert!(
+            text.starts_with("# Scenario \""),
+            "{name}: needs a comment header"
+        );
         let cfg = sim_section(&path);
         assert_eq!(cfg.scenario, scenario, "{name}");
         cfg.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -88,7 +96,13 @@ fn schema_documents_every_field_with_a_default() {
     assert!(visited > 80, "only {visited} fields visited");
     // Spot checks of the nesting the CLI lists.
     let text = schema.to_string();
-    for key in ["vrw_mps2_per_sqrt_hz", "cross_axis", "latency_samples", "hard_iron_ut", "sweep_tilts_deg"] {
+    for key in [
+        "vrw_mps2_per_sqrt_hz",
+        "cross_axis",
+        "latency_samples",
+        "hard_iron_ut",
+        "sweep_tilts_deg",
+    ] {
         assert!(text.contains(key), "{key}");
     }
 }
