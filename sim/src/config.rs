@@ -3,9 +3,11 @@
 //! The defaults describe a Micron-class instrument held by a healthy surgeon: physiological
 //! tremor of 20 µm RMS per axis around 10 Hz, ADXL-203 accelerometers read out at 2.5 V ± 1 V/g,
 //! a 50 µT Earth field, an ASAP-like optical tracker and the NTU 3-DOF piezo manipulator
-//! (12.5 µm stroke per stack, 9.4× amplification). The sensing stage of the pipeline uses the same
-//! nominal calibration numbers, so changing a sensor default here means the pipeline will see a
-//! mis-calibrated sensor — which is sometimes exactly what a test wants.
+//! (12.5 µm stroke per stack, 9.4× amplification). Every sensor error effect of the seeds is on by
+//! default with seed-like magnitudes (`[sim.imu.*]`, `[sim.tracker.*]`), each with an `enabled`
+//! switch. The sensing stage of the pipeline keeps the nominal calibration numbers
+//! (`imu.accel_bias_v`, `imu.accel_scale_v_per_g`, …) and is never told about the effects, so it
+//! sees a mis-calibrated, drifting sensor, as it would on hardware.
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};

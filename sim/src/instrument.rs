@@ -243,10 +243,15 @@ impl Instrument {
     /// Advance the physics to `seq` without producing output (used to resume after a restart);
     /// equivalent to calling [`sample`](Self::sample) for every skipped seq with no new command.
     ///
-    /// Only the manipulator has memory (the hand motion and the noise are functions of `seq`), so
-    /// this steps the piezo lag once per skipped sample, stopping early once the lag has reached
-    /// its floating-point fixed point — which keeps the result bit-identical and bounds the cost
-    /// of an absurdly large `seq`. An earlier `seq` is ignored: physics does not run backwards.
+    /// The hand motion, the white noise and the dropouts are functions of `seq`; what has memory
+    /// is the manipulator, the tracker's latency history and the IMU's random walk and bias
+    /// instability. This steps the piezo lag once per skipped sample (recording its
+    /// displacement for the tracker), stopping early once the lag has reached its floating-point
+    /// fixed point, and the IMU noise once per 10 ms block — bit-identical to sampling every
+    /// seq, at well under 1 µs per skipped block. Gaps of more than [`crate::imu::MAX_STEPPED_BLOCKS`]
+    /// blocks (~11.6 h) are crossed by one exact Gaussian transition of the IMU noise instead
+    /// (same distribution, not the same bits), so an absurd `seq` cannot hang. An earlier `seq`
+    /// is ignored: physics does not run backwards.
     pub fn fast_forward(&mut self, seq: u64) {
         while self.piezo_seq < seq {
             self.piezo_seq += 1;

@@ -1,6 +1,7 @@
 //! The surgeon's hand: pose of the instrument as a pure function of time.
 //!
-//! All randomness is drawn once, when the motion is built; afterwards every quantity is a closed
+//! All randomness is drawn once, when the motion is built (myoclonic jerks are Poisson events
+//! hashed per one-second slot from a key drawn then); afterwards every quantity is a closed
 //! form of `t`. That makes the motion reproducible at any sample index without replaying the
 //! past (fast-forward after a restart) and lets the accelerometer model differentiate positions
 //! numerically at any instant.
