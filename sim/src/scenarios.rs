@@ -23,20 +23,30 @@ macro_rules! preset {
 }
 
 /// Every built-in scenario, in the order `--help` lists them.
-pub const PRESETS: &[Preset] = &[preset!("hold"), preset!("pointing"), preset!("tracing")];
+pub const PRESETS: &[Preset] = &[
+    preset!("hold"),
+    preset!("pointing"),
+    preset!("tracing"),
+    preset!("calibration"),
+    preset!("clamped"),
+];
 
 impl Preset {
-    /// The first comment line without its `# name:` prefix.
-    pub fn about(&self) -> &'static str {
-        let line = self
+    /// The first sentence of the file's header comment, without its `Scenario "name":`
+    /// prefix.
+    pub fn about(&self) -> String {
+        let text: Vec<&str> = self
             .toml
             .lines()
-            .find_map(|l| l.strip_prefix('#'))
-            .unwrap_or("")
-            .trim();
-        line.split_once(": ")
-            .filter(|(n, _)| *n == self.name)
-            .map_or(line, |(_, rest)| rest)
+            .map_while(|l| l.strip_prefix('#'))
+            .map(str::trim)
+            .collect();
+        let text = text.join(" ");
+        let text = text
+            .split_once(": ")
+            .map_or(text.as_str(), |(_, rest)| rest);
+        let end = text.find(". ").map_or(text.len(), |i| i + 1);
+        text[..end].to_string()
     }
 }
 
