@@ -3,12 +3,17 @@
 //! The defaults describe a Micron-class instrument held by a healthy surgeon: physiological
 //! tremor of 20 µm RMS per axis around 10 Hz, ADXL-203 accelerometers read out at 2.5 V ± 1 V/g,
 //! a 50 µT Earth field, an ASAP-like optical tracker and the NTU 3-DOF piezo manipulator
-//! (12.5 µm stroke per stack, 9.4× amplification). The sensing stage of the pipeline uses the same
+//! (12.5 µm stroke per stack, 9.4× amplification)
+//! with the seed's rate-dependent hysteresis, creep, resonance and delay (see [`crate::piezo`]). The sensing stage of the pipeline uses the same
 //! nominal calibration numbers, so changing a sensor default here means the pipeline will see a
 //! mis-calibrated sensor — which is sometimes exactly what a test wants.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
+
+use crate::drive::DriveConfig;
+use crate::manipulator::ManipulatorConfig;
 
 /// Errors of the simulator. Configuration errors name the field as `sim.<field>` so a user can
 /// find it in the TOML file.
@@ -27,7 +32,7 @@ pub enum SimError {
 }
 
 /// The voluntary motion the simulated surgeon performs.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Scenario {
     /// Hold the tip still at the home position (only tremor and drift move it).
@@ -43,7 +48,7 @@ pub enum Scenario {
 ///
 /// World frame: z up (gravity is −z), x points to magnetic north. Body frame: z along the tool
 /// from the handle marker toward the tip.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
     /// Seed of every random draw (motion parameters and measurement noise).
@@ -107,16 +112,11 @@ pub struct SimConfig {
     /// Optical tracker orientation noise per axis (small rotation), RMS.
     pub tracker_quat_noise_rad: f64,
 
-    /// Motion amplification of the parallel manipulator.
-    pub amplification: f64,
-    /// Full stroke of one piezo stack.
-    pub stroke_m: f64,
-    /// Drive voltage giving the full stroke; half of it is the neutral drive.
-    pub volts_per_stroke: f64,
-    /// Direction of each actuator in the body x-y plane.
-    pub actuator_angles_deg: [f64; 3],
-    /// Time constant of the first-order lag of each stack (0 = instantaneous).
-    pub piezo_time_constant_s: f64,
+    /// Piezo stacks, amplifier and parallel manipulator (`[sim.manipulator]` and its effect
+    /// sub-tables).
+    pub manipulator: ManipulatorConfig,
+    /// Open-loop drive of the piezos (`[sim.drive]`), for actuator identification.
+    pub drive: DriveConfig,
 }
 
 impl Default for SimConfig {
@@ -149,16 +149,13 @@ impl Default for SimConfig {
             temp_scale_v_per_c: 0.01,
             tracker_noise_m: 10e-6,
             tracker_quat_noise_rad: 1e-5,
-            amplification: 9.4,
-            stroke_m: 12.5e-6,
-            volts_per_stroke: 100.0,
-            actuator_angles_deg: [90.0, 210.0, 330.0],
-            piezo_time_constant_s: 0.0002,
+            manipulator: ManipulatorConfig::default(),
+            drive: DriveConfig::default(),
         }
     }
 }
 
-fn bad(field: &str, reason: &str, got: impl std::fmt::Debug) -> SimError {
+pub(crate) fn bad(field: &str, reason: &str, got: impl std::fmt::Debug) -> SimError {
     SimError::InvalidConfig {
         field: format!("sim.{field}"),
         reason: reason.to_string(),
@@ -167,7 +164,7 @@ fn bad(field: &str, reason: &str, got: impl std::fmt::Debug) -> SimError {
 }
 
 /// `lo <= v <= hi` and finite.
-fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SimError> {
+pub(crate) fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SimError> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
     } else {
@@ -180,7 +177,7 @@ fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SimError> {
 }
 
 /// `0 < v <= hi` and finite (a divisor or a scale that must not vanish).
-fn positive(field: &str, v: f64, hi: f64) -> Result<(), SimError> {
+pub(crate) fn positive(field: &str, v: f64, hi: f64) -> Result<(), SimError> {
     if v.is_finite() && v > 0.0 && v <= hi {
         Ok(())
     } else {
@@ -280,20 +277,10 @@ impl SimConfig {
             0.0,
             0.1,
         )?;
-        positive("amplification", self.amplification, 1e3)?;
-        positive("stroke_m", self.stroke_m, 1e-2)?;
-        positive("volts_per_stroke", self.volts_per_stroke, 1e4)?;
-        vec_in_range(
-            "actuator_angles_deg",
-            &self.actuator_angles_deg,
-            -360.0,
-            360.0,
-        )?;
-        in_range(
-            "piezo_time_constant_s",
-            self.piezo_time_constant_s,
-            0.0,
-            1.0,
+        self.manipulator.validate()?;
+        self.drive.validate(
+            self.manipulator.amplifier.min_v,
+            self.manipulator.amplifier.max_v,
         )?;
         Ok(())
     }

@@ -50,8 +50,8 @@ pub struct Instrument {
     cfg: SimConfig,
     motion: HandMotion,
     manipulator: Manipulator,
-    /// Sample index at which the manipulator state is valid.
-    piezo_seq: u64,
+    /// The latest sample produced: a lockstep command answers it.
+    last_seq: u64,
     /// Seed of the per-sample noise streams.
     noise_seed: [u8; 32],
     /// Earth field, world frame, µT.
@@ -73,8 +73,8 @@ impl Instrument {
         Ok(Self {
             cfg: cfg.clone(),
             motion,
-            manipulator: Manipulator::new(cfg, period_s()),
-            piezo_seq: 0,
+            manipulator: Manipulator::new(&cfg.manipulator, &cfg.drive, period_s())?,
+            last_seq: 0,
             noise_seed,
             mag_world_ut,
             accel_pos_body_m: cfg.accel_pos_body_m.map(Vector3::from),
@@ -101,6 +101,7 @@ impl Instrument {
     /// noise are still those of `seq`).
     pub fn sample(&mut self, seq: u64) -> (RawSample, TruthSample) {
         self.fast_forward(seq);
+        self.last_seq = seq;
         let t_s = sample_time_s(seq);
         let pose = self.motion.pose(t_s);
         let r = pose.orientation;
@@ -170,27 +171,56 @@ impl Instrument {
         (raw, truth)
     }
 
-    /// The drive voltages to hold from now on (a command that arrived). Each non-finite voltage
-    /// is taken as the neutral drive (`volts_per_stroke / 2`); voltages are clamped to the
-    /// amplifier range `0..volts_per_stroke`. `tip_offset_m` is informational and ignored: the
-    /// hardware only sees voltages.
+    /// A command that arrived in lockstep (or in-process) right after the latest sample: it acts
+    /// `sim.manipulator.lockstep_latency_s` after that sample's time, so a multi-process lockstep
+    /// run and an in-process run see the same physics. Each non-finite voltage is taken as the
+    /// neutral drive; voltages are clamped to the amplifier range. `tip_offset_m` is
+    /// informational and ignored: the hardware only sees voltages. Ignored while the open-loop
+    /// drive (`sim.drive`) runs.
     pub fn apply(&mut self, cmd: &CommandSample) {
-        self.manipulator.drive(&cmd.piezo_v);
+        self.manipulator
+            .command_after_sample(&cmd.piezo_v, self.last_seq);
+    }
+
+    /// A command that arrived at sim time `t_s` (seconds since sample 0 on the instrument's
+    /// clock; realtime). It acts from that instant (to the physics sub-step) plus the pure
+    /// delay; an arrival before the physics' current time acts at once.
+    pub fn apply_at(&mut self, cmd: &CommandSample, t_s: f64) {
+        self.manipulator.command_at(&cmd.piezo_v, t_s);
+    }
+
+    /// The drive the open-loop generator writes at sample `seq`, as the command the pipeline
+    /// would otherwise have sent (`header.seq = seq`, `tip_offset_m` zero); `None` unless
+    /// `sim.drive.enabled`. Record it on the `command` channel so identification tools see the
+    /// voltages next to `truth.piezo_ext_m`.
+    pub fn open_loop_command(&self, seq: u64) -> Option<CommandSample> {
+        self.manipulator
+            .drive_voltages(seq)
+            .map(|piezo_v| CommandSample {
+                header: Header {
+                    seq,
+                    t_sample_ns: seq.saturating_mul(PERIOD_NS),
+                    ..Header::default()
+                },
+                piezo_v,
+                tip_offset_m: [0.0; 3],
+            })
+    }
+
+    /// The manipulator (stack states, kinematics) for tests and evaluation tools.
+    pub fn manipulator(&self) -> &Manipulator {
+        &self.manipulator
     }
 
     /// Advance the physics to `seq` without producing output (used to resume after a restart);
     /// equivalent to calling [`sample`](Self::sample) for every skipped seq with no new command.
     ///
-    /// Only the manipulator has memory (the hand motion and the noise are functions of `seq`), so
-    /// this steps the piezo lag once per skipped sample, stopping early once the lag has reached
-    /// its floating-point fixed point — which keeps the result bit-identical and bounds the cost
-    /// of an absurdly large `seq`. An earlier `seq` is ignored: physics does not run backwards.
+    /// Only the manipulator has memory (the hand motion and the noise are functions of `seq`):
+    /// its sub-steps run for every skipped sample and stop early once its state has reached a
+    /// floating-point fixed point with nothing pending — which keeps the result bit-identical and
+    /// bounds the cost of an absurdly large `seq` (see [`Manipulator::advance_to`] for the
+    /// open-loop drive). An earlier `seq` is ignored: physics does not run backwards.
     pub fn fast_forward(&mut self, seq: u64) {
-        while self.piezo_seq < seq {
-            self.piezo_seq += 1;
-            if !self.manipulator.step() {
-                self.piezo_seq = seq;
-            }
-        }
+        self.manipulator.advance_to(seq);
     }
 }

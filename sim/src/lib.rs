@@ -21,16 +21,27 @@
 //!   3 magnetometer axes, tracker tip xyz, tracker handle xyz, tracker rotation xyz), so the same
 //!   config and the same interleaving of `apply` give bit-identical outputs.
 //!
-//! Simplifications: no piezo hysteresis or creep, no accelerometer cross-axis coupling, bias
+//! Piezo manipulator: rate-dependent modified Prandtl–Ishlinskii hysteresis, creep, a 2nd-order
+//! resonance, a pure delay and amplifier limits, integrated on a sub-step grid
+//! ([`piezo`], [`manipulator`]); an open-loop drive generator for identification ([`drive`]).
+//!
+//! Simplifications: no accelerometer cross-axis coupling, bias
 //! drift or temperature dependence, a constant temperature, linearised manipulator kinematics,
 //! an always-valid tracker with white noise and no latency.
 
 pub mod config;
+pub mod drive;
 pub mod instrument;
 pub mod manipulator;
 pub mod motion;
+pub mod piezo;
 
 pub use config::{Scenario, SimConfig, SimError};
 pub use instrument::{period_s, sample_time_s, Instrument, ACCEL_FD_STEP_S, G_MPS2};
-pub use manipulator::Manipulator;
+pub use drive::{Drive, DriveConfig, Waveform};
+pub use manipulator::{Manipulator, ManipulatorConfig};
+pub use piezo::{
+    AmplifierConfig, CreepConfig, DelayConfig, DynamicsConfig, HysteresisConfig, PiezoModel,
+    StackState,
+};
 pub use motion::{second_difference, second_difference_of, HandMotion, HandPose};

@@ -1,103 +1,384 @@
-//! The 3-DOF piezo-driven parallel manipulator between handle and tip.
+//! The 3-DOF piezo-driven parallel manipulator between handle and tip (seed 000, "Manipulator
+//! Design": one stack per axis, 12.5 µm stroke, 9.4× amplification, total stroke > 100 µm).
 //!
-//! Each stack's extension follows its drive voltage through a first-order lag (the stack's
-//! capacitance charged through the amplifier's output impedance). The lag is discretised exactly
-//! for a drive held constant over a sample period: `e ← target + (e − target)·exp(−T/τ)`.
-//! Hysteresis is not modelled here (see the report of this crate).
+//! Time: the physics runs on a sub-step grid of `substeps_per_sample` steps per 2 kHz sample
+//! (20 kHz by default). A command is a drive voltage triple that acts from the first sub-step
+//! boundary at or after its arrival time, plus the pure delay; the DAC holds it until the next
+//! one (zero-order hold — what the hardware does; the amplifier's lag then smooths it). Pending
+//! commands wait in a queue ordered by activation sub-step; two that fall on the same sub-step
+//! leave only the later, so the queue is bounded by the latency window.
+//!
+//! Kinematics: the seed models the mechanism as a Lee & Shah RS-type parallel manipulator with a
+//! closed-form inverse but does not give the equations, so this is the linearised map about
+//! neutral (exact for the small motions of the stacks): with `e_i` the extension from the rest
+//! extension and `θ_i` the actuator directions (120° apart),
+//! `x = A_lat·⅔·Σ e_i cos θ_i`, `y = A_lat·⅔·Σ e_i sin θ_i`, `z = A·⅓·Σ e_i`.
+//! The workspace is the image of the stacks' travel `0..stroke` (hard stops in
+//! [`crate::piezo`]), so saturation is per stack, as in the hardware. With `A_lat = A = 9.4`
+//! (default, the map the existing actuation stage inverts) the lateral reach is ±68 µm; the
+//! seed's ±650 µm lateral workspace corresponds to a tip lever `A_lat ≈ 90` (the tip ~10
+//! platform radii ahead of the platform).
+
+use std::collections::VecDeque;
 
 use nalgebra::Vector3;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
-use crate::config::SimConfig;
+use crate::config::{bad, in_range, positive, SimError};
+use crate::drive::{Drive, DriveConfig};
+use crate::piezo::{
+    AmplifierConfig, CreepConfig, DelayConfig, DynamicsConfig, HysteresisConfig, PiezoModel,
+    StackState,
+};
 
-/// Piezo stacks and the kinematics that maps their extensions to a tip displacement.
+/// Geometry, timing and every switchable effect of the manipulator: `[sim.manipulator]` and its
+/// sub-tables `amplifier`, `hysteresis`, `creep`, `dynamics`, `delay`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ManipulatorConfig {
+    /// Travel of one piezo stack between its hard stops, m (seed: 12.5 µm).
+    pub stroke_m: f64,
+    /// Axial motion amplification of the parallel mechanism (seed: 9.4×).
+    pub amplification: f64,
+    /// Lateral amplification (tip lever of the tilting platform); 9.4 matches the existing
+    /// actuation stage, ≈ 90 gives the seed's ±650 µm lateral workspace.
+    pub lateral_amplification: f64,
+    /// Direction of each actuator in the body x-y plane, degrees (three directions 120° apart).
+    pub actuator_angles_deg: [f64; 3],
+    /// Physics sub-steps per 2 kHz sample (≥ 5: ≥ 10 kHz integration).
+    pub substeps_per_sample: u32,
+    /// Lockstep and in-process runs: a command acts this long after the sample it answers, s
+    /// (the realtime chain's measured ~30–75 µs; realtime runs use the true arrival time).
+    pub lockstep_latency_s: f64,
+    /// The amplifier (range, lag, slew).
+    pub amplifier: AmplifierConfig,
+    /// Rate-dependent modified Prandtl–Ishlinskii hysteresis.
+    pub hysteresis: HysteresisConfig,
+    /// Creep.
+    pub creep: CreepConfig,
+    /// Mechanical resonance.
+    pub dynamics: DynamicsConfig,
+    /// Pure delay of the drive.
+    pub delay: DelayConfig,
+}
+
+impl Default for ManipulatorConfig {
+    fn default() -> Self {
+        Self {
+            stroke_m: 12.5e-6,
+            amplification: 9.4,
+            lateral_amplification: 9.4,
+            actuator_angles_deg: [90.0, 210.0, 330.0],
+            substeps_per_sample: 10,
+            lockstep_latency_s: 5e-5,
+            amplifier: AmplifierConfig::default(),
+            hysteresis: HysteresisConfig::default(),
+            creep: CreepConfig::default(),
+            dynamics: DynamicsConfig::default(),
+            delay: DelayConfig::default(),
+        }
+    }
+}
+
+impl ManipulatorConfig {
+    /// Check every field; errors name it as `sim.manipulator.<field>`.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let s = "manipulator";
+        let f = |n: &str| format!("{s}.{n}");
+        positive(&f("stroke_m"), self.stroke_m, 1e-2)?;
+        positive(&f("amplification"), self.amplification, 1e3)?;
+        positive(&f("lateral_amplification"), self.lateral_amplification, 1e3)?;
+        let r = self.actuator_angles_deg.map(f64::to_radians);
+        let (c, sn) = (r.map(f64::cos), r.map(f64::sin));
+        let sum = |g: &dyn Fn(usize) -> f64| (0..3).map(g).sum::<f64>();
+        // The map inverts as `e_i = (x cos θ_i/A_lat + y sin θ_i/A_lat + z/A)` only for three
+        // directions 120° apart (Σcos = Σsin = Σcos·sin = 0, Σcos² = Σsin² = 3/2).
+        let sym = sum(&|i| c[i]).abs()
+            + sum(&|i| sn[i]).abs()
+            + sum(&|i| c[i] * sn[i]).abs()
+            + (sum(&|i| c[i] * c[i]) - 1.5).abs()
+            + (sum(&|i| sn[i] * sn[i]) - 1.5).abs();
+        if !(sym < 1e-9) {
+            return Err(bad(
+                &f("actuator_angles_deg"),
+                "must be three finite directions 120° apart",
+                self.actuator_angles_deg,
+            ));
+        }
+        if !(5..=1000).contains(&self.substeps_per_sample) {
+            return Err(bad(
+                &f("substeps_per_sample"),
+                "must be in 5..=1000 (physics at >= 10 kHz)",
+                self.substeps_per_sample,
+            ));
+        }
+        in_range(
+            &f("lockstep_latency_s"),
+            self.lockstep_latency_s,
+            0.0,
+            0.05,
+        )?;
+        self.amplifier.validate(&f("amplifier"))?;
+        let span = self.amplifier.max_v - self.amplifier.min_v;
+        self.hysteresis.validate(&f("hysteresis"), span)?;
+        self.creep.validate(&f("creep"))?;
+        self.dynamics.validate(&f("dynamics"))?;
+        self.delay.validate(&f("delay"))
+    }
+}
+
+/// Longest gap [`Manipulator::advance_to`] integrates while the open-loop drive runs (2²² samples
+/// ≈ 35 min of sim time, ~1 s of wall time); a longer one restarts the stacks from rest that
+/// many samples before the target, which no physical memory of the model outlasts except the
+/// play operators' record of extremes not wiped out since.
+pub const MAX_DRIVEN_CATCH_UP_SAMPLES: u64 = 1 << 22;
+/// Hard bound on queued commands (a flood of stamps in the window is coalesced before this).
+const MAX_PENDING: usize = 4096;
+
+/// Piezo stacks, their drive and the kinematics that maps extensions to a tip displacement.
 #[derive(Debug, Clone)]
 pub struct Manipulator {
-    stroke_m: f64,
-    volts_per_stroke: f64,
+    model: PiezoModel,
+    stacks: [StackState; 3],
+    rest: StackState,
+    /// Extension of a stack at rest at the neutral drive: the kinematic zero.
+    rest_ext_m: f64,
     amplification: f64,
+    lateral_amplification: f64,
     cos_sin: [(f64, f64); 3],
-    /// `exp(−T/τ)`: fraction of the remaining error kept after one sample period.
-    decay: f64,
-    /// Absolute extension of each stack, m (0 at 0 V, `stroke_m` at `volts_per_stroke`).
-    ext_m: [f64; 3],
-    /// Extension each stack is heading for under the held drive.
-    target_m: [f64; 3],
+    substeps_per_sample: u64,
+    /// Sub-steps of pure delay.
+    delay_substeps: u64,
+    lockstep_latency_s: f64,
+    /// Physics time, in sub-steps since sample 0.
+    substep: u64,
+    /// Sample at which the physics is (`substep = seq·substeps_per_sample`).
+    seq: u64,
+    /// (activation sub-step incl. delay, sanitised drive).
+    pending: VecDeque<(u64, [f64; 3])>,
+    drive: Option<Drive>,
+    /// Whether the last sub-step changed the state (false: a fixed point).
+    moving: bool,
 }
 
 impl Manipulator {
-    /// Stacks at neutral (half stroke) and driven at the neutral voltage.
-    pub fn new(cfg: &SimConfig, period_s: f64) -> Self {
-        let neutral = 0.5 * cfg.stroke_m;
-        let decay = if cfg.piezo_time_constant_s > 0.0 {
-            (-period_s / cfg.piezo_time_constant_s).exp()
+    /// Stacks at rest at the neutral drive, physics at sample 0.
+    pub fn new(
+        cfg: &ManipulatorConfig,
+        drive: &DriveConfig,
+        period_s: f64,
+    ) -> Result<Self, SimError> {
+        cfg.validate()?;
+        drive.validate(cfg.amplifier.min_v, cfg.amplifier.max_v)?;
+        positive("period_s", period_s, 1.0)?;
+        let n = u64::from(cfg.substeps_per_sample);
+        let h_s = period_s / n as f64;
+        let model = PiezoModel::new(
+            cfg.stroke_m,
+            h_s,
+            &cfg.amplifier,
+            &cfg.hysteresis,
+            &cfg.creep,
+            &cfg.dynamics,
+        );
+        let rest = model.rest_state();
+        let delay_substeps = if cfg.delay.enabled {
+            (cfg.delay.delay_s / h_s).round() as u64
         } else {
-            0.0
+            0
         };
-        Self {
-            stroke_m: cfg.stroke_m,
-            volts_per_stroke: cfg.volts_per_stroke,
+        Ok(Self {
+            rest_ext_m: rest.ext_m,
+            stacks: [rest.clone(), rest.clone(), rest.clone()],
+            rest,
+            model,
             amplification: cfg.amplification,
+            lateral_amplification: cfg.lateral_amplification,
             cos_sin: cfg.actuator_angles_deg.map(|a| {
                 let r = a.to_radians();
                 (r.cos(), r.sin())
             }),
-            decay,
-            ext_m: [neutral; 3],
-            target_m: [neutral; 3],
-        }
+            substeps_per_sample: n,
+            delay_substeps,
+            lockstep_latency_s: cfg.lockstep_latency_s,
+            substep: 0,
+            seq: 0,
+            pending: VecDeque::new(),
+            drive: drive.enabled.then(|| Drive::new(drive)),
+            moving: false,
+        })
     }
 
-    /// Extension a drive voltage leads to in steady state. The amplifier cannot leave
-    /// `0..volts_per_stroke`, so the voltage is clamped; a non-finite voltage (a corrupted
-    /// command) is treated as the neutral drive, which is what a safe amplifier falls back to.
-    pub fn steady_extension_m(&self, v: f64) -> f64 {
-        let v = if v.is_finite() {
-            v.clamp(0.0, self.volts_per_stroke)
+    /// Physics sub-step, s.
+    pub fn substep_s(&self) -> f64 {
+        self.model.substep_s()
+    }
+
+    /// Pure delay, in sub-steps.
+    pub fn delay_substeps(&self) -> u64 {
+        self.delay_substeps
+    }
+
+    /// The configured lockstep latency, s.
+    pub fn lockstep_latency_s(&self) -> f64 {
+        self.lockstep_latency_s
+    }
+
+    /// The sample the physics has reached.
+    pub fn seq(&self) -> u64 {
+        self.seq
+    }
+
+    /// Whether the open-loop drive runs (commands are then ignored).
+    pub fn driven(&self) -> bool {
+        self.drive.is_some()
+    }
+
+    /// The open-loop drive of sample `seq` (written to the DAC at its sample time), if enabled.
+    pub fn drive_voltages(&self, seq: u64) -> Option<[f64; 3]> {
+        let t = seq as f64 * self.substep_s() * self.substeps_per_sample as f64;
+        self.drive
+            .as_ref()
+            .map(|d| d.voltages(t).map(|v| self.model.sanitize(v)))
+    }
+
+    /// Schedule drive voltages that arrive at sim time `t_s` (seconds since sample 0). They act
+    /// from the first sub-step boundary at or after `t_s`, plus the pure delay. An arrival
+    /// before the current physics time (or a non-finite one) acts now: physics cannot rewind.
+    /// Voltages are clamped to the amplifier range, non-finite ones replaced by neutral.
+    /// Ignored while the open-loop drive runs.
+    pub fn command_at(&mut self, piezo_v: &[f64; 3], t_s: f64) {
+        if self.drive.is_some() {
+            return;
+        }
+        let h = self.substep_s();
+        let k = if t_s.is_finite() {
+            // `ceil` of a time just past a boundary by rounding must not lose a sub-step:
+            // snap to the boundary when within 1 ppm of it.
+            let x = t_s / h;
+            let r = x.round();
+            let k = if (x - r).abs() < 1e-6 { r } else { x.ceil() };
+            // f64 → u64 saturates; cap far beyond any run so the sum below cannot overflow.
+            (k.max(0.0) as u64).min(u64::MAX / 4)
         } else {
-            0.5 * self.volts_per_stroke
+            0
         };
-        self.stroke_m * (v / self.volts_per_stroke)
+        let at = k.max(self.substep) + self.delay_substeps;
+        let v = piezo_v.map(|v| self.model.sanitize(v));
+        self.schedule(at, v);
     }
 
-    /// Hold these drive voltages from now on.
-    pub fn drive(&mut self, piezo_v: &[f64; 3]) {
-        // `stroke·(V/V_full)`: the neutral 50 V gives exactly `0.5·stroke`, so a neutral command
-        // leaves the tip exactly at the null tip.
-        self.target_m = piezo_v.map(|v| self.steady_extension_m(v));
+    /// Schedule a command answering the sample at `seq`: it acts `lockstep_latency_s` after
+    /// that sample's time (lockstep and in-process runs).
+    pub fn command_after_sample(&mut self, piezo_v: &[f64; 3], seq: u64) {
+        let period = self.substep_s() * self.substeps_per_sample as f64;
+        self.command_at(piezo_v, seq as f64 * period + self.lockstep_latency_s);
     }
 
-    /// Advance the stacks by one sample period. Returns false if nothing changed (the lag has
-    /// reached its floating-point fixed point), which lets a long fast-forward stop early while
-    /// staying bit-identical to stepping every sample.
-    pub fn step(&mut self) -> bool {
-        let mut changed = false;
-        for (e, t) in self.ext_m.iter_mut().zip(self.target_m) {
-            let next = t + (*e - t) * self.decay;
-            changed |= next != *e;
-            *e = next;
+    fn schedule(&mut self, at: u64, v: [f64; 3]) {
+        // Keep the queue ordered; an entry at the same sub-step is replaced (the later command
+        // wins, as on a DAC written twice within one sub-step).
+        let pos = self.pending.partition_point(|(k, _)| *k < at);
+        if let Some((k, old)) = self.pending.get_mut(pos) {
+            if *k == at {
+                *old = v;
+                return;
+            }
         }
-        changed
+        if self.pending.len() >= MAX_PENDING {
+            // Only a flood of distinct stamps gets here: drop the oldest pending command,
+            // which the next one would supersede a few sub-steps later anyway.
+            self.pending.pop_front();
+        }
+        let pos = self.pending.partition_point(|(k, _)| *k < at);
+        self.pending.insert(pos, (at, v));
     }
 
-    /// Absolute extension of each stack.
+    /// Advance the physics to the time of sample `seq`. An earlier `seq` is ignored.
+    ///
+    /// Stops early, bit-identically, once nothing can change any more: no pending command,
+    /// no open-loop drive and a sub-step that left every state variable unchanged.
+    pub fn advance_to(&mut self, seq: u64) {
+        if seq <= self.seq {
+            return;
+        }
+        if self.drive.is_some() && seq - self.seq > MAX_DRIVEN_CATCH_UP_SAMPLES {
+            self.stacks = [self.rest.clone(), self.rest.clone(), self.rest.clone()];
+            self.pending.clear();
+            self.seq = seq - MAX_DRIVEN_CATCH_UP_SAMPLES;
+            self.substep = self.seq * self.substeps_per_sample;
+        }
+        while self.seq < seq {
+            if !self.moving && self.pending.is_empty() && self.drive.is_none() {
+                self.seq = seq;
+                self.substep = seq.saturating_mul(self.substeps_per_sample);
+                return;
+            }
+            if let Some(v) = self.drive_voltages(self.seq) {
+                let at = self.substep + self.delay_substeps;
+                self.schedule(at, v);
+            }
+            let mut moving = false;
+            for _ in 0..self.substeps_per_sample {
+                while let Some(&(k, v)) = self.pending.front() {
+                    if k > self.substep {
+                        break;
+                    }
+                    self.pending.pop_front();
+                    for (s, v) in self.stacks.iter_mut().zip(v) {
+                        s.drive_v = v;
+                    }
+                }
+                for s in &mut self.stacks {
+                    moving |= self.model.step(s);
+                }
+                self.substep += 1;
+            }
+            self.moving = moving;
+            self.seq += 1;
+        }
+    }
+
+    /// The drive the amplifiers hold now (after clamping and the delay), V.
+    pub fn held_drive_v(&self) -> [f64; 3] {
+        std::array::from_fn(|i| self.stacks[i].drive_v)
+    }
+
+    /// Stack voltages (amplifier outputs), V.
+    pub fn stack_v(&self) -> [f64; 3] {
+        std::array::from_fn(|i| self.stacks[i].stack_v)
+    }
+
+    /// The full state of each stack (for tests and diagnostics).
+    pub fn stack_states(&self) -> &[StackState; 3] {
+        &self.stacks
+    }
+
+    /// Absolute extension of each stack, m (`0..=stroke`).
     pub fn extension_m(&self) -> [f64; 3] {
-        self.ext_m
+        std::array::from_fn(|i| self.stacks[i].ext_m)
+    }
+
+    /// Extension of a stack at rest at the neutral drive (the kinematic zero), m.
+    pub fn rest_extension_m(&self) -> f64 {
+        self.rest_ext_m
     }
 
     /// Tip displacement from neutral in the body frame for the current extensions.
     pub fn displacement_body_m(&self) -> Vector3<f64> {
-        self.kinematics(self.ext_m)
+        self.kinematics(self.extension_m())
     }
 
-    /// Forward kinematics (linearised): with `e_i` the extension from neutral,
-    /// `x = A·⅔·Σ e_i cos θ_i`, `y = A·⅔·Σ e_i sin θ_i`, `z = A·⅓·Σ e_i`. For actuators at
-    /// 120° spacing this inverts exactly to `e_i = (x cos θ_i + y sin θ_i + z)/A`.
+    /// Forward kinematics (linearised, see the module doc) of absolute extensions.
     pub fn kinematics(&self, ext_abs_m: [f64; 3]) -> Vector3<f64> {
-        let mut d = Vector3::zeros();
+        let (mut lat, mut ax) = (Vector3::zeros(), 0.0);
         for (ext, (c, s)) in ext_abs_m.iter().zip(self.cos_sin) {
-            let e = ext - 0.5 * self.stroke_m;
-            d += Vector3::new(2.0 / 3.0 * e * c, 2.0 / 3.0 * e * s, e / 3.0);
+            let e = ext - self.rest_ext_m;
+            lat += Vector3::new(e * c, e * s, 0.0);
+            ax += e;
         }
-        self.amplification * d
+        lat * (2.0 / 3.0 * self.lateral_amplification)
+            + Vector3::new(0.0, 0.0, self.amplification * ax / 3.0)
     }
 }

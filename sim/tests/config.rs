@@ -18,7 +18,11 @@ fn defaults_are_valid_and_match_the_pipeline_nominals() {
     assert_eq!((c.mag_bias_v, c.mag_scale_v_per_ut), (2.5, 0.01));
     assert_eq!((c.temp_offset_v, c.temp_scale_v_per_c), (0.5, 0.01));
     assert_eq!(
-        (c.amplification, c.stroke_m, c.volts_per_stroke),
+        (
+            c.manipulator.amplification,
+            c.manipulator.stroke_m,
+            c.manipulator.amplifier.max_v
+        ),
         (9.4, 12.5e-6, 100.0)
     );
 }
@@ -82,16 +86,25 @@ fn bad_values_name_the_field() {
         (|c| c.mag_noise_ut = -1.0, "sim.mag_noise_ut"),
         (|c| c.mag_inclination_deg = 95.0, "sim.mag_inclination_deg"),
         (|c| c.tracker_noise_m = f64::NAN, "sim.tracker_noise_m"),
-        (|c| c.stroke_m = -12.5e-6, "sim.stroke_m"),
-        (|c| c.volts_per_stroke = 0.0, "sim.volts_per_stroke"),
-        (|c| c.amplification = f64::NAN, "sim.amplification"),
         (
-            |c| c.piezo_time_constant_s = -1e-4,
-            "sim.piezo_time_constant_s",
+            |c| c.manipulator.stroke_m = -12.5e-6,
+            "sim.manipulator.stroke_m",
         ),
         (
-            |c| c.actuator_angles_deg[0] = f64::INFINITY,
-            "sim.actuator_angles_deg",
+            |c| c.manipulator.amplifier.max_v = 0.0,
+            "sim.manipulator.amplifier.max_v",
+        ),
+        (
+            |c| c.manipulator.amplification = f64::NAN,
+            "sim.manipulator.amplification",
+        ),
+        (
+            |c| c.manipulator.amplifier.time_constant_s = -1e-4,
+            "sim.manipulator.amplifier.time_constant_s",
+        ),
+        (
+            |c| c.manipulator.actuator_angles_deg[0] = f64::INFINITY,
+            "sim.manipulator.actuator_angles_deg",
         ),
         (|c| c.temp_c = f64::NAN, "sim.temp_c"),
     ];

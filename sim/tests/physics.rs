@@ -6,8 +6,7 @@ use std::f64::consts::TAU;
 use nalgebra::{UnitQuaternion, Vector3};
 use steadytip_contract::{CommandSample, RawSample, TruthSample};
 use steadytip_sim::{
-    period_s, sample_time_s, second_difference, Instrument, Manipulator, Scenario, SimConfig,
-    G_MPS2,
+    period_s, sample_time_s, second_difference, Instrument, Scenario, SimConfig, G_MPS2,
 };
 
 /// A hand that does not move at all: identity orientation, no tremor, no drift.
@@ -309,105 +308,8 @@ fn scenarios_move_as_described() {
     }
 }
 
-#[test]
-fn piezo_lag_is_exact_first_order_and_settles_in_five_tau() {
-    for tau in [0.0002, 0.002] {
-        let cfg = SimConfig {
-            piezo_time_constant_s: tau,
-            ..SimConfig::default()
-        };
-        let mut inst = Instrument::new(&cfg).unwrap();
-        let (_, t0) = inst.sample(0);
-        assert_eq!(t0.piezo_ext_m, [0.5 * cfg.stroke_m; 3]);
-        inst.apply(&cmd([80.0, 20.0, 100.0]));
-        let target = [0.8, 0.2, 1.0].map(|f| f * cfg.stroke_m);
-        let five_tau = (5.0 * tau / period_s()).ceil() as u64;
-        for k in 1..=five_tau + 5 {
-            let (_, t) = inst.sample(k);
-            let expect_frac = (-(k as f64) * period_s() / tau).exp();
-            for (i, (ext, goal)) in t.piezo_ext_m.iter().zip(target).enumerate() {
-                let step = goal - 0.5 * cfg.stroke_m;
-                let err = ext - goal;
-                // Exact discretisation of a first-order lag.
-                assert!((err / -step - expect_frac).abs() < 1e-9, "k {k} stack {i}");
-                if k >= five_tau {
-                    assert!(err.abs() < 0.01 * step.abs(), "k {k} stack {i}: {err}");
-                }
-            }
-        }
-    }
-}
-
-#[test]
-fn equal_extensions_give_pure_axial_displacement() {
-    let cfg = SimConfig::default();
-    let m = Manipulator::new(&cfg, period_s());
-    for frac in [0.0, 0.3, 0.5, 0.77, 1.0] {
-        let e = frac * cfg.stroke_m;
-        let d = m.kinematics([e; 3]);
-        let axial = cfg.amplification * (e - 0.5 * cfg.stroke_m);
-        assert!(d.x.abs() < 1e-12 * cfg.stroke_m && d.y.abs() < 1e-12 * cfg.stroke_m);
-        assert!((d.z - axial).abs() < 1e-12 * cfg.stroke_m);
-    }
-    // Full stroke axially is 9.4 × 12.5 µm ≈ 117 µm (the seed's "> 100 µm").
-    let span = m.kinematics([cfg.stroke_m; 3]).z - m.kinematics([0.0; 3]).z;
-    assert!((span - 9.4 * 12.5e-6).abs() < 1e-15);
-
-    // Through the instrument: the displacement is along the tool in the world frame.
-    let mut inst = Instrument::new(&noiseless(cfg.clone())).unwrap();
-    inst.sample(0);
-    inst.apply(&cmd([70.0; 3]));
-    inst.fast_forward(100);
-    let (_, t) = inst.sample(100);
-    let q = quat(t.handle_quat);
-    let d_body = q.inverse() * (v3(t.tip_pos_m) - v3(t.null_tip_pos_m));
-    let axial = cfg.amplification * 0.2 * cfg.stroke_m;
-    assert!((d_body - Vector3::new(0.0, 0.0, axial)).norm() < 1e-6 * axial);
-}
-
-#[test]
-fn kinematics_single_stack_moves_toward_its_angle() {
-    let cfg = SimConfig::default();
-    let m = Manipulator::new(&cfg, period_s());
-    let n = 0.5 * cfg.stroke_m;
-    for (i, a) in cfg.actuator_angles_deg.iter().enumerate() {
-        let mut ext = [n; 3];
-        ext[i] = cfg.stroke_m;
-        let d = m.kinematics(ext);
-        let e = 0.5 * cfg.stroke_m * cfg.amplification;
-        let r = a.to_radians();
-        let expect = Vector3::new(2.0 / 3.0 * e * r.cos(), 2.0 / 3.0 * e * r.sin(), e / 3.0);
-        assert!((d - expect).norm() < 1e-15);
-    }
-}
-
-#[test]
-fn neutral_command_leaves_tip_at_null_tip() {
-    let mut inst = Instrument::new(&SimConfig::default()).unwrap();
-    for k in 0..500 {
-        let (_, t) = inst.sample(k);
-        assert_eq!(t.tip_pos_m, t.null_tip_pos_m, "seq {k}");
-        inst.apply(&cmd([50.0; 3]));
-    }
-    // Non-finite voltages are taken as neutral.
-    inst.apply(&cmd([f64::NAN, f64::INFINITY, f64::NEG_INFINITY]));
-    for k in 500..600 {
-        let (_, t) = inst.sample(k);
-        assert_eq!(t.tip_pos_m, t.null_tip_pos_m, "seq {k}");
-    }
-}
-
-#[test]
-fn voltages_are_clamped_to_the_amplifier_range() {
-    let cfg = SimConfig::default();
-    let mut inst = Instrument::new(&cfg).unwrap();
-    inst.apply(&cmd([-50.0, 1e6, 100.0]));
-    inst.fast_forward(50);
-    let (_, t) = inst.sample(50);
-    assert!((t.piezo_ext_m[0]).abs() < 1e-3 * cfg.stroke_m);
-    assert!((t.piezo_ext_m[1] - cfg.stroke_m).abs() < 1e-3 * cfg.stroke_m);
-    assert!((t.piezo_ext_m[2] - cfg.stroke_m).abs() < 1e-3 * cfg.stroke_m);
-}
+// The piezo and manipulator physics (lag, hysteresis, creep, resonance, delay, kinematics,
+// clamping, neutral) is tested in `tests/piezo.rs`.
 
 /// Drive with a command that depends on the sample, the way a controller would.
 fn drive_sequence(inst: &mut Instrument, n: u64) -> Vec<(RawSample, TruthSample)> {
@@ -440,10 +342,7 @@ fn same_seed_same_output() {
 
 #[test]
 fn fast_forward_equals_sampling() {
-    let cfg = SimConfig {
-        piezo_time_constant_s: 0.002,
-        ..SimConfig::default()
-    };
+    let cfg = SimConfig::default();
     for k in [0u64, 1, 2, 7, 1234] {
         // From a fresh instrument.
         let mut a = Instrument::new(&cfg).unwrap();
@@ -472,11 +371,10 @@ fn fast_forward_equals_sampling() {
 
 #[test]
 fn long_fast_forward_stops_early_but_stays_bit_identical() {
-    // A slow lag (τ = 0.5 s) takes ~10⁵ samples to reach its floating-point fixed point.
-    let cfg = SimConfig {
-        piezo_time_constant_s: 0.5,
-        ..SimConfig::default()
-    };
+    // A slow creep mode (τ = 0.5 s) takes ~10⁵ samples to reach its floating-point fixed point.
+    let mut cfg = SimConfig::default();
+    cfg.manipulator.creep.time_constants_s = vec![0.05, 0.5];
+    cfg.manipulator.creep.fractions = vec![0.02, 0.02];
     let mut a = Instrument::new(&cfg).unwrap();
     let mut b = Instrument::new(&cfg).unwrap();
     a.apply(&cmd([3.0, 97.0, 51.0]));

@@ -33,7 +33,7 @@ proptest! {
                 prop_assert!((cfg.accel_rail_v[0]..=cfg.accel_rail_v[1]).contains(&a));
             }
             for e in truth.piezo_ext_m {
-                prop_assert!((0.0..=cfg.stroke_m).contains(&e));
+                prop_assert!((0.0..=cfg.manipulator.stroke_m).contains(&e));
             }
             let all = raw.mag_v.iter().chain(&raw.tracker_tip_pos_m).chain(&raw.tracker_handle_pos_m)
                 .chain(&raw.tracker_handle_quat).chain(&truth.tip_pos_m).chain(&truth.handle_quat);
@@ -45,7 +45,8 @@ proptest! {
             // The tip never leaves the manipulator's workspace around the null tip.
             let d: f64 = truth.tip_pos_m.iter().zip(truth.null_tip_pos_m)
                 .map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
-            prop_assert!(d <= cfg.amplification * cfg.stroke_m);
+            let m = &cfg.manipulator;
+            prop_assert!(d <= m.amplification.max(m.lateral_amplification) * m.stroke_m);
             inst.apply(&CommandSample { piezo_v: *v, ..CommandSample::default() });
         }
     }

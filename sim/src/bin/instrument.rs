@@ -132,8 +132,21 @@ fn realtime(
             }
         });
         std::mem::replace(&mut sent, Ok(()))?;
+        // A command acts when it arrived, not when this loop gets to it: its arrival is its
+        // actuation publish stamp (the IPC hop, ~10 µs, is below the physics sub-step), kept
+        // within [previous tick, now] — it cannot have arrived before the sample it answers
+        // went out nor after we read it — and put on the sample clock (sample 0 at the epoch).
+        let received_ns = now_ns();
+        let earliest_ns = ticker.due_ns(k.saturating_sub(1));
         while let Some(cmd) = ports.commands.recv()? {
-            inst.apply(&cmd);
+            let stamp = cmd.header.t_pub_ns[Stage::Actuation as usize];
+            let arrival_ns = if stamp == 0 {
+                received_ns
+            } else {
+                stamp.clamp(earliest_ns.min(received_ns), received_ns)
+            };
+            let t_s = arrival_ns.saturating_sub(ticker.due_ns(0)) as f64 * 1e-9;
+            inst.apply_at(&cmd, t_s);
         }
         let mut f = end_flag(k, budget);
         if late_ns > PERIOD_NS {
