@@ -24,10 +24,11 @@
 //! of the loading curve in interval i): `W_i(ẋ) = W_i(ẋ₀) + C_i·ẋ`. Per-operator coefficients
 //! `c_i` are the same model with `C_i = Σ_{j≤i} c_j`. We use the magnitude `|ẋ|`: the loop of a
 //! periodic input widens on both branches as the rate grows, which a signed rate cannot give
-//! (it would steepen loading and flatten unloading). `|ẋ|` is the stack voltage's derivative
-//! through a first-order low-pass (`rate_filter_time_constant_s`), because the 2 kHz
-//! zero-order-hold drive makes the raw derivative a train of spikes, and it is clamped at
-//! `max_rate_v_per_s` so that no weight can turn negative.
+//! (it would steepen loading and flatten unloading). `ẋ` is the mean rate of the stack voltage
+//! over the last `rate_window_s` (`(x(t) − x(t − T_w))/T_w`, a boxcar of the derivative),
+//! because the 2 kHz zero-order-hold drive makes the raw derivative a train of spikes; with the
+//! default window of one sample period the rate of a held staircase is its slope, ripple-free.
+//! `|ẋ|` is clamped at `max_rate_v_per_s` so that no weight can turn negative.
 //!
 //! The defaults make `Σ c_i = 0`: the final loading slope, the loop's extremes (where ẋ = 0) and
 //! its centre are rate independent while its width grows linearly with the rate.
@@ -99,8 +100,9 @@ pub struct HysteresisConfig {
     /// (a monotone, invertible curve). Negative weights bend the top of the curve over: the
     /// asymmetric saturation.
     pub deadzone_weights: Vec<f64>,
-    /// Time constant of the low-pass on the voltage rate `ẋ`, s (0 = raw sub-step difference).
-    pub rate_filter_time_constant_s: f64,
+    /// Window over which the voltage rate `ẋ` is averaged, s (rounded to whole sub-steps, at
+    /// least one).
+    pub rate_window_s: f64,
     /// `|ẋ|` is clamped here, V/s; every weight must stay ≥ 0 (the first > 0) up to it.
     pub max_rate_v_per_s: f64,
 }
@@ -129,7 +131,7 @@ impl Default for HysteresisConfig {
             // ~52 % of that range and by 40 % above ~81 %.
             deadzone_thresholds_v: vec![0.0, 95.0, 140.0],
             deadzone_weights: vec![1.0, -0.2, -0.2],
-            rate_filter_time_constant_s: 5e-4,
+            rate_window_s: 5e-4,
             max_rate_v_per_s: 8e3,
         }
     }
@@ -280,12 +282,7 @@ impl HysteresisConfig {
             self.rate_coefficients_s_per_v.len(),
             n,
         )?;
-        in_range(
-            &f("rate_filter_time_constant_s"),
-            self.rate_filter_time_constant_s,
-            0.0,
-            1.0,
-        )?;
+        in_range(&f("rate_window_s"), self.rate_window_s, 0.0, 0.1)?;
         in_range(&f("max_rate_v_per_s"), self.max_rate_v_per_s, 0.0, 1e9)?;
         let w_ok = self.weights.iter().all(|w| w.is_finite() && *w >= 0.0) && self.weights[0] > 0.0;
         if !w_ok {
@@ -399,8 +396,9 @@ struct Hysteresis {
     /// `stroke / (z_top − z_bot)`, m per unit of `z`.
     gain_m: f64,
     z_bot: f64,
-    /// `1 − exp(−h/τ_rate)`: fraction of the rate error the filter removes per sub-step.
-    rate_alpha: f64,
+    /// Rate window, sub-steps, and `1 / window` in 1/s.
+    rate_window: usize,
+    inv_window_per_s: f64,
     max_rate_v_per_s: f64,
 }
 
@@ -497,8 +495,14 @@ pub struct StackState {
     pub drive_v: f64,
     /// Amplifier output = stack voltage, V.
     pub stack_v: f64,
-    /// Low-passed stack-voltage rate, V/s.
+    /// Mean stack-voltage rate over the rate window, V/s.
     pub rate_v_per_s: f64,
+    /// Stack voltages of the last `rate window` sub-steps (ring buffer), V.
+    pub history_v: Vec<f64>,
+    /// Next slot of `history_v` (its oldest entry).
+    pub history_pos: usize,
+    /// Sub-steps since the stack voltage last changed (saturates at the window).
+    pub steady_substeps: usize,
     /// Play-operator outputs, V.
     pub play_v: Vec<f64>,
     /// Creep-mode states, m.
@@ -532,6 +536,7 @@ impl PiezoModel {
     ) -> Self {
         let span = amp.max_v - amp.min_v;
         let decay = |tau: f64| if tau > 0.0 { (-h_s / tau).exp() } else { 0.0 };
+        let rate_window = ((hyst.rate_window_s / h_s).round() as usize).max(1);
         let hysteresis = hyst.enabled.then(|| {
             let (y_bot, y_top) = hyst.play_sum_extremes(span);
             let (z_bot, z_top) = (hyst.deadzone_sum(y_bot), hyst.deadzone_sum(y_top));
@@ -542,7 +547,8 @@ impl PiezoModel {
                 cfg: hyst.clone(),
                 gain_m: stroke_m / (z_top - z_bot),
                 z_bot,
-                rate_alpha: 1.0 - decay(hyst.rate_filter_time_constant_s),
+                rate_window,
+                inv_window_per_s: 1.0 / (rate_window as f64 * h_s),
                 max_rate_v_per_s: hyst.max_rate_v_per_s,
             }
         });
@@ -613,10 +619,14 @@ impl PiezoModel {
             None => Vec::new(),
         };
         let ext_c = self.creep_out_m(ext_h, &creep_m);
+        let window = self.hysteresis.as_ref().map_or(0, |h| h.rate_window);
         StackState {
             drive_v: self.neutral_v,
             stack_v: self.neutral_v,
             rate_v_per_s: 0.0,
+            history_v: vec![self.neutral_v; window],
+            history_pos: 0,
+            steady_substeps: window,
             play_v,
             creep_m,
             ext_m: ext_c.clamp(0.0, self.stroke_m),
@@ -657,18 +667,34 @@ impl PiezoModel {
         };
         let x = s.stack_v - self.min_v;
 
-        let mut rate_abs = 0.0;
-        if let Some(h) = &self.hysteresis {
-            let raw = (s.stack_v - before_v) / self.h_s;
-            s.rate_v_per_s += (raw - s.rate_v_per_s) * h.rate_alpha;
-            rate_abs = s.rate_v_per_s.abs().min(h.max_rate_v_per_s);
-            for (p, r) in s.play_v.iter_mut().zip(&h.r_v) {
-                let next = (x - r).max((x + r).min(*p));
-                changed |= next != *p;
-                *p = next;
+        let ext_h = match &self.hysteresis {
+            Some(h) => {
+                // The oldest entry is x(t − T_w); this sub-step's voltage replaces it.
+                let oldest = std::mem::replace(&mut s.history_v[s.history_pos], s.stack_v);
+                s.history_pos = (s.history_pos + 1) % h.rate_window;
+                s.rate_v_per_s = (s.stack_v - oldest) * h.inv_window_per_s;
+                s.steady_substeps = if s.stack_v == before_v {
+                    (s.steady_substeps + 1).min(h.rate_window)
+                } else {
+                    0
+                };
+                // Until the window holds one voltage only, the state is not at a fixed point
+                // even if the rate happens to repeat.
+                changed |= s.steady_substeps < h.rate_window;
+                let rate_abs = s.rate_v_per_s.abs().min(h.max_rate_v_per_s);
+                // Play operators and their rate-weighted sum in one pass (the hot loop).
+                let mut y = 0.0;
+                for (((p, r), w), c) in s.play_v.iter_mut().zip(&h.r_v).zip(&h.w).zip(&h.c_s_per_v)
+                {
+                    let next = (x - r).max((x + r).min(*p));
+                    changed |= next != *p;
+                    *p = next;
+                    y += (w + c * rate_abs) * next;
+                }
+                h.gain_m * (h.cfg.deadzone_sum(y) - h.z_bot)
             }
-        }
-        let ext_h = self.hysteresis_ext_m(x, &s.play_v, rate_abs);
+            None => self.stroke_m * x / (self.max_v - self.min_v),
+        };
 
         if let Some(c) = &self.creep {
             for ((state, keep), g) in s.creep_m.iter_mut().zip(&c.keep).zip(&c.g) {
