@@ -37,11 +37,11 @@ pub mod motion;
 pub mod piezo;
 
 pub use config::{Scenario, SimConfig, SimError};
-pub use instrument::{period_s, sample_time_s, Instrument, ACCEL_FD_STEP_S, G_MPS2};
 pub use drive::{Drive, DriveConfig, Waveform};
+pub use instrument::{period_s, sample_time_s, Instrument, ACCEL_FD_STEP_S, G_MPS2};
 pub use manipulator::{Manipulator, ManipulatorConfig};
+pub use motion::{second_difference, second_difference_of, HandMotion, HandPose};
 pub use piezo::{
     AmplifierConfig, CreepConfig, DelayConfig, DynamicsConfig, HysteresisConfig, PiezoModel,
     StackState,
 };
-pub use motion::{second_difference, second_difference_of, HandMotion, HandPose};

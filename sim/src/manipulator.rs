@@ -99,7 +99,8 @@ impl ManipulatorConfig {
             + sum(&|i| c[i] * sn[i]).abs()
             + (sum(&|i| c[i] * c[i]) - 1.5).abs()
             + (sum(&|i| sn[i] * sn[i]) - 1.5).abs();
-        if !(sym < 1e-9) {
+        // NaN (a non-finite angle) fails too.
+        if sym.is_nan() || sym >= 1e-9 {
             return Err(bad(
                 &f("actuator_angles_deg"),
                 "must be three finite directions 120° apart",
@@ -113,12 +114,7 @@ impl ManipulatorConfig {
                 self.substeps_per_sample,
             ));
         }
-        in_range(
-            &f("lockstep_latency_s"),
-            self.lockstep_latency_s,
-            0.0,
-            0.05,
-        )?;
+        in_range(&f("lockstep_latency_s"), self.lockstep_latency_s, 0.0, 0.05)?;
         self.amplifier.validate(&f("amplifier"))?;
         let span = self.amplifier.max_v - self.amplifier.min_v;
         self.hysteresis.validate(&f("hysteresis"), span)?;

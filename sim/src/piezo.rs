@@ -303,15 +303,17 @@ impl HysteresisConfig {
             if !(c.is_finite() && at_max >= 0.0 && (i > 0 || at_max > 0.0)) {
                 return Err(bad(
                     &f("rate_coefficients_s_per_v"),
-                    &format!(
-                        "weight {i} + c·max_rate_v_per_s must stay >= 0 (> 0 for the first)"
-                    ),
+                    &format!("weight {i} + c·max_rate_v_per_s must stay >= 0 (> 0 for the first)"),
                     &self.rate_coefficients_s_per_v,
                 ));
             }
         }
         count_ok(&f("deadzone_thresholds_v"), &self.deadzone_thresholds_v)?;
-        ascending_from_zero(&f("deadzone_thresholds_v"), &self.deadzone_thresholds_v, 1e9)?;
+        ascending_from_zero(
+            &f("deadzone_thresholds_v"),
+            &self.deadzone_thresholds_v,
+            1e9,
+        )?;
         len_ok(
             &f("deadzone_weights"),
             self.deadzone_weights.len(),

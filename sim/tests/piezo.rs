@@ -7,8 +7,8 @@
 use proptest::prelude::*;
 use steadytip_contract::CommandSample;
 use steadytip_sim::{
-    period_s, DriveConfig, HysteresisConfig, Instrument, Manipulator, ManipulatorConfig,
-    SimConfig, Waveform,
+    period_s, DriveConfig, HysteresisConfig, Instrument, Manipulator, ManipulatorConfig, SimConfig,
+    Waveform,
 };
 
 /// Every effect off: an ideal linear stack behind an ideal amplifier.
@@ -204,7 +204,10 @@ fn saturation_is_asymmetric_as_the_dead_zones_say() {
     let top = slope(&asc, 92.0, 98.0);
     let bottom = slope(&desc, 2.0, 8.0);
     let ratio: f64 = m.hysteresis.deadzone_weights.iter().sum();
-    assert!((top / bottom - ratio).abs() < 1e-6, "{top} / {bottom} vs {ratio}");
+    assert!(
+        (top / bottom - ratio).abs() < 1e-6,
+        "{top} / {bottom} vs {ratio}"
+    );
     assert!(ratio < 0.9, "the defaults saturate");
 
     // Without dead zones the loop is point-symmetric about its centre.
@@ -289,7 +292,7 @@ fn delay_and_arrival_are_exact_to_the_substep() {
             man.advance_to(100);
             let t_arr = (1000.0 + arrival_substeps) * h;
             man.command_at(&[90.0; 3], t_arr);
-            let acts = 1000 + (arrival_substeps as f64).ceil() as u64 + delay_substeps;
+            let acts = 1000 + arrival_substeps.ceil() as u64 + delay_substeps;
             for k in 101..110 {
                 man.advance_to(k);
                 let n = (k * 10).saturating_sub(acts);
@@ -308,8 +311,10 @@ fn delay_and_arrival_are_exact_to_the_substep() {
 
 #[test]
 fn lockstep_command_acts_after_the_configured_latency() {
-    let mut cfg = SimConfig::default();
-    cfg.manipulator = ideal();
+    let mut cfg = SimConfig {
+        manipulator: ideal(),
+        ..SimConfig::default()
+    };
     cfg.manipulator.amplifier.enabled = true;
     cfg.manipulator.amplifier.slew_rate_v_per_s = 0.0;
     cfg.manipulator.lockstep_latency_s = 1.5e-4; // 3 sub-steps
@@ -341,7 +346,10 @@ fn creep_continues_in_the_direction_of_the_step_with_its_time_constant() {
             // Jump by (1 − g) of the step, then the rest with exp(−t/τ) (exact: the mode is
             // discretised exactly for a held input).
             let expect = e1 - 0.05 * step * (-t / 0.2).exp();
-            assert!((e - expect).abs() < 1e-12 * m.stroke_m, "k {k}: {e} vs {expect}");
+            assert!(
+                (e - expect).abs() < 1e-12 * m.stroke_m,
+                "k {k}: {e} vs {expect}"
+            );
         }
         // Direction: still moving the way of the step at 1 s.
         assert!((ext[1999] - ext[1000]) * step > 0.0);
@@ -354,7 +362,10 @@ fn creep_continues_in_the_direction_of_the_step_with_its_time_constant() {
     let at = |t_s: f64| ext[(t_s / period_s()) as usize - 1];
     for (a, b) in [(0.1, 1.0), (1.0, 9.0)] {
         let per_decade = (at(b) - at(a)) / step / (b / a).log10();
-        assert!((0.005..0.02).contains(&per_decade), "{a}→{b} s: {per_decade}");
+        assert!(
+            (0.005..0.02).contains(&per_decade),
+            "{a}→{b} s: {per_decade}"
+        );
     }
     assert!(ext.windows(2).all(|w| w[1] >= w[0]));
 }
@@ -386,7 +397,10 @@ fn effects_off_give_an_ideal_linear_stack() {
             2.0 / 3.0 * 9.4 * e * r.sin(),
             9.4 * e / 3.0,
         ];
-        assert!((d - nalgebra::Vector3::from(want)).norm() < 1e-18, "stack {i}");
+        assert!(
+            (d - nalgebra::Vector3::from(want)).norm() < 1e-18,
+            "stack {i}"
+        );
     }
     // Workspace: full stroke axially is 9.4 × 12.5 µm ≈ 117 µm (the seed's "> 100 µm").
     let span = man.kinematics([m.stroke_m; 3]).z - man.kinematics([0.0; 3]).z;
@@ -439,8 +453,10 @@ fn out_of_range_voltages_hit_the_rails_and_the_stops() {
 
 #[test]
 fn open_loop_drive_overrides_commands_and_is_what_the_stacks_get() {
-    let mut cfg = SimConfig::default();
-    cfg.manipulator = ideal();
+    let mut cfg = SimConfig {
+        manipulator: ideal(),
+        ..SimConfig::default()
+    };
     cfg.drive.enabled = true;
     let mut inst = Instrument::new(&cfg).unwrap();
     let mut prev = None;
@@ -566,7 +582,10 @@ proptest! {
 
 #[test]
 fn scenario_file_parses_and_drives_open_loop() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/scenarios/actuator-id.toml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/scenarios/actuator-id.toml"
+    );
     let text = std::fs::read_to_string(path).unwrap();
     let table: toml::Table = toml::from_str(&text).unwrap();
     let sim: SimConfig = table["sim"].clone().try_into().unwrap();
@@ -582,9 +601,10 @@ fn scenario_file_parses_and_drives_open_loop() {
 fn nested_config_refuses_unknown_keys_and_names_bad_fields() {
     let e = toml::from_str::<SimConfig>("[manipulator.hysteresis]\nenabld = false\n").unwrap_err();
     assert!(e.to_string().contains("enabld"), "{e}");
-    let c: SimConfig =
-        toml::from_str("[manipulator.dynamics]\nnatural_freq_hz = 250.0\n[drive]\nenabled = true\n")
-            .unwrap();
+    let c: SimConfig = toml::from_str(
+        "[manipulator.dynamics]\nnatural_freq_hz = 250.0\n[drive]\nenabled = true\n",
+    )
+    .unwrap();
     assert_eq!(c.manipulator.dynamics.natural_freq_hz, 250.0);
     assert!(c.manipulator.dynamics.enabled && c.drive.enabled);
 
