@@ -44,7 +44,8 @@ fn quat_arr(q: &UnitQuaternion<f64>) -> [f64; 4] {
 /// marker is `null_tip − R·tip_offset`. Each accelerometer at body position `P_i` measures the
 /// specific force `Rᵀ(p̈_i − g)` of its world position `handle + R·P_i` (which contains
 /// `A_CG + Ω×Ω×P_i + Ω̇×P_i`). The magnetometer measures the Earth field in the body frame. The
-/// piezo stacks lag their drive; their extensions displace the tip in the body frame.
+/// piezo stacks follow their drive through the amplifier, hysteresis, creep, resonance and delay
+/// ([`crate::piezo`]); their extensions displace the tip in the body frame.
 #[derive(Debug, Clone)]
 pub struct Instrument {
     cfg: SimConfig,
@@ -91,9 +92,10 @@ impl Instrument {
         self.motion.pose(t_s)
     }
 
-    /// Produce sample `seq` (time t = seq · PERIOD_NS) — the piezo drive held since the previous
-    /// call is the last command passed to [`apply`](Self::apply) — and return what the hardware
-    /// measures and what really happened.
+    /// Produce sample `seq` (time t = seq · PERIOD_NS) — the manipulator physics is first
+    /// integrated up to t, each command passed to [`apply`](Self::apply) or
+    /// [`apply_at`](Self::apply_at) acting from its arrival (plus latency and delay) — and return
+    /// what the hardware measures and what really happened.
     ///
     /// Must be called with seq = 0, 1, 2, … in order. A skipped seq is advanced over as by
     /// [`fast_forward`](Self::fast_forward); a repeated or earlier seq cannot rewind the

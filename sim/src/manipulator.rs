@@ -260,7 +260,7 @@ impl Manipulator {
         } else {
             0
         };
-        let at = k.max(self.substep) + self.delay_substeps;
+        let at = k.max(self.substep).saturating_add(self.delay_substeps);
         let v = piezo_v.map(|v| self.model.sanitize(v));
         self.schedule(at, v);
     }
@@ -293,8 +293,8 @@ impl Manipulator {
 
     /// Advance the physics to the time of sample `seq`. An earlier `seq` is ignored.
     ///
-    /// Stops early, bit-identically, once nothing can change any more: no pending command,
-    /// no open-loop drive and a sub-step that left every state variable unchanged.
+    /// Skips ahead, bit-identically, while nothing can change: no open-loop drive, a sample whose
+    /// sub-steps left every state variable unchanged, and no pending command due before.
     pub fn advance_to(&mut self, seq: u64) {
         if seq <= self.seq {
             return;
@@ -303,16 +303,25 @@ impl Manipulator {
             self.stacks = [self.rest.clone(), self.rest.clone(), self.rest.clone()];
             self.pending.clear();
             self.seq = seq - MAX_DRIVEN_CATCH_UP_SAMPLES;
-            self.substep = self.seq * self.substeps_per_sample;
+            self.substep = self.seq.saturating_mul(self.substeps_per_sample);
         }
         while self.seq < seq {
-            if !self.moving && self.pending.is_empty() && self.drive.is_none() {
-                self.seq = seq;
-                self.substep = seq.saturating_mul(self.substeps_per_sample);
-                return;
+            if !self.moving && self.drive.is_none() {
+                // At a fixed point nothing changes until the next pending command acts: jump to
+                // the sample in which it does (or to `seq`). This also keeps a command stamped
+                // far in the future from making a long fast-forward crawl.
+                let next = match self.pending.front() {
+                    None => seq,
+                    Some(&(k, _)) => (k / self.substeps_per_sample).clamp(self.seq, seq),
+                };
+                if next > self.seq {
+                    self.seq = next;
+                    self.substep = next.saturating_mul(self.substeps_per_sample);
+                    continue;
+                }
             }
             if let Some(v) = self.drive_voltages(self.seq) {
-                let at = self.substep + self.delay_substeps;
+                let at = self.substep.saturating_add(self.delay_substeps);
                 self.schedule(at, v);
             }
             let mut moving = false;
@@ -329,7 +338,8 @@ impl Manipulator {
                 for s in &mut self.stacks {
                     moving |= self.model.step(s);
                 }
-                self.substep += 1;
+                // Saturates only past u64::MAX / substeps samples (~10¹¹ years).
+                self.substep = self.substep.saturating_add(1);
             }
             self.moving = moving;
             self.seq += 1;

@@ -671,3 +671,25 @@ fn nested_config_refuses_unknown_keys_and_names_bad_fields() {
         assert!(Instrument::new(&c).is_err());
     }
 }
+
+#[test]
+fn far_future_or_absurd_stamps_neither_hang_nor_break_determinism() {
+    let cfg = SimConfig::default();
+    let mut a = Instrument::new(&cfg).unwrap();
+    a.sample(0);
+    a.apply_at(&cmd([70.0; 3]), 1e300);
+    a.apply_at(&cmd([f64::NAN; 3]), f64::NAN);
+    let (_, t) = a.sample(u64::MAX);
+    assert!(t.piezo_ext_m.iter().all(|e| e.is_finite()));
+    // A command due 3 s ahead acts then, whether we step there or jump.
+    let mut b = Instrument::new(&cfg).unwrap();
+    let mut c = Instrument::new(&cfg).unwrap();
+    for i in [&mut b, &mut c] {
+        i.sample(0);
+        i.apply_at(&cmd([70.0, 30.0, 55.0]), 3.0);
+    }
+    let last = (1..=8000).map(|k| b.sample(k)).last();
+    c.fast_forward(8000);
+    assert!(Some(c.sample(8000)) == last);
+    assert!(b.manipulator().held_drive_v() == [70.0, 30.0, 55.0]);
+}
