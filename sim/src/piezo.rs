@@ -112,9 +112,10 @@ pub struct HysteresisConfig {
 const DEFAULT_WEIGHTS: [f64; 10] = [
     1.0, 0.22, 0.165, 0.124, 0.093, 0.07, 0.052, 0.039, 0.029, 0.022,
 ];
-/// Loop-forming operators get `c_i = RATE_GAIN·w_i`: the mid-loop width grows by ~38 % for a
-/// full-range 10 Hz sine (peak rate π·100 V·10 Hz ≈ 3.1 kV/s), the order of the seed's
-/// rate-dependent widening over the 8–12 Hz tremor band; `c_0` balances them (Σ c_i = 0).
+/// Loop-forming operators get `c_i = RATE_GAIN·w_i` and `c_0` balances them (Σ c_i = 0): the
+/// loop widens from 15.0 % (quasi-static) to 18.5 % of stroke for a full-range 10 Hz triangle
+/// (|ẋ| = 2 kV/s; `examples/piezo_loops.rs`), a rate dependence of the order the seed's
+/// rate-independent vs rate-dependent tracking errors (2.8 % vs 1.4 % of p-p) imply.
 const RATE_GAIN_S_PER_V: f64 = 1.2e-4;
 
 impl Default for HysteresisConfig {
