@@ -3,7 +3,8 @@
 //! The defaults describe a Micron-class instrument held by a healthy surgeon: physiological
 //! tremor of 20 µm RMS per axis around 10 Hz, ADXL-203 accelerometers read out at 2.5 V ± 1 V/g,
 //! a 50 µT Earth field, an ASAP-like optical tracker and the NTU 3-DOF piezo manipulator
-//! (12.5 µm stroke per stack, 9.4× amplification). Every sensor error effect of the seeds is on by
+//! (12.5 µm stroke per stack, 9.4× amplification) with the seed's rate-dependent hysteresis, creep,
+//! resonance and delay (see [`crate::piezo`]). Every sensor error effect of the seeds is on by
 //! default with seed-like magnitudes (`[sim.imu.*]`, `[sim.tracker.*]`), each with an `enabled`
 //! switch. The sensing stage of the pipeline keeps the nominal calibration numbers
 //! (`imu.accel_bias_v`, `imu.accel_scale_v_per_g`, …) and is never told about the effects, so it
@@ -13,7 +14,9 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::drive::DriveConfig;
 pub use crate::imu::ImuConfig;
+use crate::manipulator::ManipulatorConfig;
 pub use crate::tracker::TrackerConfig;
 
 /// Errors of the simulator. Configuration errors name the field as `sim.<field>` so a user can
@@ -124,7 +127,8 @@ impl Default for CalibrationConfig {
 ///
 /// Sections: the hand motion is flat in `[sim]`; `[sim.jerks]`, `[sim.calibration]`, the IMU
 /// `[sim.imu]` (with one sub-table per sensor error effect) and the optical tracker
-/// `[sim.tracker]` are tables of their own.
+/// `[sim.tracker]`, the piezo manipulator `[sim.manipulator]` and the open-loop drive
+/// `[sim.drive]` are tables of their own.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
@@ -166,16 +170,11 @@ pub struct SimConfig {
     /// The ASAP-like optical tracker.
     pub tracker: TrackerConfig,
 
-    /// Motion amplification of the parallel manipulator.
-    pub amplification: f64,
-    /// Full stroke of one piezo stack.
-    pub stroke_m: f64,
-    /// Drive voltage giving the full stroke; half of it is the neutral drive.
-    pub volts_per_stroke: f64,
-    /// Direction of each actuator in the body x-y plane.
-    pub actuator_angles_deg: [f64; 3],
-    /// Time constant of the first-order lag of each stack (0 = instantaneous).
-    pub piezo_time_constant_s: f64,
+    /// Piezo stacks, amplifier and parallel manipulator (`[sim.manipulator]` and its effect
+    /// sub-tables).
+    pub manipulator: ManipulatorConfig,
+    /// Open-loop drive of the piezos (`[sim.drive]`), for actuator identification.
+    pub drive: DriveConfig,
 }
 
 impl Default for SimConfig {
@@ -197,11 +196,8 @@ impl Default for SimConfig {
             calibration: CalibrationConfig::default(),
             imu: ImuConfig::default(),
             tracker: TrackerConfig::default(),
-            amplification: 9.4,
-            stroke_m: 12.5e-6,
-            volts_per_stroke: 100.0,
-            actuator_angles_deg: [90.0, 210.0, 330.0],
-            piezo_time_constant_s: 0.0002,
+            manipulator: ManipulatorConfig::default(),
+            drive: DriveConfig::default(),
         }
     }
 }
@@ -319,20 +315,10 @@ impl SimConfig {
         )?;
         self.imu.validate()?;
         self.tracker.validate()?;
-        positive("amplification", self.amplification, 1e3)?;
-        positive("stroke_m", self.stroke_m, 1e-2)?;
-        positive("volts_per_stroke", self.volts_per_stroke, 1e4)?;
-        vec_in_range(
-            "actuator_angles_deg",
-            &self.actuator_angles_deg,
-            -360.0,
-            360.0,
-        )?;
-        in_range(
-            "piezo_time_constant_s",
-            self.piezo_time_constant_s,
-            0.0,
-            1.0,
+        self.manipulator.validate()?;
+        self.drive.validate(
+            self.manipulator.amplifier.min_v,
+            self.manipulator.amplifier.max_v,
         )?;
         Ok(())
     }

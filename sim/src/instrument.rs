@@ -45,8 +45,8 @@ fn quat_arr(q: &UnitQuaternion<f64>) -> [f64; 4] {
 /// marker is `null_tip − R·tip_offset`. Each accelerometer at body position `P_i` measures the
 /// specific force `Rᵀ(p̈_i − g)` of its world position `handle + R·P_i` (which contains
 /// `A_CG + Ω×Ω×P_i + Ω̇×P_i`); [`ImuModel`] turns that into volts with the configured error
-/// effects. The magnetometer measures the Earth field in the body frame. The piezo stacks lag
-/// their drive; their extensions displace the tip in the body frame. The tracker reports the
+/// effects. The magnetometer measures the Earth field in the body frame. The piezo stacks follow
+/// their drive through the amplifier, hysteresis, creep, resonance and delay ([`crate::piezo`]); their extensions displace the tip in the body frame. The tracker reports the
 /// pose of `latency_samples` ago, so the manipulator displacement of the last few samples is
 /// kept.
 #[derive(Debug, Clone)]
@@ -54,7 +54,9 @@ pub struct Instrument {
     cfg: SimConfig,
     motion: HandMotion,
     manipulator: Manipulator,
-    /// Sample index at which the manipulator state is valid.
+    /// The latest sample produced: a lockstep command answers it.
+    last_seq: u64,
+    /// The sample up to which the manipulator has been integrated.
     piezo_seq: u64,
     /// Seed of the per-sample noise streams.
     noise_seed: [u8; 32],
@@ -76,7 +78,7 @@ impl Instrument {
         let motion = HandMotion::new(cfg, &mut params);
         let dropout_key = params.random::<u64>();
         let imu = ImuModel::new(&cfg.imu, period_s(), noise_seed, DRIFT_STREAM);
-        let manipulator = Manipulator::new(cfg, period_s());
+        let manipulator = Manipulator::new(&cfg.manipulator, &cfg.drive, period_s())?;
         let len = cfg.tracker.latency_samples as usize + 1;
         let disp_history = vec![(0, manipulator.displacement_body_m()); len];
         Ok(Self {
@@ -84,6 +86,7 @@ impl Instrument {
             motion,
             manipulator,
             piezo_seq: 0,
+            last_seq: 0,
             noise_seed,
             accel_pos_body_m: cfg.imu.accel_pos_body_m.map(Vector3::from),
             imu,
@@ -149,9 +152,10 @@ impl Instrument {
         self.motion.pose(t_s)
     }
 
-    /// Produce sample `seq` (time t = seq · PERIOD_NS) — the piezo drive held since the previous
-    /// call is the last command passed to [`apply`](Self::apply) — and return what the hardware
-    /// measures and what really happened.
+    /// Produce sample `seq` (time t = seq · PERIOD_NS) — the manipulator physics is first
+    /// integrated up to t, each command passed to [`apply`](Self::apply) or
+    /// [`apply_at`](Self::apply_at) acting from its arrival (plus latency and delay) — and return
+    /// what the hardware measures and what really happened.
     ///
     /// Must be called with seq = 0, 1, 2, … in order. A skipped seq is advanced over as by
     /// [`fast_forward`](Self::fast_forward); a repeated or earlier seq cannot rewind the
@@ -159,6 +163,7 @@ impl Instrument {
     /// noise are still those of `seq`).
     pub fn sample(&mut self, seq: u64) -> (RawSample, TruthSample) {
         self.fast_forward(seq);
+        self.last_seq = seq;
         let t_s = sample_time_s(seq);
         let pose = self.motion.pose(t_s);
         let r = pose.orientation;
@@ -232,12 +237,45 @@ impl Instrument {
         (raw, truth)
     }
 
-    /// The drive voltages to hold from now on (a command that arrived). Each non-finite voltage
-    /// is taken as the neutral drive (`volts_per_stroke / 2`); voltages are clamped to the
-    /// amplifier range `0..volts_per_stroke`. `tip_offset_m` is informational and ignored: the
-    /// hardware only sees voltages.
+    /// A command that arrived in lockstep (or in-process) right after the latest sample: it acts
+    /// `sim.manipulator.lockstep_latency_s` after that sample's time, so a multi-process lockstep
+    /// run and an in-process run see the same physics. Each non-finite voltage is taken as the
+    /// neutral drive; voltages are clamped to the amplifier range. `tip_offset_m` is
+    /// informational and ignored: the hardware only sees voltages. Ignored while the open-loop
+    /// drive (`sim.drive`) runs.
     pub fn apply(&mut self, cmd: &CommandSample) {
-        self.manipulator.drive(&cmd.piezo_v);
+        self.manipulator
+            .command_after_sample(&cmd.piezo_v, self.last_seq);
+    }
+
+    /// A command that arrived at sim time `t_s` (seconds since sample 0 on the instrument's
+    /// clock; realtime). It acts from that instant (to the physics sub-step) plus the pure
+    /// delay; an arrival before the physics' current time acts at once.
+    pub fn apply_at(&mut self, cmd: &CommandSample, t_s: f64) {
+        self.manipulator.command_at(&cmd.piezo_v, t_s);
+    }
+
+    /// The drive the open-loop generator writes at sample `seq`, as the command the pipeline
+    /// would otherwise have sent (`header.seq = seq`, `tip_offset_m` zero); `None` unless
+    /// `sim.drive.enabled`. Record it on the `command` channel so identification tools see the
+    /// voltages next to `truth.piezo_ext_m`.
+    pub fn open_loop_command(&self, seq: u64) -> Option<CommandSample> {
+        self.manipulator
+            .drive_voltages(seq)
+            .map(|piezo_v| CommandSample {
+                header: Header {
+                    seq,
+                    t_sample_ns: seq.saturating_mul(PERIOD_NS),
+                    ..Header::default()
+                },
+                piezo_v,
+                tip_offset_m: [0.0; 3],
+            })
+    }
+
+    /// The manipulator (stack states, kinematics) for tests and evaluation tools.
+    pub fn manipulator(&self) -> &Manipulator {
+        &self.manipulator
     }
 
     /// Advance the physics to `seq` without producing output (used to resume after a restart);
@@ -245,21 +283,23 @@ impl Instrument {
     ///
     /// The hand motion, the white noise and the dropouts are functions of `seq`; what has memory
     /// is the manipulator, the tracker's latency history and the IMU's random walk and bias
-    /// instability. This steps the piezo lag once per skipped sample (recording its
-    /// displacement for the tracker), stopping early once the lag has reached its floating-point
-    /// fixed point, and the IMU noise once per 10 ms block — bit-identical to sampling every
-    /// seq, at well under 1 µs per skipped block. Gaps of more than [`crate::imu::MAX_STEPPED_BLOCKS`]
-    /// blocks (~11.6 h) are crossed by one exact Gaussian transition of the IMU noise instead
-    /// (same distribution, not the same bits), so an absurd `seq` cannot hang. An earlier `seq`
-    /// is ignored: physics does not run backwards.
+    /// instability. The manipulator is advanced sample by sample over the last
+    /// `latency + 1` samples (the tracker needs their displacements) and in one
+    /// [`Manipulator::advance_to`] before that (it stops early at a floating-point fixed point,
+    /// bit-identically), the IMU noise once per 10 ms block. Gaps of more than
+    /// [`crate::imu::MAX_STEPPED_BLOCKS`] blocks (~11.6 h) are crossed by one exact Gaussian
+    /// transition of the IMU noise instead (same distribution, not the same bits), so an absurd
+    /// `seq` cannot hang. An earlier `seq` is ignored: physics does not run backwards.
     pub fn fast_forward(&mut self, seq: u64) {
+        let len = self.disp_history.len() as u64;
+        if seq > self.piezo_seq + len {
+            self.manipulator.advance_to(seq - len);
+            self.piezo_seq = seq - len;
+        }
         while self.piezo_seq < seq {
             self.piezo_seq += 1;
-            let from = self.piezo_seq;
-            if !self.manipulator.step() {
-                self.piezo_seq = seq;
-            }
-            self.record_displacement(from, self.piezo_seq);
+            self.manipulator.advance_to(self.piezo_seq);
+            self.record_displacement(self.piezo_seq, self.piezo_seq);
         }
         self.imu.advance_to(seq);
     }

@@ -31,22 +31,33 @@
 //!   keeps its nominal calibration and sees a mis-calibrated, noisy, drifting sensor, as with
 //!   hardware.
 //!
-//! Simplifications: no piezo hysteresis or creep, linearised manipulator kinematics.
+//! Piezo manipulator: rate-dependent modified Prandtl–Ishlinskii hysteresis, creep, a 2nd-order
+//! resonance, a pure delay and amplifier limits, integrated on a sub-step grid
+//! ([`piezo`], [`manipulator`]); an open-loop drive generator for identification ([`drive`]).
+//!
+//! Simplifications: linearised manipulator kinematics.
 
 pub mod config;
+pub mod drive;
 pub mod imu;
 pub mod instrument;
 pub mod manipulator;
 pub mod motion;
+pub mod piezo;
 pub mod scenarios;
 pub mod tracker;
 
 pub use config::{CalibrationConfig, JerkConfig, Scenario, SimConfig, SimError};
+pub use drive::{Drive, DriveConfig, Waveform};
 pub use imu::{ImuConfig, ImuModel, G_MPS2};
 pub use instrument::{period_s, sample_time_s, Instrument, ACCEL_FD_STEP_S};
-pub use manipulator::Manipulator;
+pub use manipulator::{Manipulator, ManipulatorConfig};
 pub use motion::{
     calibration_schedule, second_difference, second_difference_of, CalMotion, CalSegment,
     HandMotion, HandPose,
+};
+pub use piezo::{
+    AmplifierConfig, CreepConfig, DelayConfig, DynamicsConfig, HysteresisConfig, PiezoModel,
+    StackState,
 };
 pub use tracker::TrackerConfig;

@@ -22,7 +22,11 @@ fn defaults_are_valid_and_match_the_pipeline_nominals() {
     // sensor clips exactly there.
     assert_eq!(i.saturation.accel_rail_v, [0.05, 4.95]);
     assert_eq!(
-        (c.amplification, c.stroke_m, c.volts_per_stroke),
+        (
+            c.manipulator.amplification,
+            c.manipulator.stroke_m,
+            c.manipulator.amplifier.max_v
+        ),
         (9.4, 12.5e-6, 100.0)
     );
 }
@@ -179,16 +183,29 @@ fn bad_values_name_the_field() {
             |c| c.tracker.noise.pos_m = f64::NAN,
             "sim.tracker.noise.pos_m",
         ),
-        (|c| c.stroke_m = -12.5e-6, "sim.stroke_m"),
-        (|c| c.volts_per_stroke = 0.0, "sim.volts_per_stroke"),
-        (|c| c.amplification = f64::NAN, "sim.amplification"),
         (
-            |c| c.piezo_time_constant_s = -1e-4,
-            "sim.piezo_time_constant_s",
+            |c| c.manipulator.stroke_m = -12.5e-6,
+            "sim.manipulator.stroke_m",
         ),
         (
-            |c| c.actuator_angles_deg[0] = f64::INFINITY,
-            "sim.actuator_angles_deg",
+            |c| c.manipulator.stroke_m = -12.5e-6,
+            "sim.manipulator.stroke_m",
+        ),
+        (
+            |c| c.manipulator.amplifier.max_v = 0.0,
+            "sim.manipulator.amplifier.max_v",
+        ),
+        (
+            |c| c.manipulator.amplification = f64::NAN,
+            "sim.manipulator.amplification",
+        ),
+        (
+            |c| c.manipulator.amplifier.time_constant_s = -1e-4,
+            "sim.manipulator.amplifier.time_constant_s",
+        ),
+        (
+            |c| c.manipulator.actuator_angles_deg[0] = f64::INFINITY,
+            "sim.manipulator.actuator_angles_deg",
         ),
         (
             |c| c.imu.temperature.ambient_c = f64::NAN,

@@ -196,9 +196,10 @@ fn quat(q: [f64; 4]) -> UnitQuaternion<f64> {
 fn tracker_reports_the_pose_latency_samples_ago() {
     let mut cfg = SimConfig {
         scenario: Scenario::Pointing,
-        piezo_time_constant_s: 0.002,
         ..SimConfig::default()
     };
+    // A slow amplifier keeps the stacks moving for many samples after each command.
+    cfg.manipulator.amplifier.time_constant_s = 0.002;
     cfg.tracker.noise.enabled = false;
     cfg.tracker.latency_samples = 7;
     let mut inst = Instrument::new(&cfg).unwrap();
@@ -281,10 +282,10 @@ fn tracker_dropouts_flag_invalid_and_report_nothing() {
 #[test]
 fn fast_forward_is_exact_with_latency_dropouts_and_commands() {
     let mut cfg = SimConfig {
-        piezo_time_constant_s: 0.002,
         scenario: Scenario::Pointing,
         ..SimConfig::default()
     };
+    cfg.manipulator.amplifier.time_constant_s = 0.002;
     cfg.tracker.latency_samples = 5;
     cfg.tracker.dropout.enabled = true;
     cfg.tracker.dropout.rate_per_s = 5.0;

@@ -202,7 +202,7 @@ mod tests {
                 t_sample_ns: seq * 500_000,
                 t_pub_ns: [seq, 0, 0, 0, 0],
                 flags: flags::LATE,
-                reserved: 0,
+                pub_count: 0,
             },
             accel_v: [2.5, 3.5, 2.0, 2.5, 2.6, 2.4],
             mag_v: [2.8, 2.2, 2.5],
