@@ -29,6 +29,7 @@ pub const PRESETS: &[Preset] = &[
     preset!("tracing"),
     preset!("calibration"),
     preset!("clamped"),
+    preset!("actuator-id"),
 ];
 
 impl Preset {

@@ -31,7 +31,8 @@ pub struct SimArgs {
     /// TOML value). Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
-    /// Write the recording here (MCAP: channels raw and truth). Refused if it exists.
+    /// Write the recording here (MCAP: channels raw and truth, and command — the drive — when
+    /// `drive.enabled`). Refused if it exists.
     #[arg(long)]
     pub record: Option<PathBuf>,
     /// Print the resolved config as TOML and exit.
@@ -159,6 +160,12 @@ pub fn run(a: &SimArgs) -> Result<SimReport, CliError> {
         }
         w.write(steadytip_contract::RawSample::CHANNEL, &raw, t)?;
         w.write(steadytip_contract::TruthSample::CHANNEL, &truth, t)?;
+        // With `[sim.drive]` on, the sim drives its own piezos: log the drive as the command
+        // an identification tool fits against `truth.piezo_ext_m`.
+        if let Some(mut cmd) = inst.open_loop_command(k) {
+            cmd.header.t_sample_ns = t;
+            w.write(steadytip_contract::CommandSample::CHANNEL, &cmd, t)?;
+        }
         if k % 2000 == 0 {
             bar.set_position(k);
         }
