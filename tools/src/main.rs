@@ -1,5 +1,8 @@
 //! `steadytip`: one command line for the bench.
 
+mod allan;
+mod estimate;
+
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -42,6 +45,12 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Overlapping Allan deviation of recorded channels, with fitted noise terms (white noise
+    /// N, bias instability B, rate random walk K) and an optional log-log SVG plot.
+    Allan(allan::AllanArgs),
+    /// Run the orientation Kalman filter (gyro + TRIAD of gravity and magnetic north) offline
+    /// on a recorded IMU file; writes `t,qw,qx,qy,qz`.
+    Estimate(estimate::EstimateArgs),
     /// Print the wire contract: every payload's byte layout, for programs outside Rust.
     Contract {
         /// Print the Markdown tables of docs/contract.md.
@@ -160,6 +169,8 @@ fn main() -> ExitCode {
             }
             true
         }),
+        Cmd::Allan(a) => allan::run(a),
+        Cmd::Estimate(a) => estimate::run(a),
         Cmd::Contract { markdown } => {
             if markdown {
                 print!("{}", steadytip_contract::layout::markdown());

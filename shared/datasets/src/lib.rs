@@ -24,3 +24,6 @@ pub enum DataError {
         reason: String,
     },
 }
+
+pub mod mpu6050;
+pub mod repoimu;

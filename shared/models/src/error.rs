@@ -10,12 +10,25 @@ pub enum ModelError {
     /// file (e.g. `tremor.cutoff_hz`) so the operator can find it.
     #[error("{field}: {reason}")]
     InvalidConfig { field: String, reason: String },
+    /// An input sample cannot be used by an algorithm (e.g. TRIAD with collinear vectors);
+    /// `what` names the algorithm or input.
+    #[error("{what}: {reason}")]
+    InvalidInput { what: String, reason: String },
 }
 
 impl ModelError {
     pub(crate) fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
         ModelError::InvalidConfig {
             field: field.into(),
+            reason: reason.into(),
+        }
+    }
+}
+
+impl ModelError {
+    pub(crate) fn input(what: impl Into<String>, reason: impl Into<String>) -> Self {
+        ModelError::InvalidInput {
+            what: what.into(),
             reason: reason.into(),
         }
     }

@@ -16,6 +16,7 @@ pub mod estimation;
 pub mod filters;
 pub mod kalman;
 pub mod manipulator;
+pub mod orientation;
 pub mod sensing;
 pub mod tremor;
 
@@ -28,6 +29,7 @@ pub use estimation::{Estimator, EstimatorConfig};
 pub use filters::Butterworth2;
 pub use kalman::CaKalman1;
 pub use manipulator::{Manipulator, ManipulatorConfig};
+pub use orientation::{ImuSample, OrientationKf, OrientationKfConfig, OrientationOutput};
 pub use sensing::{Sensing, SensingConfig};
 pub use tremor::{TremorConfig, TremorFilter};
 
