@@ -210,27 +210,29 @@ pub fn triad(
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OrientationKfConfig {
-    /// Gyro angle random walk N, rad/s/√Hz (Allan deviation at τ = 1 s). Default 2.2e-4: the
-    /// MPU6050 static log's Allan analysis (`steadytip allan`, x axis, the noisiest).
+    /// Gyro angle random walk N, rad/s/√Hz. Default 2.2e-4: `steadytip allan` on the static
+    /// MPU6050 log, x axis (the noisiest; y 1.6e-4, z 1.9e-4), a typical consumer MEMS gyro.
     pub gyro_arw_rad_s_sqrt_hz: f64,
-    /// Gyro bias random walk, rad/s/√s. Default 1e-5: bias instability of the same log
-    /// (≈ 5e-5 rad/s at τ ≈ 80 s) reached as a random walk over ~30 s; the filter tracks slow
-    /// bias changes without chasing accelerometer transients.
+    /// Gyro bias random walk (the Allan rate random walk K), rad/s/√s. Default 1e-5: K of the
+    /// same log's x axis (9.6e-6; bias instability B = 7.8e-5 rad/s at τ ≈ 80 s).
     pub gyro_bias_rw_rad_s_sqrt_s: f64,
-    /// Initial gyro bias uncertainty (1σ), rad/s. Default 0.05 (≈ 3 °/s, the MPU6050 data
-    /// sheet's zero-rate offset tolerance is ±20 °/s before calibration, typical after).
+    /// Initial gyro bias uncertainty (1σ), rad/s. Default 0.05: an uncalibrated MEMS gyro (the
+    /// MPU6050 log's x axis sits at 0.083 rad/s; its data sheet allows ±20 °/s).
     pub gyro_bias_init_rad_s: f64,
-    /// Accelerometer white noise (1σ per sample), m/s². Default 0.05 (MPU6050 log: 0.03–0.05).
+    /// Accelerometer white noise (1σ per sample), m/s². Default 0.05: the same log's Allan N
+    /// (3.1e-3 … 4.9e-3 m/s²·√s) at ~100 Hz.
     pub accel_noise_mps2: f64,
     /// Specific force that is not gravity during hand-held motion (1σ), m/s²: the gravity
-    /// model's error when the instrument moves. Default 1.0 (hand motion of a few cm at 1–2 Hz
-    /// plus centripetal terms); the deviation of |f| from g is added on top sample by sample.
+    /// model's error while the instrument moves (hand motion of a few cm at 1–2 Hz plus
+    /// centripetal terms of wrist rotation). Default 1.0; the deviation of |f| from g is added
+    /// on top sample by sample.
     pub accel_motion_mps2: f64,
     /// Magnetometer white noise (1σ), in the magnetometer's units. Default 0.005 of a unit
-    /// field (normalised data; HMC5883L ≈ 2 mG of 500 mG).
+    /// field (normalised data; HMC5883L ≈ 2 mG of ~500 mG).
     pub mag_noise: f64,
     /// Heading error of magnetic north from local disturbances (1σ), rad. Default 0.05
-    /// (≈ 3°, typical indoors near furniture and instruments).
+    /// (≈ 3°, indoors near furniture and instruments). A larger disturbance seen as a change
+    /// of the field's magnitude from the one at start raises it sample by sample.
     pub mag_disturbance_rad: f64,
     /// Correlation time of that disturbance, s. It changes only as the instrument moves
     /// through the room, so successive samples are not independent: applied every sample it
@@ -508,10 +510,13 @@ impl OrientationKf {
         let up = Vector3::from(s.accel_mps2) / fnorm;
         let m_h = (m - up * m.dot(&up)).norm();
         let heading = if m_h.is_finite() && m_h > 0.0 {
-            // Field disturbance seen as a change of magnitude bounds the horizontal error.
-            let white = (self.cfg.mag_noise + (m.norm() - self.mag_ref).abs()) / m_h;
-            let corr = self.cfg.mag_disturbance_rad.powi(2) * self.cfg.mag_disturbance_corr_s
-                / dt_s.max(1e-6);
+            let white = self.cfg.mag_noise / m_h;
+            // A disturbing field changes the magnitude as well as the direction: a change of
+            // |Δ| from the reference can turn the horizontal component by up to |Δ|/|m_h| rad,
+            // so that bounds the disturbance from below. It is as correlated as the nominal one.
+            let seen = (m.norm() - self.mag_ref).abs() / m_h;
+            let dist = self.cfg.mag_disturbance_rad.max(seen);
+            let corr = dist * dist * self.cfg.mag_disturbance_corr_s / dt_s.max(1e-6);
             white * white + corr
         } else {
             1e6

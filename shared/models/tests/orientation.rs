@@ -1,0 +1,329 @@
+//! Orientation filter: quaternion algebra, TRIAD, and the Kalman filter on synthetic IMU data
+//! whose noise is the filter's own configured noise (so the tolerances follow from it).
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use steadytip_models::orientation::{
+    dcm_to_quat, orientation_flags as fl, propagate, quat_angle_between, quat_conj,
+    quat_from_rotvec, quat_mul, quat_to_dcm, quat_to_rotvec, triad, ImuSample, Quat,
+    STANDARD_GRAVITY_MPS2,
+};
+use steadytip_models::{ModelError, OrientationKf, OrientationKfConfig};
+
+const RATE_HZ: f64 = 100.0;
+/// Earth-like field, NWU world: 0.41 horizontal towards north, 0.91 down (inclination 66°).
+const MAG_WORLD: [f64; 3] = [0.41, 0.0, -0.91];
+
+fn rotate(q: &Quat, v: &[f64; 3]) -> [f64; 3] {
+    let c = quat_to_dcm(q);
+    [
+        c[0][0] * v[0] + c[0][1] * v[1] + c[0][2] * v[2],
+        c[1][0] * v[0] + c[1][1] * v[1] + c[1][2] * v[2],
+        c[2][0] * v[0] + c[2][1] * v[1] + c[2][2] * v[2],
+    ]
+}
+
+/// Measurements of a body with attitude `q` (body → world) turning at `omega` (body frame).
+struct Synth {
+    rng: ChaCha8Rng,
+    cfg: OrientationKfConfig,
+    gyro_bias_rad_s: [f64; 3],
+}
+
+impl Synth {
+    fn new(seed: u64, gyro_bias_rad_s: [f64; 3]) -> Self {
+        Self {
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            cfg: OrientationKfConfig::default(),
+            gyro_bias_rad_s,
+        }
+    }
+    fn n(&mut self) -> f64 {
+        StandardNormal.sample(&mut self.rng)
+    }
+    fn sample(&mut self, t_s: f64, q: &Quat, omega_rad_s: &[f64; 3]) -> ImuSample {
+        let qc = quat_conj(q);
+        let f_b = rotate(&qc, &[0.0, 0.0, STANDARD_GRAVITY_MPS2]);
+        let m_b = rotate(&qc, &MAG_WORLD);
+        // Per-sample gyro noise of a white rate noise of density N: N·√fs.
+        let sg = self.cfg.gyro_arw_rad_s_sqrt_hz * RATE_HZ.sqrt();
+        let sa = self.cfg.accel_noise_mps2;
+        let sm = self.cfg.mag_noise;
+        let mut s = ImuSample {
+            t_s,
+            ..Default::default()
+        };
+        for i in 0..3 {
+            s.gyro_rad_s[i] = omega_rad_s[i] + self.gyro_bias_rad_s[i] + sg * self.n();
+            s.accel_mps2[i] = f_b[i] + sa * self.n();
+            s.mag[i] = m_b[i] + sm * self.n();
+        }
+        s
+    }
+}
+
+fn deg(rad: f64) -> f64 {
+    rad.to_degrees()
+}
+
+#[test]
+fn quaternion_algebra_round_trips() {
+    let q = quat_from_rotvec(&[0.3, -1.1, 2.0]);
+    let back = quat_to_rotvec(&q);
+    for (a, b) in back.iter().zip([0.3, -1.1, 2.0]) {
+        assert!((a - b).abs() < 1e-12, "{back:?}");
+    }
+    assert!(quat_angle_between(&dcm_to_quat(&quat_to_dcm(&q)), &q) < 1e-12);
+    // Seed's propagation: constant rate for 1 s in 100 steps = one rotation by ω·1 s.
+    let w = [0.2, 0.5, -0.7];
+    let mut p = q;
+    for _ in 0..100 {
+        p = propagate(&p, &w, 0.01);
+    }
+    let expected = quat_mul(&q, &quat_from_rotvec(&w));
+    assert!(quat_angle_between(&p, &expected) < 1e-12);
+    // DCM of a 90° turn about z maps body x to world y.
+    let c = quat_to_dcm(&quat_from_rotvec(&[0.0, 0.0, std::f64::consts::FRAC_PI_2]));
+    assert!((c[1][0] - 1.0).abs() < 1e-12 && c[0][0].abs() < 1e-12);
+}
+
+#[test]
+fn triad_recovers_a_known_attitude_exactly() {
+    for rv in [
+        [0.0, 0.0, 0.0],
+        [0.4, -0.2, 2.5],
+        [3.0, 0.1, -0.3],
+        [-1.2, 1.4, 0.2],
+    ] {
+        let q = quat_from_rotvec(&rv);
+        let qc = quat_conj(&q);
+        let f_b = rotate(&qc, &[0.0, 0.0, 9.81]);
+        let m_b = rotate(&qc, &MAG_WORLD);
+        let c = triad(&f_b, &m_b).unwrap();
+        let err = quat_angle_between(&dcm_to_quat(&c), &q);
+        assert!(err < 1e-9, "{rv:?}: {err}");
+    }
+    // Collinear vectors and zeros are refused, not turned into NaN.
+    let e = triad(&[0.0, 0.0, 9.81], &[0.0, 0.0, -0.5]).unwrap_err();
+    assert!(matches!(e, ModelError::InvalidInput { .. }), "{e}");
+    assert!(triad(&[0.0; 3], &[1.0, 0.0, 0.0]).is_err());
+    assert!(triad(&[f64::NAN, 0.0, 9.8], &[1.0, 0.0, 0.0]).is_err());
+}
+
+#[test]
+fn config_is_validated_with_field_names() {
+    let cfg = OrientationKfConfig {
+        gyro_arw_rad_s_sqrt_hz: -1.0,
+        ..Default::default()
+    };
+    let e = OrientationKf::new(&cfg).unwrap_err().to_string();
+    assert!(e.starts_with("orientation.gyro_arw_rad_s_sqrt_hz:"), "{e}");
+    let cfg = OrientationKfConfig {
+        accel_gate_fraction: 1.5,
+        ..Default::default()
+    };
+    assert!(OrientationKf::new(&cfg).is_err());
+}
+
+/// 10 minutes at rest with a gyro bias of 0.02 rad/s (1.1 °/s): integration alone drifts by
+/// bias·t (> 600°), the filter must stay within its own uncertainty.
+#[test]
+fn static_does_not_drift_while_integration_does() {
+    let q_true = quat_from_rotvec(&[0.3, -0.2, 1.0]);
+    let bias = [0.02, -0.015, 0.01];
+    let mut syn = Synth::new(7, bias);
+    let mut kf = OrientationKf::new(&OrientationKfConfig::default()).unwrap();
+    let mut integrated = None;
+    let mut max_err_after_settle = 0.0f64;
+    let n = (600.0 * RATE_HZ) as usize;
+    let mut last = None;
+    for k in 0..n {
+        let t = k as f64 / RATE_HZ;
+        let s = syn.sample(t, &q_true, &[0.0; 3]);
+        let o = kf.step(&s);
+        assert_eq!(o.flags, 0, "sample {k}");
+        let q_int = match integrated {
+            None => o.q,
+            Some(q) => propagate(&q, &s.gyro_rad_s, 1.0 / RATE_HZ),
+        };
+        integrated = Some(q_int);
+        if t > 30.0 {
+            max_err_after_settle = max_err_after_settle.max(quat_angle_between(&o.q, &q_true));
+        }
+        last = Some(o);
+    }
+    let o = last.unwrap();
+    // Bound: the filter's own uncertainty. With the magnetometer modelled as 3° of heading
+    // disturbance correlated over 30 s the reported heading 1σ stays near 1.4° (tilt far
+    // less); the true error must be inside 3σ of that at every sample, and far below it here
+    // because the synthetic field is undisturbed.
+    let sigma_deg = deg(o.attitude_sigma_rad.iter().cloned().fold(0.0, f64::max));
+    println!(
+        "static: final 1σ {:?}°, max error after 30 s {}°",
+        o.attitude_sigma_rad.map(deg),
+        deg(max_err_after_settle)
+    );
+    assert!(sigma_deg < 2.0, "final attitude 1σ {sigma_deg}°");
+    assert!(
+        deg(max_err_after_settle) < (3.0 * sigma_deg).min(1.0),
+        "max error after 30 s: {}° (1σ {sigma_deg}°)",
+        deg(max_err_after_settle)
+    );
+    let drift = deg(quat_angle_between(&integrated.unwrap(), &q_true));
+    assert!(drift > 90.0, "pure integration should drift, got {drift}°");
+    for i in 0..3 {
+        assert!(
+            (o.gyro_bias_rad_s[i] - bias[i]).abs() < 1e-3,
+            "bias {:?} vs {bias:?}",
+            o.gyro_bias_rad_s
+        );
+    }
+}
+
+/// Rotating at 1 rad/s about a tilted axis for 20 s then holding: the attitude follows within
+/// the accelerometer-motion model's tilt uncertainty.
+#[test]
+fn known_rotation_is_recovered() {
+    let mut syn = Synth::new(11, [0.01, 0.0, -0.01]);
+    let mut kf = OrientationKf::new(&OrientationKfConfig::default()).unwrap();
+    let mut q_true = quat_from_rotvec(&[0.1, 0.2, 0.3]);
+    let dt = 1.0 / RATE_HZ;
+    let mut max_err = 0.0f64;
+    let mut sum_sq = 0.0;
+    let mut count = 0;
+    for k in 0..(40.0 * RATE_HZ) as usize {
+        let t = k as f64 * dt;
+        let w = if (5.0..25.0).contains(&t) {
+            [0.6, -0.5, 0.62] // |ω| ≈ 1 rad/s
+        } else {
+            [0.0; 3]
+        };
+        // Truth moves over the interval ending at this sample with this sample's rate, as the
+        // filter assumes.
+        if k > 0 {
+            q_true = propagate(&q_true, &w, dt);
+        }
+        let o = kf.step(&syn.sample(t, &q_true, &w));
+        if t > 3.0 {
+            let e = quat_angle_between(&o.q, &q_true);
+            max_err = max_err.max(e);
+            sum_sq += e * e;
+            count += 1;
+        }
+    }
+    let rms = (sum_sq / count as f64).sqrt();
+    let sigma = kf
+        .step(&syn.sample(40.0, &q_true, &[0.0; 3]))
+        .attitude_sigma_rad;
+    let sigma_norm_deg = deg((sigma[0].powi(2) + sigma[1].powi(2) + sigma[2].powi(2)).sqrt());
+    println!(
+        "rotation: rms {}°, max {}°, final 1σ {:?}°",
+        deg(rms),
+        deg(max_err),
+        sigma.map(deg)
+    );
+    // 20 s at 1 rad/s = 3.2 turns. The filter weighs the (here exact) gravity and field as if
+    // hand motion and room disturbances were present, so it leans on the gyro; its error must
+    // stay within its own 3σ, and under 1° (a gyro-only solution with this bias would be off by
+    // 0.01 rad/s × 20 s = 11°).
+    assert!(deg(rms) < sigma_norm_deg.min(1.0), "rms {}°", deg(rms));
+    assert!(
+        deg(max_err) < (3.0 * sigma_norm_deg).min(2.0),
+        "max {}°",
+        deg(max_err)
+    );
+}
+
+/// NaN gyro / accelerometer / magnetometer samples, a non-increasing stamp and a 60 ms gap:
+/// each is flagged, the output stays finite, and the attitude is back within bounds after.
+#[test]
+fn bad_samples_are_flagged_and_coasted() {
+    let q_true = quat_from_rotvec(&[-0.4, 0.3, 2.0]);
+    let mut syn = Synth::new(3, [0.0; 3]);
+    let mut kf = OrientationKf::new(&OrientationKfConfig::default()).unwrap();
+    let mut t = 0.0;
+    for _ in 0..3000 {
+        kf.step(&syn.sample(t, &q_true, &[0.0; 3]));
+        t += 0.01;
+    }
+    let before = quat_angle_between(&kf.quat(), &q_true);
+    let check = |o: steadytip_models::OrientationOutput, bit: u32, what: &str| {
+        assert_ne!(o.flags & bit, 0, "{what}: flags {:#x}", o.flags);
+        assert!(o.q.iter().all(|v| v.is_finite()), "{what}: {:?}", o.q);
+        assert!(
+            o.gyro_bias_rad_s.iter().all(|v| v.is_finite()),
+            "{what}: {:?}",
+            o.gyro_bias_rad_s
+        );
+    };
+    let mut s = syn.sample(t, &q_true, &[0.0; 3]);
+    s.gyro_rad_s[1] = f64::NAN;
+    check(kf.step(&s), fl::GYRO_INVALID, "NaN gyro");
+    t += 0.01;
+    let mut s = syn.sample(t, &q_true, &[0.0; 3]);
+    s.accel_mps2 = [f64::NAN; 3];
+    check(kf.step(&s), fl::ACCEL_REJECTED, "NaN accel");
+    t += 0.01;
+    let mut s = syn.sample(t, &q_true, &[0.0; 3]);
+    s.accel_mps2 = [0.0, 0.0, 40.0]; // impact: 4 g
+    check(kf.step(&s), fl::ACCEL_REJECTED, "impact");
+    t += 0.01;
+    let mut s = syn.sample(t, &q_true, &[0.0; 3]);
+    s.mag = [f64::INFINITY, 0.0, 0.0];
+    let o = kf.step(&s);
+    check(o, fl::MAG_REJECTED, "Inf mag");
+    assert_eq!(
+        o.flags & fl::ACCEL_REJECTED,
+        0,
+        "tilt still used without the field"
+    );
+    // Same stamp again: not propagated.
+    let s = syn.sample(t, &q_true, &[0.0; 3]);
+    check(kf.step(&s), fl::TIME_INVALID, "repeated stamp");
+    let mut s = syn.sample(t, &q_true, &[0.0; 3]);
+    s.t_s = f64::NAN;
+    check(kf.step(&s), fl::TIME_INVALID, "NaN stamp");
+    // 60 ms gap (> max_dt_s = 50 ms).
+    t += 0.06;
+    check(
+        kf.step(&syn.sample(t, &q_true, &[0.0; 3])),
+        fl::TIME_GAP,
+        "gap",
+    );
+    let during = quat_angle_between(&kf.quat(), &q_true);
+    assert!(
+        deg(during) < deg(before) + 0.5,
+        "bad samples moved the attitude from {}° to {}°",
+        deg(before),
+        deg(during)
+    );
+    for _ in 0..1000 {
+        t += 0.01;
+        let o = kf.step(&syn.sample(t, &q_true, &[0.0; 3]));
+        assert_eq!(o.flags, 0);
+    }
+    let after = deg(quat_angle_between(&kf.quat(), &q_true));
+    assert!(after < 0.5, "after recovery {after}°");
+}
+
+#[test]
+fn waits_for_a_usable_first_sample() {
+    let mut kf = OrientationKf::new(&OrientationKfConfig::default()).unwrap();
+    let o = kf.step(&ImuSample {
+        t_s: 0.0,
+        gyro_rad_s: [0.0; 3],
+        accel_mps2: [0.0, 0.0, 9.8],
+        mag: [f64::NAN; 3],
+    });
+    assert_ne!(o.flags & fl::UNINITIALISED, 0);
+    assert!(!kf.is_initialised());
+    let o = kf.step(&ImuSample {
+        t_s: 0.01,
+        gyro_rad_s: [0.0; 3],
+        accel_mps2: [0.0, 0.0, 9.8],
+        mag: MAG_WORLD,
+    });
+    assert_eq!(o.flags & fl::UNINITIALISED, 0);
+    assert!(quat_angle_between(&o.q, &[1.0, 0.0, 0.0, 0.0]) < 1e-9);
+}
