@@ -365,15 +365,16 @@ pub fn run(a: AllanArgs) -> Result<bool, LaunchError> {
         plot_allan(p, &title, "Allan deviation", &curves)
             .map_err(|e| LaunchError::Io(e.to_string()))?;
     }
+    use std::fmt::Write as _;
+    let mut text = String::new();
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&results).unwrap_or_default()
-        );
-        return Ok(true);
+        text = serde_json::to_string_pretty(&results).unwrap_or_default();
+        text.push('\n');
+        return write_stdout(&text);
     }
     for r in &results {
-        println!(
+        let _ = writeln!(
+            text,
             "{}: {} samples at {:.4} Hz (time base {:?}{})",
             r.channel,
             r.samples,
@@ -385,14 +386,20 @@ pub fn run(a: AllanArgs) -> Result<bool, LaunchError> {
                 String::new()
             }
         );
-        println!("  {:>12} {:>8} {:>12} {:>9}", "tau_s", "m", "adev", "edf");
+        let _ = writeln!(
+            text,
+            "  {:>12} {:>8} {:>12} {:>9}",
+            "tau_s", "m", "adev", "edf"
+        );
         for p in &r.points {
-            println!(
+            let _ = writeln!(
+                text,
                 "  {:>12.5} {:>8} {:>12.5e} {:>9.1}",
                 p.tau_s, p.m, p.adev, p.edf_white
             );
         }
-        println!(
+        let _ = writeln!(
+            text,
             "  N (white, units*sqrt(s)) {}   B (bias instability) {} at tau {} s   K (rate random walk, units/sqrt(s)) {}",
             fmt_opt(r.terms.white_n),
             fmt_opt(r.terms.bias_instability_b),
@@ -402,5 +409,15 @@ pub fn run(a: AllanArgs) -> Result<bool, LaunchError> {
             fmt_opt(r.terms.rate_random_walk_k)
         );
     }
-    Ok(true)
+    write_stdout(&text)
+}
+
+/// Writes to standard output; a closed pipe (`| head`) is the reader's choice, not an error.
+pub fn write_stdout(text: &str) -> Result<bool, LaunchError> {
+    use std::io::Write;
+    match std::io::stdout().write_all(text.as_bytes()) {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(true),
+        Err(e) => Err(LaunchError::Io(format!("stdout: {e}"))),
+    }
 }

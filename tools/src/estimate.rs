@@ -2,7 +2,6 @@
 //! recorded IMU file, writing `t,qw,qx,qy,qz` so anyone can score it.
 
 use clap::ValueEnum;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use steadytip_datasets::{mpu6050, repoimu};
 use steadytip_launcher::LaunchError;
@@ -133,9 +132,9 @@ pub fn run(a: EstimateArgs) -> Result<bool, LaunchError> {
     match &a.out {
         Some(p) => std::fs::write(p, out)
             .map_err(|e| LaunchError::Io(format!("write {}: {e}", p.display())))?,
-        None => std::io::stdout()
-            .write_all(out.as_bytes())
-            .map_err(|e| LaunchError::Io(format!("stdout: {e}")))?,
+        None => {
+            crate::allan::write_stdout(&out)?;
+        }
     }
     let names = [
         (orientation_flags::UNINITIALISED, "uninitialised"),
