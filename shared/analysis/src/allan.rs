@@ -286,7 +286,7 @@ pub fn resample_binned(t_s: &[f64], y: &[f64], rate_hz: f64) -> Result<Resampled
     let t0 = t_s[0];
     let span = t_s[t_s.len() - 1] - t0;
     let bins = (span * rate_hz).floor() as usize + 1;
-    if bins < 3 || bins > 1 << 30 {
+    if !(3..=1 << 30).contains(&bins) {
         return Err(AnalysisError::input(
             "time",
             format!("{span} s at {rate_hz} Hz gives {bins} bins"),

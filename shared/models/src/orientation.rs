@@ -194,7 +194,8 @@ pub fn triad(
     let ynorm = y.norm();
     let mnorm = m.norm();
     // |z × m̂| = sin(angle between gravity and field): below ~0.5° the heading is undefined.
-    if !mnorm.is_finite() || mnorm == 0.0 || !(ynorm / mnorm > 1e-2) {
+    let sin_angle = ynorm / mnorm;
+    if !mnorm.is_finite() || mnorm == 0.0 || !sin_angle.is_finite() || sin_angle <= 1e-2 {
         return Err(ModelError::input(
             "triad",
             "magnetic field is zero, non-finite or parallel to gravity: heading undefined",
@@ -316,7 +317,7 @@ pub struct ImuSample {
 
 /// [`OrientationOutput::flags`] bits: why this sample was not used as measured.
 pub mod orientation_flags {
-    /// No valid gravity + field yet: the attitude is the identity and meaningless.
+    /// No valid gravity yet: the attitude is the identity and meaningless.
     pub const UNINITIALISED: u32 = 1 << 0;
     /// Gyro non-finite: propagated with the last valid rate.
     pub const GYRO_INVALID: u32 = 1 << 1;
@@ -361,7 +362,8 @@ pub struct OrientationKf {
     p: Matrix6<f64>,
     last_t_s: Option<f64>,
     last_gyro_rad_s: [f64; 3],
-    /// Field magnitude at initialisation: a later field of another size is disturbed.
+    /// Field magnitude at initialisation (0 = no field seen yet): a later field of another
+    /// size is disturbed.
     mag_ref: f64,
     /// Length of the last valid step, s: the magnetometer's correlated-disturbance weighting
     /// depends on how many samples share one correlation time.
@@ -419,7 +421,20 @@ impl OrientationKf {
 
         if !self.initialised {
             if let Some(c) = mag_triad {
-                self.initialise(s, &c);
+                self.initialise(s, &c, true);
+            } else if accel_ok {
+                // No field: tilt from gravity now, heading arbitrary (body x, or y if x is
+                // near vertical) and marked unknown until the field arrives.
+                let f = s.accel_mps2;
+                let x_dot = (f[0] / fnorm).abs();
+                let helper = if x_dot < 0.9 {
+                    [1.0, 0.0, 0.0]
+                } else {
+                    [0.0, 1.0, 0.0]
+                };
+                if let Ok(c) = triad(&f, &helper) {
+                    self.initialise(s, &c, false);
+                }
             }
         } else {
             flags |= self.predict(s.t_s);
@@ -446,15 +461,21 @@ impl OrientationKf {
         }
     }
 
-    fn initialise(&mut self, s: &ImuSample, c: &[[f64; 3]; 3]) {
+    fn initialise(&mut self, s: &ImuSample, c: &[[f64; 3]; 3], heading_known: bool) {
         self.q = dcm_to_quat(c);
-        self.mag_ref = norm3(&s.mag);
+        self.mag_ref = if heading_known { norm3(&s.mag) } else { 0.0 };
         // One TRIAD is good to a few degrees (accelerometer noise, field disturbance): start
-        // at 0.1 rad (6°) about every axis, and let the first samples average it down.
+        // at 0.1 rad (6°) about every axis, and let the first samples average it down. An
+        // unknown heading gets π about world z, so the first field measurement sets it.
+        let heading_var = if heading_known {
+            0.1f64.powi(2)
+        } else {
+            std::f64::consts::PI.powi(2)
+        };
+        let r_w = Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, heading_var));
         let mut p = Matrix6::zeros();
-        for i in 0..3 {
-            p[(i, i)] = 0.1f64.powi(2);
-        }
+        p.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&self.body_from_world_cov(&r_w));
         let b0 = self.cfg.gyro_bias_init_rad_s.powi(2);
         for i in 3..6 {
             p[(i, i)] = b0;
@@ -540,7 +561,13 @@ impl OrientationKf {
         // Without a usable field the second TRIAD vector is the predicted north, so the
         // measurement carries tilt only and its heading part is given no weight.
         let (c, heading_known) = match mag_triad {
-            Some(c) => (*c, true),
+            Some(c) => {
+                if self.mag_ref == 0.0 {
+                    // First field after an accelerometer-only start: its size is the reference.
+                    self.mag_ref = norm3(&s.mag);
+                }
+                (*c, true)
+            }
             None => {
                 let dcm = quat_to_dcm(&self.q);
                 // Predicted north in the body frame = first row of ^W C_B.

@@ -307,23 +307,37 @@ fn bad_samples_are_flagged_and_coasted() {
     assert!(after < 0.5, "after recovery {after}°");
 }
 
+/// No usable gravity: uninitialised. Gravity without a field: tilt now, heading unknown
+/// (about π of 1σ) until a field arrives, then the heading converges to the truth.
 #[test]
-fn waits_for_a_usable_first_sample() {
+fn starts_without_a_field_and_finds_heading_later() {
     let mut kf = OrientationKf::new(&OrientationKfConfig::default()).unwrap();
     let o = kf.step(&ImuSample {
         t_s: 0.0,
-        gyro_rad_s: [0.0; 3],
-        accel_mps2: [0.0, 0.0, 9.8],
-        mag: [f64::NAN; 3],
+        accel_mps2: [f64::NAN; 3],
+        ..Default::default()
     });
     assert_ne!(o.flags & fl::UNINITIALISED, 0);
     assert!(!kf.is_initialised());
-    let o = kf.step(&ImuSample {
-        t_s: 0.01,
-        gyro_rad_s: [0.0; 3],
-        accel_mps2: [0.0, 0.0, 9.8],
-        mag: MAG_WORLD,
-    });
+    let q_true = quat_from_rotvec(&[0.2, -0.1, 1.8]); // heading ≈ 103°
+    let mut syn = Synth::new(9, [0.0; 3]);
+    let mut s = syn.sample(0.01, &q_true, &[0.0; 3]);
+    s.mag = [f64::NAN; 3];
+    let o = kf.step(&s);
     assert_eq!(o.flags & fl::UNINITIALISED, 0);
-    assert!(quat_angle_between(&o.q, &[1.0, 0.0, 0.0, 0.0]) < 1e-9);
+    assert_ne!(o.flags & fl::MAG_REJECTED, 0);
+    assert!(o.attitude_sigma_rad.iter().cloned().fold(0.0, f64::max) > 2.0);
+    // Tilt is right at once: the body's up vector matches.
+    let up = |q: &Quat| rotate(&quat_conj(q), &[0.0, 0.0, 1.0]);
+    let (a, b) = (up(&o.q), up(&q_true));
+    let cos = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    assert!(cos.min(1.0).acos().to_degrees() < 2.0);
+    let mut o = o;
+    for k in 2..6000 {
+        o = kf.step(&syn.sample(k as f64 * 0.01, &q_true, &[0.0; 3]));
+    }
+    let err = deg(quat_angle_between(&o.q, &q_true));
+    let sigma = deg(o.attitude_sigma_rad.iter().cloned().fold(0.0, f64::max));
+    println!("heading found: error {err}°, 1σ {sigma}°");
+    assert!(err < 3.0 * sigma && err < 5.0, "error {err}° (1σ {sigma}°)");
 }
