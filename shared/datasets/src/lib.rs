@@ -3,6 +3,9 @@
 //! One module per dataset format; every reader returns [`DataError`] with the file and line of
 //! the first bad row, never panics on outside input.
 
+pub mod mpu6050;
+pub mod repoimu;
+
 use std::path::PathBuf;
 use thiserror::Error;
 
@@ -24,6 +27,3 @@ pub enum DataError {
         reason: String,
     },
 }
-
-pub mod mpu6050;
-pub mod repoimu;

@@ -212,3 +212,71 @@ pub fn hmc5883l_sibling(mpu_path: &Path) -> Option<PathBuf> {
     name.contains("mpu6050")
         .then(|| mpu_path.with_file_name(name.replace("mpu6050", "hmc5883l")))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    fn tmp(name: &str, bytes: &[u8]) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("steadytip-ds-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        p
+    }
+
+    #[test]
+    fn reads_plain_and_gzip_with_missing_values_as_nan() {
+        let text = "t_s,a,b\n0.0,1.5,\n0.01,nan,2\n\n0.02,3,4,\n";
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        gz.write_all(text.as_bytes()).unwrap();
+        for p in [
+            tmp("a.csv", text.as_bytes()),
+            tmp("a.bin", &gz.finish().unwrap()),
+        ] {
+            let t = read_csv_table(&p, b',').unwrap();
+            assert_eq!(t.headers, ["t_s", "a", "b"]);
+            assert_eq!(t.rows(), 3);
+            assert!(t.column("b").unwrap()[0].is_nan());
+            assert!(t.column("a").unwrap()[1].is_nan());
+            assert_eq!(t.column("b").unwrap()[2], 4.0);
+        }
+    }
+
+    #[test]
+    fn errors_name_the_line_and_the_columns() {
+        let p = tmp("bad.csv", b"t_s,a\n0,1\n0.1,x\n");
+        let e = read_csv_table(&p, b',').unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("\"x\""), "{e}");
+        let p = tmp("short.csv", b"t_s,a\n0,1,2,3\n");
+        let e = read_csv_table(&p, b',').unwrap_err().to_string();
+        assert!(e.contains("line 2"), "{e}");
+        let p = tmp("ok.csv", b"t_s,a\n0,1\n");
+        let e = read_mpu6050(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("no column named \"ax_g\"") && e.contains("t_s, a"),
+            "{e}"
+        );
+        let e = read_csv_table(&tmp("empty.csv", b""), b',').unwrap_err();
+        assert!(e.to_string().contains("empty file"), "{e}");
+        let e = read_csv_table(Path::new("/nonexistent/x.csv"), b',').unwrap_err();
+        assert!(matches!(e, DataError::Io { .. }));
+    }
+
+    #[test]
+    fn mpu6050_units_are_si() {
+        let p = tmp(
+            "x_mpu6050.csv",
+            b"t_s,ax_g,ay_g,az_g,gx_dps,gy_dps,gz_dps,temp_C\n0.1,0,0,-1,180,0,-90,25\n",
+        );
+        let s = read_mpu6050(&p).unwrap()[0];
+        assert_eq!(s.accel_mps2[2], -G_MPS2);
+        assert!((s.gyro_rad_s[0] - std::f64::consts::PI).abs() < 1e-12);
+        assert!((s.gyro_rad_s[2] + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert_eq!(
+            hmc5883l_sibling(&p).unwrap().file_name().unwrap(),
+            "x_hmc5883l.csv"
+        );
+    }
+}

@@ -77,3 +77,48 @@ pub fn read_repoimu(path: &Path) -> Result<Vec<RepoImuSample>, DataError> {
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str, text: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("steadytip-repoimu-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    const HEAD: &str = "Time (s);Vicon Orientation;;;;IMU Acceleration;;;IMU Gyroscope;;;IMU Magnetometer;;;\n;W;X;Y;Z;X;Y;Z;X;Y;Z;X;Y;Z;\n";
+
+    #[test]
+    fn columns_land_in_their_fields() {
+        let p = tmp(
+            "a.csv",
+            &format!("{HEAD}0.08;1;0;0;0;-0.07;0.21;9.79;0.002;-0.006;;-0.33;0.19;-0.88\n"),
+        );
+        let r = read_repoimu(&p).unwrap();
+        assert_eq!(r.len(), 1);
+        assert_eq!(r[0].t_s, 0.08);
+        assert_eq!(r[0].vicon_quat, [1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(r[0].accel_mps2, [-0.07, 0.21, 9.79]);
+        assert_eq!(r[0].gyro_rad_s[..2], [0.002, -0.006]);
+        assert!(r[0].gyro_rad_s[2].is_nan(), "empty field = missing");
+        assert_eq!(r[0].mag, [-0.33, 0.19, -0.88]);
+    }
+
+    #[test]
+    fn bad_files_name_the_line() {
+        let e = read_repoimu(&tmp("b.csv", &format!("{HEAD}0.08;1;0\n")))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 3") && e.contains("expected 14"), "{e}");
+        let e = read_repoimu(&tmp("c.csv", "t_s,a\n1,2\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not a RepoIMU file"), "{e}");
+        let e = read_repoimu(&tmp("d.csv", HEAD)).unwrap_err().to_string();
+        assert!(e.contains("no data rows"), "{e}");
+    }
+}
