@@ -351,9 +351,9 @@ pub struct OrientationOutput {
 ///
 /// Formulated as a multiplicative (error-state) filter so the quaternion stays unit and the
 /// covariance stays 6 × 6: state = small attitude error about the body axes (3) + gyro bias (3).
-/// The TRIAD residual `2·vec(q̂* ⊗ q_triad)` is the measurement; its covariance is built in the
-/// world frame, where its structure is known (tilt from the accelerometer, heading from the
-/// magnetometer), and rotated into the body frame.
+/// The TRIAD residual, the rotation vector of `q̂* ⊗ q_triad`, is the measurement; its
+/// covariance is built in the world frame, where its structure is known (tilt from the
+/// accelerometer, heading from the magnetometer), and rotated into the body frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OrientationKf {
     cfg: OrientationKfConfig,
