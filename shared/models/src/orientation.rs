@@ -228,6 +228,11 @@ pub struct OrientationKfConfig {
     /// centripetal terms of wrist rotation). Default 1.0; the deviation of |f| from g is added
     /// on top sample by sample.
     pub accel_motion_mps2: f64,
+    /// Distance from the IMU to the point the hand rotates about, m: rotation adds
+    /// centripetal |ω|²r and tangential |ω̇|r to the specific force, which the tilt
+    /// measurement's uncertainty then includes. Default 0.1 (IMU at the back end of a 180 mm
+    /// instrument held at its middle, or a sensor board turned about the wrist).
+    pub lever_arm_m: f64,
     /// Magnetometer white noise (1σ), in the magnetometer's units. Default 0.005 of a unit
     /// field (normalised data; HMC5883L ≈ 2 mG of ~500 mG).
     pub mag_noise: f64,
@@ -255,6 +260,7 @@ impl Default for OrientationKfConfig {
             gyro_bias_init_rad_s: 0.05,
             accel_noise_mps2: 0.05,
             accel_motion_mps2: 1.0,
+            lever_arm_m: 0.1,
             mag_noise: 0.005,
             mag_disturbance_rad: 0.05,
             mag_disturbance_corr_s: 30.0,
@@ -283,6 +289,7 @@ impl OrientationKfConfig {
         positive(&path(s, "gyro_bias_init_rad_s"), self.gyro_bias_init_rad_s)?;
         positive(&path(s, "accel_noise_mps2"), self.accel_noise_mps2)?;
         non_negative(&path(s, "accel_motion_mps2"), self.accel_motion_mps2)?;
+        non_negative(&path(s, "lever_arm_m"), self.lever_arm_m)?;
         positive(&path(s, "mag_noise"), self.mag_noise)?;
         non_negative(&path(s, "mag_disturbance_rad"), self.mag_disturbance_rad)?;
         non_negative(
@@ -362,6 +369,9 @@ pub struct OrientationKf {
     p: Matrix6<f64>,
     last_t_s: Option<f64>,
     last_gyro_rad_s: [f64; 3],
+    /// The valid gyro sample before `last_gyro_rad_s` (None until there are two, and after a
+    /// bad one), for the angular acceleration.
+    prev_gyro_rad_s: Option<[f64; 3]>,
     /// Field magnitude at initialisation (0 = no field seen yet): a later field of another
     /// size is disturbed.
     mag_ref: f64,
@@ -381,6 +391,7 @@ impl OrientationKf {
             p: Matrix6::identity(),
             last_t_s: None,
             last_gyro_rad_s: [0.0; 3],
+            prev_gyro_rad_s: None,
             mag_ref: 0.0,
             dt_s: 0.01,
             initialised: false,
@@ -400,8 +411,10 @@ impl OrientationKf {
         let mut flags = 0;
         let gyro_ok = s.gyro_rad_s.iter().all(|v| v.is_finite());
         if gyro_ok {
+            self.prev_gyro_rad_s = self.initialised.then_some(self.last_gyro_rad_s);
             self.last_gyro_rad_s = s.gyro_rad_s;
         } else {
+            self.prev_gyro_rad_s = None;
             flags |= orientation_flags::GYRO_INVALID;
         }
         let g = STANDARD_GRAVITY_MPS2;
@@ -526,7 +539,18 @@ impl OrientationKf {
         let fnorm = norm3(&s.accel_mps2);
         // The gravity model is wrong by the motion's own specific force; |f| − g is its part
         // along gravity, seen sample by sample.
-        let tilt = (self.cfg.accel_noise_mps2 + self.cfg.accel_motion_mps2 + (fnorm - g).abs()) / g;
+        // Rotation about a point a lever arm r away adds centripetal |ω|²r and tangential |ω̇|r
+        // (seed: "rotation-induced accelerations"); ω̇ from the last two gyro samples.
+        let w = Vector3::from(self.last_gyro_rad_s) - self.bias_rad_s;
+        let w_dot = self.prev_gyro_rad_s.map_or(0.0, |p| {
+            (Vector3::from(self.last_gyro_rad_s) - Vector3::from(p)).norm() / dt_s.max(1e-6)
+        });
+        let rotation_induced = self.cfg.lever_arm_m * (w.norm_squared() + w_dot);
+        let tilt = (self.cfg.accel_noise_mps2
+            + self.cfg.accel_motion_mps2
+            + (fnorm - g).abs()
+            + rotation_induced)
+            / g;
         let m = Vector3::from(s.mag);
         let up = Vector3::from(s.accel_mps2) / fnorm;
         let m_h = (m - up * m.dot(&up)).norm();
