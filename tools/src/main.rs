@@ -1,7 +1,9 @@
 //! `steadytip`: one command line for the bench.
 
+mod allan;
 mod baseline;
 mod error;
+mod estimate;
 mod export;
 mod inject;
 mod latency;
@@ -52,6 +54,12 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Overlapping Allan deviation of recorded channels, with fitted noise terms (white noise
+    /// N, bias instability B, rate random walk K) and an optional log-log SVG plot.
+    Allan(allan::AllanArgs),
+    /// Run the orientation Kalman filter (gyro + TRIAD of gravity and magnetic north) offline
+    /// on a recorded IMU file; writes `t,qw,qx,qy,qz`.
+    Estimate(estimate::EstimateArgs),
     /// Print the wire contract: every payload's byte layout, for programs outside Rust.
     Contract {
         /// Print the Markdown tables of docs/contract.md.
@@ -204,6 +212,8 @@ fn main() -> ExitCode {
             }
             true
         }),
+        Cmd::Allan(a) => allan::run(a),
+        Cmd::Estimate(a) => estimate::run(a),
         Cmd::Contract { markdown } => {
             if markdown {
                 print!("{}", steadytip_contract::layout::markdown());
