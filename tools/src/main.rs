@@ -1,5 +1,7 @@
 //! `steadytip`: one command line for the bench.
 
+mod fit_hysteresis;
+
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -48,6 +50,10 @@ enum Cmd {
         #[arg(long)]
         markdown: bool,
     },
+    /// Identify the piezo hysteresis model (linear, PI, modified PI, rate-dependent PI) from
+    /// a drive/displacement record: fit on the first half, report RMSE and max error on the
+    /// second, write the model file for the actuation stage.
+    FitHysteresis(fit_hysteresis::Args),
 }
 
 #[derive(clap::Args)]
@@ -160,6 +166,7 @@ fn main() -> ExitCode {
             }
             true
         }),
+        Cmd::FitHysteresis(a) => fit_hysteresis::run(a),
         Cmd::Contract { markdown } => {
             if markdown {
                 print!("{}", steadytip_contract::layout::markdown());

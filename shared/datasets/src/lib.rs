@@ -3,6 +3,8 @@
 //! One module per dataset format; every reader returns [`DataError`] with the file and line of
 //! the first bad row, never panics on outside input.
 
+pub mod piezo;
+
 use std::path::PathBuf;
 use thiserror::Error;
 

@@ -10,6 +10,9 @@ pub enum ModelError {
     /// file (e.g. `tremor.cutoff_hz`) so the operator can find it.
     #[error("{field}: {reason}")]
     InvalidConfig { field: String, reason: String },
+    /// Data given to an identification is unusable (too short, non-finite, constant drive).
+    #[error("{0}")]
+    InvalidData(String),
 }
 
 impl ModelError {

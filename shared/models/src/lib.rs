@@ -14,6 +14,7 @@ pub mod control;
 pub mod error;
 pub mod estimation;
 pub mod filters;
+pub mod hysteresis;
 pub mod kalman;
 pub mod manipulator;
 pub mod sensing;

@@ -1,0 +1,211 @@
+//! The fitted model as a TOML file, written by `steadytip fit-hysteresis` and loaded by the
+//! actuation stage.
+//!
+//! ```toml
+//! format = 1                      # bump on any incompatible change
+//! model = "mpi"                   # "linear" | "pi" | "mpi" | "rdpi"
+//! sample_rate_hz = 200.0          # rate of the data the model was fitted on (informative)
+//! input_offset_v = 1.8            # u = drive_v − input_offset_v feeds the play operators
+//! output_offset_um = -96.2        # added to the dead-zone output
+//! delay_s = 0.0                   # displacement lags the drive by this much
+//!
+//! [play]                          # y = Σ (w_i + c_i ρ) H_{r_i}[u]
+//! thresholds_v = [0.0, 0.09, …]    # r_i: ascending, r_0 = 0 (the linear term)
+//! weights_um_per_v = [10.1, …]     # w_i ≥ 0, w_0 > 0
+//! rate_coeffs_um_s_per_v2 = […]    # c_i (rdpi only; may be empty otherwise)
+//! max_rate_v_per_s = 11.3          # ρ = |u̇| is clamped here; w_i + c_i·max ≥ 0
+//!
+//! [deadzone]                      # z = s_0 (y − d_0) + Σ_{j≥1} s_j max(y − d_j, 0) (mpi, rdpi)
+//! origin_um = 0.0                  # d_0
+//! thresholds_um = [-15.0, …]       # d_1 < d_2 < …
+//! weights = [1.02, -0.03, …]       # s_j; every s_0+…+s_j > 0
+//!
+//! [fit]                           # provenance only, never read back into the model
+//! data = "Model_Vi_Do.dat"
+//! …
+//! ```
+//!
+//! [`HysteresisModelFile::from_toml_str`] refuses unknown keys and any value that would make
+//! the model non-physical or non-invertible, naming the field.
+
+use crate::error::{finite, non_negative, positive};
+use crate::ModelError;
+use serde::{Deserialize, Serialize};
+
+/// Which member of the PI family a file holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// `z = w_0 u + offset`: no hysteresis (the baseline).
+    Linear,
+    /// Classic Prandtl–Ishlinskii.
+    Pi,
+    /// Modified PI: classic PI followed by dead-zone operators.
+    Mpi,
+    /// Rate-dependent modified PI.
+    Rdpi,
+}
+
+impl ModelKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Linear => "linear",
+            ModelKind::Pi => "pi",
+            ModelKind::Mpi => "mpi",
+            ModelKind::Rdpi => "rdpi",
+        }
+    }
+}
+
+pub const FORMAT_VERSION: u32 = 1;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlaySection {
+    pub thresholds_v: Vec<f64>,
+    pub weights_um_per_v: Vec<f64>,
+    #[serde(default)]
+    pub rate_coeffs_um_s_per_v2: Vec<f64>,
+    #[serde(default)]
+    pub max_rate_v_per_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeadZoneSection {
+    pub origin_um: f64,
+    pub thresholds_um: Vec<f64>,
+    pub weights: Vec<f64>,
+}
+
+impl Default for DeadZoneSection {
+    /// The identity.
+    fn default() -> Self {
+        Self {
+            origin_um: 0.0,
+            thresholds_um: vec![],
+            weights: vec![1.0],
+        }
+    }
+}
+
+/// How the model was obtained and how well it did (informative).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitSection {
+    pub data: String,
+    pub fit_samples: usize,
+    pub validation_samples: usize,
+    pub operators: usize,
+    pub deadzones: usize,
+    pub delay_samples: usize,
+    pub fit_rmse_um: f64,
+    pub validation_rmse_um: f64,
+    pub validation_max_um: f64,
+    pub validation_pp_um: f64,
+}
+
+/// The whole file; see the module doc for the format.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HysteresisModelFile {
+    pub format: u32,
+    pub model: ModelKind,
+    pub sample_rate_hz: f64,
+    pub input_offset_v: f64,
+    pub output_offset_um: f64,
+    #[serde(default)]
+    pub delay_s: f64,
+    pub play: PlaySection,
+    #[serde(default)]
+    pub deadzone: DeadZoneSection,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit: Option<FitSection>,
+}
+
+impl HysteresisModelFile {
+    /// Parses and validates; errors name the field.
+    pub fn from_toml_str(text: &str) -> Result<Self, ModelError> {
+        let m: Self = toml::from_str(text)
+            .map_err(|e| ModelError::invalid("hysteresis model file", e.to_string()))?;
+        m.validate()?;
+        Ok(m)
+    }
+
+    /// The file text, with the format summary as a header comment.
+    pub fn to_toml_string(&self) -> Result<String, ModelError> {
+        let body = toml::to_string(self)
+            .map_err(|e| ModelError::invalid("hysteresis model file", e.to_string()))?;
+        Ok(format!("{HEADER}{body}"))
+    }
+
+    /// Everything the model needs to be physical (non-negative play weights at every rate in
+    /// range) and invertible (positive linear weight, increasing dead-zone curve).
+    pub fn validate(&self) -> Result<(), ModelError> {
+        if self.format != FORMAT_VERSION {
+            return Err(ModelError::invalid(
+                "format",
+                format!(
+                    "this build reads format {FORMAT_VERSION} (got {})",
+                    self.format
+                ),
+            ));
+        }
+        positive("sample_rate_hz", self.sample_rate_hz)?;
+        finite("input_offset_v", self.input_offset_v)?;
+        finite("output_offset_um", self.output_offset_um)?;
+        non_negative("delay_s", self.delay_s)?;
+        let p = &self.play;
+        super::check_play("play", &p.thresholds_v, &p.weights_um_per_v)?;
+        if self.model == ModelKind::Linear && p.thresholds_v.len() != 1 {
+            return Err(ModelError::invalid(
+                "play.thresholds_v",
+                "a linear model has exactly one (zero) threshold",
+            ));
+        }
+        if self.model == ModelKind::Rdpi {
+            positive("play.max_rate_v_per_s", p.max_rate_v_per_s)?;
+            if p.rate_coeffs_um_s_per_v2.len() != p.thresholds_v.len() {
+                return Err(ModelError::invalid(
+                    "play.rate_coeffs_um_s_per_v2",
+                    format!(
+                        "needs one coefficient per threshold (got {}, expected {})",
+                        p.rate_coeffs_um_s_per_v2.len(),
+                        p.thresholds_v.len()
+                    ),
+                ));
+            }
+            for (i, (w, c)) in p
+                .weights_um_per_v
+                .iter()
+                .zip(&p.rate_coeffs_um_s_per_v2)
+                .enumerate()
+            {
+                let at_max = w + c * p.max_rate_v_per_s;
+                if !(c.is_finite() && at_max >= 0.0 && (i > 0 || at_max > 0.0)) {
+                    return Err(ModelError::invalid(
+                        "play.rate_coeffs_um_s_per_v2",
+                        format!("weight {i} at the maximum rate must be >= 0 (> 0 for the linear term) (got {at_max})"),
+                    ));
+                }
+            }
+        } else {
+            non_negative("play.max_rate_v_per_s", p.max_rate_v_per_s)?;
+        }
+        let d = &self.deadzone;
+        super::check_deadzone("deadzone", d.origin_um, &d.thresholds_um, &d.weights)?;
+        Ok(())
+    }
+}
+
+const HEADER: &str = "\
+# steadytip piezo hysteresis model (written by `steadytip fit-hysteresis`).
+# u = drive_v - input_offset_v; play operators H_r[u](k) = max(u - r, min(u + r, H_r(k-1)));
+# y = sum_i (w_i + c_i * rho) * H_{r_i}[u], rho = |du/dt| (V/s) over the previous sample,
+#     clamped to [0, max_rate_v_per_s]; c_i only for model = \"rdpi\";
+# z_um = s_0 (y - d_0) + sum_{j>=1} s_j max(y - d_j, 0) + output_offset_um  (mpi, rdpi;
+#     pi and linear use the identity); the displacement lags the drive by delay_s.
+# Units: thresholds_v V, weights_um_per_v um/V, rate_coeffs um/V per V/s, deadzone um.
+# Constraints (checked on load): r ascending with r_0 = 0; w_0 > 0, w_i >= 0, also at
+# max_rate_v_per_s; d ascending; every s_0 + ... + s_j > 0. [fit] is provenance only.
+";

@@ -1,0 +1,374 @@
+//! `steadytip fit-hysteresis`: identify the piezo hysteresis model from a drive/displacement
+//! record, report its error on held-back data, write the model file the actuation stage
+//! loads, and optionally track a desired trajectory with the inverse.
+//!
+//! The split is the issue's: fit on the first half of the record, validate on the second
+//! half. The model runs over the whole record (its play states at the start of the second
+//! half come from the first), and only the second half is scored. Every structural choice
+//! (operators, dead-zones, delay) is made inside the first half (see
+//! `steadytip_models::hysteresis::fit`).
+
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use steadytip_datasets::piezo::{self, Drive, PiezoRecord};
+use steadytip_launcher::LaunchError;
+use steadytip_models::hysteresis::{
+    fit, simulate, ErrorStats, FitOptions, HysteresisModelFile, InverseHysteresis, ModelKind,
+};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum KindArg {
+    Linear,
+    Pi,
+    Mpi,
+    Rdpi,
+}
+
+impl From<KindArg> for ModelKind {
+    fn from(k: KindArg) -> Self {
+        match k {
+            KindArg::Linear => ModelKind::Linear,
+            KindArg::Pi => ModelKind::Pi,
+            KindArg::Mpi => ModelKind::Mpi,
+            KindArg::Rdpi => ModelKind::Rdpi,
+        }
+    }
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Drive/displacement record: 7-column `Model_Vi_Do.dat` (or the 11-column test file).
+    pub data: PathBuf,
+    /// Model family to fit and write.
+    #[arg(long, value_enum, default_value = "mpi")]
+    pub model: KindArg,
+    /// Number of play operators: `auto` (chosen on data held back from the fit) or N.
+    #[arg(long, default_value = "auto")]
+    pub operators: String,
+    /// Write the fitted model here (TOML, format in its header comment).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Also track the desired trajectory of this test record (`Test_Vi_Do_Di.dat`) with the
+    /// inverse, simulated through the fitted forward model.
+    #[arg(long)]
+    pub track: Option<PathBuf>,
+    /// Fit every family (linear, pi with 25 operators and auto, mpi, rdpi) and print them
+    /// side by side with the published figures.
+    #[arg(long)]
+    pub compare: bool,
+    /// Write the written model's residuals over the whole record here (CSV: sample, drive_v,
+    /// measured_um, predicted_um, residual_um), for finding what the model misses.
+    #[arg(long)]
+    pub residuals: Option<PathBuf>,
+    /// Largest pure delay tried, in samples.
+    #[arg(long, default_value_t = 3)]
+    pub max_delay: usize,
+}
+
+#[derive(Debug, Serialize)]
+struct ModelReport {
+    model: &'static str,
+    operators: usize,
+    deadzones: usize,
+    delay_samples: usize,
+    fit_rmse_um: f64,
+    validation: ErrorStats,
+    validation_rmse_pct_pp: f64,
+    validation_max_pct_pp: f64,
+    anchor_rmse_um: Option<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct TrackLine {
+    what: String,
+    rmse_um: f64,
+    max_um: f64,
+    rmse_pct_pp: f64,
+    max_pct_pp: f64,
+    anchor_rmse_um: Option<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    data: String,
+    fit_samples: usize,
+    validation_samples: usize,
+    models: Vec<ModelReport>,
+    tracking: Vec<TrackLine>,
+}
+
+fn cfg_err(e: impl std::fmt::Display) -> LaunchError {
+    LaunchError::Config(e.to_string())
+}
+
+pub fn run(a: Args) -> Result<bool, LaunchError> {
+    let operators = match a.operators.as_str() {
+        "auto" => None,
+        s => Some(s.parse::<usize>().ok().filter(|&n| n >= 1).ok_or_else(|| {
+            cfg_err(format!(
+                "--operators: expected `auto` or an integer >= 1 (got {s:?})"
+            ))
+        })?),
+    };
+    let rec = piezo::read(&a.data).map_err(cfg_err)?;
+    let n_fit = rec.drive_v.len() / 2;
+    let mut runs: Vec<(ModelKind, Option<usize>, Option<f64>)> = vec![];
+    if a.compare {
+        runs.push((ModelKind::Linear, None, Some(3.34)));
+        runs.push((ModelKind::Pi, Some(25), Some(0.41)));
+        runs.push((ModelKind::Pi, operators, None));
+        runs.push((ModelKind::Mpi, operators, Some(0.29)));
+        runs.push((ModelKind::Rdpi, operators, None));
+    } else {
+        runs.push((a.model.into(), operators, None));
+    }
+    let mut models = vec![];
+    let mut chosen: Option<HysteresisModelFile> = None;
+    for (kind, ops, anchor) in runs {
+        let (m, r) = fit_one(&rec, n_fit, kind, ops, a.max_delay, anchor)?;
+        // The written model is the requested family (with the requested operator count).
+        if kind == ModelKind::from(a.model) && (ops == operators || chosen.is_none()) {
+            chosen = Some(m);
+        }
+        models.push(r);
+    }
+    let chosen = chosen.ok_or_else(|| cfg_err("internal: the requested model was not fitted"))?;
+    let tracking = match &a.track {
+        Some(p) => track(&chosen, p)?,
+        None => vec![],
+    };
+    let report = Report {
+        data: a.data.display().to_string(),
+        fit_samples: n_fit,
+        validation_samples: rec.drive_v.len() - n_fit,
+        models,
+        tracking,
+    };
+    if let Some(p) = &a.residuals {
+        let pred = simulate(&chosen, &rec.drive_v).map_err(cfg_err)?;
+        let mut text = String::from("sample,drive_v,measured_um,predicted_um,residual_um\n");
+        for (k, ((x, z), p)) in rec.drive_v.iter().zip(&rec.disp_um).zip(&pred).enumerate() {
+            text.push_str(&format!("{k},{x},{z},{p},{}\n", z - p));
+        }
+        std::fs::write(p, text)
+            .map_err(|e| LaunchError::Io(format!("write {}: {e}", p.display())))?;
+    }
+    if let Some(out) = &a.out {
+        let text = chosen.to_toml_string().map_err(cfg_err)?;
+        std::fs::write(out, text)
+            .map_err(|e| LaunchError::Io(format!("write {}: {e}", out.display())))?;
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| LaunchError::Io(e.to_string()))?
+        );
+    } else {
+        print_report(&report, a.out.as_deref());
+    }
+    Ok(true)
+}
+
+fn fit_one(
+    rec: &PiezoRecord,
+    n_fit: usize,
+    kind: ModelKind,
+    operators: Option<usize>,
+    max_delay: usize,
+    anchor: Option<f64>,
+) -> Result<(HysteresisModelFile, ModelReport), LaunchError> {
+    let mut opts = FitOptions::new(kind);
+    opts.operators = operators;
+    opts.max_delay_samples = max_delay;
+    let out = fit(
+        &rec.drive_v[..n_fit],
+        &rec.disp_um[..n_fit],
+        rec.sample_rate_hz,
+        &opts,
+    )
+    .map_err(|e| cfg_err(format!("{}: {e}", rec.path.display())))?;
+    let mut model = out.model;
+    let pred = simulate(&model, &rec.drive_v).map_err(cfg_err)?;
+    let val = ErrorStats::of(&pred[n_fit..], &rec.disp_um[n_fit..])
+        .ok_or_else(|| cfg_err(format!("{}: no validation samples", rec.path.display())))?;
+    let f = model.fit.get_or_insert_with(Default::default);
+    f.data = rec.path.display().to_string();
+    f.validation_samples = rec.drive_v.len() - n_fit;
+    f.validation_rmse_um = val.rmse_um;
+    f.validation_max_um = val.max_um;
+    f.validation_pp_um = val.pp_um;
+    let report = ModelReport {
+        model: kind.name(),
+        operators: f.operators,
+        deadzones: f.deadzones,
+        delay_samples: f.delay_samples,
+        fit_rmse_um: f.fit_rmse_um,
+        validation: val,
+        validation_rmse_pct_pp: val.rmse_pct(),
+        validation_max_pct_pp: val.max_pct(),
+        anchor_rmse_um: anchor,
+    };
+    Ok((model, report))
+}
+
+/// Tracking error of `pos` against `desired` over the segments labelled `label`: each
+/// segment's mean is removed from both (the sensor offset is arbitrary, as upstream does).
+fn seg_error(
+    pos: &[f64],
+    desired: &[f64],
+    segs: &[(std::ops::Range<usize>, Drive)],
+    pick: impl Fn(Drive) -> bool,
+) -> Option<ErrorStats> {
+    let (mut e_all, mut d_all) = (vec![], vec![]);
+    for (r, _) in segs.iter().filter(|(_, l)| pick(*l)) {
+        let r = r.start..r.end.min(pos.len()).min(desired.len());
+        if r.is_empty() {
+            continue;
+        }
+        let mp = pos[r.clone()].iter().sum::<f64>() / r.len() as f64;
+        let md = desired[r.clone()].iter().sum::<f64>() / r.len() as f64;
+        for k in r {
+            e_all.push(pos[k] - mp);
+            d_all.push(desired[k] - md);
+        }
+    }
+    ErrorStats::of(&e_all, &d_all)
+}
+
+fn line(what: &str, s: Option<ErrorStats>, anchor: Option<f64>) -> Option<TrackLine> {
+    s.map(|s| TrackLine {
+        what: what.to_string(),
+        rmse_um: s.rmse_um,
+        max_um: s.max_um,
+        rmse_pct_pp: s.rmse_pct(),
+        max_pct_pp: s.max_pct(),
+        anchor_rmse_um: anchor,
+    })
+}
+
+fn track(model: &HysteresisModelFile, path: &Path) -> Result<Vec<TrackLine>, LaunchError> {
+    let rec = piezo::read(path).map_err(cfg_err)?;
+    let bad = |why: &str| cfg_err(format!("{}: {why}", path.display()));
+    let desired = rec
+        .desired_um
+        .clone()
+        .ok_or_else(|| bad("no desired-displacement column (need the 11-column test file)"))?;
+    let (a, b) = rec
+        .linear_map()
+        .ok_or_else(|| bad("cannot find the uncompensated linear drive map"))?;
+    let segs = rec.segments(200);
+    let tracking = |l: Drive| l != Drive::Idle;
+    let n = desired.len();
+    // The rig itself: the sensor reads sample k's drive at k + 1 (upstream PhaseLag = 1).
+    let meas_aligned: Vec<f64> = (0..n).map(|k| rec.disp_um[(k + 1).min(n - 1)]).collect();
+    let mut out = vec![];
+    out.extend(line(
+        "recorded, uncompensated runs (rig)",
+        seg_error(&meas_aligned, &desired, &segs, |l| l == Drive::Linear),
+        Some(1.68),
+    ));
+    out.extend(line(
+        "recorded, with Aye & Ang's inverse (rig)",
+        seg_error(&meas_aligned, &desired, &segs, |l| l == Drive::Compensated),
+        Some(0.58),
+    ));
+    // Our forward model predicting the rig's measurement (a check on the plant model used
+    // below); the model's own delay is inside `simulate`.
+    let pred = simulate(model, &rec.drive_v).map_err(cfg_err)?;
+    let pred_err = seg_error(&pred, &meas_aligned, &segs, tracking);
+    out.extend(line(
+        "fitted model predicting the rig's measurement",
+        pred_err,
+        None,
+    ));
+    // Simulated tracking through the fitted forward model.
+    let dt = 1.0 / rec.sample_rate_hz;
+    let linear_drive: Vec<f64> = desired.iter().map(|d| a + b * d).collect();
+    let sim_lin = simulate(model, &linear_drive).map_err(cfg_err)?;
+    out.extend(line(
+        "sim: uncompensated (the rig's linear drive)",
+        seg_error(&sim_lin, &desired, &segs, tracking),
+        Some(1.68),
+    ));
+    // The inverse works around the operating point the linear drive reaches.
+    let z_ref = sim_lin.iter().sum::<f64>() / n as f64;
+    let delay = (model.delay_s * model.sample_rate_hz).round() as usize;
+    let mut inv = InverseHysteresis::new(model).map_err(cfg_err)?;
+    inv.reset(a);
+    // A delay of d samples is met by asking the inverse for the target d samples ahead.
+    let inv_drive: Vec<f64> = (0..n)
+        .map(|k| inv.step(z_ref + desired[(k + delay).min(n - 1)], dt))
+        .collect();
+    let sim_inv = simulate(model, &inv_drive).map_err(cfg_err)?;
+    out.extend(line(
+        &format!("sim: our {} inverse", model.model.name()),
+        seg_error(&sim_inv, &desired, &segs, tracking),
+        Some(0.58),
+    ));
+    // The same inverse drive on the model of the recorded uncompensated behaviour tells how
+    // much of the residual is model error rather than inversion error: the rig-predicted
+    // error of our drive would need the rig, so report the drive range instead.
+    let lo = inv_drive.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = inv_drive.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    if !(lo.is_finite() && hi.is_finite()) {
+        return Err(bad("the inverse produced a non-finite drive"));
+    }
+    Ok(out)
+}
+
+fn print_report(r: &Report, out: Option<&Path>) {
+    println!(
+        "{}: fit on samples 0..{}, validate on {}..{} (200 Hz)",
+        r.data,
+        r.fit_samples,
+        r.fit_samples,
+        r.fit_samples + r.validation_samples
+    );
+    println!(
+        "{:<7} {:>4} {:>3} {:>5} {:>9} {:>9} {:>7} {:>9} {:>7} {:>9}",
+        "model", "ops", "dz", "delay", "fit_um", "val_um", "%pp", "max_um", "%pp", "anchor_um"
+    );
+    for m in &r.models {
+        println!(
+            "{:<7} {:>4} {:>3} {:>5} {:>9.3} {:>9.3} {:>7.2} {:>9.3} {:>7.2} {:>9}",
+            m.model,
+            m.operators,
+            m.deadzones,
+            m.delay_samples,
+            m.fit_rmse_um,
+            m.validation.rmse_um,
+            m.validation_rmse_pct_pp,
+            m.validation.max_um,
+            m.validation_max_pct_pp,
+            m.anchor_rmse_um
+                .map(|v| format!("{v:.2}"))
+                .unwrap_or("-".into())
+        );
+    }
+    if !r.tracking.is_empty() {
+        println!("\ntracking of the desired trajectory (segment means removed):");
+        println!(
+            "{:<48} {:>8} {:>7} {:>8} {:>7} {:>9}",
+            "", "rmse_um", "%pp", "max_um", "%pp", "anchor_um"
+        );
+        for t in &r.tracking {
+            println!(
+                "{:<48} {:>8.3} {:>7.2} {:>8.3} {:>7.2} {:>9}",
+                t.what,
+                t.rmse_um,
+                t.rmse_pct_pp,
+                t.max_um,
+                t.max_pct_pp,
+                t.anchor_rmse_um
+                    .map(|v| format!("{v:.2}"))
+                    .unwrap_or("-".into())
+            );
+        }
+    }
+    if let Some(p) = out {
+        println!("\nwrote {}", p.display());
+    }
+}
