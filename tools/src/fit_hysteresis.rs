@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use steadytip_datasets::piezo::{self, Drive, PiezoRecord};
 use steadytip_launcher::LaunchError;
 use steadytip_models::hysteresis::{
-    fit, simulate, ErrorStats, FitOptions, HysteresisModelFile, InverseHysteresis, ModelKind,
+    fit, simulate_from, ErrorStats, FitOptions, HysteresisModelFile, InverseHysteresis, ModelKind,
 };
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -63,6 +63,14 @@ pub struct Args {
     /// measured_um, predicted_um, residual_um), for finding what the model misses.
     #[arg(long)]
     pub residuals: Option<PathBuf>,
+    /// Add the creep term (first-order lags of the drive, time constants 0.5–32 s).
+    #[arg(long)]
+    pub creep: bool,
+    /// The drive (V) the stack rested at before each record starts (both piezo records start
+    /// with a step from rest: −123 µm at 1.8 V on the first sample, −100 µm a cycle later).
+    /// Default: at rest at the first sample's drive.
+    #[arg(long)]
+    pub pre_drive_v: Option<f64>,
     /// Largest pure delay tried, in samples.
     #[arg(long, default_value_t = 3)]
     pub max_delay: usize,
@@ -115,29 +123,38 @@ pub fn run(a: Args) -> Result<bool, LaunchError> {
     };
     let rec = piezo::read(&a.data).map_err(cfg_err)?;
     let n_fit = rec.drive_v.len() / 2;
-    let mut runs: Vec<(ModelKind, Option<usize>, Option<f64>)> = vec![];
+    let mut runs: Vec<(ModelKind, Option<usize>, bool, Option<f64>)> = vec![];
     if a.compare {
-        runs.push((ModelKind::Linear, None, Some(3.34)));
-        runs.push((ModelKind::Pi, Some(25), Some(0.41)));
-        runs.push((ModelKind::Pi, operators, None));
-        runs.push((ModelKind::Mpi, operators, Some(0.29)));
-        runs.push((ModelKind::Rdpi, operators, None));
+        runs.push((ModelKind::Linear, None, false, Some(3.34)));
+        runs.push((ModelKind::Pi, Some(25), false, Some(0.41)));
+        runs.push((ModelKind::Pi, operators, false, None));
+        runs.push((ModelKind::Mpi, operators, false, Some(0.29)));
+        runs.push((ModelKind::Rdpi, operators, false, None));
+        runs.push((ModelKind::Mpi, operators, true, None));
+        runs.push((ModelKind::Rdpi, operators, true, None));
     } else {
-        runs.push((a.model.into(), operators, None));
+        runs.push((a.model.into(), operators, a.creep, None));
     }
     let mut models = vec![];
     let mut chosen: Option<HysteresisModelFile> = None;
-    for (kind, ops, anchor) in runs {
-        let (m, r) = fit_one(&rec, n_fit, kind, ops, a.max_delay, anchor)?;
-        // The written model is the requested family (with the requested operator count).
-        if kind == ModelKind::from(a.model) && (ops == operators || chosen.is_none()) {
+    for (kind, ops, creep, anchor) in runs {
+        let spec = FitSpec {
+            kind,
+            operators: ops,
+            creep,
+            max_delay: a.max_delay,
+            pre_drive_v: a.pre_drive_v,
+        };
+        let (m, r) = fit_one(&rec, n_fit, &spec, anchor)?;
+        // The written model is the requested one.
+        if kind == ModelKind::from(a.model) && ops == operators && creep == a.creep {
             chosen = Some(m);
         }
         models.push(r);
     }
     let chosen = chosen.ok_or_else(|| cfg_err("internal: the requested model was not fitted"))?;
     let tracking = match &a.track {
-        Some(p) => track(&chosen, p)?,
+        Some(p) => track(&chosen, p, a.pre_drive_v)?,
         None => vec![],
     };
     let report = Report {
@@ -148,7 +165,7 @@ pub fn run(a: Args) -> Result<bool, LaunchError> {
         tracking,
     };
     if let Some(p) = &a.residuals {
-        let pred = simulate(&chosen, &rec.drive_v).map_err(cfg_err)?;
+        let pred = simulate_from(&chosen, a.pre_drive_v, &rec.drive_v).map_err(cfg_err)?;
         let mut text = String::from("sample,drive_v,measured_um,predicted_um,residual_um\n");
         for (k, ((x, z), p)) in rec.drive_v.iter().zip(&rec.disp_um).zip(&pred).enumerate() {
             text.push_str(&format!("{k},{x},{z},{p},{}\n", z - p));
@@ -172,17 +189,25 @@ pub fn run(a: Args) -> Result<bool, LaunchError> {
     Ok(true)
 }
 
+struct FitSpec {
+    kind: ModelKind,
+    operators: Option<usize>,
+    creep: bool,
+    max_delay: usize,
+    pre_drive_v: Option<f64>,
+}
+
 fn fit_one(
     rec: &PiezoRecord,
     n_fit: usize,
-    kind: ModelKind,
-    operators: Option<usize>,
-    max_delay: usize,
+    spec: &FitSpec,
     anchor: Option<f64>,
 ) -> Result<(HysteresisModelFile, ModelReport), LaunchError> {
-    let mut opts = FitOptions::new(kind);
-    opts.operators = operators;
-    opts.max_delay_samples = max_delay;
+    let mut opts = FitOptions::new(spec.kind);
+    opts.operators = spec.operators;
+    opts.max_delay_samples = spec.max_delay;
+    opts.creep = spec.creep;
+    opts.pre_drive_v = spec.pre_drive_v;
     let out = fit(
         &rec.drive_v[..n_fit],
         &rec.disp_um[..n_fit],
@@ -191,7 +216,7 @@ fn fit_one(
     )
     .map_err(|e| cfg_err(format!("{}: {e}", rec.path.display())))?;
     let mut model = out.model;
-    let pred = simulate(&model, &rec.drive_v).map_err(cfg_err)?;
+    let pred = simulate_from(&model, spec.pre_drive_v, &rec.drive_v).map_err(cfg_err)?;
     let val = ErrorStats::of(&pred[n_fit..], &rec.disp_um[n_fit..])
         .ok_or_else(|| cfg_err(format!("{}: no validation samples", rec.path.display())))?;
     let f = model.fit.get_or_insert_with(Default::default);
@@ -201,7 +226,16 @@ fn fit_one(
     f.validation_max_um = val.max_um;
     f.validation_pp_um = val.pp_um;
     let report = ModelReport {
-        model: kind.name(),
+        model: if spec.creep {
+            match spec.kind {
+                ModelKind::Mpi => "mpi+creep",
+                ModelKind::Rdpi => "rdpi+creep",
+                ModelKind::Pi => "pi+creep",
+                ModelKind::Linear => "linear+creep",
+            }
+        } else {
+            spec.kind.name()
+        },
         operators: f.operators,
         deadzones: f.deadzones,
         delay_samples: f.delay_samples,
@@ -214,6 +248,8 @@ fn fit_one(
     Ok((model, report))
 }
 
+const SETTLE_SAMPLES: usize = 200;
+
 /// Tracking error of `pos` against `desired` over the segments labelled `label`: each
 /// segment's mean is removed from both (the sensor offset is arbitrary, as upstream does).
 fn seg_error(
@@ -224,7 +260,9 @@ fn seg_error(
 ) -> Option<ErrorStats> {
     let (mut e_all, mut d_all) = (vec![], vec![]);
     for (r, _) in segs.iter().filter(|(_, l)| pick(*l)) {
-        let r = r.start..r.end.min(pos.len()).min(desired.len());
+        // The first cycle of a run is the stack settling after the switch (the first one of
+        // the record starts with a step from rest): scored from the second cycle on.
+        let r = (r.start + SETTLE_SAMPLES).min(r.end)..r.end.min(pos.len()).min(desired.len());
         if r.is_empty() {
             continue;
         }
@@ -249,7 +287,11 @@ fn line(what: &str, s: Option<ErrorStats>, anchor: Option<f64>) -> Option<TrackL
     })
 }
 
-fn track(model: &HysteresisModelFile, path: &Path) -> Result<Vec<TrackLine>, LaunchError> {
+fn track(
+    model: &HysteresisModelFile,
+    path: &Path,
+    pre_drive_v: Option<f64>,
+) -> Result<Vec<TrackLine>, LaunchError> {
     let rec = piezo::read(path).map_err(cfg_err)?;
     let bad = |why: &str| cfg_err(format!("{}: {why}", path.display()));
     let desired = rec
@@ -259,7 +301,7 @@ fn track(model: &HysteresisModelFile, path: &Path) -> Result<Vec<TrackLine>, Lau
     let (a, b) = rec
         .linear_map()
         .ok_or_else(|| bad("cannot find the uncompensated linear drive map"))?;
-    let segs = rec.segments(200);
+    let segs = rec.segments(SETTLE_SAMPLES);
     let tracking = |l: Drive| l != Drive::Idle;
     let n = desired.len();
     // The rig itself: the sensor reads sample k's drive at k + 1 (upstream PhaseLag = 1).
@@ -277,7 +319,7 @@ fn track(model: &HysteresisModelFile, path: &Path) -> Result<Vec<TrackLine>, Lau
     ));
     // Our forward model predicting the rig's measurement (a check on the plant model used
     // below); the model's own delay is inside `simulate`.
-    let pred = simulate(model, &rec.drive_v).map_err(cfg_err)?;
+    let pred = simulate_from(model, pre_drive_v, &rec.drive_v).map_err(cfg_err)?;
     let pred_err = seg_error(&pred, &meas_aligned, &segs, tracking);
     out.extend(line(
         "fitted model predicting the rig's measurement",
@@ -287,7 +329,7 @@ fn track(model: &HysteresisModelFile, path: &Path) -> Result<Vec<TrackLine>, Lau
     // Simulated tracking through the fitted forward model.
     let dt = 1.0 / rec.sample_rate_hz;
     let linear_drive: Vec<f64> = desired.iter().map(|d| a + b * d).collect();
-    let sim_lin = simulate(model, &linear_drive).map_err(cfg_err)?;
+    let sim_lin = simulate_from(model, pre_drive_v, &linear_drive).map_err(cfg_err)?;
     out.extend(line(
         "sim: uncompensated (the rig's linear drive)",
         seg_error(&sim_lin, &desired, &segs, tracking),
@@ -297,23 +339,49 @@ fn track(model: &HysteresisModelFile, path: &Path) -> Result<Vec<TrackLine>, Lau
     let z_ref = sim_lin.iter().sum::<f64>() / n as f64;
     let delay = (model.delay_s * model.sample_rate_hz).round() as usize;
     let mut inv = InverseHysteresis::new(model).map_err(cfg_err)?;
-    inv.reset(a);
+    inv.reset(pre_drive_v.unwrap_or(a));
     // A delay of d samples is met by asking the inverse for the target d samples ahead.
     let inv_drive: Vec<f64> = (0..n)
         .map(|k| inv.step(z_ref + desired[(k + delay).min(n - 1)], dt))
         .collect();
-    let sim_inv = simulate(model, &inv_drive).map_err(cfg_err)?;
+    let sim_inv = simulate_from(model, pre_drive_v, &inv_drive).map_err(cfg_err)?;
     out.extend(line(
-        &format!("sim: our {} inverse", model.model.name()),
+        &format!(
+            "sim: our {} inverse, plant = the same model",
+            model.model.name()
+        ),
         seg_error(&sim_inv, &desired, &segs, tracking),
         Some(0.58),
     ));
-    // The same inverse drive on the model of the recorded uncompensated behaviour tells how
-    // much of the residual is model error rather than inversion error: the rig-predicted
-    // error of our drive would need the rig, so report the drive range instead.
-    let lo = inv_drive.iter().cloned().fold(f64::INFINITY, f64::min);
-    let hi = inv_drive.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    if !(lo.is_finite() && hi.is_finite()) {
+    // Through its own forward model the inverse is exact by construction, so the line above
+    // only checks the inversion. The informative plant is one fitted on the test record
+    // itself (another day, other conditions than the model's record): the same structure
+    // refitted there, our inverse's drive unchanged.
+    let fit_info = model.fit.clone().unwrap_or_default();
+    let mut opts = FitOptions::new(model.model);
+    opts.operators = Some(fit_info.operators.max(1));
+    opts.deadzones = (fit_info.deadzones > 0).then_some(fit_info.deadzones);
+    opts.creep = !model.creep.time_constants_s.is_empty();
+    opts.pre_drive_v = pre_drive_v;
+    let plant = fit(&rec.drive_v, &rec.disp_um, rec.sample_rate_hz, &opts)
+        .map_err(|e| bad(&e.to_string()))?
+        .model;
+    let plant_lin = simulate_from(&plant, pre_drive_v, &linear_drive).map_err(cfg_err)?;
+    out.extend(line(
+        "sim: uncompensated, plant fitted on the test record",
+        seg_error(&plant_lin, &desired, &segs, tracking),
+        Some(1.68),
+    ));
+    let plant_inv = simulate_from(&plant, pre_drive_v, &inv_drive).map_err(cfg_err)?;
+    out.extend(line(
+        &format!(
+            "sim: our {} inverse, plant fitted on the test record",
+            model.model.name()
+        ),
+        seg_error(&plant_inv, &desired, &segs, tracking),
+        Some(0.58),
+    ));
+    if inv_drive.iter().any(|v| !v.is_finite()) {
         return Err(bad("the inverse produced a non-finite drive"));
     }
     Ok(out)
@@ -351,12 +419,12 @@ fn print_report(r: &Report, out: Option<&Path>) {
     if !r.tracking.is_empty() {
         println!("\ntracking of the desired trajectory (segment means removed):");
         println!(
-            "{:<48} {:>8} {:>7} {:>8} {:>7} {:>9}",
+            "{:<56} {:>8} {:>7} {:>8} {:>7} {:>9}",
             "", "rmse_um", "%pp", "max_um", "%pp", "anchor_um"
         );
         for t in &r.tracking {
             println!(
-                "{:<48} {:>8.3} {:>7.2} {:>8.3} {:>7.2} {:>9}",
+                "{:<56} {:>8.3} {:>7.2} {:>8.3} {:>7.2} {:>9}",
                 t.what,
                 t.rmse_um,
                 t.rmse_pct_pp,

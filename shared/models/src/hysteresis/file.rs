@@ -20,6 +20,10 @@
 //! thresholds_um = [-15.0, …]       # d_1 < d_2 < …
 //! weights = [1.02, -0.03, …]       # s_j; every s_0+…+s_j > 0
 //!
+//! [creep]                         # optional: z += Σ g_j c_j[k−1], c_j = lag_τj[u]
+//! time_constants_s = [0.5, 2.0, 8.0, 32.0]
+//! gains_um_per_v = [0.01, …]
+//!
 //! [fit]                           # provenance only, never read back into the model
 //! data = "Model_Vi_Do.dat"
 //! …
@@ -89,6 +93,18 @@ impl Default for DeadZoneSection {
     }
 }
 
+/// Creep: first-order lags of the centred drive, `c_j[k] = a_j c_j[k−1] + (1 − a_j) u[k]`,
+/// `a_j = exp(−dt/τ_j)`, adding `Σ g_j c_j[k−1]` to the displacement. Log-like piezo creep
+/// is a superposition of such lags with log-spaced time constants. The one-sample lag costs
+/// nothing at τ ≥ 0.5 s and keeps the inverse exact (the creep term is known before the
+/// drive is chosen). Empty = no creep.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CreepSection {
+    pub time_constants_s: Vec<f64>,
+    pub gains_um_per_v: Vec<f64>,
+}
+
 /// How the model was obtained and how well it did (informative).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -99,6 +115,8 @@ pub struct FitSection {
     pub operators: usize,
     pub deadzones: usize,
     pub delay_samples: usize,
+    /// The drive the stack rested at before the record (initial condition of the fit).
+    pub pre_drive_v: Option<f64>,
     pub fit_rmse_um: f64,
     pub validation_rmse_um: f64,
     pub validation_max_um: f64,
@@ -119,6 +137,8 @@ pub struct HysteresisModelFile {
     pub play: PlaySection,
     #[serde(default)]
     pub deadzone: DeadZoneSection,
+    #[serde(default)]
+    pub creep: CreepSection,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fit: Option<FitSection>,
 }
@@ -192,6 +212,17 @@ impl HysteresisModelFile {
         } else {
             non_negative("play.max_rate_v_per_s", p.max_rate_v_per_s)?;
         }
+        let c = &self.creep;
+        if c.time_constants_s.len() != c.gains_um_per_v.len() {
+            return Err(ModelError::invalid(
+                "creep.gains_um_per_v",
+                "needs one gain per time constant",
+            ));
+        }
+        for (t, g) in c.time_constants_s.iter().zip(&c.gains_um_per_v) {
+            positive("creep.time_constants_s", *t)?;
+            finite("creep.gains_um_per_v", *g)?;
+        }
         let d = &self.deadzone;
         super::check_deadzone("deadzone", d.origin_um, &d.thresholds_um, &d.weights)?;
         Ok(())
@@ -207,5 +238,6 @@ const HEADER: &str = "\
 #     pi and linear use the identity); the displacement lags the drive by delay_s.
 # Units: thresholds_v V, weights_um_per_v um/V, rate_coeffs um/V per V/s, deadzone um.
 # Constraints (checked on load): r ascending with r_0 = 0; w_0 > 0, w_i >= 0, also at
-# max_rate_v_per_s; d ascending; every s_0 + ... + s_j > 0. [fit] is provenance only.
+# max_rate_v_per_s; d ascending; creep (optional): z += sum_j g_j c_j[k-1],
+# c_j[k] = a_j c_j[k-1] + (1 - a_j) u[k], a_j = exp(-dt / tau_j);; every s_0 + ... + s_j > 0. [fit] is provenance only.
 ";

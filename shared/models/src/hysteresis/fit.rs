@@ -38,6 +38,13 @@ pub struct FitOptions {
     /// Samples in the first `warmup_s` only drive the states, they are not fitted: a record
     /// that starts with a voltage step begins with a settling transient no static model has.
     pub warmup_s: f64,
+    /// Add a creep term (first-order lags of the drive with time constants
+    /// [`CREEP_TIME_CONSTANTS_S`], gains fitted).
+    pub creep: bool,
+    /// The drive the stack rested at before the record; `None`: the first sample's. A record
+    /// that starts with a step from rest has play states on the ascending branch and creep
+    /// still running; this is that initial condition.
+    pub pre_drive_v: Option<f64>,
 }
 
 impl FitOptions {
@@ -48,6 +55,8 @@ impl FitOptions {
             deadzones: None,
             max_delay_samples: 3,
             warmup_s: 0.25,
+            creep: false,
+            pre_drive_v: None,
         }
     }
 }
@@ -110,6 +119,8 @@ pub struct FitOutcome {
     pub candidates: Vec<Candidate>,
 }
 
+/// Log-spaced, as log-like creep needs; the longest is of the order of a fit segment.
+pub const CREEP_TIME_CONSTANTS_S: [f64; 4] = [0.5, 2.0, 8.0, 32.0];
 const OPERATOR_GRID: [usize; 10] = [3, 5, 8, 10, 12, 15, 20, 25, 30, 40];
 const DEADZONE_GRID: [usize; 5] = [2, 3, 4, 6, 8];
 /// Lowest linear weight (µm/V) and dead-zone slope: strictly positive keeps the inverse
@@ -129,7 +140,7 @@ pub fn fit(
     let mut candidates = vec![];
     let sel = |c: &mut Vec<Candidate>, n: usize, m: usize, d: usize| -> Result<f64, ModelError> {
         let model = data.fit_fixed(kind, n, m, d, data.warm..data.split)?;
-        let rmse = data.rmse(&model, d, data.split..data.len())?;
+        let rmse = data.rmse(&model, data.split..data.len())?;
         c.push(Candidate {
             operators: n,
             deadzones: m,
@@ -185,7 +196,7 @@ pub fn fit(
         }
     };
     let mut model = data.fit_fixed(kind, n, m, delay, data.warm..data.len())?;
-    let pred = simulate(&model, drive_v)?;
+    let pred = simulate_from(&model, opts.pre_drive_v, drive_v)?;
     let fit = ErrorStats::of(&pred[data.warm..], &disp_um[data.warm..data.len()])
         .ok_or_else(|| ModelError::InvalidData("nothing left to fit after the warm-up".into()))?;
     model.fit = Some(FitSection {
@@ -193,6 +204,7 @@ pub fn fit(
         operators: n,
         deadzones: if has_dz { m } else { 0 },
         delay_samples: delay,
+        pre_drive_v: opts.pre_drive_v,
         fit_rmse_um: fit.rmse_um,
         ..FitSection::default()
     });
@@ -206,9 +218,18 @@ pub fn fit(
 /// Runs the model (including its delay) over a drive record from the demagnetised state at
 /// the input offset: `out[k] = Γ[drive](k − delay)`, the first output held before that.
 pub fn simulate(model: &HysteresisModelFile, drive_v: &[f64]) -> Result<Vec<f64>, ModelError> {
+    simulate_from(model, None, drive_v)
+}
+
+/// As [`simulate`], from rest at `pre_drive_v` (`None`: at the first sample's drive).
+pub fn simulate_from(
+    model: &HysteresisModelFile,
+    pre_drive_v: Option<f64>,
+    drive_v: &[f64],
+) -> Result<Vec<f64>, ModelError> {
     let mut h = Hysteresis::new(model)?;
     let dt = 1.0 / model.sample_rate_hz;
-    if let Some(&x0) = drive_v.first() {
+    if let Some(x0) = pre_drive_v.or(drive_v.first().copied()) {
         h.reset(x0);
     }
     let raw: Vec<f64> = drive_v.iter().map(|&x| h.step(x, dt)).collect();
@@ -227,6 +248,11 @@ struct Data<'a> {
     /// |u̇| over the previous interval, as the model sees it at each sample.
     rho: Vec<f64>,
     rho_max: f64,
+    pre_v: f64,
+    creep: bool,
+    /// Creep lag states before each sample, row-major `c[k * q + j]`.
+    creep_feat: Vec<f64>,
+    pre_given: Option<f64>,
 }
 
 impl<'a> Data<'a> {
@@ -276,11 +302,39 @@ impl<'a> Data<'a> {
             )));
         }
         let dt = 1.0 / rate_hz;
-        let mut rho = vec![0.0; x.len()];
-        for k in 2..x.len() {
-            rho[k] = (x[k - 1] - x[k - 2]).abs() / dt;
+        let pre_v = opts.pre_drive_v.unwrap_or(x[0]);
+        if !pre_v.is_finite() {
+            return Err(ModelError::InvalidData(format!(
+                "pre-record drive must be finite (got {pre_v})"
+            )));
         }
-        let rho_max = rho.iter().cloned().fold(0.0, f64::max);
+        // Mirrors the model: the rate at sample k is that of the interval before k − 1 → k.
+        let mut rho = vec![0.0; x.len()];
+        for k in 1..x.len() {
+            let before = if k >= 2 { x[k - 2] } else { pre_v };
+            rho[k] = (x[k - 1] - before).abs() / dt;
+        }
+        // The step from rest is not an actuation rate the model should be fitted for.
+        let rho_max = rho.iter().skip(2).cloned().fold(0.0, f64::max);
+        rho.iter_mut().for_each(|r| *r = r.min(rho_max));
+        let x_mid = 0.5 * (lo + hi);
+        let q = if opts.creep {
+            CREEP_TIME_CONSTANTS_S.len()
+        } else {
+            0
+        };
+        let mut creep_feat = Vec::with_capacity(x.len() * q);
+        let mut c = vec![pre_v - x_mid; q];
+        let a: Vec<f64> = CREEP_TIME_CONSTANTS_S
+            .iter()
+            .map(|t| (-dt / t).exp())
+            .collect();
+        for &xk in x {
+            creep_feat.extend_from_slice(&c);
+            for (cj, aj) in c.iter_mut().zip(&a) {
+                *cj = aj * *cj + (1.0 - aj) * (xk - x_mid);
+            }
+        }
         let split = warm + 3 * (x.len() - warm) / 4;
         Ok(Self {
             x,
@@ -288,10 +342,14 @@ impl<'a> Data<'a> {
             rate_hz,
             warm,
             split,
-            x_mid: 0.5 * (lo + hi),
+            x_mid,
             half_span: 0.5 * (hi - lo),
             rho,
             rho_max,
+            pre_v,
+            creep: opts.creep,
+            creep_feat,
+            pre_given: opts.pre_drive_v,
         })
     }
 
@@ -313,7 +371,7 @@ impl<'a> Data<'a> {
     /// Play outputs, row-major: `h[k * n + i]`.
     fn plays(&self, thresholds: &[f64]) -> Vec<f64> {
         let n = thresholds.len();
-        let mut bank = PlayBank::new(thresholds.to_vec(), self.x[0] - self.x_mid);
+        let mut bank = PlayBank::new(thresholds.to_vec(), self.pre_v - self.x_mid);
         let mut h = Vec::with_capacity(self.len() * n);
         for &x in self.x {
             bank.step(x - self.x_mid);
@@ -325,11 +383,9 @@ impl<'a> Data<'a> {
     fn rmse(
         &self,
         model: &HysteresisModelFile,
-        delay: usize,
         range: std::ops::Range<usize>,
     ) -> Result<f64, ModelError> {
-        let pred = simulate(model, self.x)?;
-        let _ = delay;
+        let pred = simulate_from(model, self.pre_given, self.x)?;
         let rows = range.start..range.end.min(self.len());
         ErrorStats::of(&pred[rows.clone()], &self.z[rows])
             .map(|s| s.rmse_um)
@@ -374,21 +430,34 @@ impl<'a> Data<'a> {
                 h[k * n + j]
             }
         };
+        let q = if self.creep {
+            CREEP_TIME_CONSTANTS_S.len()
+        } else {
+            0
+        };
+        // Free columns after the play (or dead-zone) unknowns: creep gains, then the offset.
+        let extra = |r: usize, j: usize| -> f64 {
+            if j < q {
+                self.creep_feat[rows[r] * q + j]
+            } else {
+                1.0
+            }
+        };
         let lower: Vec<Option<f64>> = (0..p)
             .map(|j| Some(if j % n == 0 { MIN_LINEAR_WEIGHT } else { 0.0 }))
-            .chain(std::iter::once(None))
+            .chain(std::iter::repeat_n(None, q + 1))
             .collect();
         let nr = rows.len();
         // Step A: the play weights with the identity dead-zone.
         let sol = bounded_lsq(
             nr,
-            p + 1,
-            |r, j| if j < p { feat(r, j) } else { 1.0 },
+            p + q + 1,
+            |r, j| if j < p { feat(r, j) } else { extra(r, j - p) },
             &target,
             &lower,
         )?;
         let mut theta = sol[..p].to_vec();
-        let mut offset = sol[p];
+        let mut ex = sol[p..].to_vec();
         let mut dz = DeadZone::identity();
         let y_of = |theta: &[f64]| -> Vec<f64> {
             (0..nr)
@@ -402,22 +471,30 @@ impl<'a> Data<'a> {
             let d: Vec<f64> = (1..m)
                 .map(|j| lo + (hi - lo) * j as f64 / m as f64)
                 .collect();
-            let cost = |y: &[f64], dz: &DeadZone, c: f64| -> f64 {
+            let ex_val = |ex: &[f64]| -> Vec<f64> {
+                (0..nr)
+                    .map(|r| (0..=q).map(|j| ex[j] * extra(r, j)).sum())
+                    .collect()
+            };
+            let cost = |y: &[f64], dz: &DeadZone, ex: &[f64]| -> f64 {
+                let e = ex_val(ex);
                 y.iter()
                     .zip(&target)
-                    .map(|(y, t)| (dz.apply(*y) + c - t).powi(2))
+                    .zip(&e)
+                    .map(|((y, t), e)| (dz.apply(*y) + e - t).powi(2))
                     .sum::<f64>()
             };
-            let (new_dz, c) = fit_deadzone(&y, &target, &d)?;
+            let (new_dz, c) = fit_deadzone(&y, &target, &d, q, &extra)?;
             dz = new_dz;
-            offset = c;
-            let mut best = cost(&y, &dz, offset);
+            ex = c;
+            let mut best = cost(&y, &dz, &ex);
             for _ in 0..12 {
                 // Step C: S(y') ≈ S(y) + S'(y)(y' − y), exact within each segment.
                 let y = y_of(&theta);
                 let slope: Vec<f64> = y.iter().map(|&v| dz_slope(&dz, v)).collect();
+                let e = ex_val(&ex);
                 let t2: Vec<f64> = (0..nr)
-                    .map(|r| target[r] - offset - dz.apply(y[r]) + slope[r] * y[r])
+                    .map(|r| target[r] - e[r] - dz.apply(y[r]) + slope[r] * y[r])
                     .collect();
                 let sol = bounded_lsq(nr, p, |r, j| slope[r] * feat(r, j), &t2, &lower[..p])?;
                 let mut accepted = false;
@@ -430,12 +507,12 @@ impl<'a> Data<'a> {
                         .collect();
                     let yt = y_of(&trial);
                     // Step B for the trial weights.
-                    let (dz_t, c_t) = fit_deadzone(&yt, &target, &d)?;
-                    let ct = cost(&yt, &dz_t, c_t);
+                    let (dz_t, c_t) = fit_deadzone(&yt, &target, &d, q, &extra)?;
+                    let ct = cost(&yt, &dz_t, &c_t);
                     if ct < best * (1.0 - 1e-9) {
                         theta = trial;
                         dz = dz_t;
-                        offset = c_t;
+                        ex = c_t;
                         best = ct;
                         accepted = true;
                         break;
@@ -461,7 +538,7 @@ impl<'a> Data<'a> {
             model: kind,
             sample_rate_hz: self.rate_hz,
             input_offset_v: self.x_mid,
-            output_offset_um: offset,
+            output_offset_um: ex[q],
             delay_s: delay as f64 / self.rate_hz,
             play: PlaySection {
                 thresholds_v: thresholds,
@@ -473,6 +550,10 @@ impl<'a> Data<'a> {
                 origin_um: dz.origin(),
                 thresholds_um: dz.thresholds().to_vec(),
                 weights: dz.weights().to_vec(),
+            },
+            creep: super::CreepSection {
+                time_constants_s: CREEP_TIME_CONSTANTS_S[..q].to_vec(),
+                gains_um_per_v: ex[..q].to_vec(),
             },
             fit: None,
         };
@@ -511,7 +592,15 @@ fn dz_slope(dz: &DeadZone, y: f64) -> f64 {
 
 /// Step B: the dead-zone curve (origin 0, thresholds `d`) and output offset that best map
 /// `y` to `target`, with every segment slope ≥ [`MIN_SLOPE`].
-fn fit_deadzone(y: &[f64], target: &[f64], d: &[f64]) -> Result<(DeadZone, f64), ModelError> {
+/// `extra(r, j)`, `j ≤ q`, are free columns fitted alongside (creep, then the offset);
+/// their coefficients are returned.
+fn fit_deadzone(
+    y: &[f64],
+    target: &[f64],
+    d: &[f64],
+    q: usize,
+    extra: &dyn Fn(usize, usize) -> f64,
+) -> Result<(DeadZone, Vec<f64>), ModelError> {
     let m = d.len() + 1;
     // ψ_j(y): the part of y lying in segment j; S(y) = Σ σ_j ψ_j(y) with origin 0.
     let psi = |v: f64, j: usize| -> f64 {
@@ -525,12 +614,12 @@ fn fit_deadzone(y: &[f64], target: &[f64], d: &[f64]) -> Result<(DeadZone, f64),
     };
     let lower: Vec<Option<f64>> = (0..m)
         .map(|_| Some(MIN_SLOPE))
-        .chain(std::iter::once(None))
+        .chain(std::iter::repeat_n(None, q + 1))
         .collect();
     let sol = bounded_lsq(
         y.len(),
-        m + 1,
-        |r, j| if j < m { psi(y[r], j) } else { 1.0 },
+        m + q + 1,
+        |r, j| if j < m { psi(y[r], j) } else { extra(r, j - m) },
         target,
         &lower,
     )?;
@@ -538,5 +627,5 @@ fn fit_deadzone(y: &[f64], target: &[f64], d: &[f64]) -> Result<(DeadZone, f64),
     for j in 1..m {
         w.push(sol[j] - sol[j - 1]);
     }
-    Ok((DeadZone::new(0.0, d.to_vec(), w)?, sol[m]))
+    Ok((DeadZone::new(0.0, d.to_vec(), w)?, sol[m..].to_vec()))
 }

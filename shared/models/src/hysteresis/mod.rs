@@ -48,8 +48,10 @@ pub mod file;
 pub mod fit;
 mod nnls;
 
-pub use file::{DeadZoneSection, FitSection, HysteresisModelFile, ModelKind, PlaySection};
-pub use fit::{fit, simulate, ErrorStats, FitOptions, FitOutcome};
+pub use file::{
+    CreepSection, DeadZoneSection, FitSection, HysteresisModelFile, ModelKind, PlaySection,
+};
+pub use fit::{fit, simulate, simulate_from, ErrorStats, FitOptions, FitOutcome};
 
 /// A bank of play operators sharing one input, with their states.
 #[derive(Debug, Clone, PartialEq)]
@@ -405,6 +407,12 @@ struct Core {
     deadzone_inv: DeadZone,
     u_prev_v: f64,
     rate_v_per_s: f64,
+    creep_tau_s: Vec<f64>,
+    creep_gain: Vec<f64>,
+    creep_state_v: Vec<f64>,
+    /// `exp(−dt/τ_j)` for `creep_dt_s` (recomputed only when dt changes).
+    creep_a: Vec<f64>,
+    creep_dt_s: f64,
     /// Weights at the current rate (reused buffer: no allocation per sample).
     w_now: Vec<f64>,
 }
@@ -436,6 +444,11 @@ impl Core {
             deadzone,
             u_prev_v: 0.0,
             rate_v_per_s: 0.0,
+            creep_tau_s: m.creep.time_constants_s.clone(),
+            creep_gain: m.creep.gains_um_per_v.clone(),
+            creep_state_v: vec![0.0; m.creep.time_constants_s.len()],
+            creep_a: vec![0.0; m.creep.time_constants_s.len()],
+            creep_dt_s: f64::NAN,
             w_now: m.play.weights_um_per_v.clone(),
         })
     }
@@ -445,6 +458,17 @@ impl Core {
         self.plays.reset(u);
         self.u_prev_v = u;
         self.rate_v_per_s = 0.0;
+        self.creep_state_v.iter_mut().for_each(|c| *c = u);
+    }
+
+    /// The creep term of this sample (from the states before it).
+    #[inline]
+    fn creep_um(&self) -> f64 {
+        self.creep_gain
+            .iter()
+            .zip(&self.creep_state_v)
+            .map(|(g, c)| g * c)
+            .sum()
     }
 
     #[inline]
@@ -465,18 +489,29 @@ impl Core {
         self.plays.step(u);
         if dt_s.is_finite() && dt_s > 0.0 {
             self.rate_v_per_s = (u - self.u_prev_v).abs() / dt_s;
+            if !self.creep_tau_s.is_empty() {
+                if dt_s != self.creep_dt_s {
+                    for (a, t) in self.creep_a.iter_mut().zip(&self.creep_tau_s) {
+                        *a = (-dt_s / t).exp();
+                    }
+                    self.creep_dt_s = dt_s;
+                }
+                for (c, a) in self.creep_state_v.iter_mut().zip(&self.creep_a) {
+                    *c = a * *c + (1.0 - a) * u;
+                }
+            }
         }
         self.u_prev_v = u;
     }
 
-    fn output_um(&self) -> f64 {
+    fn output_um(&self, creep_um: f64) -> f64 {
         let y: f64 = self
             .w_now
             .iter()
             .zip(self.plays.state_v())
             .map(|(w, s)| w * s)
             .sum();
-        self.deadzone.apply(y) + self.output_offset_um
+        self.deadzone.apply(y) + self.output_offset_um + creep_um
     }
 }
 
@@ -505,8 +540,9 @@ impl Hysteresis {
             return f64::NAN;
         }
         self.core.update_weights();
+        let creep = self.core.creep_um();
         self.core.advance(drive_v - self.core.input_offset_v, dt_s);
-        self.core.output_um()
+        self.core.output_um(creep)
     }
 }
 
@@ -541,7 +577,9 @@ impl InverseHysteresis {
         let c = &mut self.core;
         let u = if disp_um.is_finite() {
             c.update_weights();
-            let y = c.deadzone_inv.apply(disp_um - c.output_offset_um);
+            let y = c
+                .deadzone_inv
+                .apply(disp_um - c.output_offset_um - c.creep_um());
             let u = c.plays.solve(&c.w_now, c.u_prev_v, y, &mut self.scratch);
             (u + c.input_offset_v).clamp(min_v, max_v) - c.input_offset_v
         } else {
