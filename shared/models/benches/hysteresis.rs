@@ -26,6 +26,7 @@ fn model(kind: ModelKind, n: usize) -> HysteresisModelFile {
             rate_coeffs_um_s_per_v2: (0..n).map(|i| 0.002 / (1.0 + i as f64)).collect(),
             weights_um_per_v,
             max_rate_v_per_s: 200.0,
+            rate_filter_s: 0.01,
         },
         deadzone: DeadZoneSection {
             origin_um: 0.0,

@@ -72,6 +72,17 @@ pub struct PlaySection {
     pub rate_coeffs_um_s_per_v2: Vec<f64>,
     #[serde(default)]
     pub max_rate_v_per_s: f64,
+    /// Time constant of the first-order filter on `|u̇|` (rdpi). Why: with the raw
+    /// backward difference a drive error δ at one sample changes the next sample's weights by
+    /// `c·δ/dt`, and the inverse answers with a drive change of gain
+    /// `G ≈ Σ|c_i H_i| / (dt · slope)` per sample; at 2 kHz that exceeds 1 and the drive rings.
+    /// Filtering divides the gain by `(τ + dt)/dt`.
+    #[serde(default = "default_rate_filter_s")]
+    pub rate_filter_s: f64,
+}
+
+pub fn default_rate_filter_s() -> f64 {
+    0.01
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -212,6 +223,7 @@ impl HysteresisModelFile {
         } else {
             non_negative("play.max_rate_v_per_s", p.max_rate_v_per_s)?;
         }
+        non_negative("play.rate_filter_s", p.rate_filter_s)?;
         let c = &self.creep;
         if c.time_constants_s.len() != c.gains_um_per_v.len() {
             return Err(ModelError::invalid(
@@ -236,6 +248,7 @@ const HEADER: &str = "\
 #     clamped to [0, max_rate_v_per_s]; c_i only for model = \"rdpi\";
 # z_um = s_0 (y - d_0) + sum_{j>=1} s_j max(y - d_j, 0) + output_offset_um  (mpi, rdpi;
 #     pi and linear use the identity); the displacement lags the drive by delay_s.
+# rho is filtered first order with time constant rate_filter_s (rho += dt/(tau+dt) (|du|/dt - rho)).
 # Units: thresholds_v V, weights_um_per_v um/V, rate_coeffs um/V per V/s, deadzone um.
 # Constraints (checked on load): r ascending with r_0 = 0; w_0 > 0, w_i >= 0, also at
 # max_rate_v_per_s; d ascending; creep (optional): z += sum_j g_j c_j[k-1],

@@ -309,13 +309,15 @@ impl<'a> Data<'a> {
             )));
         }
         // Mirrors the model: the rate at sample k is that of the interval before k − 1 → k.
+        let tau = super::file::default_rate_filter_s();
         let mut rho = vec![0.0; x.len()];
         for k in 1..x.len() {
             let before = if k >= 2 { x[k - 2] } else { pre_v };
-            rho[k] = (x[k - 1] - before).abs() / dt;
+            let raw = (x[k - 1] - before).abs() / dt;
+            rho[k] = rho[k - 1] + dt / (tau + dt) * (raw - rho[k - 1]);
         }
         // The step from rest is not an actuation rate the model should be fitted for.
-        let rho_max = rho.iter().skip(2).cloned().fold(0.0, f64::max);
+        let rho_max = rho.iter().skip(warm.max(2)).cloned().fold(0.0, f64::max);
         rho.iter_mut().for_each(|r| *r = r.min(rho_max));
         let x_mid = 0.5 * (lo + hi);
         let q = if opts.creep {
@@ -545,6 +547,7 @@ impl<'a> Data<'a> {
                 weights_um_per_v: weights,
                 rate_coeffs_um_s_per_v2: rate_coeffs,
                 max_rate_v_per_s: if rd { self.rho_max } else { 0.0 },
+                rate_filter_s: super::file::default_rate_filter_s(),
             },
             deadzone: DeadZoneSection {
                 origin_um: dz.origin(),

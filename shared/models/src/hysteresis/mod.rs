@@ -19,8 +19,8 @@
 //! - **rate-dependent PI** (`rdpi`): the play weights are linear in the actuation rate,
 //!   `w_i(ρ) = w_i + c_i ρ`, `ρ = |u̇|` in V/s (the seed writes it for the cumulative weights
 //!   `W_i = Σ_{j≤i} w_j`, which is the same family), then the rate-independent dead-zones as
-//!   in `mpi` ("assume saturation is rate independent"). `ρ` is the rate over the *previous*
-//!   sample interval, clamped to `[0, max_rate_v_per_s]` (the range the fit saw): with the
+//!   in `mpi` ("assume saturation is rate independent"). `ρ` is the rate up to the *previous*
+//!   sample, first-order filtered (`rate_filter_s`, see [`PlaySection`] for why), clamped to `[0, max_rate_v_per_s]` (the range the fit saw): with the
 //!   rate known before the sample, the inverse is an exact per-sample solve, and the clamp
 //!   keeps every weight ≥ 0 outside the fitted range.
 //!
@@ -403,6 +403,7 @@ struct Core {
     weights: Vec<f64>,
     rate_coeffs: Vec<f64>,
     max_rate_v_per_s: f64,
+    rate_filter_s: f64,
     deadzone: DeadZone,
     deadzone_inv: DeadZone,
     u_prev_v: f64,
@@ -440,6 +441,7 @@ impl Core {
             weights: m.play.weights_um_per_v.clone(),
             rate_coeffs,
             max_rate_v_per_s: m.play.max_rate_v_per_s,
+            rate_filter_s: m.play.rate_filter_s,
             deadzone_inv: deadzone.inverse(),
             deadzone,
             u_prev_v: 0.0,
@@ -488,7 +490,8 @@ impl Core {
     fn advance(&mut self, u: f64, dt_s: f64) {
         self.plays.step(u);
         if dt_s.is_finite() && dt_s > 0.0 {
-            self.rate_v_per_s = (u - self.u_prev_v).abs() / dt_s;
+            let raw = (u - self.u_prev_v).abs() / dt_s;
+            self.rate_v_per_s += dt_s / (self.rate_filter_s + dt_s) * (raw - self.rate_v_per_s);
             if !self.creep_tau_s.is_empty() {
                 if dt_s != self.creep_dt_s {
                     for (a, t) in self.creep_a.iter_mut().zip(&self.creep_tau_s) {
