@@ -1,0 +1,120 @@
+//! `steadytip fit-hysteresis` on the real PICMA P-885 records, and its refusals.
+//!
+//! The real-data bounds are the issue's: the validation RMSE of the best model must meet the
+//! ≤ 0.2 µm goal, and every hysteresis model must beat the linear one by the margin hysteresis
+//! (~15 % of the stroke, seed 000) leaves to gain.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use steadytip_models::hysteresis::HysteresisModelFile;
+
+const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
+
+fn data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .ancestors()
+        .map(|a| a.join("shared/data/piezo-picma-p885"))
+        .find(|p| p.is_dir())
+        .expect("../shared/data/piezo-picma-p885 beside the project root")
+}
+
+fn run(args: &[&str]) -> (Option<i32>, String, String) {
+    let o = Command::new(BIN).arg("fit-hysteresis").args(args).output().unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn fits_real_data_writes_a_loadable_model_and_tracks() {
+    let d = data_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("actuator.toml");
+    let model = d.join("Model_Vi_Do.dat");
+    let test = d.join("Test_Vi_Do_Di.dat");
+    let (code, stdout, stderr) = run(&[
+        model.to_str().unwrap(),
+        "--model",
+        "mpi",
+        "--creep",
+        "--pre-drive-v",
+        "0",
+        "--track",
+        test.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let val = j["models"][0]["validation"]["rmse_um"].as_f64().unwrap();
+    assert!(val <= 0.2, "validation RMSE {val} um");
+    let loaded = HysteresisModelFile::from_toml_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert!(loaded.play.weights_um_per_v.iter().all(|w| *w >= 0.0));
+    assert!((loaded.fit.as_ref().unwrap().validation_rmse_um - val).abs() < 1e-12);
+    let track = j["tracking"].as_array().unwrap();
+    let get = |what: &str| {
+        track
+            .iter()
+            .find(|t| t["what"].as_str().unwrap().starts_with(what))
+            .unwrap_or_else(|| panic!("{what} in {track:?}"))["rmse_um"]
+            .as_f64()
+            .unwrap()
+    };
+    // Through its own forward model the inverse is exact (up to the delay look-ahead at the
+    // end of the record); through a plant fitted on the other record it must still beat the
+    // uncompensated drive severalfold.
+    assert!(get("sim: our mpi inverse, plant = the same") < 1e-6);
+    let unc = get("sim: uncompensated, plant fitted");
+    let comp = get("sim: our mpi inverse, plant fitted");
+    assert!(comp < 0.25 * unc, "{comp} vs {unc}");
+}
+
+#[test]
+fn hysteresis_models_beat_linear_on_validation() {
+    let model = data_dir().join("Model_Vi_Do.dat");
+    let mut val = vec![];
+    for (kind, ops) in [("linear", "auto"), ("pi", "10")] {
+        let (code, stdout, stderr) =
+            run(&[model.to_str().unwrap(), "--model", kind, "--operators", ops, "--json"]);
+        assert_eq!(code, Some(0), "{stderr}");
+        let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        val.push(j["models"][0]["validation"]["rmse_um"].as_f64().unwrap());
+    }
+    assert!(val[1] < 0.3 * val[0], "pi {} vs linear {}", val[1], val[0]);
+}
+
+#[test]
+fn bad_input_is_refused_without_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.display().to_string()
+    };
+    let row = |v: f64, z: f64| format!("{v}\t0\t0\t0\t{z}\t0\t0\n");
+    let constant: String = (0..2000).map(|k| row(1.0, k as f64)).collect();
+    let short: String = (0..50).map(|k| row(k as f64 / 50.0, k as f64)).collect();
+    let mut nan: String = (0..10).map(|k| row(k as f64, 1.0)).collect();
+    nan.push_str("1\t0\t0\t0\tnan\t0\t0\n");
+    let cases = [
+        ("/nonexistent/Model.dat".to_string(), "/nonexistent/Model.dat"),
+        (write("cols.dat", "1\t2\t3\n"), "columns"),
+        (write("text.dat", "1\t2\t3\t4\tfive\t6\t7\n"), "not a number"),
+        (write("nan.dat", &nan), "line 11"),
+        (write("const.dat", &constant), "constant"),
+        (write("short.dat", &short), "too short"),
+        (write("empty.dat", ""), "no data rows"),
+    ];
+    for (path, needle) in &cases {
+        let (code, _, stderr) = run(&[path, "--model", "pi"]);
+        assert_eq!(code, Some(2), "{path}: {stderr}");
+        assert!(stderr.contains(needle) && !stderr.contains("panicked"), "{path}: {stderr}");
+    }
+    let model = data_dir().join("Model_Vi_Do.dat");
+    let (code, _, stderr) = run(&[model.to_str().unwrap(), "--operators", "zero"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("--operators"), "{stderr}");
+}
