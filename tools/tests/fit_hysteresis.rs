@@ -19,7 +19,11 @@ fn data_dir() -> PathBuf {
 }
 
 fn run(args: &[&str]) -> (Option<i32>, String, String) {
-    let o = Command::new(BIN).arg("fit-hysteresis").args(args).output().unwrap();
+    let o = Command::new(BIN)
+        .arg("fit-hysteresis")
+        .args(args)
+        .output()
+        .unwrap();
     (
         o.status.code(),
         String::from_utf8_lossy(&o.stdout).into_owned(),
@@ -51,7 +55,8 @@ fn fits_real_data_writes_a_loadable_model_and_tracks() {
     let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let val = j["models"][0]["validation"]["rmse_um"].as_f64().unwrap();
     assert!(val <= 0.2, "validation RMSE {val} um");
-    let loaded = HysteresisModelFile::from_toml_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let loaded =
+        HysteresisModelFile::from_toml_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert!(loaded.play.weights_um_per_v.iter().all(|w| *w >= 0.0));
     assert!((loaded.fit.as_ref().unwrap().validation_rmse_um - val).abs() < 1e-12);
     let track = j["tracking"].as_array().unwrap();
@@ -77,8 +82,14 @@ fn hysteresis_models_beat_linear_on_validation() {
     let model = data_dir().join("Model_Vi_Do.dat");
     let mut val = vec![];
     for (kind, ops) in [("linear", "auto"), ("pi", "10")] {
-        let (code, stdout, stderr) =
-            run(&[model.to_str().unwrap(), "--model", kind, "--operators", ops, "--json"]);
+        let (code, stdout, stderr) = run(&[
+            model.to_str().unwrap(),
+            "--model",
+            kind,
+            "--operators",
+            ops,
+            "--json",
+        ]);
         assert_eq!(code, Some(0), "{stderr}");
         let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
         val.push(j["models"][0]["validation"]["rmse_um"].as_f64().unwrap());
@@ -100,9 +111,15 @@ fn bad_input_is_refused_without_panic() {
     let mut nan: String = (0..10).map(|k| row(k as f64, 1.0)).collect();
     nan.push_str("1\t0\t0\t0\tnan\t0\t0\n");
     let cases = [
-        ("/nonexistent/Model.dat".to_string(), "/nonexistent/Model.dat"),
+        (
+            "/nonexistent/Model.dat".to_string(),
+            "/nonexistent/Model.dat",
+        ),
         (write("cols.dat", "1\t2\t3\n"), "columns"),
-        (write("text.dat", "1\t2\t3\t4\tfive\t6\t7\n"), "not a number"),
+        (
+            write("text.dat", "1\t2\t3\t4\tfive\t6\t7\n"),
+            "not a number",
+        ),
         (write("nan.dat", &nan), "line 11"),
         (write("const.dat", &constant), "constant"),
         (write("short.dat", &short), "too short"),
@@ -111,7 +128,10 @@ fn bad_input_is_refused_without_panic() {
     for (path, needle) in &cases {
         let (code, _, stderr) = run(&[path, "--model", "pi"]);
         assert_eq!(code, Some(2), "{path}: {stderr}");
-        assert!(stderr.contains(needle) && !stderr.contains("panicked"), "{path}: {stderr}");
+        assert!(
+            stderr.contains(needle) && !stderr.contains("panicked"),
+            "{path}: {stderr}"
+        );
     }
     let model = data_dir().join("Model_Vi_Do.dat");
     let (code, _, stderr) = run(&[model.to_str().unwrap(), "--operators", "zero"]);

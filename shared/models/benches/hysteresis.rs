@@ -4,10 +4,12 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use steadytip_models::hysteresis::{
-    DeadZoneSection, HysteresisModelFile, InverseHysteresis, ModelKind, PiOperator, PlaySection,
+    CreepSection, DeadZoneSection, HysteresisModelFile, InverseHysteresis, ModelKind, PiOperator,
+    PlaySection,
 };
 
-/// A model of the size the real-data fit picks (25 operators, 4 dead-zone segments), with
+/// A model of the size of the real-data fits (25 operators; the auto choice is up to 40, 4
+/// dead-zone segments, creep), with
 /// weights shaped like a piezo's (largest linear term, decaying play weights).
 fn model(kind: ModelKind, n: usize) -> HysteresisModelFile {
     let thresholds_v: Vec<f64> = (0..n).map(|i| 1.8 * i as f64 / n as f64).collect();
@@ -32,6 +34,11 @@ fn model(kind: ModelKind, n: usize) -> HysteresisModelFile {
             origin_um: 0.0,
             thresholds_um: vec![-10.0, 0.0, 10.0],
             weights: vec![1.05, -0.03, -0.02, -0.05],
+        },
+        // The fitted real model's creep: four lags.
+        creep: CreepSection {
+            time_constants_s: vec![0.5, 2.0, 8.0, 32.0],
+            gains_um_per_v: vec![0.035, 0.196, -0.034, 0.375],
         },
         fit: None,
     }

@@ -28,7 +28,13 @@ fn model(kind: ModelKind, n: usize, seed: u64) -> HysteresisModelFile {
     };
     let thresholds_v: Vec<f64> = (0..n).map(|i| 1.8 * i as f64 / n as f64).collect();
     let weights_um_per_v: Vec<f64> = (0..n)
-        .map(|i| if i == 0 { 5.0 + 5.0 * rnd() } else { 2.0 * rnd() * rnd() })
+        .map(|i| {
+            if i == 0 {
+                5.0 + 5.0 * rnd()
+            } else {
+                2.0 * rnd() * rnd()
+            }
+        })
         .collect();
     let max_rate = 50.0;
     let mut rate_coeffs_um_s_per_v2: Vec<f64> = weights_um_per_v
@@ -40,7 +46,9 @@ fn model(kind: ModelKind, n: usize, seed: u64) -> HysteresisModelFile {
     let g = rate_coeffs_um_s_per_v2.iter().map(|c| c.abs()).sum::<f64>() * 1.8 * 2.0
         / ((0.01 + DT) * weights_um_per_v[0] * 0.2);
     if g > 0.3 {
-        rate_coeffs_um_s_per_v2.iter_mut().for_each(|c| *c *= 0.3 / g);
+        rate_coeffs_um_s_per_v2
+            .iter_mut()
+            .for_each(|c| *c *= 0.3 / g);
     }
     let (deadzone, creep) = match kind {
         ModelKind::Mpi | ModelKind::Rdpi => (
@@ -71,7 +79,11 @@ fn model(kind: ModelKind, n: usize, seed: u64) -> HysteresisModelFile {
             } else {
                 vec![]
             },
-            max_rate_v_per_s: if kind == ModelKind::Rdpi { max_rate } else { 0.0 },
+            max_rate_v_per_s: if kind == ModelKind::Rdpi {
+                max_rate
+            } else {
+                0.0
+            },
             rate_filter_s: 0.01,
         },
         deadzone,
@@ -81,7 +93,12 @@ fn model(kind: ModelKind, n: usize, seed: u64) -> HysteresisModelFile {
 }
 
 fn kind_of(i: u8) -> ModelKind {
-    [ModelKind::Linear, ModelKind::Pi, ModelKind::Mpi, ModelKind::Rdpi][i as usize % 4]
+    [
+        ModelKind::Linear,
+        ModelKind::Pi,
+        ModelKind::Mpi,
+        ModelKind::Rdpi,
+    ][i as usize % 4]
 }
 
 proptest! {
@@ -157,7 +174,9 @@ fn pi_on_grid(x: &[f64], n: usize) -> HysteresisModelFile {
     let mut m = model(ModelKind::Pi, n, 7);
     m.sample_rate_hz = 200.0;
     m.input_offset_v = 0.5 * (lo + hi);
-    m.play.thresholds_v = (0..n).map(|i| 0.5 * (hi - lo) * i as f64 / n as f64).collect();
+    m.play.thresholds_v = (0..n)
+        .map(|i| 0.5 * (hi - lo) * i as f64 / n as f64)
+        .collect();
     // Some zero weights: the non-negativity bound is active at the truth.
     m.play.weights_um_per_v[2] = 0.0;
     m.play.weights_um_per_v[5] = 0.0;
@@ -175,7 +194,11 @@ fn identification_recovers_known_pi_weights() {
     let out = fit(&x, &z, 200.0, &opts).unwrap();
     let got = &out.model.play.weights_um_per_v;
     for (g, t) in got.iter().zip(&truth.play.weights_um_per_v) {
-        assert!((g - t).abs() < 1e-6 * (1.0 + t.abs()), "{got:?} vs {:?}", truth.play.weights_um_per_v);
+        assert!(
+            (g - t).abs() < 1e-6 * (1.0 + t.abs()),
+            "{got:?} vs {:?}",
+            truth.play.weights_um_per_v
+        );
     }
     assert!(got.iter().all(|w| *w >= 0.0));
     assert_eq!(out.model.delay_s, 0.0);
@@ -191,7 +214,9 @@ fn identification_recovers_known_pi_weights() {
             // Sum of 12 uniforms: unit-variance, near-Gaussian, deterministic.
             let mut acc = -6.0;
             for _ in 0..12 {
-                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 acc += (s >> 11) as f64 / (1u64 << 53) as f64;
             }
             v + sigma * acc
@@ -199,9 +224,22 @@ fn identification_recovers_known_pi_weights() {
         .collect();
     let out = fit(&x, &noisy, 200.0, &opts).unwrap();
     let pred = simulate(&out.model, &x).unwrap();
-    let err = pred.iter().zip(&z).map(|(p, t)| (p - t).powi(2)).sum::<f64>() / z.len() as f64;
-    assert!(err.sqrt() < 0.25 * sigma, "model error {} vs noise {sigma}", err.sqrt());
-    assert!((out.fit.rmse_um - sigma).abs() < 0.1 * sigma, "{:?}", out.fit);
+    let err = pred
+        .iter()
+        .zip(&z)
+        .map(|(p, t)| (p - t).powi(2))
+        .sum::<f64>()
+        / z.len() as f64;
+    assert!(
+        err.sqrt() < 0.25 * sigma,
+        "model error {} vs noise {sigma}",
+        err.sqrt()
+    );
+    assert!(
+        (out.fit.rmse_um - sigma).abs() < 0.1 * sigma,
+        "{:?}",
+        out.fit
+    );
 }
 
 #[test]
@@ -238,7 +276,12 @@ fn modified_and_rate_dependent_fits_reproduce_their_truth() {
         let m = &out.model;
         assert!(m.play.weights_um_per_v.iter().all(|w| *w >= 0.0));
         if kind == ModelKind::Rdpi {
-            for (w, c) in m.play.weights_um_per_v.iter().zip(&m.play.rate_coeffs_um_s_per_v2) {
+            for (w, c) in m
+                .play
+                .weights_um_per_v
+                .iter()
+                .zip(&m.play.rate_coeffs_um_s_per_v2)
+            {
                 assert!(w + c * m.play.max_rate_v_per_s >= 0.0);
             }
         }
@@ -285,7 +328,10 @@ fn pi_loop_is_rate_independent_rdpi_widens_with_rate() {
     rd.play.max_rate_v_per_s = 200.0;
     rd.play.rate_coeffs_um_s_per_v2 = (0..10).map(|i| if i == 0 { 0.0 } else { 0.01 }).collect();
     let (r1, r10) = (loop_width(&rd, 1.0), loop_width(&rd, 10.0));
-    assert!(r10 > 1.2 * r1 && r1 > w1, "rdpi {r1} at 1 Hz, {r10} at 10 Hz; pi {w1}");
+    assert!(
+        r10 > 1.2 * r1 && r1 > w1,
+        "rdpi {r1} at 1 Hz, {r10} at 10 Hz; pi {w1}"
+    );
 }
 
 #[test]
@@ -294,8 +340,12 @@ fn bad_data_is_refused() {
     let z: Vec<f64> = x.iter().map(|v| 10.0 * v).collect();
     let opts = FitOptions::new(ModelKind::Mpi);
     let err = |x: &[f64], z: &[f64]| fit(x, z, 200.0, &opts).unwrap_err();
-    assert!(matches!(err(&x[..100], &z[..100]), ModelError::InvalidData(m) if m.contains("too short")));
-    assert!(matches!(err(&vec![1.0; 1000], &z), ModelError::InvalidData(m) if m.contains("constant")));
+    assert!(
+        matches!(err(&x[..100], &z[..100]), ModelError::InvalidData(m) if m.contains("too short"))
+    );
+    assert!(
+        matches!(err(&vec![1.0; 1000], &z), ModelError::InvalidData(m) if m.contains("constant"))
+    );
     let mut nan = z.clone();
     nan[500] = f64::NAN;
     assert!(matches!(err(&x, &nan), ModelError::InvalidData(m) if m.contains("sample 500")));
@@ -319,12 +369,30 @@ fn model_file_round_trips_and_refuses_unphysical_values() {
         let e = HysteresisModelFile::from_toml_str(&b.to_toml_string().unwrap()).unwrap_err();
         assert!(e.to_string().starts_with(field), "{e}");
     };
-    bad(&|b| b.play.weights_um_per_v[3] = -0.1, "play.weights_um_per_v");
-    bad(&|b| b.play.weights_um_per_v[0] = 0.0, "play.weights_um_per_v");
-    bad(&|b| b.play.thresholds_v[2] = b.play.thresholds_v[1], "play.thresholds_v");
-    bad(&|b| b.play.rate_coeffs_um_s_per_v2[1] = -1.0, "play.rate_coeffs_um_s_per_v2");
-    bad(&|b| b.deadzone.weights = vec![1.0, -1.0, 0.5, 0.5], "deadzone.weights");
-    bad(&|b| b.creep.time_constants_s[0] = 0.0, "creep.time_constants_s");
+    bad(
+        &|b| b.play.weights_um_per_v[3] = -0.1,
+        "play.weights_um_per_v",
+    );
+    bad(
+        &|b| b.play.weights_um_per_v[0] = 0.0,
+        "play.weights_um_per_v",
+    );
+    bad(
+        &|b| b.play.thresholds_v[2] = b.play.thresholds_v[1],
+        "play.thresholds_v",
+    );
+    bad(
+        &|b| b.play.rate_coeffs_um_s_per_v2[1] = -1.0,
+        "play.rate_coeffs_um_s_per_v2",
+    );
+    bad(
+        &|b| b.deadzone.weights = vec![1.0, -1.0, 0.5, 0.5],
+        "deadzone.weights",
+    );
+    bad(
+        &|b| b.creep.time_constants_s[0] = 0.0,
+        "creep.time_constants_s",
+    );
     bad(&|b| b.format = 2, "format");
     let e = HysteresisModelFile::from_toml_str(&text.replace("delay_s", "delai_s")).unwrap_err();
     assert!(e.to_string().contains("delai_s"), "{e}");
@@ -333,7 +401,10 @@ fn model_file_round_trips_and_refuses_unphysical_values() {
 #[test]
 fn inverse_holds_on_non_finite_target_and_clamps_consistently() {
     let m = model(ModelKind::Mpi, 10, 9);
-    let (mut fwd, mut inv) = (Hysteresis::new(&m).unwrap(), InverseHysteresis::new(&m).unwrap());
+    let (mut fwd, mut inv) = (
+        Hysteresis::new(&m).unwrap(),
+        InverseHysteresis::new(&m).unwrap(),
+    );
     let v0 = inv.step(-90.0, DT);
     fwd.step(v0, DT);
     assert_eq!(inv.step(f64::NAN, DT), v0);
@@ -347,4 +418,3 @@ fn inverse_holds_on_non_finite_target_and_clamps_consistently() {
     assert!((fwd.step(v, DT) + 95.0).abs() < 1e-9);
     assert!(fwd.step(f64::INFINITY, DT).is_nan());
 }
-

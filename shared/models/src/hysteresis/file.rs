@@ -244,13 +244,14 @@ impl HysteresisModelFile {
 const HEADER: &str = "\
 # steadytip piezo hysteresis model (written by `steadytip fit-hysteresis`).
 # u = drive_v - input_offset_v; play operators H_r[u](k) = max(u - r, min(u + r, H_r(k-1)));
-# y = sum_i (w_i + c_i * rho) * H_{r_i}[u], rho = |du/dt| (V/s) over the previous sample,
-#     clamped to [0, max_rate_v_per_s]; c_i only for model = \"rdpi\";
-# z_um = s_0 (y - d_0) + sum_{j>=1} s_j max(y - d_j, 0) + output_offset_um  (mpi, rdpi;
-#     pi and linear use the identity); the displacement lags the drive by delay_s.
-# rho is filtered first order with time constant rate_filter_s (rho += dt/(tau+dt) (|du|/dt - rho)).
-# Units: thresholds_v V, weights_um_per_v um/V, rate_coeffs um/V per V/s, deadzone um.
-# Constraints (checked on load): r ascending with r_0 = 0; w_0 > 0, w_i >= 0, also at
-# max_rate_v_per_s; d ascending; creep (optional): z += sum_j g_j c_j[k-1],
-# c_j[k] = a_j c_j[k-1] + (1 - a_j) u[k], a_j = exp(-dt / tau_j);; every s_0 + ... + s_j > 0. [fit] is provenance only.
+# y = sum_i (w_i + c_i * rho) * H_{r_i}[u]; c_i only for model = \"rdpi\"; rho = |du/dt| (V/s)
+#     up to the previous sample, filtered: rho += dt/(tau+dt) (|du|/dt - rho), tau =
+#     rate_filter_s, then clamped to [0, max_rate_v_per_s];
+# z_um = s_0 (y - d_0) + sum_{j>=1} s_j max(y - d_j, 0)   (mpi, rdpi; pi and linear: z = y)
+#     + output_offset_um + sum_j g_j c_j[k-1]   (creep, optional),
+#     c_j[k] = a_j c_j[k-1] + (1 - a_j) u[k], a_j = exp(-dt / tau_j);
+# the displacement lags the drive by delay_s.
+# Units: thresholds_v V, weights_um_per_v um/V, rate_coeffs um/V per V/s, deadzone um,
+# creep gains um/V. Checked on load: r ascending with r_0 = 0; w_0 > 0, w_i >= 0, also at
+# max_rate_v_per_s; d ascending; every s_0 + ... + s_j > 0. [fit] is provenance only.
 ";
