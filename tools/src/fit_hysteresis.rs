@@ -409,12 +409,12 @@ fn print_report(r: &Report, out: Option<&Path>) {
         r.fit_samples + r.validation_samples
     );
     println!(
-        "{:<7} {:>4} {:>3} {:>5} {:>9} {:>9} {:>7} {:>9} {:>7} {:>9}",
+        "{:<10} {:>4} {:>3} {:>5} {:>9} {:>9} {:>7} {:>9} {:>7} {:>9}",
         "model", "ops", "dz", "delay", "fit_um", "val_um", "%pp", "max_um", "%pp", "anchor_um"
     );
     for m in &r.models {
         println!(
-            "{:<7} {:>4} {:>3} {:>5} {:>9.3} {:>9.3} {:>7.2} {:>9.3} {:>7.2} {:>9}",
+            "{:<10} {:>4} {:>3} {:>5} {:>9.3} {:>9.3} {:>7.2} {:>9.3} {:>7.2} {:>9}",
             m.model,
             m.operators,
             m.deadzones,
