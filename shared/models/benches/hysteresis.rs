@@ -50,11 +50,16 @@ fn bench(c: &mut Criterion) {
     let target: Vec<f64> = (0..2000)
         .map(|k| -96.0 + 20.0 * (2.0 * std::f64::consts::PI * 10.0 * k as f64 * dt).sin())
         .collect();
-    for kind in [ModelKind::Pi, ModelKind::Mpi, ModelKind::Rdpi] {
-        let mut inv = InverseHysteresis::new(&model(kind, 25)).expect("valid bench model");
+    for (kind, n) in [
+        (ModelKind::Pi, 25),
+        (ModelKind::Mpi, 25),
+        (ModelKind::Rdpi, 25),
+        (ModelKind::Mpi, 40),
+    ] {
+        let mut inv = InverseHysteresis::new(&model(kind, n)).expect("valid bench model");
         let mut k = 0usize;
         c.bench_function(
-            &format!("inverse {} 25 ops, per sample", kind.name()),
+            &format!("inverse {} {n} ops, per sample", kind.name()),
             |b| {
                 b.iter(|| {
                     k = (k + 1) % target.len();
