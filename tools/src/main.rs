@@ -5,6 +5,7 @@ mod baseline;
 mod error;
 mod estimate;
 mod export;
+mod fit_hysteresis;
 mod inject;
 mod latency;
 mod logcheck;
@@ -94,6 +95,10 @@ enum Cmd {
         #[arg(long)]
         cpu: Option<usize>,
     },
+    /// Identify the piezo hysteresis model (linear, PI, modified PI, rate-dependent PI) from
+    /// a drive/displacement record: fit on the first half, report RMSE and max error on the
+    /// second, write the model file for the actuation stage.
+    FitHysteresis(fit_hysteresis::Args),
 }
 
 #[derive(clap::Args)]
@@ -214,6 +219,7 @@ fn main() -> ExitCode {
         }),
         Cmd::Allan(a) => allan::run(a),
         Cmd::Estimate(a) => estimate::run(a),
+        Cmd::FitHysteresis(a) => fit_hysteresis::run(a),
         Cmd::Contract { markdown } => {
             if markdown {
                 print!("{}", steadytip_contract::layout::markdown());

@@ -4,6 +4,7 @@
 //! the first bad row, never panics on outside input.
 
 pub mod mpu6050;
+pub mod piezo;
 pub mod repoimu;
 
 use std::path::PathBuf;

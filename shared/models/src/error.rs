@@ -14,6 +14,9 @@ pub enum ModelError {
     /// `what` names the algorithm or input.
     #[error("{what}: {reason}")]
     InvalidInput { what: String, reason: String },
+    /// Data given to an identification is unusable (too short, non-finite, constant drive).
+    #[error("{0}")]
+    InvalidData(String),
 }
 
 impl ModelError {

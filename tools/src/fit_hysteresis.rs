@@ -1,0 +1,566 @@
+//! `steadytip fit-hysteresis`: identify the piezo hysteresis model from a drive/displacement
+//! record, report its error on held-back data, write the model file the actuation stage
+//! loads, and optionally track a desired trajectory with the inverse.
+//!
+//! The split is the issue's: fit on the first half of the record, validate on the second
+//! half. The model runs over the whole record (its play states at the start of the second
+//! half come from the first), and only the second half is scored. Every structural choice
+//! (operators, dead-zones, delay) is made inside the first half (see
+//! `steadytip_models::hysteresis::fit`).
+
+use crate::CliError;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use steadytip_datasets::piezo::{self, Drive, PiezoRecord};
+use steadytip_models::hysteresis::{
+    fit, simulate_from, ErrorStats, FitOptions, HysteresisModelFile, InverseHysteresis, ModelKind,
+};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum KindArg {
+    Linear,
+    Pi,
+    Mpi,
+    Rdpi,
+}
+
+impl From<KindArg> for ModelKind {
+    fn from(k: KindArg) -> Self {
+        match k {
+            KindArg::Linear => ModelKind::Linear,
+            KindArg::Pi => ModelKind::Pi,
+            KindArg::Mpi => ModelKind::Mpi,
+            KindArg::Rdpi => ModelKind::Rdpi,
+        }
+    }
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Drive/displacement record: 7-column `Model_Vi_Do.dat` (or the 11-column test file).
+    pub data: PathBuf,
+    /// Model family to fit and write.
+    #[arg(long, value_enum, default_value = "mpi")]
+    pub model: KindArg,
+    /// Number of play operators: `auto` (chosen on data held back from the fit) or N.
+    #[arg(long, default_value = "auto")]
+    pub operators: String,
+    /// Write the fitted model here (TOML, format in its header comment).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Also track the desired trajectory of this test record (`Test_Vi_Do_Di.dat`) with the
+    /// inverse, simulated through the fitted forward model.
+    #[arg(long)]
+    pub track: Option<PathBuf>,
+    /// Fit every family (linear, pi with 25 operators and auto, mpi, rdpi) and print them
+    /// side by side with the published figures.
+    #[arg(long)]
+    pub compare: bool,
+    /// Write the written model's residuals over the whole record here (CSV: sample, drive_v,
+    /// measured_um, predicted_um, residual_um), for finding what the model misses.
+    #[arg(long)]
+    pub residuals: Option<PathBuf>,
+    /// Add the creep term (first-order lags of the drive, time constants 0.5–32 s).
+    #[arg(long)]
+    pub creep: bool,
+    /// The drive (V) the stack rested at before each record starts (both piezo records start
+    /// with a step from rest: −123 µm at 1.8 V on the first sample, −100 µm a cycle later).
+    /// Default: at rest at the first sample's drive.
+    #[arg(long)]
+    pub pre_drive_v: Option<f64>,
+    /// Also print the seed-000 tracking table in simulation (issue item 6): a 2 kHz plant made
+    /// from the written model with the loop widening with rate, identified from sinusoid
+    /// sweeps, then multi-frequency non-stationary sinusoids tracked with no model, the
+    /// rate-independent (mpi) and the rate-dependent (rdpi) inverse.
+    #[arg(long)]
+    pub sim_table: bool,
+    /// Largest pure delay tried, in samples.
+    #[arg(long, default_value_t = 3)]
+    pub max_delay: usize,
+}
+
+#[derive(Debug, Serialize)]
+struct ModelReport {
+    model: &'static str,
+    operators: usize,
+    deadzones: usize,
+    delay_samples: usize,
+    fit_rmse_um: f64,
+    validation: ErrorStats,
+    validation_rmse_pct_pp: f64,
+    validation_max_pct_pp: f64,
+    anchor_rmse_um: Option<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct TrackLine {
+    what: String,
+    rmse_um: f64,
+    max_um: f64,
+    rmse_pct_pp: f64,
+    max_pct_pp: f64,
+    anchor_rmse_um: Option<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    data: String,
+    fit_samples: usize,
+    validation_samples: usize,
+    models: Vec<ModelReport>,
+    tracking: Vec<TrackLine>,
+}
+
+fn cfg_err(e: impl std::fmt::Display) -> CliError {
+    CliError::Usage(e.to_string())
+}
+
+pub fn run(a: Args) -> Result<bool, CliError> {
+    let operators = match a.operators.as_str() {
+        "auto" => None,
+        s => Some(s.parse::<usize>().ok().filter(|&n| n >= 1).ok_or_else(|| {
+            cfg_err(format!(
+                "--operators: expected `auto` or an integer >= 1 (got {s:?})"
+            ))
+        })?),
+    };
+    let rec = piezo::read(&a.data).map_err(cfg_err)?;
+    let n_fit = rec.drive_v.len() / 2;
+    let mut runs: Vec<(ModelKind, Option<usize>, bool, Option<f64>)> = vec![];
+    if a.compare {
+        runs.push((ModelKind::Linear, None, false, Some(3.34)));
+        runs.push((ModelKind::Pi, Some(25), false, Some(0.41)));
+        runs.push((ModelKind::Pi, operators, false, None));
+        runs.push((ModelKind::Mpi, operators, false, Some(0.29)));
+        runs.push((ModelKind::Rdpi, operators, false, None));
+        runs.push((ModelKind::Mpi, operators, true, None));
+        runs.push((ModelKind::Rdpi, operators, true, None));
+    } else {
+        runs.push((a.model.into(), operators, a.creep, None));
+    }
+    let mut models = vec![];
+    let mut chosen: Option<HysteresisModelFile> = None;
+    for (kind, ops, creep, anchor) in runs {
+        let spec = FitSpec {
+            kind,
+            operators: ops,
+            creep,
+            max_delay: a.max_delay,
+            pre_drive_v: a.pre_drive_v,
+        };
+        let (m, r) = fit_one(&rec, n_fit, &spec, anchor)?;
+        // The written model is the requested one.
+        if kind == ModelKind::from(a.model) && ops == operators && creep == a.creep {
+            chosen = Some(m);
+        }
+        models.push(r);
+    }
+    let chosen = chosen.ok_or_else(|| cfg_err("internal: the requested model was not fitted"))?;
+    let tracking = match &a.track {
+        Some(p) => track(&chosen, p, a.pre_drive_v)?,
+        None => vec![],
+    };
+    let tracking = if a.sim_table {
+        let mut t = tracking;
+        t.extend(sim_table(&chosen)?);
+        t
+    } else {
+        tracking
+    };
+    let report = Report {
+        data: a.data.display().to_string(),
+        fit_samples: n_fit,
+        validation_samples: rec.drive_v.len() - n_fit,
+        models,
+        tracking,
+    };
+    if let Some(p) = &a.residuals {
+        let pred = simulate_from(&chosen, a.pre_drive_v, &rec.drive_v).map_err(cfg_err)?;
+        let mut text = String::from("sample,drive_v,measured_um,predicted_um,residual_um\n");
+        for (k, ((x, z), p)) in rec.drive_v.iter().zip(&rec.disp_um).zip(&pred).enumerate() {
+            text.push_str(&format!("{k},{x},{z},{p},{}\n", z - p));
+        }
+        std::fs::write(p, text).map_err(|e| CliError::Io(format!("write {}: {e}", p.display())))?;
+    }
+    if let Some(out) = &a.out {
+        let text = chosen.to_toml_string().map_err(cfg_err)?;
+        std::fs::write(out, text)
+            .map_err(|e| CliError::Io(format!("write {}: {e}", out.display())))?;
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| CliError::Io(e.to_string()))?
+        );
+    } else {
+        print_report(&report, a.out.as_deref());
+    }
+    Ok(true)
+}
+
+struct FitSpec {
+    kind: ModelKind,
+    operators: Option<usize>,
+    creep: bool,
+    max_delay: usize,
+    pre_drive_v: Option<f64>,
+}
+
+fn fit_one(
+    rec: &PiezoRecord,
+    n_fit: usize,
+    spec: &FitSpec,
+    anchor: Option<f64>,
+) -> Result<(HysteresisModelFile, ModelReport), CliError> {
+    let mut opts = FitOptions::new(spec.kind);
+    opts.operators = spec.operators;
+    opts.max_delay_samples = spec.max_delay;
+    opts.creep = spec.creep;
+    opts.pre_drive_v = spec.pre_drive_v;
+    let out = fit(
+        &rec.drive_v[..n_fit],
+        &rec.disp_um[..n_fit],
+        rec.sample_rate_hz,
+        &opts,
+    )
+    .map_err(|e| cfg_err(format!("{}: {e}", rec.path.display())))?;
+    let mut model = out.model;
+    let pred = simulate_from(&model, spec.pre_drive_v, &rec.drive_v).map_err(cfg_err)?;
+    let val = ErrorStats::of(&pred[n_fit..], &rec.disp_um[n_fit..])
+        .ok_or_else(|| cfg_err(format!("{}: no validation samples", rec.path.display())))?;
+    let f = model.fit.get_or_insert_with(Default::default);
+    f.data = rec.path.display().to_string();
+    f.validation_samples = rec.drive_v.len() - n_fit;
+    f.validation_rmse_um = val.rmse_um;
+    f.validation_max_um = val.max_um;
+    f.validation_pp_um = val.pp_um;
+    let report = ModelReport {
+        model: if spec.creep {
+            match spec.kind {
+                ModelKind::Mpi => "mpi+creep",
+                ModelKind::Rdpi => "rdpi+creep",
+                ModelKind::Pi => "pi+creep",
+                ModelKind::Linear => "linear+creep",
+            }
+        } else {
+            spec.kind.name()
+        },
+        operators: f.operators,
+        deadzones: f.deadzones,
+        delay_samples: f.delay_samples,
+        fit_rmse_um: f.fit_rmse_um,
+        validation: val,
+        validation_rmse_pct_pp: val.rmse_pct(),
+        validation_max_pct_pp: val.max_pct(),
+        anchor_rmse_um: anchor,
+    };
+    Ok((model, report))
+}
+
+const SETTLE_SAMPLES: usize = 200;
+
+/// Tracking error of `pos` against `desired` over the segments labelled `label`: each
+/// segment's mean is removed from both (the sensor offset is arbitrary, as upstream does).
+fn seg_error(
+    pos: &[f64],
+    desired: &[f64],
+    segs: &[(std::ops::Range<usize>, Drive)],
+    pick: impl Fn(Drive) -> bool,
+) -> Option<ErrorStats> {
+    let (mut e_all, mut d_all) = (vec![], vec![]);
+    for (r, _) in segs.iter().filter(|(_, l)| pick(*l)) {
+        // The first cycle of a run is the stack settling after the switch (the first one of
+        // the record starts with a step from rest): scored from the second cycle on.
+        let r = (r.start + SETTLE_SAMPLES).min(r.end)..r.end.min(pos.len()).min(desired.len());
+        if r.is_empty() {
+            continue;
+        }
+        let mp = pos[r.clone()].iter().sum::<f64>() / r.len() as f64;
+        let md = desired[r.clone()].iter().sum::<f64>() / r.len() as f64;
+        for k in r {
+            e_all.push(pos[k] - mp);
+            d_all.push(desired[k] - md);
+        }
+    }
+    ErrorStats::of(&e_all, &d_all)
+}
+
+fn line(what: &str, s: Option<ErrorStats>, anchor: Option<f64>) -> Option<TrackLine> {
+    s.map(|s| TrackLine {
+        what: what.to_string(),
+        rmse_um: s.rmse_um,
+        max_um: s.max_um,
+        rmse_pct_pp: s.rmse_pct(),
+        max_pct_pp: s.max_pct(),
+        anchor_rmse_um: anchor,
+    })
+}
+
+fn track(
+    model: &HysteresisModelFile,
+    path: &Path,
+    pre_drive_v: Option<f64>,
+) -> Result<Vec<TrackLine>, CliError> {
+    let rec = piezo::read(path).map_err(cfg_err)?;
+    let bad = |why: &str| cfg_err(format!("{}: {why}", path.display()));
+    let desired = rec
+        .desired_um
+        .clone()
+        .ok_or_else(|| bad("no desired-displacement column (need the 11-column test file)"))?;
+    let (a, b) = rec
+        .linear_map()
+        .ok_or_else(|| bad("cannot find the uncompensated linear drive map"))?;
+    let segs = rec.segments(SETTLE_SAMPLES);
+    let tracking = |l: Drive| l != Drive::Idle;
+    let n = desired.len();
+    // The rig itself: the sensor reads sample k's drive at k + 1 (upstream PhaseLag = 1).
+    let meas_aligned: Vec<f64> = (0..n).map(|k| rec.disp_um[(k + 1).min(n - 1)]).collect();
+    let mut out = vec![];
+    out.extend(line(
+        "recorded, uncompensated runs (rig)",
+        seg_error(&meas_aligned, &desired, &segs, |l| l == Drive::Linear),
+        Some(1.68),
+    ));
+    out.extend(line(
+        "recorded, with Aye & Ang's inverse (rig)",
+        seg_error(&meas_aligned, &desired, &segs, |l| l == Drive::Compensated),
+        Some(0.58),
+    ));
+    // Our forward model predicting the rig's measurement (a check on the plant model used
+    // below); the model's own delay is inside `simulate`.
+    let pred = simulate_from(model, pre_drive_v, &rec.drive_v).map_err(cfg_err)?;
+    let pred_err = seg_error(&pred, &meas_aligned, &segs, tracking);
+    out.extend(line(
+        "fitted model predicting the rig's measurement",
+        pred_err,
+        None,
+    ));
+    // Simulated tracking through the fitted forward model.
+    let dt = 1.0 / rec.sample_rate_hz;
+    let linear_drive: Vec<f64> = desired.iter().map(|d| a + b * d).collect();
+    let sim_lin = simulate_from(model, pre_drive_v, &linear_drive).map_err(cfg_err)?;
+    out.extend(line(
+        "sim: uncompensated (the rig's linear drive)",
+        seg_error(&sim_lin, &desired, &segs, tracking),
+        Some(1.68),
+    ));
+    // The inverse works around the operating point the linear drive reaches.
+    let z_ref = sim_lin.iter().sum::<f64>() / n as f64;
+    let delay = (model.delay_s * model.sample_rate_hz).round() as usize;
+    let mut inv = InverseHysteresis::new(model).map_err(cfg_err)?;
+    inv.reset(pre_drive_v.unwrap_or(a));
+    // A delay of d samples is met by asking the inverse for the target d samples ahead.
+    let inv_drive: Vec<f64> = (0..n)
+        .map(|k| inv.step(z_ref + desired[(k + delay).min(n - 1)], dt))
+        .collect();
+    let sim_inv = simulate_from(model, pre_drive_v, &inv_drive).map_err(cfg_err)?;
+    out.extend(line(
+        &format!(
+            "sim: our {} inverse, plant = the same model",
+            model.model.name()
+        ),
+        seg_error(&sim_inv, &desired, &segs, tracking),
+        Some(0.58),
+    ));
+    // Through its own forward model the inverse is exact by construction, so the line above
+    // only checks the inversion. The informative plant is one fitted on the test record
+    // itself (another day, other conditions than the model's record): the same structure
+    // refitted there, our inverse's drive unchanged.
+    let fit_info = model.fit.clone().unwrap_or_default();
+    let mut opts = FitOptions::new(model.model);
+    opts.operators = Some(fit_info.operators.max(1));
+    opts.deadzones = (fit_info.deadzones > 0).then_some(fit_info.deadzones);
+    opts.creep = !model.creep.time_constants_s.is_empty();
+    opts.pre_drive_v = pre_drive_v;
+    let plant = fit(&rec.drive_v, &rec.disp_um, rec.sample_rate_hz, &opts)
+        .map_err(|e| bad(&e.to_string()))?
+        .model;
+    let plant_lin = simulate_from(&plant, pre_drive_v, &linear_drive).map_err(cfg_err)?;
+    out.extend(line(
+        "sim: uncompensated, plant fitted on the test record",
+        seg_error(&plant_lin, &desired, &segs, tracking),
+        Some(1.68),
+    ));
+    let plant_inv = simulate_from(&plant, pre_drive_v, &inv_drive).map_err(cfg_err)?;
+    out.extend(line(
+        &format!(
+            "sim: our {} inverse, plant fitted on the test record",
+            model.model.name()
+        ),
+        seg_error(&plant_inv, &desired, &segs, tracking),
+        Some(0.58),
+    ));
+    if inv_drive.iter().any(|v| !v.is_finite()) {
+        return Err(bad("the inverse produced a non-finite drive"));
+    }
+    Ok(out)
+}
+
+fn print_report(r: &Report, out: Option<&Path>) {
+    println!(
+        "{}: fit on samples 0..{}, validate on {}..{} (200 Hz)",
+        r.data,
+        r.fit_samples,
+        r.fit_samples,
+        r.fit_samples + r.validation_samples
+    );
+    println!(
+        "{:<10} {:>4} {:>3} {:>5} {:>9} {:>9} {:>7} {:>9} {:>7} {:>9}",
+        "model", "ops", "dz", "delay", "fit_um", "val_um", "%pp", "max_um", "%pp", "anchor_um"
+    );
+    for m in &r.models {
+        println!(
+            "{:<10} {:>4} {:>3} {:>5} {:>9.3} {:>9.3} {:>7.2} {:>9.3} {:>7.2} {:>9}",
+            m.model,
+            m.operators,
+            m.deadzones,
+            m.delay_samples,
+            m.fit_rmse_um,
+            m.validation.rmse_um,
+            m.validation_rmse_pct_pp,
+            m.validation.max_um,
+            m.validation_max_pct_pp,
+            m.anchor_rmse_um
+                .map(|v| format!("{v:.2}"))
+                .unwrap_or("-".into())
+        );
+    }
+    if !r.tracking.is_empty() {
+        println!("\ntracking of the desired trajectory (segment means removed):");
+        println!(
+            "{:<56} {:>8} {:>7} {:>8} {:>7} {:>9}",
+            "", "rmse_um", "%pp", "max_um", "%pp", "anchor_um"
+        );
+        for t in &r.tracking {
+            println!(
+                "{:<56} {:>8.3} {:>7.2} {:>8.3} {:>7.2} {:>9}",
+                t.what,
+                t.rmse_um,
+                t.rmse_pct_pp,
+                t.max_um,
+                t.max_pct_pp,
+                t.anchor_rmse_um
+                    .map(|v| format!("{v:.2}"))
+                    .unwrap_or("-".into())
+            );
+        }
+    }
+    if let Some(p) = out {
+        println!("\nwrote {}", p.display());
+    }
+}
+
+/// Issue item 6 / seed 000 "Dynamic Motion Tracking Results" in simulation.
+///
+/// The plant is the written model at 2 kHz with its play weights made rate dependent the way
+/// the seed observed (the loop widens with the actuation rate): `c_i = w_i / 100 V/s` for the
+/// hysteretic operators, i.e. the loop is twice as wide at 100 V/s (a 10 Hz, 3 V p-p drive)
+/// as at rest; no creep, no delay, and 0.01 µm RMS sensor noise on the identification data
+/// (the seed's interferometer). Both inverses are identified from the same sweep; the desired
+/// motion is different from it (non-stationary, several frequencies at once).
+fn sim_table(base: &HysteresisModelFile) -> Result<Vec<TrackLine>, CliError> {
+    let rate = 2000.0;
+    let dt = 1.0 / rate;
+    let mut plant = base.clone();
+    plant.sample_rate_hz = rate;
+    plant.delay_s = 0.0;
+    plant.creep = Default::default();
+    plant.model = ModelKind::Rdpi;
+    plant.play.max_rate_v_per_s = 300.0;
+    plant.play.rate_coeffs_um_s_per_v2 = plant
+        .play
+        .weights_um_per_v
+        .iter()
+        .enumerate()
+        .map(|(i, w)| if i == 0 { 0.0 } else { w / 100.0 })
+        .collect();
+    plant.validate().map_err(cfg_err)?;
+    let two_pi = 2.0 * std::f64::consts::PI;
+    // Identification sweep: 1 s at each of 1…15 Hz, amplitude decaying within each second.
+    let mut sweep = vec![];
+    for f in [1.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0] {
+        for k in 0..(rate as usize) {
+            let t = k as f64 * dt;
+            sweep.push(1.8 + (1.5 - 0.8 * t) * (two_pi * f * t).sin());
+        }
+    }
+    let clean = simulate_from(&plant, None, &sweep).map_err(cfg_err)?;
+    let mut s = 12345u64;
+    let meas: Vec<f64> = clean
+        .iter()
+        .map(|z| {
+            let mut acc = -6.0;
+            for _ in 0..12 {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                acc += (s >> 11) as f64 / (1u64 << 53) as f64;
+            }
+            z + 0.01 * acc
+        })
+        .collect();
+    let fit_kind = |kind: ModelKind| -> Result<HysteresisModelFile, CliError> {
+        let mut o = FitOptions::new(kind);
+        o.operators = Some(15);
+        o.deadzones = Some(4);
+        o.max_delay_samples = 0;
+        o.warmup_s = 0.0;
+        Ok(fit(&sweep, &meas, rate, &o).map_err(cfg_err)?.model)
+    };
+    let lin = fit_kind(ModelKind::Linear)?;
+    let mpi = fit_kind(ModelKind::Mpi)?;
+    let rdpi = fit_kind(ModelKind::Rdpi)?;
+    // Desired: slow voluntary motion plus a tremor-like component whose frequency wanders
+    // 8–12 Hz and whose amplitude swells and fades, 10 s.
+    let z0 = simulate_from(&plant, None, &[1.8]).map_err(cfg_err)?[0];
+    let n = (10.0 * rate) as usize;
+    let mut phase = 0.0;
+    let desired: Vec<f64> = (0..n)
+        .map(|k| {
+            let t = k as f64 * dt;
+            let f = 10.0 + 2.0 * (two_pi * 0.13 * t).sin();
+            phase += two_pi * f * dt;
+            8.0 * (two_pi * 0.7 * t).sin()
+                + (4.0 + 3.0 * (two_pi * 0.21 * t).sin()) * phase.sin()
+                + 2.0 * (two_pi * 3.1 * t).sin()
+        })
+        .collect();
+    let mut out = vec![];
+    let score = |drive: &[f64]| -> Result<Option<ErrorStats>, CliError> {
+        let z = simulate_from(&plant, None, drive).map_err(cfg_err)?;
+        // Skip the first second (start-up of the play states), remove the mean as on the rig.
+        let r = rate as usize..n;
+        let e: Vec<f64> = r.clone().map(|k| z[k]).collect();
+        let d: Vec<f64> = r.map(|k| desired[k]).collect();
+        let (me, md) = (
+            e.iter().sum::<f64>() / e.len() as f64,
+            d.iter().sum::<f64>() / d.len() as f64,
+        );
+        let e: Vec<f64> = e.iter().map(|v| v - me).collect();
+        let d: Vec<f64> = d.iter().map(|v| v - md).collect();
+        Ok(ErrorStats::of(&e, &d))
+    };
+    let w0 = lin.play.weights_um_per_v[0];
+    let lin_drive: Vec<f64> = desired
+        .iter()
+        .map(|d| lin.input_offset_v + (z0 + d - lin.output_offset_um) / w0)
+        .collect();
+    out.extend(line(
+        "sim 2 kHz: no model (linear drive)",
+        score(&lin_drive)?,
+        Some(1.02),
+    ));
+    for (name, m, anchor) in [
+        ("sim 2 kHz: rate-independent (mpi) inverse", &mpi, 0.31),
+        ("sim 2 kHz: rate-dependent (rdpi) inverse", &rdpi, 0.15),
+    ] {
+        let mut inv = InverseHysteresis::new(m).map_err(cfg_err)?;
+        inv.reset(1.8);
+        let drive: Vec<f64> = desired.iter().map(|d| inv.step(z0 + d, dt)).collect();
+        out.extend(line(name, score(&drive)?, Some(anchor)));
+    }
+    Ok(out)
+}
