@@ -24,3 +24,5 @@ pub enum DataError {
         reason: String,
     },
 }
+
+pub mod m2s2;
