@@ -1,5 +1,7 @@
 //! `steadytip`: one command line for the bench.
 
+mod bench;
+
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -41,6 +43,11 @@ enum Cmd {
         files: Vec<PathBuf>,
         #[arg(long)]
         json: bool,
+    },
+    /// Benchmark algorithms on real recordings and on the simulator, beside their anchors.
+    Bench {
+        #[command(subcommand)]
+        cmd: bench::BenchCmd,
     },
     /// Print the wire contract: every payload's byte layout, for programs outside Rust.
     Contract {
@@ -118,6 +125,17 @@ fn run(a: RunArgs) -> Result<bool, LaunchError> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Cmd::Bench { cmd } = cli.cmd {
+        // Bad input (a missing file, a bad row, a too-short recording) is the user's to fix:
+        // exit code 2 like a bad config.
+        return match bench::run(cmd) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("steadytip: error: {e}");
+                ExitCode::from(2)
+            }
+        };
+    }
     let r: Result<bool, LaunchError> = match cli.cmd {
         Cmd::Run(a) => run(a),
         Cmd::Recover { input, output } => steadytip_record::recover(&input, &output)
@@ -160,6 +178,7 @@ fn main() -> ExitCode {
             }
             true
         }),
+        Cmd::Bench { .. } => unreachable!("handled above"),
         Cmd::Contract { markdown } => {
             if markdown {
                 print!("{}", steadytip_contract::layout::markdown());

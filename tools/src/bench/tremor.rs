@@ -1,0 +1,672 @@
+//! `steadytip bench tremor`: issue 5's scoring set-up, for every filter on every recording.
+//!
+//! Set-up (fixed by the issue so figures compare with its anchors): positions in µm; per axis,
+//! reference tremor = zero-phase 2nd-order Butterworth band-pass 6–16 Hz of (x − zero-phase
+//! 2nd-order Butterworth low-pass 2 Hz of x); the estimate at sample k uses the recording up to
+//! and including k; % removed = 100·(1 − RMS(ref − est)/RMS(ref)) over samples from 2 s on; mean
+//! over x, y, z per file, then over files. At latency the estimate for sample k may only use
+//! data up to k − latency: the filter's prediction made at sample k − h, with h the latency
+//! rounded up to whole samples (2 ms at 250 Hz is 1 sample = 4 ms: no sample exists 2 ms
+//! before another). Every recording is trimmed at its first step > 1 mm (data README).
+//!
+//! One configuration per filter for all recordings: the defaults of `TremorConfig`, or the
+//! `[tremor]` section of `--config`; nothing is tuned per file. The causal least-squares FIR
+//! anchors are fitted here too — on all files, leave-one-out (the honest figure for unseen
+//! data) and per file (the oracle) — so ours and the anchors' figures come from one run.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use steadytip_datasets::m2s2;
+use steadytip_models::tremor::common::FreqTracker;
+use steadytip_models::tremor::zerophase::{filtfilt, removed_pct, Reference};
+use steadytip_models::{AxisFilter, FilterKind, TremorConfig};
+use steadytip_sim::{Instrument, Scenario, SimConfig};
+
+#[derive(clap::Args)]
+pub struct TremorArgs {
+    /// Recordings: CSV files of the M2S2 layout (index, x, y, z[, force]; mm; 250 Hz) or
+    /// folders of them.
+    #[arg(long, required = true, num_args = 1..)]
+    pub data: Vec<PathBuf>,
+    /// Actuation latency the tremor is predicted over, ms.
+    #[arg(long, default_value_t = 2.0)]
+    pub latency_ms: f64,
+    /// Print JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// TOML file whose `[tremor]` section sets the filters' parameters (else the defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seconds of each simulated scenario (hold, pointing, circle) at 2 kHz; 0 = none.
+    #[arg(long, default_value_t = 20.0)]
+    pub sim_s: f64,
+    /// Sample rate of the recordings, Hz.
+    #[arg(long, default_value_t = m2s2::RATE_HZ)]
+    pub rate_hz: f64,
+}
+
+/// Samples excluded from scoring: the first 2 s (filters converge).
+const SCORE_FROM_S: f64 = 2.0;
+/// Taps of the least-squares FIR anchors.
+const FIR_TAPS: usize = 64;
+
+/// Issue 5's anchors: mean % removed on the 8 shared files at 0 ms and at 2 ms.
+fn anchor(name: &str) -> (Option<f64>, Option<f64>) {
+    match name {
+        "wflc" => (Some(21.0), None),
+        "flc" => (Some(21.7), None),
+        "wflc_flc" => (Some(22.0), None),
+        "bmflc" => (Some(7.8), None),
+        "bandpass" => (Some(9.8), None),
+        "kf" => (Some(34.5), Some(32.8)),
+        "lsfir_all" => (Some(37.4), None),
+        "lsfir_oracle" => (Some(48.2), Some(46.2)),
+        _ => (None, None),
+    }
+}
+
+/// One row of the JSON `results`: exactly issue 5's fields.
+#[derive(Debug, Clone, Serialize)]
+pub struct ResultRow {
+    pub file: String,
+    pub filter: String,
+    pub tremor_removed_pct: f64,
+    pub tremor_removed_pct_at_latency: f64,
+    pub delay_ms: f64,
+    pub us_per_sample: f64,
+}
+
+/// Further figures per file and filter.
+#[derive(Debug, Clone, Serialize)]
+pub struct DetailRow {
+    pub file: String,
+    pub filter: String,
+    /// % removed at latency if the current estimate of k − h were used for k (no prediction).
+    pub last_value_pct_at_latency: f64,
+    /// RMS of the 2 Hz zero-phase low-pass of the estimate: voluntary motion taken as tremor.
+    pub voluntary_distortion_um: f64,
+    /// Sim only: RMS error of the frequency estimate against that of the true tremor.
+    pub freq_error_hz: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SummaryRow {
+    pub filter: String,
+    pub mean_removed_pct: f64,
+    pub mean_removed_pct_at_latency: f64,
+    pub mean_last_value_pct_at_latency: f64,
+    pub anchor_pct: Option<f64>,
+    pub anchor_pct_at_latency: Option<f64>,
+    pub mean_delay_ms: f64,
+    pub us_per_sample: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub latency_ms: f64,
+    pub horizon_samples: usize,
+    pub results: Vec<ResultRow>,
+    pub details: Vec<DetailRow>,
+    pub summary: Vec<SummaryRow>,
+    pub sim_summary: Vec<SummaryRow>,
+}
+
+struct Recording {
+    name: String,
+    x_um: [Vec<f64>; 3],
+    ref_um: [Vec<f64>; 3],
+}
+
+fn load(args: &TremorArgs, reference: &Reference) -> Result<Vec<Recording>, String> {
+    let mut files = Vec::new();
+    for d in &args.data {
+        if d.is_dir() {
+            let found = m2s2::csv_files(d).map_err(|e| e.to_string())?;
+            if found.is_empty() {
+                return Err(format!("{}: no .csv files in this folder", d.display()));
+            }
+            files.extend(found);
+        } else if d.is_file() {
+            files.push(d.clone());
+        } else {
+            return Err(format!("{}: no such file or folder", d.display()));
+        }
+    }
+    let min_samples = ((SCORE_FROM_S + 1.0) * args.rate_hz).ceil() as usize;
+    files
+        .iter()
+        .map(|f| {
+            let r = m2s2::read(f).map_err(|e| e.to_string())?.trimmed();
+            if r.len() < min_samples {
+                return Err(format!(
+                    "{}: too short: {} samples before the first >{} mm jump, need {} ({} s)",
+                    f.display(),
+                    r.len(),
+                    m2s2::TRIM_STEP_MM,
+                    min_samples,
+                    SCORE_FROM_S + 1.0
+                ));
+            }
+            let x_um = [r.axis_um(0), r.axis_um(1), r.axis_um(2)];
+            let tremor = |x: &[f64]| {
+                reference
+                    .tremor(x)
+                    .ok_or_else(|| format!("{}: too short to filter", f.display()))
+            };
+            let ref_um = [tremor(&x_um[0])?, tremor(&x_um[1])?, tremor(&x_um[2])?];
+            Ok(Recording {
+                name: name_of(f),
+                x_um,
+                ref_um,
+            })
+        })
+        .collect()
+}
+
+fn name_of(p: &Path) -> String {
+    p.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| p.display().to_string())
+}
+
+fn base_config(args: &TremorArgs) -> Result<TremorConfig, String> {
+    let Some(p) = &args.config else {
+        return Ok(TremorConfig::default());
+    };
+    let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+    let section = table.get("tremor").cloned().unwrap_or(toml::Value::Table(table));
+    section
+        .try_into()
+        .map_err(|e| format!("{}: [tremor]: {e}", p.display()))
+}
+
+/// Horizon in whole samples: the latency rounded up (no sample exists between two samples).
+fn horizon_samples(latency_ms: f64, rate_hz: f64) -> usize {
+    (latency_ms * 1e-3 * rate_hz - 1e-9).ceil().max(0.0) as usize
+}
+
+/// What one filter produced on one axis.
+struct AxisRun {
+    est: Vec<f64>,
+    pred: Vec<f64>,
+    freq: Vec<f64>,
+}
+
+fn run_axis(cfg: &TremorConfig, x_um: &[f64]) -> Result<(AxisRun, f64), String> {
+    let mut f = AxisFilter::new(cfg).map_err(|e| format!("tremor.{e}"))?;
+    let n = x_um.len();
+    let mut r = AxisRun {
+        est: Vec::with_capacity(n),
+        pred: Vec::with_capacity(n),
+        freq: Vec::with_capacity(n),
+    };
+    let t0 = Instant::now();
+    for &x in x_um {
+        // The filters take metres, like the stage.
+        let e = f.step(x * 1e-6);
+        r.est.push(e.tremor * 1e6);
+        r.pred.push(e.pred * 1e6);
+        r.freq.push(e.freq_hz);
+    }
+    let us = t0.elapsed().as_secs_f64() * 1e6 / n as f64;
+    Ok((r, us))
+}
+
+fn shifted(v: &[f64], h: usize) -> Vec<f64> {
+    let mut out = vec![0.0; v.len()];
+    if h < v.len() {
+        out[h..].copy_from_slice(&v[..v.len() - h]);
+    }
+    out
+}
+
+/// Lag (ms) at which the estimate best matches the reference: positive = the estimate is late.
+/// Cross-correlation peak over ±40 ms, refined by a parabola through the three best lags.
+fn delay_ms(est: &[f64], reference: &[f64], from: usize, rate_hz: f64) -> f64 {
+    let max_lag = (0.04 * rate_hz).ceil() as isize;
+    let n = est.len().min(reference.len()) as isize;
+    let corr = |lag: isize| -> f64 {
+        let mut s = 0.0;
+        for k in (from as isize + max_lag)..(n - max_lag) {
+            s += est[k as usize] * reference[(k - lag) as usize];
+        }
+        s
+    };
+    let c: Vec<f64> = (-max_lag..=max_lag).map(corr).collect();
+    let (i, _) = c
+        .iter()
+        .enumerate()
+        .fold((0, f64::NEG_INFINITY), |b, (i, v)| if *v > b.1 { (i, *v) } else { b });
+    let mut lag = i as f64 - max_lag as f64;
+    if i > 0 && i + 1 < c.len() {
+        let (a, b, d) = (c[i - 1], c[i], c[i + 1]);
+        let den = a - 2.0 * b + d;
+        if den < 0.0 {
+            lag += 0.5 * (a - d) / den;
+        }
+    }
+    lag * 1e3 / rate_hz
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+/// Per-file figures of one estimate set (3 axes).
+struct FileScore {
+    pct: f64,
+    pct_lat: f64,
+    last_lat: f64,
+    delay_ms: f64,
+    distortion_um: f64,
+}
+
+fn score_file(
+    runs: &[AxisRun],
+    refs: &[Vec<f64>; 3],
+    h: usize,
+    from: usize,
+    rate_hz: f64,
+    lowpass: &steadytip_models::tremor::zerophase::Tf,
+) -> Result<FileScore, String> {
+    let mut s = FileScore {
+        pct: 0.0,
+        pct_lat: 0.0,
+        last_lat: 0.0,
+        delay_ms: 0.0,
+        distortion_um: 0.0,
+    };
+    for (r, rf) in runs.iter().zip(refs) {
+        let bad = || "nothing to score after 2 s".to_string();
+        s.pct += removed_pct(rf, &r.est, from).ok_or_else(bad)? / 3.0;
+        s.pct_lat += removed_pct(rf, &shifted(&r.pred, h), from).ok_or_else(bad)? / 3.0;
+        s.last_lat += removed_pct(rf, &shifted(&r.est, h), from).ok_or_else(bad)? / 3.0;
+        s.delay_ms += delay_ms(&r.est, rf, from, rate_hz) / 3.0;
+        let lp = filtfilt(lowpass, &r.est).ok_or_else(bad)?;
+        s.distortion_um += rms(&lp[from..]) / 3.0;
+    }
+    Ok(s)
+}
+
+/// Normal equations of the causal FIR anchors on one file: regressors x[k−h−j] − x[k−h]
+/// (j = 1..taps−1: offset-free, no DC gain like the reference), target ref[k], rows from 2 s.
+fn fir_normal_eq(rec: &Recording, h: usize, from: usize) -> (DMatrix<f64>, DVector<f64>) {
+    let m = FIR_TAPS - 1;
+    let mut a = DMatrix::<f64>::zeros(m, m);
+    let mut b = DVector::<f64>::zeros(m);
+    let mut phi = DVector::<f64>::zeros(m);
+    for (x, rf) in rec.x_um.iter().zip(&rec.ref_um) {
+        for k in from.max(FIR_TAPS + h)..x.len() {
+            let t = k - h;
+            for j in 0..m {
+                phi[j] = x[t - j - 1] - x[t];
+            }
+            a.syger(1.0, &phi, &phi, 1.0);
+            b.axpy(rf[k], &phi, 1.0);
+        }
+    }
+    (a, b)
+}
+
+fn fir_solve(a: &DMatrix<f64>, b: &DVector<f64>) -> Result<DVector<f64>, String> {
+    // A whisker of ridge (1e-9 of the mean diagonal) only guards against an exactly singular
+    // system (a frozen recording); it changes nothing measurable otherwise.
+    let ridge = 1e-9 * a.trace() / a.nrows() as f64;
+    let mut a = a.clone();
+    for i in 0..a.nrows() {
+        a[(i, i)] += ridge;
+    }
+    a.cholesky()
+        .map(|c| c.solve(b))
+        .ok_or_else(|| "least-squares FIR: singular normal equations".to_string())
+}
+
+fn fir_apply(w: &DVector<f64>, x: &[f64], h: usize) -> Vec<f64> {
+    let m = w.len();
+    (0..x.len())
+        .map(|k| {
+            if k < m + 1 + h {
+                return 0.0;
+            }
+            let t = k - h;
+            (0..m).map(|j| w[j] * (x[t - j - 1] - x[t])).sum()
+        })
+        .collect()
+}
+
+pub fn run(args: &TremorArgs) -> Result<(), String> {
+    if !(args.latency_ms.is_finite() && (0.0..=50.0).contains(&args.latency_ms)) {
+        return Err(format!("--latency-ms must be in 0..=50 (got {})", args.latency_ms));
+    }
+    if !(args.sim_s.is_finite() && args.sim_s >= 0.0 && args.sim_s <= 600.0) {
+        return Err(format!("--sim-s must be in 0..=600 (got {})", args.sim_s));
+    }
+    if !(args.rate_hz.is_finite() && args.rate_hz > 40.0) {
+        return Err(format!("--rate-hz must be > 40 (the band reaches 16 Hz; got {})", args.rate_hz));
+    }
+    let rate = args.rate_hz;
+    let reference = Reference::new(rate).map_err(|e| e.to_string())?;
+    let base = base_config(args)?;
+    let recs = load(args, &reference)?;
+    let h = horizon_samples(args.latency_ms, rate);
+    let from = (SCORE_FROM_S * rate).round() as usize;
+
+    let kinds = FilterKind::ALL;
+    let sims: Vec<Scenario> = if args.sim_s > 0.0 {
+        vec![Scenario::Hold, Scenario::Pointing, Scenario::Circle]
+    } else {
+        vec![]
+    };
+    let steps = (recs.len() * (kinds.len() + 3) + sims.len() * kinds.len()) as u64;
+    let bar = ProgressBar::new(steps);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} {bar:30} {pos}/{len} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_prefix("bench tremor");
+
+    let mut results = Vec::new();
+    let mut details = Vec::new();
+    let mut per_filter: Vec<(String, Vec<FileScore>, f64)> = Vec::new();
+
+    for kind in kinds {
+        let mut cfg = base.clone();
+        cfg.rate_hz = rate;
+        cfg.filter = kind;
+        cfg.latency_ms = h as f64 * 1e3 / rate;
+        cfg.validate()
+            .map_err(|e| format!("filter {}: {e}", kind.name()))?;
+        let mut scores = Vec::new();
+        let mut us_sum = 0.0;
+        for rec in &recs {
+            bar.set_message(format!("{} {}", kind.name(), rec.name));
+            let mut runs = Vec::new();
+            let mut us = 0.0;
+            for x in &rec.x_um {
+                let (r, u) = run_axis(&cfg, x)?;
+                runs.push(r);
+                us += u / 3.0;
+            }
+            let s = score_file(&runs, &rec.ref_um, h, from, rate, &reference.lowpass)
+                .map_err(|e| format!("{}: {e}", rec.name))?;
+            push_rows(&mut results, &mut details, &rec.name, kind.name(), &s, us, None);
+            us_sum += us;
+            scores.push(s);
+            bar.inc(1);
+        }
+        per_filter.push((kind.name().into(), scores, us_sum / recs.len() as f64));
+    }
+
+    // Least-squares FIR anchors.
+    let eqs: Vec<_> = recs.iter().map(|r| (fir_normal_eq(r, 0, from), fir_normal_eq(r, h, from))).collect();
+    let sum = |skip: Option<usize>, lat: bool| {
+        let m = FIR_TAPS - 1;
+        let mut a = DMatrix::<f64>::zeros(m, m);
+        let mut b = DVector::<f64>::zeros(m);
+        for (i, e) in eqs.iter().enumerate() {
+            if Some(i) != skip {
+                let (ai, bi) = if lat { &e.1 } else { &e.0 };
+                a += ai;
+                b += bi;
+            }
+        }
+        (a, b)
+    };
+    for (name, fit) in [("lsfir_all", 0usize), ("lsfir_loo", 1), ("lsfir_oracle", 2)] {
+        let mut scores = Vec::new();
+        let all = (fir_solve(&sum(None, false).0, &sum(None, false).1)?, fir_solve(&sum(None, true).0, &sum(None, true).1)?);
+        for (i, rec) in recs.iter().enumerate() {
+            bar.set_message(format!("{name} {}", rec.name));
+            let (w0, wh) = match fit {
+                0 => all.clone(),
+                1 if recs.len() > 1 => {
+                    let (a0, b0) = sum(Some(i), false);
+                    let (ah, bh) = sum(Some(i), true);
+                    (fir_solve(&a0, &b0)?, fir_solve(&ah, &bh)?)
+                }
+                1 => all.clone(),
+                _ => (fir_solve(&eqs[i].0 .0, &eqs[i].0 .1)?, fir_solve(&eqs[i].1 .0, &eqs[i].1 .1)?),
+            };
+            let t0 = Instant::now();
+            let runs: Vec<AxisRun> = rec
+                .x_um
+                .iter()
+                .map(|x| {
+                    let est = fir_apply(&w0, x, 0);
+                    // The latency fit already maps data up to k − h to ref[k]: store it as the
+                    // prediction made at k − h.
+                    let lat = fir_apply(&wh, x, h);
+                    let mut pred = vec![0.0; x.len()];
+                    pred[..x.len() - h].copy_from_slice(&lat[h..]);
+                    AxisRun {
+                        est,
+                        pred,
+                        freq: vec![],
+                    }
+                })
+                .collect();
+            let us = t0.elapsed().as_secs_f64() * 1e6 / (3 * rec.x_um[0].len()) as f64 / 2.0;
+            let s = score_file(&runs, &rec.ref_um, h, from, rate, &reference.lowpass)
+                .map_err(|e| format!("{}: {e}", rec.name))?;
+            push_rows(&mut results, &mut details, &rec.name, name, &s, us, None);
+            scores.push(s);
+            bar.inc(1);
+        }
+        per_filter.push((name.into(), scores, 0.0));
+    }
+    let summary: Vec<SummaryRow> = per_filter
+        .iter()
+        .map(|(name, scores, us)| summarise(name, scores, *us))
+        .collect();
+
+    // Simulated scenarios at the pipeline's 2 kHz, scored against the true tremor.
+    let mut sim_per_filter: Vec<(String, Vec<FileScore>, f64)> = kinds
+        .iter()
+        .map(|k| (k.name().to_string(), vec![], 0.0))
+        .collect();
+    for sc in &sims {
+        let sim_rate = steadytip_contract::RATE_HZ;
+        let sim_cfg = SimConfig {
+            scenario: *sc,
+            ..SimConfig::default()
+        };
+        let mut inst = Instrument::new(&sim_cfg).map_err(|e| e.to_string())?;
+        let n = (args.sim_s * sim_rate).round() as usize;
+        let mut x_um: [Vec<f64>; 3] = Default::default();
+        let mut truth_um: [Vec<f64>; 3] = Default::default();
+        for k in 0..n {
+            let (raw, truth) = inst.sample(k as u64);
+            for i in 0..3 {
+                x_um[i].push(raw.tracker_tip_pos_m[i] * 1e6);
+                truth_um[i].push(truth.tremor_m[i] * 1e6);
+            }
+        }
+        let name = format!("sim:{}", format!("{sc:?}").to_lowercase());
+        let hs = horizon_samples(args.latency_ms, sim_rate);
+        let sim_from = (SCORE_FROM_S * sim_rate).round() as usize;
+        let lp = Reference::new(sim_rate).map_err(|e| e.to_string())?.lowpass;
+        for (ki, kind) in kinds.iter().enumerate() {
+            bar.set_message(format!("{} {name}", kind.name()));
+            let mut cfg = base.clone();
+            cfg.rate_hz = sim_rate;
+            cfg.filter = *kind;
+            cfg.latency_ms = hs as f64 * 1e3 / sim_rate;
+            let mut runs = Vec::new();
+            let mut us = 0.0;
+            let mut ferr = 0.0;
+            for (x, t) in x_um.iter().zip(&truth_um) {
+                let (r, u) = run_axis(&cfg, x)?;
+                us += u / 3.0;
+                let mut ft = FreqTracker::new(cfg.amp_window_s, sim_rate, [4.0, 20.0]);
+                let tf: Vec<f64> = t.iter().map(|v| ft.step(*v)).collect();
+                let d: Vec<f64> = (sim_from..x.len()).map(|k| r.freq[k] - tf[k]).collect();
+                ferr += rms(&d) / 3.0;
+                runs.push(r);
+            }
+            let s = score_file(&runs, &truth_um, hs, sim_from, sim_rate, &lp)
+                .map_err(|e| format!("{name}: {e}"))?;
+            push_rows(&mut results, &mut details, &name, kind.name(), &s, us, Some(ferr));
+            sim_per_filter[ki].1.push(s);
+            sim_per_filter[ki].2 += us / sims.len() as f64;
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let sim_summary: Vec<SummaryRow> = if sims.is_empty() {
+        vec![]
+    } else {
+        sim_per_filter
+            .iter()
+            .map(|(name, scores, us)| {
+                let mut r = summarise(name, scores, *us);
+                (r.anchor_pct, r.anchor_pct_at_latency) = (None, None);
+                r
+            })
+            .collect()
+    };
+    let report = Report {
+        latency_ms: args.latency_ms,
+        horizon_samples: h,
+        results,
+        details,
+        summary,
+        sim_summary,
+    };
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
+        );
+    } else {
+        print!("{}", table(&report, &recs, rate, args));
+    }
+    Ok(())
+}
+
+fn push_rows(
+    results: &mut Vec<ResultRow>,
+    details: &mut Vec<DetailRow>,
+    file: &str,
+    filter: &str,
+    s: &FileScore,
+    us: f64,
+    freq_error_hz: Option<f64>,
+) {
+    results.push(ResultRow {
+        file: file.into(),
+        filter: filter.into(),
+        tremor_removed_pct: s.pct,
+        tremor_removed_pct_at_latency: s.pct_lat,
+        delay_ms: s.delay_ms,
+        us_per_sample: us,
+    });
+    details.push(DetailRow {
+        file: file.into(),
+        filter: filter.into(),
+        last_value_pct_at_latency: s.last_lat,
+        voluntary_distortion_um: s.distortion_um,
+        freq_error_hz,
+    });
+}
+
+fn summarise(name: &str, scores: &[FileScore], us: f64) -> SummaryRow {
+    let n = scores.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&FileScore) -> f64| scores.iter().map(f).sum::<f64>() / n;
+    let (a0, al) = anchor(name);
+    SummaryRow {
+        filter: name.into(),
+        mean_removed_pct: mean(&|s| s.pct),
+        mean_removed_pct_at_latency: mean(&|s| s.pct_lat),
+        mean_last_value_pct_at_latency: mean(&|s| s.last_lat),
+        anchor_pct: a0,
+        anchor_pct_at_latency: al,
+        mean_delay_ms: mean(&|s| s.delay_ms),
+        us_per_sample: us,
+    }
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or("-".into(), |v| format!("{v:.1}"))
+}
+
+fn table(r: &Report, recs: &[Recording], rate: f64, args: &TremorArgs) -> String {
+    use std::fmt::Write;
+    let mut o = String::new();
+    let _ = writeln!(
+        o,
+        "tremor bench: {} recording(s) at {rate} Hz, trimmed at the first >1 mm step, scored from {SCORE_FROM_S} s; \
+         latency {} ms -> prediction over {} sample(s) = {:.1} ms",
+        recs.len(),
+        args.latency_ms,
+        r.horizon_samples,
+        r.horizon_samples as f64 * 1e3 / rate
+    );
+    let _ = writeln!(
+        o,
+        "{:<13} {:>9} {:>9} {:>10} {:>9} {:>11} {:>9} {:>8}",
+        "filter", "removed%", "anchor%", "@latency%", "anchor@l%", "lastvalue%", "delay_ms", "us/samp"
+    );
+    for s in &r.summary {
+        let _ = writeln!(
+            o,
+            "{:<13} {:>9.1} {:>9} {:>10.1} {:>9} {:>11.1} {:>9.1} {:>8.2}",
+            s.filter,
+            s.mean_removed_pct,
+            opt(s.anchor_pct),
+            s.mean_removed_pct_at_latency,
+            opt(s.anchor_pct_at_latency),
+            s.mean_last_value_pct_at_latency,
+            s.mean_delay_ms,
+            s.us_per_sample
+        );
+    }
+    let _ = writeln!(o, "\nper file, % removed at 0 ms / at latency:");
+    let names: Vec<&str> = r.summary.iter().map(|s| s.filter.as_str()).collect();
+    let _ = write!(o, "{:<40}", "file");
+    for n in &names {
+        let _ = write!(o, " {n:>12}");
+    }
+    let _ = writeln!(o);
+    for rec in recs {
+        let _ = write!(o, "{:<40}", rec.name);
+        for n in &names {
+            let row = r.results.iter().find(|x| x.file == rec.name && x.filter == *n);
+            let _ = write!(
+                o,
+                " {:>12}",
+                row.map_or("-".into(), |x| format!(
+                    "{:.1}/{:.1}",
+                    x.tremor_removed_pct, x.tremor_removed_pct_at_latency
+                ))
+            );
+        }
+        let _ = writeln!(o);
+    }
+    if !r.sim_summary.is_empty() {
+        let _ = writeln!(
+            o,
+            "\nsimulator (2 kHz, tracker tip with noise, scored against the true tremor), per scenario % removed at 0 ms / latency, freq error Hz:"
+        );
+        for s in &r.sim_summary {
+            let _ = write!(o, "{:<13}", s.filter);
+            for (res, det) in r.results.iter().zip(&r.details) {
+                if res.filter == s.filter && res.file.starts_with("sim:") {
+                    let _ = write!(
+                        o,
+                        "  {} {:.1}/{:.1} f±{}",
+                        res.file.trim_start_matches("sim:"),
+                        res.tremor_removed_pct,
+                        res.tremor_removed_pct_at_latency,
+                        det.freq_error_hz.map_or("-".into(), |f| format!("{f:.2}"))
+                    );
+                }
+            }
+            let _ = writeln!(o, "  {:.2} us/samp", s.us_per_sample);
+        }
+    }
+    o
+}
