@@ -29,7 +29,7 @@ pub use filters::Butterworth2;
 pub use kalman::CaKalman1;
 pub use manipulator::{Manipulator, ManipulatorConfig};
 pub use sensing::{Sensing, SensingConfig};
-pub use tremor::{AxisFilter, FilterKind, TremorConfig, TremorFilter};
+pub use tremor::{AxisFilter, FilterKind, TremorBank, TremorConfig, TremorFilter};
 
 use serde::{Deserialize, Serialize};
 use steadytip_contract::{CalibratedSample, CommandSample, IntentSample, RawSample, StateSample};

@@ -22,7 +22,7 @@ use std::time::Instant;
 use steadytip_datasets::m2s2;
 use steadytip_models::tremor::common::FreqTracker;
 use steadytip_models::tremor::zerophase::{filtfilt, removed_pct, Reference};
-use steadytip_models::{AxisFilter, FilterKind, TremorConfig};
+use steadytip_models::{FilterKind, TremorBank, TremorConfig};
 use steadytip_sim::{Instrument, Scenario, SimConfig};
 
 #[derive(clap::Args)]
@@ -196,24 +196,30 @@ struct AxisRun {
     freq: Vec<f64>,
 }
 
-fn run_axis(cfg: &TremorConfig, x_um: &[f64]) -> Result<(AxisRun, f64), String> {
-    let mut f = AxisFilter::new(cfg).map_err(|e| format!("tremor.{e}"))?;
-    let n = x_um.len();
-    let mut r = AxisRun {
-        est: Vec::with_capacity(n),
-        pred: Vec::with_capacity(n),
-        freq: Vec::with_capacity(n),
-    };
+/// Runs one filter on the three axes of a recording; returns the runs and the cost per sample
+/// per axis, µs.
+fn run_axes(cfg: &TremorConfig, x_um: &[Vec<f64>; 3]) -> Result<(Vec<AxisRun>, f64), String> {
+    let mut f = TremorBank::new(cfg).map_err(|e| format!("tremor.{e}"))?;
+    let n = x_um[0].len();
+    let mut runs: Vec<AxisRun> = (0..3)
+        .map(|_| AxisRun {
+            est: Vec::with_capacity(n),
+            pred: Vec::with_capacity(n),
+            freq: Vec::with_capacity(n),
+        })
+        .collect();
     let t0 = Instant::now();
-    for &x in x_um {
+    for k in 0..n {
         // The filters take metres, like the stage.
-        let e = f.step(x * 1e-6);
-        r.est.push(e.tremor * 1e6);
-        r.pred.push(e.pred * 1e6);
-        r.freq.push(e.freq_hz);
+        let e = f.step([x_um[0][k] * 1e-6, x_um[1][k] * 1e-6, x_um[2][k] * 1e-6]);
+        for (r, e) in runs.iter_mut().zip(e) {
+            r.est.push(e.tremor * 1e6);
+            r.pred.push(e.pred * 1e6);
+            r.freq.push(e.freq_hz);
+        }
     }
-    let us = t0.elapsed().as_secs_f64() * 1e6 / n as f64;
-    Ok((r, us))
+    let us = t0.elapsed().as_secs_f64() * 1e6 / (3 * n.max(1)) as f64;
+    Ok((runs, us))
 }
 
 fn shifted(v: &[f64], h: usize) -> Vec<f64> {
@@ -292,14 +298,17 @@ fn score_file(
     Ok(s)
 }
 
-/// Normal equations of the causal FIR anchors on one file: regressors x[k−h−j] − x[k−h]
-/// (j = 1..taps−1: offset-free, no DC gain like the reference), target ref[k], rows from 2 s.
-fn fir_normal_eq(rec: &Recording, h: usize, from: usize) -> (DMatrix<f64>, DVector<f64>) {
+type NormalEq = (DMatrix<f64>, DVector<f64>);
+
+/// Normal equations of the causal FIR anchors on one axis of one file: regressors
+/// x[k−h−j] − x[k−h] (j = 1..taps−1: offset-free, no DC gain like the reference), target
+/// ref[k], rows from 2 s.
+fn fir_normal_eq(x: &[f64], rf: &[f64], h: usize, from: usize) -> NormalEq {
     let m = FIR_TAPS - 1;
     let mut a = DMatrix::<f64>::zeros(m, m);
     let mut b = DVector::<f64>::zeros(m);
     let mut phi = DVector::<f64>::zeros(m);
-    for (x, rf) in rec.x_um.iter().zip(&rec.ref_um) {
+    {
         for k in from.max(FIR_TAPS + h)..x.len() {
             let t = k - h;
             for j in 0..m {
@@ -384,13 +393,7 @@ pub fn run(args: &TremorArgs) -> Result<(), String> {
         let mut us_sum = 0.0;
         for rec in &recs {
             bar.set_message(format!("{} {}", kind.name(), rec.name));
-            let mut runs = Vec::new();
-            let mut us = 0.0;
-            for x in &rec.x_um {
-                let (r, u) = run_axis(&cfg, x)?;
-                runs.push(r);
-                us += u / 3.0;
-            }
+            let (runs, us) = run_axes(&cfg, &rec.x_um)?;
             let s = score_file(&runs, &rec.ref_um, h, from, rate, &reference.lowpass)
                 .map_err(|e| format!("{}: {e}", rec.name))?;
             push_rows(&mut results, &mut details, &rec.name, kind.name(), &s, us, None);
@@ -401,58 +404,70 @@ pub fn run(args: &TremorArgs) -> Result<(), String> {
         per_filter.push((kind.name().into(), scores, us_sum / recs.len() as f64));
     }
 
-    // Least-squares FIR anchors.
-    let eqs: Vec<_> = recs.iter().map(|r| (fir_normal_eq(r, 0, from), fir_normal_eq(r, h, from))).collect();
-    let sum = |skip: Option<usize>, lat: bool| {
+    // Least-squares FIR anchors: per axis of every file the normal equations at 0 and at h.
+    // "all" pools every axis of every file, "loo" every file but the scored one, "oracle"
+    // fits each axis of each file on itself (the bound for a causal linear filter).
+    let eqs: Vec<[[NormalEq; 2]; 3]> = recs
+        .iter()
+        .map(|r| {
+            std::array::from_fn(|ax| {
+                let (x, rf) = (&r.x_um[ax], &r.ref_um[ax]);
+                [fir_normal_eq(x, rf, 0, from), fir_normal_eq(x, rf, h, from)]
+            })
+        })
+        .collect();
+    let pooled = |skip: Option<usize>, lat: usize| -> NormalEq {
         let m = FIR_TAPS - 1;
         let mut a = DMatrix::<f64>::zeros(m, m);
         let mut b = DVector::<f64>::zeros(m);
         for (i, e) in eqs.iter().enumerate() {
             if Some(i) != skip {
-                let (ai, bi) = if lat { &e.1 } else { &e.0 };
-                a += ai;
-                b += bi;
+                for axis in e {
+                    a += &axis[lat].0;
+                    b += &axis[lat].1;
+                }
             }
         }
         (a, b)
     };
-    for (name, fit) in [("lsfir_all", 0usize), ("lsfir_loo", 1), ("lsfir_oracle", 2)] {
+    let solve = |e: &NormalEq| fir_solve(&e.0, &e.1);
+    let all = [solve(&pooled(None, 0))?, solve(&pooled(None, 1))?];
+    for name in ["lsfir_all", "lsfir_loo", "lsfir_oracle"] {
         let mut scores = Vec::new();
-        let all = (fir_solve(&sum(None, false).0, &sum(None, false).1)?, fir_solve(&sum(None, true).0, &sum(None, true).1)?);
         for (i, rec) in recs.iter().enumerate() {
             bar.set_message(format!("{name} {}", rec.name));
-            let (w0, wh) = match fit {
-                0 => all.clone(),
-                1 if recs.len() > 1 => {
-                    let (a0, b0) = sum(Some(i), false);
-                    let (ah, bh) = sum(Some(i), true);
-                    (fir_solve(&a0, &b0)?, fir_solve(&ah, &bh)?)
-                }
-                1 => all.clone(),
-                _ => (fir_solve(&eqs[i].0 .0, &eqs[i].0 .1)?, fir_solve(&eqs[i].1 .0, &eqs[i].1 .1)?),
+            let loo = if name == "lsfir_loo" && recs.len() > 1 {
+                Some([solve(&pooled(Some(i), 0))?, solve(&pooled(Some(i), 1))?])
+            } else {
+                None
             };
-            let t0 = Instant::now();
-            let runs: Vec<AxisRun> = rec
-                .x_um
-                .iter()
-                .map(|x| {
-                    let est = fir_apply(&w0, x, 0);
-                    // The latency fit already maps data up to k − h to ref[k]: store it as the
-                    // prediction made at k − h.
-                    let lat = fir_apply(&wh, x, h);
-                    let mut pred = vec![0.0; x.len()];
-                    pred[..x.len() - h].copy_from_slice(&lat[h..]);
-                    AxisRun {
-                        est,
-                        pred,
-                        freq: vec![],
+            let mut runs = Vec::new();
+            for (ax, x) in rec.x_um.iter().enumerate() {
+                let own;
+                let w = match (name, &loo) {
+                    ("lsfir_oracle", _) => {
+                        own = [solve(&eqs[i][ax][0])?, solve(&eqs[i][ax][1])?];
+                        &own
                     }
-                })
-                .collect();
-            let us = t0.elapsed().as_secs_f64() * 1e6 / (3 * rec.x_um[0].len()) as f64 / 2.0;
+                    (_, Some(l)) => l,
+                    _ => &all,
+                };
+                let est = fir_apply(&w[0], x, 0);
+                // The latency fit maps data up to k − h to ref[k]: store it as the
+                // prediction made at k − h.
+                let lat = fir_apply(&w[1], x, h);
+                let mut pred = vec![0.0; x.len()];
+                pred[..x.len() - h].copy_from_slice(&lat[h..]);
+                runs.push(AxisRun {
+                    est,
+                    pred,
+                    freq: vec![],
+                });
+            }
             let s = score_file(&runs, &rec.ref_um, h, from, rate, &reference.lowpass)
                 .map_err(|e| format!("{}: {e}", rec.name))?;
-            push_rows(&mut results, &mut details, &rec.name, name, &s, us, None);
+            // A fitted FIR is 63 multiply-adds per sample; its cost is not a filter's cost.
+            push_rows(&mut results, &mut details, &rec.name, name, &s, 0.0, None);
             scores.push(s);
             bar.inc(1);
         }
@@ -495,17 +510,13 @@ pub fn run(args: &TremorArgs) -> Result<(), String> {
             cfg.rate_hz = sim_rate;
             cfg.filter = *kind;
             cfg.latency_ms = hs as f64 * 1e3 / sim_rate;
-            let mut runs = Vec::new();
-            let mut us = 0.0;
+            let (runs, us) = run_axes(&cfg, &x_um)?;
             let mut ferr = 0.0;
-            for (x, t) in x_um.iter().zip(&truth_um) {
-                let (r, u) = run_axis(&cfg, x)?;
-                us += u / 3.0;
+            for ((x, t), r) in x_um.iter().zip(&truth_um).zip(&runs) {
                 let mut ft = FreqTracker::new(cfg.amp_window_s, sim_rate, [4.0, 20.0]);
                 let tf: Vec<f64> = t.iter().map(|v| ft.step(*v)).collect();
                 let d: Vec<f64> = (sim_from..x.len()).map(|k| r.freq[k] - tf[k]).collect();
                 ferr += rms(&d) / 3.0;
-                runs.push(r);
             }
             let s = score_file(&runs, &truth_um, hs, sim_from, sim_rate, &lp)
                 .map_err(|e| format!("{name}: {e}"))?;

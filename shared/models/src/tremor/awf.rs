@@ -12,6 +12,13 @@
 //! forgetting time of some seconds gets there within seconds and follows changes of the
 //! tremor's spectrum within a recording, so one configuration serves every hand.
 //!
+//! Channels: with one channel per axis the regressor is that axis's window; with the three
+//! axes as channels ("awf3") the regressor holds all three windows and each axis's FIR also
+//! sees the other two — the tremor is one oscillation of the hand seen along three axes, so the
+//! others are further noisy looks at the same phase. The three axes then share one RLS
+//! inverse-correlation matrix (their regressor is the same), so the joint filter costs about
+//! one RLS of 3×(taps − 1) unknowns for all three axes.
+//!
 //! Rate independence: the taps are spaced `tap_spacing_s` apart whatever the sample rate (at
 //! 2 kHz every 8th sample for 4 ms), and at high rates the RLS update runs only every
 //! `stride`-th sample, so the cost per second and the fitted filter are those of the 250 Hz
@@ -84,41 +91,53 @@ impl AwfConfig {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Awf {
-    /// Ring buffer of positions minus the first one.
-    buf: Vec<f64>,
+    /// Per channel: ring buffer of positions minus the channel's first one, stored twice (see
+    /// [`Awf::window`]).
+    buf: Vec<Vec<f64>>,
+    len: usize,
     head: usize,
     seen: usize,
-    offset: Option<f64>,
+    offset: Option<Vec<f64>>,
     /// Symmetric reference impulse response, length 2L+1.
     href: Vec<f64>,
     l: usize,
     h: usize,
     spacing: usize,
     stride: usize,
+    /// Updates run when `(seen + phase) % stride == 0`: the stage gives its per-axis filters
+    /// different phases so that their updates do not land on the same sample at 2 kHz.
+    phase: usize,
+    /// Differences per channel (taps − 1).
+    per: usize,
+    /// Regressor length: channels × per.
     n: usize,
     /// RLS inverse correlation, n×n row-major.
     p: Vec<f64>,
     p_max_trace: f64,
     lambda: f64,
-    w0: Vec<f64>,
-    wh: Vec<f64>,
+    /// Per channel: FIR to the reference now, and to the reference `h` samples ahead.
+    w0: Vec<Vec<f64>>,
+    wh: Vec<Vec<f64>>,
     phi: Vec<f64>,
     pphi: Vec<f64>,
     /// The FIR output carries the tracker noise of the newest sample at high rates; the
     /// frequency is read from its band below 20 Hz.
-    freq_lp: Butterworth2,
-    freq: FreqTracker,
-    amp: AmpTracker,
+    freq_lp: Vec<Butterworth2>,
+    freq: Vec<FreqTracker>,
+    amp: Vec<AmpTracker>,
 }
 
 impl Awf {
+    /// A filter of `channels` inputs (1: one axis; 3: the three axes jointly).
     pub fn new(
         cfg: &AwfConfig,
+        channels: usize,
         rate_hz: f64,
         horizon_s: f64,
         amp_window_s: f64,
     ) -> Result<Self, ModelError> {
         cfg.validate_in("awf", rate_hz)?;
+        let c = channels.max(1);
         let reference = Reference::new(rate_hz)?;
         let href = reference.impulse_response(rate_hz, cfg.tail_energy);
         let l = href.len() / 2;
@@ -126,16 +145,19 @@ impl Awf {
         let spacing = (cfg.tap_spacing_s * rate_hz).round().max(1.0) as usize;
         // Update about as often as the taps are spaced: more often adds nothing new.
         let stride = spacing;
-        let n = cfg.taps - 1;
-        let len = ((cfg.taps - 1) * spacing + l + h).max(2 * l + h) + 1;
+        let per = cfg.taps - 1;
+        let n = c * per;
+        let len = (per * spacing + l + h).max(2 * l + h) + 1;
         let p0 = 1.0 / (cfg.reg_m * cfg.reg_m);
         let mut p = vec![0.0; n * n];
         for i in 0..n {
             p[i * n + i] = p0;
         }
         let updates_per_s = rate_hz / stride as f64;
+        let lp = Butterworth2::new(20f64.min(0.4 * rate_hz), rate_hz)?;
         Ok(Self {
-            buf: vec![0.0; len],
+            buf: vec![vec![0.0; 2 * len]; c],
+            len,
             head: 0,
             seen: 0,
             offset: None,
@@ -144,68 +166,78 @@ impl Awf {
             h,
             spacing,
             stride,
+            phase: 0,
+            per,
             n,
             p,
             p_max_trace: 10.0 * n as f64 * p0,
             lambda: (-1.0 / (cfg.forget_s * updates_per_s)).exp(),
-            w0: vec![0.0; n],
-            wh: vec![0.0; n],
+            w0: vec![vec![0.0; n]; c],
+            wh: vec![vec![0.0; n]; c],
             phi: vec![0.0; n],
             pphi: vec![0.0; n],
-            freq_lp: Butterworth2::new(20f64.min(0.4 * rate_hz), rate_hz)?,
-            freq: FreqTracker::new(amp_window_s, rate_hz, [4.0, 20.0]),
-            amp: AmpTracker::new(amp_window_s, rate_hz),
+            freq_lp: vec![lp; c],
+            freq: vec![FreqTracker::new(amp_window_s, rate_hz, [4.0, 20.0]); c],
+            amp: vec![AmpTracker::new(amp_window_s, rate_hz); c],
         })
     }
 
-    /// Position `age` samples before the newest.
+    pub fn channels(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// Positions of channel `ch`, oldest first, ending with the one `age` samples old, `n`
+    /// long (`age + n <= len`): the buffer is written twice, at `head` and `head + len`, so
+    /// any window is one slice.
     #[inline]
-    fn at(&self, age: usize) -> f64 {
-        let len = self.buf.len();
-        self.buf[(self.head + len - age) % len]
+    fn window(&self, ch: usize, age: usize, n: usize) -> &[f64] {
+        let end = self.head + self.len - age + 1;
+        &self.buf[ch][end - n..end]
     }
 
-    /// Regressor of the window whose newest sample is `age` samples old.
+    /// Regressor of the windows whose newest sample is `age` samples old: per channel the tap
+    /// positions minus the newest, newest tap first.
     fn regressor(&mut self, age: usize) {
-        let x0 = self.at(age);
-        for j in 0..self.n {
-            self.phi[j] = self.at(age + (j + 1) * self.spacing) - x0;
+        let span = self.per * self.spacing + 1;
+        let end = self.head + self.len - age + 1;
+        for ch in 0..self.buf.len() {
+            let w = &self.buf[ch][end - span..end];
+            let x0 = w[span - 1];
+            let out = &mut self.phi[ch * self.per..(ch + 1) * self.per];
+            for (j, p) in out.iter_mut().enumerate() {
+                *p = w[span - 1 - (j + 1) * self.spacing] - x0;
+            }
         }
     }
 
-    /// Reference tremor at the sample `age` samples old (needs `age >= L`).
-    fn reference(&self, age: usize) -> f64 {
-        let mut acc = 0.0;
-        for (i, c) in self.href.iter().enumerate() {
-            // href[i] weighs the position at (t + i − L): age − i + L samples old.
-            acc += c * self.at(age + self.l - i);
-        }
-        acc
+    /// Reference tremor of channel `ch` at the sample `age` samples old (needs `age >= L`):
+    /// href is symmetric, so the order of the window does not matter.
+    fn reference(&self, ch: usize, age: usize) -> f64 {
+        dot(&self.href, self.window(ch, age - self.l, self.href.len()))
     }
 
     fn train(&mut self) {
         let age = self.l + self.h;
         self.regressor(age);
-        let t0 = self.reference(age);
-        let th = self.reference(self.l);
         let n = self.n;
         let mut denom = self.lambda;
         for i in 0..n {
-            let row = &self.p[i * n..(i + 1) * n];
-            let v: f64 = row.iter().zip(&self.phi).map(|(a, b)| a * b).sum();
+            let v = dot(&self.p[i * n..(i + 1) * n], &self.phi);
             self.pphi[i] = v;
             denom += self.phi[i] * v;
         }
         if !(denom.is_finite() && denom > 0.0) {
             return;
         }
-        let e0 = t0 - dot(&self.w0, &self.phi);
-        let eh = th - dot(&self.wh, &self.phi);
         let inv = 1.0 / denom;
-        for i in 0..n {
-            let g = self.pphi[i] * inv;
-            self.w0[i] += g * e0;
-            self.wh[i] += g * eh;
+        for ch in 0..self.buf.len() {
+            let e0 = self.reference(ch, age) - dot(&self.w0[ch], &self.phi);
+            let eh = self.reference(ch, self.l) - dot(&self.wh[ch], &self.phi);
+            for i in 0..n {
+                let g = self.pphi[i] * inv;
+                self.w0[ch][i] += g * e0;
+                self.wh[ch][i] += g * eh;
+            }
         }
         // P ← (P − P φ φᵀ P / denom) / λ, kept symmetric; forgetting is suspended while the
         // trace is large (no excitation, e.g. a still hand), or P would grow without bound.
@@ -225,30 +257,66 @@ impl Awf {
         }
     }
 
-    pub fn step(&mut self, x: f64) -> AxisEstimate {
-        let x0 = *self.offset.get_or_insert(x);
-        let len = self.buf.len();
-        self.head = (self.head + 1) % len;
-        self.buf[self.head] = x - x0;
+    /// Shifts the samples on which the RLS updates run by `phase` (mod the stride).
+    pub fn set_update_phase(&mut self, phase: usize) {
+        self.phase = phase % self.stride;
+    }
+
+    /// One sample of every channel (`x.len()` = channels); the estimates go to `out`.
+    pub fn step_all(&mut self, x: &[f64], out: &mut [AxisEstimate]) {
+        let c = self.buf.len();
+        let x0 = self.offset.get_or_insert_with(|| x[..c].to_vec()).clone();
+        self.head = (self.head + 1) % self.len;
+        for ch in 0..c {
+            let v = x[ch] - x0[ch];
+            self.buf[ch][self.head] = v;
+            self.buf[ch][self.head + self.len] = v;
+        }
         self.seen = self.seen.saturating_add(1);
-        if self.seen >= len && self.seen % self.stride == 0 {
+        let ready = self.seen >= self.len;
+        if ready && (self.seen + self.phase) % self.stride == 0 {
             self.train();
         }
-        let (mut tremor, mut pred) = (0.0, 0.0);
-        if self.seen >= len {
+        if ready {
             self.regressor(0);
-            tremor = dot(&self.w0, &self.phi);
-            pred = dot(&self.wh, &self.phi);
         }
-        AxisEstimate {
-            tremor,
-            pred,
-            freq_hz: self.freq.step(self.freq_lp.step(tremor)),
-            amp: self.amp.step(tremor),
+        for ch in 0..c {
+            let (tremor, pred) = if ready {
+                (dot(&self.w0[ch], &self.phi), dot(&self.wh[ch], &self.phi))
+            } else {
+                (0.0, 0.0)
+            };
+            out[ch] = AxisEstimate {
+                tremor,
+                pred,
+                freq_hz: self.freq[ch].step(self.freq_lp[ch].step(tremor)),
+                amp: self.amp[ch].step(tremor),
+            };
         }
     }
-}
 
+    /// One sample of a one-channel filter.
+    pub fn step(&mut self, x: f64) -> AxisEstimate {
+        let mut out = [AxisEstimate::default()];
+        self.step_all(&[x], &mut out);
+        out[0]
+    }
+}
+/// Dot product in four independent lanes, so the compiler can vectorise it (a single
+/// running sum is a serial dependency chain).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0; 4];
+    let chunks = n / 4;
+    for c in 0..chunks {
+        for l in 0..4 {
+            acc[l] += a[4 * c + l] * b[4 * c + l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for i in 4 * chunks..n {
+        s += a[i] * b[i];
+    }
+    s
 }

@@ -24,7 +24,7 @@ type C = Complex<f64>;
 
 /// A causal IIR in transposed direct form II with up to 4th order.
 #[derive(Debug, Clone, PartialEq)]
-struct Iir {
+pub(crate) struct Iir {
     b: [f64; 5],
     a: [f64; 5],
     z: [f64; 4],
@@ -32,7 +32,7 @@ struct Iir {
 }
 
 impl Iir {
-    fn new(tf: &Tf) -> Self {
+    pub(crate) fn new(tf: &Tf) -> Self {
         let mut s = Self {
             b: [0.0; 5],
             a: [0.0; 5],
@@ -50,7 +50,7 @@ impl Iir {
         self.a[..a.len()].copy_from_slice(a);
     }
 
-    fn step(&mut self, x: f64) -> f64 {
+    pub(crate) fn step(&mut self, x: f64) -> f64 {
         let y = self.b[0] * x + self.z[0];
         for i in 1..self.n {
             let next = if i < self.n - 1 { self.z[i] } else { 0.0 };
@@ -156,7 +156,7 @@ impl Default for ApcbpConfig {
             spread: 1.5,
             ripple_db: 0.5,
             selectivity: 2.5,
-            pairs: 1,
+            pairs: 2,
             wflc: WflcConfig::default(),
         }
     }

@@ -40,7 +40,7 @@ impl Default for FlcConfig {
         Self {
             freq_hz: 10.0,
             harmonics: 1,
-            adapt_s: 0.05,
+            adapt_s: 0.3,
         }
     }
 }
@@ -200,9 +200,9 @@ impl Default for WflcConfig {
             band_hz: [6.0, 14.0],
             init_freq_hz: 10.0,
             harmonics: 1,
-            adapt_s: 0.1,
-            freq_gain_hz_per_s: 10.0,
-            max_slew_hz_per_s: 20.0,
+            adapt_s: 0.3,
+            freq_gain_hz_per_s: 3.0,
+            max_slew_hz_per_s: 5.0,
             min_amp: 0.5e-6,
             flc_adapt_s: 0.0,
         }
@@ -243,6 +243,13 @@ impl WflcConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Wflc {
     hp: HighPass,
+    /// Band-pass over the band: the frequency loop runs on it (the seed's "band-pass filter
+    /// to select the band of interest"), so voluntary motion left by the high-pass cannot
+    /// drag the frequency; its phase lag does not matter for a frequency lock.
+    bp: super::bandpass::Iir,
+    /// The WFLC proper, on the band-passed input: drives the frequency.
+    hf: Harmonics,
+    /// The estimate, on the high-passed input with the WFLC's phase: zero phase.
     h: Harmonics,
     flc: Option<Harmonics>,
     /// Phase θ, rad, kept in [0, 2π).
@@ -275,6 +282,13 @@ impl Wflc {
         let to_w = 2.0 * PI / rate_hz;
         Ok(Self {
             hp: HighPass::new(hp_cutoff_hz, rate_hz)?,
+            bp: super::bandpass::Iir::new(&super::zerophase::butter_bandpass(
+                1,
+                cfg.band_hz[0],
+                cfg.band_hz[1],
+                rate_hz,
+            )?),
+            hf: Harmonics::new(m, lms_mu(cfg.adapt_s, rate_hz, m)),
             h: Harmonics::new(m, lms_mu(cfg.adapt_s, rate_hz, m)),
             flc: (cfg.flc_adapt_s > 0.0)
                 .then(|| Harmonics::new(m, lms_mu(cfg.flc_adapt_s, rate_hz, m))),
@@ -321,11 +335,13 @@ impl Wflc {
             .iter()
             .enumerate()
             .map(|(r, (si, co))| {
-                (r + 1) as f64 * (self.h.w[2 * r] * co - self.h.w[2 * r + 1] * si)
+                (r + 1) as f64 * (self.hf.w[2 * r] * co - self.hf.w[2 * r + 1] * si)
             })
             .sum();
-        let a2 = self.h.amp2();
-        let (y, e) = self.h.step(s, &self.sc);
+        let a2 = self.hf.amp2();
+        let sb = self.bp.step(s);
+        let (_, e) = self.hf.step(sb, &self.sc);
+        let (y, _) = self.h.step(s, &self.sc);
         if a2 > self.min_amp2 && e.is_finite() {
             // Gauss–Newton phase error e·(∂y/∂θ)/|∂y/∂θ|² with |∂y/∂θ|² ≈ A² for the
             // fundamental: amplitude-free, so one gain suits 5 µm and 50 µm tremor.
@@ -373,7 +389,7 @@ impl Default for BmflcConfig {
         Self {
             band_hz: [6.0, 14.0],
             step_hz: 0.5,
-            adapt_s: 0.3,
+            adapt_s: 1.0,
         }
     }
 }

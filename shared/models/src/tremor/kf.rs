@@ -41,8 +41,8 @@ impl Default for KfConfig {
         Self {
             band_hz: [6.0, 14.0],
             resonators: 9,
-            q_voluntary_m2_s3: 1e-7,
-            q_tremor_m2_s: 4e-9,
+            q_voluntary_m2_s3: 1e-5,
+            q_tremor_m2_s: 1e-11,
             damping_per_s: 0.0,
             meas_noise_m: 1e-6,
         }

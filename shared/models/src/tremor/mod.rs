@@ -14,6 +14,7 @@
 //! | `bandpass` | [`bandpass`] | classical causal Butterworth band-pass (the lagging baseline) |
 //! | `apcbp`    | [`bandpass`] | adaptive phase-compensating band-pass, frequency from a WFLC  |
 //! | `awf`      | [`awf`]      | adaptive Wiener FIR trained online on the zero-phase reference (default: best measured) |
+//! | `awf3`     | [`awf`]      | the same with all three axes in every axis's regressor        |
 //!
 //! The intent is the position minus the tremor estimate. Every filter works at any sample rate:
 //! their parameters are times, frequencies and continuous-time noise intensities.
@@ -48,10 +49,11 @@ pub enum FilterKind {
     Apcbp,
     #[default]
     Awf,
+    Awf3,
 }
 
 impl FilterKind {
-    pub const ALL: [FilterKind; 8] = [
+    pub const ALL: [FilterKind; 9] = [
         FilterKind::Flc,
         FilterKind::Wflc,
         FilterKind::WflcFlc,
@@ -60,6 +62,7 @@ impl FilterKind {
         FilterKind::Bandpass,
         FilterKind::Apcbp,
         FilterKind::Awf,
+        FilterKind::Awf3,
     ];
 
     /// The config name (`filter = "…"`).
@@ -73,6 +76,7 @@ impl FilterKind {
             FilterKind::Bandpass => "bandpass",
             FilterKind::Apcbp => "apcbp",
             FilterKind::Awf => "awf",
+            FilterKind::Awf3 => "awf3",
         }
     }
 
@@ -99,6 +103,9 @@ pub struct TremorConfig {
     /// A tremor estimate larger than this is not tremor (≤ 50 µm RMS): the axis filter is
     /// reset and warms up again, m.
     pub max_tremor_m: f64,
+    /// A sample-to-sample step larger than this is a tracker jump, not motion (the M2S2
+    /// artefact rule: 1 mm in one sample): the axis filter is reset, m.
+    pub max_step_m: f64,
     pub flc: FlcConfig,
     pub wflc: WflcConfig,
     /// The two-stage WFLC + FLC (`flc_adapt_s` > 0).
@@ -120,11 +127,12 @@ impl Default for TremorConfig {
             amp_window_s: 0.5,
             warmup_s: 2.0,
             max_tremor_m: 1e-3,
+            max_step_m: 1e-3,
             flc: FlcConfig::default(),
             wflc: WflcConfig::default(),
             wflc_flc: WflcConfig {
                 adapt_s: 0.3,
-                flc_adapt_s: 0.05,
+                flc_adapt_s: 0.5,
                 ..WflcConfig::default()
             },
             bmflc: BmflcConfig::default(),
@@ -156,7 +164,8 @@ impl TremorConfig {
         positive(&path(s, "amp_window_s"), self.amp_window_s)?;
         non_negative(&path(s, "warmup_s"), self.warmup_s)?;
         positive(&path(s, "max_tremor_m"), self.max_tremor_m)?;
-        AxisFilter::new(self).map(|_| ()).map_err(|e| match e {
+        positive(&path(s, "max_step_m"), self.max_step_m)?;
+        TremorBank::new(self).map(|_| ()).map_err(|e| match e {
             ModelError::InvalidConfig { field, reason } => ModelError::InvalidConfig {
                 field: path(s, &field),
                 reason,
@@ -210,8 +219,22 @@ impl AxisFilter {
             FilterKind::Kf => AxisFilter::Kf(ResonatorKf::new(&cfg.kf, r, h, aw)?),
             FilterKind::Bandpass => AxisFilter::Bandpass(BandPass::new(&cfg.bandpass, r, h, aw)?),
             FilterKind::Apcbp => AxisFilter::Apcbp(Box::new(Apcbp::new(&cfg.apcbp, r, hp, h, aw)?)),
-            FilterKind::Awf => AxisFilter::Awf(Awf::new(&cfg.awf, r, h, aw)?),
+            FilterKind::Awf => AxisFilter::Awf(Awf::new(&cfg.awf, 1, r, h, aw)?),
+            FilterKind::Awf3 => {
+                return Err(ModelError::invalid(
+                    "filter",
+                    "awf3 filters the three axes jointly: use TremorBank",
+                ))
+            }
         })
+    }
+
+    /// For filters with periodic heavy updates (the AWF at high rates): which samples they
+    /// fall on, so that the stage can spread its three axes' updates over different samples.
+    pub fn set_update_phase(&mut self, phase: usize) {
+        if let AxisFilter::Awf(f) = self {
+            f.set_update_phase(phase);
+        }
     }
 
     /// Feeds one position sample; the estimate may use it (it is sample k's own estimate).
@@ -238,17 +261,74 @@ fn rename(e: ModelError, from: &str, to: &str) -> ModelError {
     }
 }
 
+/// The filter of all three axes: three independent axis filters, or one joint filter.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TremorBank {
+    PerAxis(Box<[AxisFilter; 3]>),
+    Joint(Box<Awf>),
+}
+
+impl TremorBank {
+    pub fn new(cfg: &TremorConfig) -> Result<Self, ModelError> {
+        if cfg.filter == FilterKind::Awf3 {
+            positive("rate_hz", cfg.rate_hz)?;
+            positive("amp_window_s", cfg.amp_window_s)?;
+            let f = Awf::new(&cfg.awf, 3, cfg.rate_hz, cfg.horizon_s(), cfg.amp_window_s)?;
+            return Ok(TremorBank::Joint(Box::new(f)));
+        }
+        let f = AxisFilter::new(cfg)?;
+        Ok(TremorBank::PerAxis(Box::new(std::array::from_fn(|i| {
+            let mut a = f.clone();
+            // Axis i's periodic updates run 3·i samples after axis 0's (stride 8 at 2 kHz):
+            // never on the same sample.
+            a.set_update_phase(3 * i);
+            a
+        }))))
+    }
+
+    /// One sample of the three axes.
+    #[inline]
+    pub fn step(&mut self, x: [f64; 3]) -> [AxisEstimate; 3] {
+        match self {
+            TremorBank::PerAxis(a) => [a[0].step(x[0]), a[1].step(x[1]), a[2].step(x[2])],
+            TremorBank::Joint(f) => {
+                let mut out = [AxisEstimate::default(); 3];
+                f.step_all(&x, &mut out);
+                out
+            }
+        }
+    }
+
+    /// Puts axis `i` back to the state of `fresh` (a joint filter restarts every axis).
+    /// Returns the axes that were reset.
+    fn reset(&mut self, i: usize, fresh: &TremorBank) -> [bool; 3] {
+        match (self, fresh) {
+            (TremorBank::PerAxis(a), TremorBank::PerAxis(f)) => {
+                a[i] = f[i].clone();
+                std::array::from_fn(|j| j == i)
+            }
+            (me, f) => {
+                *me = f.clone();
+                [true; 3]
+            }
+        }
+    }
+}
+
 /// The tremor stage: per axis intended position, tremor, predicted tremor, frequency and
 /// amplitude; WARMING_UP while an axis has not run `warmup_s` since its start or reset.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TremorFilter {
-    /// A filter in its initial state, cloned to reset an axis.
-    fresh: AxisFilter,
-    axes: [AxisFilter; 3],
+    /// The filters in their initial state, to reset from.
+    fresh: TremorBank,
+    bank: TremorBank,
     /// Samples each axis has run since its start or reset.
     age: [u64; 3],
     warmup_samples: u64,
     max_tremor_m: f64,
+    max_step_m: f64,
+    /// Last finite input, for the jump test.
+    prev_x: Option<[f64; 3]>,
     horizon_ns: u64,
     last: IntentSample,
 }
@@ -256,16 +336,27 @@ pub struct TremorFilter {
 impl TremorFilter {
     pub fn new(cfg: &TremorConfig) -> Result<Self, ModelError> {
         cfg.validate()?;
-        let fresh = AxisFilter::new(cfg)?;
+        let fresh = TremorBank::new(cfg)?;
         Ok(Self {
-            axes: [fresh.clone(), fresh.clone(), fresh.clone()],
+            bank: fresh.clone(),
             fresh,
             age: [0; 3],
             warmup_samples: (cfg.warmup_s * cfg.rate_hz).ceil() as u64,
             max_tremor_m: cfg.max_tremor_m,
+            max_step_m: cfg.max_step_m,
+            prev_x: None,
             horizon_ns: (cfg.latency_ms * 1e6).round() as u64,
             last: IntentSample::default(),
         })
+    }
+
+    fn reset(&mut self, i: usize) {
+        let hit = self.bank.reset(i, &self.fresh);
+        for (a, h) in self.age.iter_mut().zip(hit) {
+            if h {
+                *a = 0;
+            }
+        }
     }
 
     pub fn step(&mut self, state: &StateSample) -> IntentSample {
@@ -281,21 +372,35 @@ impl TremorFilter {
             prediction_horizon_ns: self.horizon_ns,
             ..Default::default()
         };
-        for i in 0..3 {
-            let mut e = self.axes[i].step(x[i]);
-            let sane = [e.tremor, e.pred, e.freq_hz, e.amp].iter().all(|v| v.is_finite())
-                && e.tremor.abs() <= self.max_tremor_m
-                && e.pred.abs() <= self.max_tremor_m;
-            if !sane {
-                // A jump the tracker made, or a filter thrown off: start this axis afresh
-                // rather than command a millimetre of "tremor".
-                self.axes[i] = self.fresh.clone();
-                self.age[i] = 0;
-                e = self.axes[i].step(x[i]);
-                if !(e.tremor.is_finite() && e.tremor.abs() <= self.max_tremor_m) {
-                    e = AxisEstimate::default();
+        // A jump the tracker made is not motion: restart the axis before it sees it.
+        if let Some(p) = self.prev_x.replace(x) {
+            for i in 0..3 {
+                if (x[i] - p[i]).abs() > self.max_step_m {
+                    self.reset(i);
                 }
             }
+        }
+        let mut est = self.bank.step(x);
+        let sane = |e: &AxisEstimate, lim: f64| {
+            [e.tremor, e.pred, e.freq_hz, e.amp].iter().all(|v| v.is_finite())
+                && e.tremor.abs() <= lim
+                && e.pred.abs() <= lim
+        };
+        for i in 0..3 {
+            if !sane(&est[i], self.max_tremor_m) {
+                // A filter thrown off: start that axis afresh and call this sample tremor-free
+                // rather than command a millimetre of "tremor".
+                let hit = self.bank.reset(i, &self.fresh);
+                for j in 0..3 {
+                    if hit[j] {
+                        self.age[j] = 0;
+                        est[j] = AxisEstimate::default();
+                    }
+                }
+            }
+        }
+        for i in 0..3 {
+            let e = est[i];
             self.age[i] = self.age[i].saturating_add(1);
             out.tremor_m[i] = e.tremor;
             out.tremor_pred_m[i] = e.pred;

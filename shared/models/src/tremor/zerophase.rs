@@ -224,7 +224,20 @@ impl Reference {
             tail += e;
             l -= 1;
         }
-        h[half - l..=half + l].to_vec()
+        let mut h = h[half - l..=half + l].to_vec();
+        // Truncation leaves a DC gain of the order of the dropped tail (1e-3 of the peak at
+        // 1e-5 of the energy): a millimetre of voluntary displacement would then read as
+        // micrometres of tremor. Remove it with a Hann-shaped correction (symmetric, so ramps
+        // stay rejected too).
+        let n = h.len() as f64;
+        let w: Vec<f64> = (0..h.len())
+            .map(|i| (std::f64::consts::PI * (i as f64 + 1.0) / (n + 1.0)).sin().powi(2))
+            .collect();
+        let (dc, ws) = (h.iter().sum::<f64>(), w.iter().sum::<f64>());
+        for (v, wi) in h.iter_mut().zip(&w) {
+            *v -= dc * wi / ws;
+        }
+        h
     }
 }
 
@@ -308,8 +321,10 @@ mod tests {
         for j in 1..=l {
             assert!((h[l - j] - h[l + j]).abs() < 1e-12, "symmetric");
         }
-        // DC and ramps are removed (zero sum, symmetric).
-        assert!(h.iter().sum::<f64>().abs() < 1e-6);
+        // DC and ramps are removed (zero sum to rounding, symmetric).
+        assert!(h.iter().sum::<f64>().abs() < 1e-14);
+        let coarse = r.impulse_response(fs, 1e-5);
+        assert!(coarse.iter().sum::<f64>().abs() < 1e-14 && coarse.len() < h.len());
         let x: Vec<f64> = (0..3000)
             .map(|k| ((k * 7919) % 1000) as f64 / 1000.0 - 0.5)
             .collect();

@@ -1,0 +1,80 @@
+//! `steadytip bench tremor`: the JSON shape on a CSV it has never seen, and clear
+//! errors (exit code 2, the file named, no panic) for bad input.
+
+use std::f64::consts::PI;
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
+
+/// A synthetic recording in the M2S2 layout: 250 Hz, mm, 10 Hz tremor of 10 µm on slow motion.
+fn write_recording(path: &std::path::Path, seconds: f64) {
+    let n = (seconds * 250.0) as usize;
+    let mut s = String::new();
+    for k in 0..n {
+        let t = k as f64 / 250.0;
+        let tr = 0.010 * (2.0 * PI * 10.0 * t).sin();
+        let v = 0.3 * (2.0 * PI * 0.3 * t).sin();
+        s += &format!("{k}.000000,{:.6},{:.6},{:.6},200.0\n", 5.0 + v + tr, 6.0 + tr, 7.0 - v);
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+fn bench(args: &[&str]) -> (Option<i32>, String, String) {
+    let o = Command::new(BIN)
+        .args(["bench", "tremor", "--sim-s", "0"])
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn json_has_every_filter_on_an_unseen_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("unseen.csv");
+    write_recording(&f, 12.0);
+    let (code, out, err) = bench(&["--data", f.to_str().unwrap(), "--json"]);
+    assert_eq!(code, Some(0), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let rows = v["results"].as_array().unwrap();
+    let filters: Vec<&str> = rows.iter().map(|r| r["filter"].as_str().unwrap()).collect();
+    for name in ["flc", "wflc", "wflc_flc", "bmflc", "kf", "bandpass", "apcbp", "awf", "lsfir_oracle"] {
+        assert!(filters.contains(&name), "{name} missing: {filters:?}");
+    }
+    for r in rows {
+        for key in ["tremor_removed_pct", "tremor_removed_pct_at_latency", "delay_ms", "us_per_sample"] {
+            assert!(r[key].as_f64().is_some_and(f64::is_finite), "{key}: {r}");
+        }
+        assert_eq!(r["file"], "unseen.csv");
+        assert_eq!(r.as_object().unwrap().len(), 6, "exactly the issue's fields: {r}");
+    }
+    // A clean 10 Hz tremor in the middle of the band is easy: the default filter removes most
+    // of it (the reference itself passes 10 Hz with gain |H|² ≈ 1).
+    let awf = rows.iter().find(|r| r["filter"] == "awf").unwrap();
+    assert!(awf["tremor_removed_pct"].as_f64().unwrap() > 80.0, "{awf}");
+}
+
+#[test]
+fn bad_input_is_refused_with_the_file_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope.csv");
+    let (code, _, err) = bench(&["--data", missing.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("nope.csv") && !err.contains("panicked"), "{err}");
+
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, "0,1,2,3,4\n1,1,oops,3,4\n").unwrap();
+    let (code, _, err) = bench(&["--data", bad.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("bad.csv: line 2"), "{err}");
+
+    let short = dir.path().join("short.csv");
+    write_recording(&short, 2.0);
+    let (code, _, err) = bench(&["--data", short.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("short.csv: too short"), "{err}");
+}
