@@ -178,7 +178,8 @@ fn main() -> ExitCode {
             }
             true
         }),
-        Cmd::Bench { .. } => unreachable!("handled above"),
+        // Returned early above; nothing to do here.
+        Cmd::Bench { .. } => Ok(true),
         Cmd::Contract { markdown } => {
             if markdown {
                 print!("{}", steadytip_contract::layout::markdown());

@@ -14,7 +14,12 @@ fn write_recording(path: &std::path::Path, seconds: f64) {
         let t = k as f64 / 250.0;
         let tr = 0.010 * (2.0 * PI * 10.0 * t).sin();
         let v = 0.3 * (2.0 * PI * 0.3 * t).sin();
-        s += &format!("{k}.000000,{:.6},{:.6},{:.6},200.0\n", 5.0 + v + tr, 6.0 + tr, 7.0 - v);
+        s += &format!(
+            "{k}.000000,{:.6},{:.6},{:.6},200.0\n",
+            5.0 + v + tr,
+            6.0 + tr,
+            7.0 - v
+        );
     }
     std::fs::write(path, s).unwrap();
 }
@@ -42,15 +47,34 @@ fn json_has_every_filter_on_an_unseen_file() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     let rows = v["results"].as_array().unwrap();
     let filters: Vec<&str> = rows.iter().map(|r| r["filter"].as_str().unwrap()).collect();
-    for name in ["flc", "wflc", "wflc_flc", "bmflc", "kf", "bandpass", "apcbp", "awf", "lsfir_oracle"] {
+    for name in [
+        "flc",
+        "wflc",
+        "wflc_flc",
+        "bmflc",
+        "kf",
+        "bandpass",
+        "apcbp",
+        "awf",
+        "lsfir_oracle",
+    ] {
         assert!(filters.contains(&name), "{name} missing: {filters:?}");
     }
     for r in rows {
-        for key in ["tremor_removed_pct", "tremor_removed_pct_at_latency", "delay_ms", "us_per_sample"] {
+        for key in [
+            "tremor_removed_pct",
+            "tremor_removed_pct_at_latency",
+            "delay_ms",
+            "us_per_sample",
+        ] {
             assert!(r[key].as_f64().is_some_and(f64::is_finite), "{key}: {r}");
         }
         assert_eq!(r["file"], "unseen.csv");
-        assert_eq!(r.as_object().unwrap().len(), 6, "exactly the issue's fields: {r}");
+        assert_eq!(
+            r.as_object().unwrap().len(),
+            6,
+            "exactly the issue's fields: {r}"
+        );
     }
     // A clean 10 Hz tremor in the middle of the band is easy: the default filter removes most
     // of it (the reference itself passes 10 Hz with gain |H|² ≈ 1).
@@ -64,7 +88,10 @@ fn bad_input_is_refused_with_the_file_named() {
     let missing = dir.path().join("nope.csv");
     let (code, _, err) = bench(&["--data", missing.to_str().unwrap()]);
     assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("nope.csv") && !err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("nope.csv") && !err.contains("panicked"),
+        "{err}"
+    );
 
     let bad = dir.path().join("bad.csv");
     std::fs::write(&bad, "0,1,2,3,4\n1,1,oops,3,4\n").unwrap();

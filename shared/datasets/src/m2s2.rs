@@ -99,7 +99,12 @@ pub fn parse(path: &Path, text: &str) -> Result<Recording, DataError> {
                 .parse::<f64>()
                 .ok()
                 .filter(|x| x.is_finite() || j == 4)
-                .ok_or_else(|| bad(line, format!("column {}: not a finite number: {c:?}", j + 1)))?;
+                .ok_or_else(|| {
+                    bad(
+                        line,
+                        format!("column {}: not a finite number: {c:?}", j + 1),
+                    )
+                })?;
         }
         pos_mm.push([v[1], v[2], v[3]]);
         force.push(v[4]);
@@ -136,10 +141,7 @@ pub fn csv_files(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
     let mut files = Vec::new();
     for e in std::fs::read_dir(dir).map_err(io)? {
         let p = e.map_err(io)?.path();
-        if p.is_file()
-            && p.extension()
-                .is_some_and(|x| x.eq_ignore_ascii_case("csv"))
-        {
+        if p.is_file() && p.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv")) {
             files.push(p);
         }
     }
@@ -174,14 +176,21 @@ mod tests {
 
     #[test]
     fn bad_rows_name_the_line() {
-        let e = parse(p(), "0,1,2,3,4\n1,1,x,3,4\n").unwrap_err().to_string();
+        let e = parse(p(), "0,1,2,3,4\n1,1,x,3,4\n")
+            .unwrap_err()
+            .to_string();
         assert_eq!(e, "t.csv: line 2: column 3: not a finite number: \"x\"");
         let e = parse(p(), "0,1,2\n").unwrap_err().to_string();
         assert!(e.starts_with("t.csv: line 1: expected 4 or 5"), "{e}");
         let e = parse(p(), "0,1,NaN,3\n").unwrap_err().to_string();
         assert!(e.contains("line 1: column 3"), "{e}");
-        assert!(parse(p(), "\n\n").unwrap_err().to_string().contains("no samples"));
-        let e = read(Path::new("/nonexistent/x.csv")).unwrap_err().to_string();
+        assert!(parse(p(), "\n\n")
+            .unwrap_err()
+            .to_string()
+            .contains("no samples"));
+        let e = read(Path::new("/nonexistent/x.csv"))
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("/nonexistent/x.csv: "), "{e}");
     }
 }

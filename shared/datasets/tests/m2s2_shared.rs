@@ -14,9 +14,18 @@ fn shared_files_trim_at_their_tracking_artefact() {
         let n = r.first_jump(m2s2::TRIM_STEP_MM);
         // README: the jump is near sample 5000 (pointing) or 7500 (tracing) and then the
         // tail is frozen; in any case it is well inside the file.
-        assert!(n > 4000 && n < r.len(), "{}: jump at {n} of {}", f.display(), r.len());
+        assert!(
+            n > 4000 && n < r.len(),
+            "{}: jump at {n} of {}",
+            f.display(),
+            r.len()
+        );
         let t = r.trimmed();
-        let steps = t.pos_mm.windows(2).map(|w| (w[1][0] - w[0][0]).abs()).fold(0.0, f64::max);
+        let steps = t
+            .pos_mm
+            .windows(2)
+            .map(|w| (w[1][0] - w[0][0]).abs())
+            .fold(0.0, f64::max);
         assert!(steps <= m2s2::TRIM_STEP_MM, "{steps}");
     }
 }

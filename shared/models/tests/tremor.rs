@@ -3,7 +3,9 @@
 use std::f64::consts::PI;
 use steadytip_contract::{flags, StateSample};
 use steadytip_models::tremor::zerophase::{removed_pct, Reference};
-use steadytip_models::{AxisFilter, FilterKind, PipelineConfig, TremorConfig, TremorFilter};
+use steadytip_models::{
+    AxisFilter, FilterKind, PipelineConfig, TremorBank, TremorConfig, TremorFilter,
+};
 
 /// Phase of the estimate relative to the truth at `f_hz`, degrees, over samples `from..`:
 /// the argument of the ratio of their complex Fourier coefficients (whole periods).
@@ -47,10 +49,33 @@ fn run_sine(kind: FilterKind, f_hz: f64, c: &TremorConfig) -> (Vec<f64>, Vec<f64
 #[test]
 fn zero_phase_at_the_tremor_frequency_while_a_band_pass_lags() {
     let rate = 2000.0;
-    let c = cfg(FilterKind::Wflc, rate);
     let from = (4.0 * rate) as usize;
-    // The only phase error of the FLC family after convergence is the 2 Hz pre-high-pass's
-    // lead: arg(1 − H_lp(j f/2)) = 0.6° at 10 Hz, 1.2° at 8 Hz (Butterworth 2): inside 2°.
+    // Default configuration, 10 Hz: the FLC family's only phase errors after convergence are
+    // its pre-filters': the 2 Hz high-pass leads by arg(1 − H_lp(j·5)) = +0.6°, the 6–16 Hz
+    // band-pass (1st-order prototype, centre 9.8 Hz, Q ≈ 1) lags by
+    // atan(Q(f/f₀ − f₀/f)) = 2.3°: −1.7° in all, inside 2°.
+    let c = cfg(FilterKind::Wflc, rate);
+    for kind in [
+        FilterKind::Flc,
+        FilterKind::Wflc,
+        FilterKind::WflcFlc,
+        FilterKind::Apcbp,
+    ] {
+        let (est, truth) = run_sine(kind, 10.0, &c);
+        let ph = phase_deg(&est, &truth, 10.0, rate, from);
+        assert!(ph.abs() <= 2.0, "{kind:?} at 10 Hz: phase error {ph:.2}°");
+    }
+    // Without the band-pass (high-pass only) they are zero-phase across the band: the
+    // high-pass lead is 0.6° at 10 Hz and 1.2° at 8 Hz (Butterworth 2), inside 2°, with
+    // coefficients slow enough (0.3 s) that the LMS lag of a slightly-off frequency is small.
+    let mut c = TremorConfig {
+        prefilter_band_hz: vec![],
+        ..cfg(FilterKind::Wflc, rate)
+    };
+    c.flc.adapt_s = 0.3;
+    c.wflc.adapt_s = 0.3;
+    c.wflc_flc.flc_adapt_s = 0.3;
+    c.apcbp.wflc.adapt_s = 0.3;
     for (kind, f) in [
         (FilterKind::Flc, 10.0),
         (FilterKind::Wflc, 10.0),
@@ -75,7 +100,12 @@ fn zero_phase_at_the_tremor_frequency_while_a_band_pass_lags() {
 #[test]
 fn wflc_survives_jerks_steps_and_silence_and_stays_in_band() {
     for rate in [250.0, 2000.0] {
-        let c = cfg(FilterKind::Wflc, rate);
+        // High-pass only, so that the phase check below measures the WFLC, not the lag of
+        // the default band-pass pre-filter off its centre.
+        let c = TremorConfig {
+            prefilter_band_hz: vec![],
+            ..cfg(FilterKind::Wflc, rate)
+        };
         let [lo, hi] = c.wflc.band_hz;
         let mut f = AxisFilter::new(&c).unwrap();
         let n = (30.0 * rate) as usize;
@@ -103,7 +133,10 @@ fn wflc_survives_jerks_steps_and_silence_and_stays_in_band() {
             est.push(e.tremor);
             truth.push(tremor);
         }
-        assert!(freqs.iter().all(|f| (lo..=hi).contains(f)), "{rate}: out of band");
+        assert!(
+            freqs.iter().all(|f| (lo..=hi).contains(f)),
+            "{rate}: out of band"
+        );
         // It locks again after all three: tracks the 9 Hz tremor in the last 5 s.
         let last = (25.0 * rate) as usize;
         let ph = phase_deg(&est, &truth, 9.0, rate, last);
@@ -111,7 +144,10 @@ fn wflc_survives_jerks_steps_and_silence_and_stays_in_band() {
         assert!((freqs[n - 1] - 9.0).abs() < 0.3, "{rate}: {}", freqs[n - 1]);
         // And the frequency of the silent stretch stayed where it was (held, not wandering).
         let (s0, s1) = ((14.5 * rate) as usize, (19.9 * rate) as usize);
-        assert!((freqs[s1] - freqs[s0]).abs() < 0.5, "{rate}: drifted in silence");
+        assert!(
+            (freqs[s1] - freqs[s0]).abs() < 0.5,
+            "{rate}: drifted in silence"
+        );
     }
 }
 
@@ -149,7 +185,10 @@ fn awf_prediction_beats_last_value_on_a_tremor() {
     let p_last = removed_pct(&r, &last, from).unwrap();
     let p_now = removed_pct(&r, &est, from).unwrap();
     assert!(p_last < 76.0, "{p_last}");
-    assert!(p_pred > 90.0 && p_now > 90.0, "pred {p_pred} now {p_now} last {p_last}");
+    assert!(
+        p_pred > 90.0 && p_now > 90.0,
+        "pred {p_pred} now {p_now} last {p_last}"
+    );
 }
 
 fn state(k: u64, x: [f64; 3]) -> StateSample {
@@ -185,7 +224,10 @@ fn stage_outputs_warm_up_and_recover_from_a_jump() {
             assert!(!warming, "{k}");
         }
         for i in 0..3 {
-            assert!((out.intent_pos_m[i] + out.tremor_m[i] - [0.1 + tremor, 0.2 + y, 0.18][i]).abs() < 1e-12);
+            assert!(
+                (out.intent_pos_m[i] + out.tremor_m[i] - [0.1 + tremor, 0.2 + y, 0.18][i]).abs()
+                    < 1e-12
+            );
             assert!(out.tremor_m[i].abs() <= c.max_tremor_m);
         }
         if k == (4.0 * rate) as u64 + 5 {
@@ -195,7 +237,11 @@ fn stage_outputs_warm_up_and_recover_from_a_jump() {
     }
     let (out, tremor) = last.unwrap();
     // The x tremor is tracked to within a few µm, and its amplitude is ≈ 20 µm.
-    assert!((out.tremor_m[0] - tremor).abs() < 5e-6, "{} vs {tremor}", out.tremor_m[0]);
+    assert!(
+        (out.tremor_m[0] - tremor).abs() < 5e-6,
+        "{} vs {tremor}",
+        out.tremor_m[0]
+    );
     assert!((out.amp_m[0] - 20e-6).abs() < 4e-6, "{}", out.amp_m[0]);
     assert!(out.amp_m[2] < 1e-9);
     // Non-finite input holds the last output and says so.
@@ -208,10 +254,12 @@ fn stage_outputs_warm_up_and_recover_from_a_jump() {
 fn every_filter_builds_and_runs_at_both_rates() {
     for rate in [250.0, 2000.0] {
         for kind in FilterKind::ALL {
-            let mut f = AxisFilter::new(&cfg(kind, rate)).unwrap();
+            let mut f = TremorBank::new(&cfg(kind, rate)).unwrap();
             for k in 0..(3.0 * rate) as usize {
-                let e = f.step(0.01 + 1e-5 * (2.0 * PI * 10.0 * k as f64 / rate).sin());
-                assert!(e.tremor.is_finite() && e.pred.is_finite() && e.freq_hz.is_finite());
+                let x = 0.01 + 1e-5 * (2.0 * PI * 10.0 * k as f64 / rate).sin();
+                for e in f.step([x, -x, 0.2]) {
+                    assert!(e.tremor.is_finite() && e.pred.is_finite() && e.freq_hz.is_finite());
+                }
             }
             assert_eq!(FilterKind::from_name(kind.name()), Some(kind));
         }
@@ -220,17 +268,32 @@ fn every_filter_builds_and_runs_at_both_rates() {
 
 #[test]
 fn config_is_validated_with_field_names() {
-    let p: PipelineConfig = toml::from_str("[tremor]\nfilter = \"kf\"\nlatency_ms = 1.0\n[tremor.kf]\nresonators = 5\n").unwrap();
+    let p: PipelineConfig = toml::from_str(
+        "[tremor]\nfilter = \"kf\"\nlatency_ms = 1.0\n[tremor.kf]\nresonators = 5\n",
+    )
+    .unwrap();
     assert_eq!(p.tremor.filter, FilterKind::Kf);
     assert!(TremorFilter::new(&p.tremor).is_ok());
     assert!(toml::from_str::<PipelineConfig>("[tremor]\nfilter = \"magic\"\n").is_err());
     assert!(toml::from_str::<PipelineConfig>("[tremor.awf]\ntapz = 3\n").is_err());
     for (text, field) in [
         ("[tremor]\nlatency_ms = -1.0\n", "tremor.latency_ms"),
-        ("[tremor]\nfilter = \"wflc\"\n[tremor.wflc]\nband_hz = [14.0, 6.0]\n", "tremor.wflc.band_hz"),
-        ("[tremor]\nfilter = \"awf\"\n[tremor.awf]\ntaps = 1\n", "tremor.awf.taps"),
-        ("[tremor]\nfilter = \"flc\"\n[tremor.flc]\nharmonics = 0\n", "tremor.flc.harmonics"),
-        ("[tremor]\nfilter = \"apcbp\"\n[tremor.apcbp]\nspread = 0.5\n", "tremor.apcbp.spread"),
+        (
+            "[tremor]\nfilter = \"wflc\"\n[tremor.wflc]\nband_hz = [14.0, 6.0]\n",
+            "tremor.wflc.band_hz",
+        ),
+        (
+            "[tremor]\nfilter = \"awf\"\n[tremor.awf]\ntaps = 1\n",
+            "tremor.awf.taps",
+        ),
+        (
+            "[tremor]\nfilter = \"flc\"\n[tremor.flc]\nharmonics = 0\n",
+            "tremor.flc.harmonics",
+        ),
+        (
+            "[tremor]\nfilter = \"apcbp\"\n[tremor.apcbp]\nspread = 0.5\n",
+            "tremor.apcbp.spread",
+        ),
     ] {
         let p: PipelineConfig = toml::from_str(text).unwrap();
         let e = p.validate().unwrap_err().to_string();

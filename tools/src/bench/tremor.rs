@@ -178,7 +178,10 @@ fn base_config(args: &TremorArgs) -> Result<TremorConfig, String> {
     };
     let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
     let table: toml::Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
-    let section = table.get("tremor").cloned().unwrap_or(toml::Value::Table(table));
+    let section = table
+        .get("tremor")
+        .cloned()
+        .unwrap_or(toml::Value::Table(table));
     section
         .try_into()
         .map_err(|e| format!("{}: [tremor]: {e}", p.display()))
@@ -243,10 +246,11 @@ fn delay_ms(est: &[f64], reference: &[f64], from: usize, rate_hz: f64) -> f64 {
         s
     };
     let c: Vec<f64> = (-max_lag..=max_lag).map(corr).collect();
-    let (i, _) = c
-        .iter()
-        .enumerate()
-        .fold((0, f64::NEG_INFINITY), |b, (i, v)| if *v > b.1 { (i, *v) } else { b });
+    let (i, _) =
+        c.iter().enumerate().fold(
+            (0, f64::NEG_INFINITY),
+            |b, (i, v)| if *v > b.1 { (i, *v) } else { b },
+        );
     let mut lag = i as f64 - max_lag as f64;
     if i > 0 && i + 1 < c.len() {
         let (a, b, d) = (c[i - 1], c[i], c[i + 1]);
@@ -349,13 +353,19 @@ fn fir_apply(w: &DVector<f64>, x: &[f64], h: usize) -> Vec<f64> {
 
 pub fn run(args: &TremorArgs) -> Result<(), String> {
     if !(args.latency_ms.is_finite() && (0.0..=50.0).contains(&args.latency_ms)) {
-        return Err(format!("--latency-ms must be in 0..=50 (got {})", args.latency_ms));
+        return Err(format!(
+            "--latency-ms must be in 0..=50 (got {})",
+            args.latency_ms
+        ));
     }
     if !(args.sim_s.is_finite() && args.sim_s >= 0.0 && args.sim_s <= 600.0) {
         return Err(format!("--sim-s must be in 0..=600 (got {})", args.sim_s));
     }
     if !(args.rate_hz.is_finite() && args.rate_hz > 40.0) {
-        return Err(format!("--rate-hz must be > 40 (the band reaches 16 Hz; got {})", args.rate_hz));
+        return Err(format!(
+            "--rate-hz must be > 40 (the band reaches 16 Hz; got {})",
+            args.rate_hz
+        ));
     }
     let rate = args.rate_hz;
     let reference = Reference::new(rate).map_err(|e| e.to_string())?;
@@ -396,7 +406,15 @@ pub fn run(args: &TremorArgs) -> Result<(), String> {
             let (runs, us) = run_axes(&cfg, &rec.x_um)?;
             let s = score_file(&runs, &rec.ref_um, h, from, rate, &reference.lowpass)
                 .map_err(|e| format!("{}: {e}", rec.name))?;
-            push_rows(&mut results, &mut details, &rec.name, kind.name(), &s, us, None);
+            push_rows(
+                &mut results,
+                &mut details,
+                &rec.name,
+                kind.name(),
+                &s,
+                us,
+                None,
+            );
             us_sum += us;
             scores.push(s);
             bar.inc(1);
@@ -520,7 +538,15 @@ pub fn run(args: &TremorArgs) -> Result<(), String> {
             }
             let s = score_file(&runs, &truth_um, hs, sim_from, sim_rate, &lp)
                 .map_err(|e| format!("{name}: {e}"))?;
-            push_rows(&mut results, &mut details, &name, kind.name(), &s, us, Some(ferr));
+            push_rows(
+                &mut results,
+                &mut details,
+                &name,
+                kind.name(),
+                &s,
+                us,
+                Some(ferr),
+            );
             sim_per_filter[ki].1.push(s);
             sim_per_filter[ki].2 += us / sims.len() as f64;
             bar.inc(1);
@@ -619,7 +645,14 @@ fn table(r: &Report, recs: &[Recording], rate: f64, args: &TremorArgs) -> String
     let _ = writeln!(
         o,
         "{:<13} {:>9} {:>9} {:>10} {:>9} {:>11} {:>9} {:>8}",
-        "filter", "removed%", "anchor%", "@latency%", "anchor@l%", "lastvalue%", "delay_ms", "us/samp"
+        "filter",
+        "removed%",
+        "anchor%",
+        "@latency%",
+        "anchor@l%",
+        "lastvalue%",
+        "delay_ms",
+        "us/samp"
     );
     for s in &r.summary {
         let _ = writeln!(
@@ -645,7 +678,10 @@ fn table(r: &Report, recs: &[Recording], rate: f64, args: &TremorArgs) -> String
     for rec in recs {
         let _ = write!(o, "{:<40}", rec.name);
         for n in &names {
-            let row = r.results.iter().find(|x| x.file == rec.name && x.filter == *n);
+            let row = r
+                .results
+                .iter()
+                .find(|x| x.file == rec.name && x.filter == *n);
             let _ = write!(
                 o,
                 " {:>12}",

@@ -26,9 +26,9 @@
 //! at 0.18 m) never enters the arithmetic and the FIR has no DC gain, like the reference.
 
 use super::common::{AmpTracker, AxisEstimate, FreqTracker};
-use crate::filters::Butterworth2;
 use super::zerophase::Reference;
 use crate::error::{path, positive, ModelError};
+use crate::filters::Butterworth2;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -12,7 +12,9 @@
 //! the seed's 2nd-order elliptic low-pass. The cascade is divided by its gain at f, so the
 //! tremor at f passes with unit gain and no phase error.
 
-use super::common::{extrapolate_sinusoid, AmpTracker, AxisEstimate, FreqTracker, HighPass};
+use super::common::{
+    extrapolate_sinusoid, AmpTracker, AxisEstimate, FreqTracker, HighPass, Prefilter,
+};
 use super::flc::{Wflc, WflcConfig};
 use super::zerophase::{butter_bandpass, Tf};
 use crate::error::{path, positive, ModelError};
@@ -123,7 +125,12 @@ impl BandPass {
         let x0 = *self.offset.get_or_insert(x);
         let y = self.f.step(x - x0);
         let f = self.freq.step(y);
-        let pred = extrapolate_sinusoid(y, self.prev, 2.0 * PI * f / self.rate_hz, self.horizon_samples);
+        let pred = extrapolate_sinusoid(
+            y,
+            self.prev,
+            2.0 * PI * f / self.rate_hz,
+            self.horizon_samples,
+        );
         self.prev = y;
         AxisEstimate {
             tremor: y,
@@ -156,7 +163,7 @@ impl Default for ApcbpConfig {
             spread: 1.5,
             ripple_db: 0.5,
             selectivity: 2.5,
-            pairs: 2,
+            pairs: 1,
             wflc: WflcConfig::default(),
         }
     }
@@ -218,7 +225,7 @@ impl Apcbp {
     pub fn new(
         cfg: &ApcbpConfig,
         rate_hz: f64,
-        hp_cutoff_hz: f64,
+        pre: &Prefilter,
         horizon_s: f64,
         amp_window_s: f64,
     ) -> Result<Self, ModelError> {
@@ -253,8 +260,8 @@ impl Apcbp {
             a: vec![1.0, 0.0, 0.0],
         });
         Ok(Self {
-            wflc: Wflc::new(&cfg.wflc, rate_hz, hp_cutoff_hz, horizon_s, amp_window_s)?,
-            hp: HighPass::new(hp_cutoff_hz, rate_hz)?,
+            wflc: Wflc::new(&cfg.wflc, rate_hz, pre, horizon_s, amp_window_s)?,
+            hp: pre.build(rate_hz)?,
             stages: vec![(unit.clone(), unit); cfg.pairs],
             proto: ellip2(cfg.ripple_db, cfg.selectivity),
             spread: cfg.spread,
@@ -274,7 +281,12 @@ impl Apcbp {
         let (wl, wh) = (om * self.spread, om / self.spread);
         let (bl, al) = biquad(wz * wl, p * wl, k, fs2);
         // High-pass H(ω_h/s): zeros ±jω_h/ω_z, poles ω_h/p, gain k·ω_z²/|p|² (= H(0)).
-        let (bh, ah) = biquad(wh / wz, C::new(wh, 0.0) / p.conj(), k * wz * wz / p.norm_sqr(), fs2);
+        let (bh, ah) = biquad(
+            wh / wz,
+            C::new(wh, 0.0) / p.conj(),
+            k * wz * wz / p.norm_sqr(),
+            fs2,
+        );
         let g = (gain_at(&bl, &al, w) * gain_at(&bh, &ah, w)).norm();
         let g_total = g.powi(self.stages.len() as i32);
         let mut y = s;
@@ -325,7 +337,12 @@ mod tests {
             let om = fs2 * (w / 2.0).tan();
             let (wl, wh) = (om * 1.5, om / 1.5);
             let (bl, al) = biquad(wz * wl, p * wl, k, fs2);
-            let (bh, ah) = biquad(wh / wz, C::new(wh, 0.0) / p.conj(), k * wz * wz / p.norm_sqr(), fs2);
+            let (bh, ah) = biquad(
+                wh / wz,
+                C::new(wh, 0.0) / p.conj(),
+                k * wz * wz / p.norm_sqr(),
+                fs2,
+            );
             let g = gain_at(&bl, &al, w) * gain_at(&bh, &ah, w);
             assert!(g.arg().abs() < 1e-9, "{f}: {}", g.arg());
             // …while each alone is far from it.

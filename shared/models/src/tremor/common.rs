@@ -21,9 +21,14 @@ pub struct AxisEstimate {
 /// `x − LP(x)` with a causal 2nd-order Butterworth low-pass: removes the voluntary motion
 /// (≤ 1–2 Hz) before the tremor filters that cannot cope with it (the LMS family). At 10 Hz
 /// with a 2 Hz corner its phase lead is 0.6°, inside the 2° zero-phase budget.
+///
+/// Optionally followed by a causal band-pass (Butterworth, 1st-order prototype) over the
+/// tremor band, as Riviere's WFLC is fed: it removes what the high-pass leaves between 2 and
+/// 6 Hz, at the price of its phase away from the band centre.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HighPass {
     lp: Butterworth2,
+    bp: Option<super::bandpass::Iir>,
     started: bool,
 }
 
@@ -31,8 +36,20 @@ impl HighPass {
     pub fn new(cutoff_hz: f64, rate_hz: f64) -> Result<Self, crate::ModelError> {
         Ok(Self {
             lp: Butterworth2::new(cutoff_hz, rate_hz)?,
+            bp: None,
             started: false,
         })
+    }
+
+    /// Adds the band-pass over `band_hz`.
+    pub fn with_bandpass(
+        mut self,
+        band_hz: [f64; 2],
+        rate_hz: f64,
+    ) -> Result<Self, crate::ModelError> {
+        let tf = super::zerophase::butter_bandpass(1, band_hz[0], band_hz[1], rate_hz)?;
+        self.bp = Some(super::bandpass::Iir::new(&tf));
+        Ok(self)
     }
 
     pub fn step(&mut self, x: f64) -> f64 {
@@ -41,7 +58,29 @@ impl HighPass {
             self.lp.reset(x);
             self.started = true;
         }
-        x - self.lp.step(x)
+        let h = x - self.lp.step(x);
+        match &mut self.bp {
+            Some(bp) => bp.step(h),
+            None => h,
+        }
+    }
+}
+
+/// What the FLC family and the adaptive band-pass see of the position: [`HighPass`] at
+/// `cutoff_hz`, then optionally a band-pass over `band_hz`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prefilter {
+    pub cutoff_hz: f64,
+    pub band_hz: Option<[f64; 2]>,
+}
+
+impl Prefilter {
+    pub fn build(&self, rate_hz: f64) -> Result<HighPass, crate::ModelError> {
+        let hp = HighPass::new(self.cutoff_hz, rate_hz)?;
+        match self.band_hz {
+            Some(b) => hp.with_bandpass(b, rate_hz),
+            None => Ok(hp),
+        }
     }
 }
 

@@ -12,7 +12,7 @@
 //! same at 250 Hz and at 2 kHz: with regressors `sin`, `cos` (mean square ½ each) the LMS
 //! update `w += 2μ ε x` has time constant 1/μ samples, so μ = 1 / (τ · rate).
 
-use super::common::{extrapolate_sinusoid, AmpTracker, AxisEstimate, HighPass, Rotor};
+use super::common::{extrapolate_sinusoid, AmpTracker, AxisEstimate, HighPass, Prefilter, Rotor};
 use crate::error::{path, positive, ModelError};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -40,7 +40,7 @@ impl Default for FlcConfig {
         Self {
             freq_hz: 10.0,
             harmonics: 1,
-            adapt_s: 0.3,
+            adapt_s: 0.03,
         }
     }
 }
@@ -130,7 +130,7 @@ impl Flc {
     pub fn new(
         cfg: &FlcConfig,
         rate_hz: f64,
-        hp_cutoff_hz: f64,
+        pre: &Prefilter,
         horizon_s: f64,
         amp_window_s: f64,
     ) -> Result<Self, ModelError> {
@@ -138,7 +138,7 @@ impl Flc {
         let m = cfg.harmonics;
         let w = 2.0 * PI * cfg.freq_hz / rate_hz;
         Ok(Self {
-            hp: HighPass::new(hp_cutoff_hz, rate_hz)?,
+            hp: pre.build(rate_hz)?,
             rotors: (1..=m).map(|r| Rotor::new(r as f64 * w)).collect(),
             h: Harmonics::new(m, lms_mu(cfg.adapt_s, rate_hz, m)),
             rot: (1..=m)
@@ -200,7 +200,7 @@ impl Default for WflcConfig {
             band_hz: [6.0, 14.0],
             init_freq_hz: 10.0,
             harmonics: 1,
-            adapt_s: 0.3,
+            adapt_s: 0.05,
             freq_gain_hz_per_s: 3.0,
             max_slew_hz_per_s: 5.0,
             min_amp: 0.5e-6,
@@ -273,7 +273,7 @@ impl Wflc {
     pub fn new(
         cfg: &WflcConfig,
         rate_hz: f64,
-        hp_cutoff_hz: f64,
+        pre: &Prefilter,
         horizon_s: f64,
         amp_window_s: f64,
     ) -> Result<Self, ModelError> {
@@ -281,7 +281,7 @@ impl Wflc {
         let m = cfg.harmonics;
         let to_w = 2.0 * PI / rate_hz;
         Ok(Self {
-            hp: HighPass::new(hp_cutoff_hz, rate_hz)?,
+            hp: pre.build(rate_hz)?,
             bp: super::bandpass::Iir::new(&super::zerophase::butter_bandpass(
                 1,
                 cfg.band_hz[0],
@@ -433,7 +433,7 @@ impl Bmflc {
     pub fn new(
         cfg: &BmflcConfig,
         rate_hz: f64,
-        hp_cutoff_hz: f64,
+        pre: &Prefilter,
         horizon_s: f64,
         amp_window_s: f64,
     ) -> Result<Self, ModelError> {
@@ -443,7 +443,7 @@ impl Bmflc {
             .map(|i| cfg.band_hz[0] + i as f64 * cfg.step_hz)
             .collect();
         Ok(Self {
-            hp: HighPass::new(hp_cutoff_hz, rate_hz)?,
+            hp: pre.build(rate_hz)?,
             rotors: freqs_hz
                 .iter()
                 .map(|f| Rotor::new(2.0 * PI * f / rate_hz))
@@ -471,10 +471,7 @@ impl Bmflc {
         // Dominant frequency: the grid frequency weighted by the power of its coefficients.
         let (mut pw, mut pwf) = (0.0, 0.0);
         for (i, r) in self.rotors.iter().enumerate() {
-            let (a, b) = (
-                self.w[2 * i] + g * r.s,
-                self.w[2 * i + 1] + g * r.c,
-            );
+            let (a, b) = (self.w[2 * i] + g * r.s, self.w[2 * i + 1] + g * r.c);
             self.w[2 * i] = a;
             self.w[2 * i + 1] = b;
             post += a * r.s + b * r.c;

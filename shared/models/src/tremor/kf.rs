@@ -77,7 +77,9 @@ impl KfConfig {
             return vec![0.5 * (self.band_hz[0] + self.band_hz[1])];
         }
         (0..n)
-            .map(|i| self.band_hz[0] + (self.band_hz[1] - self.band_hz[0]) * i as f64 / (n - 1) as f64)
+            .map(|i| {
+                self.band_hz[0] + (self.band_hz[1] - self.band_hz[0]) * i as f64 / (n - 1) as f64
+            })
             .collect()
     }
 }

@@ -95,6 +95,9 @@ pub struct TremorConfig {
     /// Corner of the causal high-pass that removes voluntary motion (≤ 1–2 Hz) before the
     /// FLC family and the adaptive band-pass, Hz.
     pub cutoff_hz: f64,
+    /// Band of the causal band-pass that follows that high-pass for the FLC family and the
+    /// adaptive band-pass, Hz; `[]` = none (high-pass only).
+    pub prefilter_band_hz: Vec<f64>,
     /// Time constant of the tremor amplitude and frequency estimates, s: a few tremor
     /// periods, so that they follow bursts but do not ripple at the tremor frequency.
     pub amp_window_s: f64,
@@ -124,6 +127,7 @@ impl Default for TremorConfig {
             filter: FilterKind::default(),
             latency_ms: 2.0,
             cutoff_hz: 2.0,
+            prefilter_band_hz: vec![6.0, 16.0],
             amp_window_s: 0.5,
             warmup_s: 2.0,
             max_tremor_m: 1e-3,
@@ -132,7 +136,7 @@ impl Default for TremorConfig {
             wflc: WflcConfig::default(),
             wflc_flc: WflcConfig {
                 adapt_s: 0.3,
-                flc_adapt_s: 0.5,
+                flc_adapt_s: 0.05,
                 ..WflcConfig::default()
             },
             bmflc: BmflcConfig::default(),
@@ -158,7 +162,10 @@ impl TremorConfig {
         if self.latency_ms > 50.0 {
             return Err(ModelError::invalid(
                 path(s, "latency_ms"),
-                format!("must be <= 50 ms: beyond that tremor is not predictable (got {})", self.latency_ms),
+                format!(
+                    "must be <= 50 ms: beyond that tremor is not predictable (got {})",
+                    self.latency_ms
+                ),
             ));
         }
         positive(&path(s, "amp_window_s"), self.amp_window_s)?;
@@ -197,9 +204,26 @@ impl AxisFilter {
     /// the stage-level fields; [`TremorConfig::validate`] does those). Errors name the field
     /// relative to the `[tremor]` section.
     pub fn new(cfg: &TremorConfig) -> Result<Self, ModelError> {
-        let (r, h, aw, hp) = (cfg.rate_hz, cfg.horizon_s(), cfg.amp_window_s, cfg.cutoff_hz);
+        let (r, h, aw) = (cfg.rate_hz, cfg.horizon_s(), cfg.amp_window_s);
         positive("rate_hz", r)?;
-        below_nyquist("cutoff_hz", hp, r)?;
+        below_nyquist("cutoff_hz", cfg.cutoff_hz, r)?;
+        let band = match cfg.prefilter_band_hz[..] {
+            [] => None,
+            [lo, hi] if lo > 0.0 && lo < hi && hi < r / 2.0 => Some([lo, hi]),
+            _ => {
+                return Err(ModelError::invalid(
+                    "prefilter_band_hz",
+                    format!(
+                        "must be [] or [low, high] with 0 < low < high < rate/2 (got {:?})",
+                        cfg.prefilter_band_hz
+                    ),
+                ))
+            }
+        };
+        let hp = &common::Prefilter {
+            cutoff_hz: cfg.cutoff_hz,
+            band_hz: band,
+        };
         positive("amp_window_s", aw)?;
         Ok(match cfg.filter {
             FilterKind::Flc => AxisFilter::Flc(Flc::new(&cfg.flc, r, hp, h, aw)?),
@@ -212,7 +236,8 @@ impl AxisFilter {
                     ));
                 }
                 AxisFilter::Wflc(
-                    Wflc::new(&cfg.wflc_flc, r, hp, h, aw).map_err(|e| rename(e, "wflc", "wflc_flc"))?,
+                    Wflc::new(&cfg.wflc_flc, r, hp, h, aw)
+                        .map_err(|e| rename(e, "wflc", "wflc_flc"))?,
                 )
             }
             FilterKind::Bmflc => AxisFilter::Bmflc(Bmflc::new(&cfg.bmflc, r, hp, h, aw)?),
@@ -382,7 +407,9 @@ impl TremorFilter {
         }
         let mut est = self.bank.step(x);
         let sane = |e: &AxisEstimate, lim: f64| {
-            [e.tremor, e.pred, e.freq_hz, e.amp].iter().all(|v| v.is_finite())
+            [e.tremor, e.pred, e.freq_hz, e.amp]
+                .iter()
+                .all(|v| v.is_finite())
                 && e.tremor.abs() <= lim
                 && e.pred.abs() <= lim
         };

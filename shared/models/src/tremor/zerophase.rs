@@ -231,7 +231,11 @@ impl Reference {
         // stay rejected too).
         let n = h.len() as f64;
         let w: Vec<f64> = (0..h.len())
-            .map(|i| (std::f64::consts::PI * (i as f64 + 1.0) / (n + 1.0)).sin().powi(2))
+            .map(|i| {
+                (std::f64::consts::PI * (i as f64 + 1.0) / (n + 1.0))
+                    .sin()
+                    .powi(2)
+            })
             .collect();
         let (dc, ws) = (h.iter().sum::<f64>(), w.iter().sum::<f64>());
         for (v, wi) in h.iter_mut().zip(&w) {
@@ -282,7 +286,10 @@ mod tests {
         let bp = butter_bandpass(2, 6.0, 16.0, fs).unwrap();
         assert_eq!(bp.a.len(), 5);
         for f in [6.0, 16.0] {
-            assert!((gain(&bp, f, fs).norm() - 0.5f64.sqrt()).abs() < 1e-9, "{f}");
+            assert!(
+                (gain(&bp, f, fs).norm() - 0.5f64.sqrt()).abs() < 1e-9,
+                "{f}"
+            );
         }
         let fc = (warp(6.0, fs) * warp(16.0, fs)).sqrt();
         let f0 = (fc / (2.0 * fs)).atan() * fs / PI;
@@ -297,7 +304,9 @@ mod tests {
         let bp = butter_bandpass(2, 6.0, 16.0, fs).unwrap();
         let n = 2500;
         let f = 10.0;
-        let x: Vec<f64> = (0..n).map(|k| (2.0 * PI * f * k as f64 / fs).sin()).collect();
+        let x: Vec<f64> = (0..n)
+            .map(|k| (2.0 * PI * f * k as f64 / fs).sin())
+            .collect();
         let y = filtfilt(&bp, &x).unwrap();
         // Gain |H(f)|² and no phase: away from the ends y = |H|² x to the decay of the
         // transients (poles at |z| ≈ 0.8 → negligible after 200 samples).
