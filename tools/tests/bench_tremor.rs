@@ -12,13 +12,15 @@ fn write_recording(path: &std::path::Path, seconds: f64) {
     let mut s = String::new();
     for k in 0..n {
         let t = k as f64 / 250.0;
-        let tr = 0.010 * (2.0 * PI * 10.0 * t).sin();
+        // Tremor on every axis (the score is the mean over axes; an axis without tremor has
+        // no reference to remove).
+        let tr = |ph: f64| 0.010 * (2.0 * PI * 10.0 * t + ph).sin();
         let v = 0.3 * (2.0 * PI * 0.3 * t).sin();
         s += &format!(
             "{k}.000000,{:.6},{:.6},{:.6},200.0\n",
-            5.0 + v + tr,
-            6.0 + tr,
-            7.0 - v
+            5.0 + v + tr(0.0),
+            6.0 + tr(1.0),
+            7.0 - v + tr(2.0)
         );
     }
     std::fs::write(path, s).unwrap();

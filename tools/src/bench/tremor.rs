@@ -14,6 +14,10 @@
 //! anchors are fitted here too — on all files, leave-one-out (the honest figure for unseen
 //! data) and per file (the oracle) — so ours and the anchors' figures come from one run.
 
+// Per-sample code indexes several parallel series (axes, estimates, references) with one
+// index; zipping them would be harder to read.
+#![allow(clippy::needless_range_loop)]
+
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
@@ -312,15 +316,13 @@ fn fir_normal_eq(x: &[f64], rf: &[f64], h: usize, from: usize) -> NormalEq {
     let mut a = DMatrix::<f64>::zeros(m, m);
     let mut b = DVector::<f64>::zeros(m);
     let mut phi = DVector::<f64>::zeros(m);
-    {
-        for k in from.max(FIR_TAPS + h)..x.len() {
-            let t = k - h;
-            for j in 0..m {
-                phi[j] = x[t - j - 1] - x[t];
-            }
-            a.syger(1.0, &phi, &phi, 1.0);
-            b.axpy(rf[k], &phi, 1.0);
+    for k in from.max(FIR_TAPS + h)..x.len().min(rf.len()) {
+        let t = k - h;
+        for j in 0..m {
+            phi[j] = x[t - j - 1] - x[t];
         }
+        a.syger(1.0, &phi, &phi, 1.0);
+        b.axpy(rf[k], &phi, 1.0);
     }
     (a, b)
 }

@@ -274,7 +274,7 @@ impl Awf {
         }
         self.seen = self.seen.saturating_add(1);
         let ready = self.seen >= self.len;
-        if ready && (self.seen + self.phase) % self.stride == 0 {
+        if ready && (self.seen + self.phase).is_multiple_of(self.stride) {
             self.train();
         }
         if ready {
