@@ -5,7 +5,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use std::f64::consts::PI;
 use std::hint::black_box;
 use steadytip_contract::StateSample;
-use steadytip_models::{AxisFilter, FilterKind, TremorConfig, TremorFilter};
+use steadytip_models::{AxisFilter, FilterKind, TremorBank, TremorConfig, TremorFilter};
 
 fn signal(k: usize, rate: f64) -> f64 {
     let t = k as f64 / rate;
@@ -14,7 +14,11 @@ fn signal(k: usize, rate: f64) -> f64 {
 
 fn per_axis(c: &mut Criterion) {
     for rate in [2000.0, 250.0] {
-        for kind in FilterKind::ALL {
+        // awf3 filters the three axes jointly: measured in `joint` below.
+        for kind in FilterKind::ALL
+            .into_iter()
+            .filter(|k| *k != FilterKind::Awf3)
+        {
             let cfg = TremorConfig {
                 rate_hz: rate,
                 filter: kind,
@@ -31,6 +35,33 @@ fn per_axis(c: &mut Criterion) {
                 b.iter(|| {
                     k += 1;
                     black_box(f.step(black_box(signal(k, rate))))
+                })
+            });
+        }
+    }
+}
+
+/// Both AWF forms on three axes: per sample of all three axes.
+fn joint(c: &mut Criterion) {
+    for rate in [2000.0, 250.0] {
+        for kind in [FilterKind::Awf, FilterKind::Awf3] {
+            let cfg = TremorConfig {
+                rate_hz: rate,
+                filter: kind,
+                ..TremorConfig::default()
+            };
+            let mut f = TremorBank::new(&cfg).unwrap();
+            let mut k = 0;
+            while k < (3.0 * rate) as usize {
+                let x = signal(k, rate);
+                f.step([x, x + 0.1, x + 0.2]);
+                k += 1;
+            }
+            c.bench_function(&format!("bank3/{}/{rate}Hz", kind.name()), |b| {
+                b.iter(|| {
+                    k += 1;
+                    let x = signal(k, rate);
+                    black_box(f.step(black_box([x, x + 0.1, x + 0.2])))
                 })
             });
         }
@@ -63,6 +94,6 @@ criterion_group! {
         .sample_size(20)
         .warm_up_time(std::time::Duration::from_millis(300))
         .measurement_time(std::time::Duration::from_millis(800));
-    targets = per_axis, stage
+    targets = per_axis, joint, stage
 }
 criterion_main!(benches);
