@@ -42,9 +42,9 @@ impl Default for KfConfig {
             band_hz: [6.0, 14.0],
             resonators: 9,
             q_voluntary_m2_s3: 1e-5,
-            q_tremor_m2_s: 1e-11,
-            damping_per_s: 0.0,
-            meas_noise_m: 1e-6,
+            q_tremor_m2_s: 1e-10,
+            damping_per_s: 2.0,
+            meas_noise_m: 3e-6,
         }
     }
 }
