@@ -2,6 +2,7 @@
 
 mod allan;
 mod baseline;
+mod bench;
 mod error;
 mod estimate;
 mod export;
@@ -61,6 +62,11 @@ enum Cmd {
     /// Run the orientation Kalman filter (gyro + TRIAD of gravity and magnetic north) offline
     /// on a recorded IMU file; writes `t,qw,qx,qy,qz`.
     Estimate(estimate::EstimateArgs),
+    /// Benchmark algorithms on real recordings and on the simulator, beside their anchors.
+    Bench {
+        #[command(subcommand)]
+        cmd: bench::BenchCmd,
+    },
     /// Print the wire contract: every payload's byte layout, for programs outside Rust.
     Contract {
         /// Print the Markdown tables of docs/contract.md.
@@ -220,6 +226,7 @@ fn main() -> ExitCode {
         Cmd::Allan(a) => allan::run(a),
         Cmd::Estimate(a) => estimate::run(a),
         Cmd::FitHysteresis(a) => fit_hysteresis::run(a),
+        Cmd::Bench { cmd } => bench::run(cmd).map(|_| true).map_err(CliError::Input),
         Cmd::Contract { markdown } => {
             if markdown {
                 print!("{}", steadytip_contract::layout::markdown());

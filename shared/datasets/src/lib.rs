@@ -28,3 +28,5 @@ pub enum DataError {
         reason: String,
     },
 }
+
+pub mod m2s2;

@@ -32,7 +32,7 @@ pub use kalman::CaKalman1;
 pub use manipulator::{Manipulator, ManipulatorConfig};
 pub use orientation::{ImuSample, OrientationKf, OrientationKfConfig, OrientationOutput};
 pub use sensing::{Sensing, SensingConfig};
-pub use tremor::{TremorConfig, TremorFilter};
+pub use tremor::{AxisFilter, FilterKind, TremorBank, TremorConfig, TremorFilter};
 
 use serde::{Deserialize, Serialize};
 use steadytip_contract::{CalibratedSample, CommandSample, IntentSample, RawSample, StateSample};
