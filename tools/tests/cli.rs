@@ -90,3 +90,41 @@ fn recover_refuses_a_file_that_is_not_mcap() {
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("x.mcap") && !err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn a_second_run_with_the_same_instance_is_refused_and_the_first_is_undisturbed() {
+    let inst = format!("dup-{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("first.json");
+    let first = Command::new(BIN)
+        .args([
+            "run",
+            "-q",
+            "--duration",
+            "3",
+            "--instance",
+            &inst,
+            "--summary-json",
+        ])
+        .arg(&json)
+        .spawn()
+        .unwrap();
+    // Wait until the first launcher's node exists.
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let second = Command::new(BIN)
+        .args(["run", "-q", "--duration", "1", "--instance", &inst])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("already running") && err.contains(&inst),
+        "{err}"
+    );
+    let out = first.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(s["samples"]["raw"], 6000, "{s}");
+    assert_eq!(s["failure"], serde_json::Value::Null, "{s}");
+}

@@ -16,8 +16,10 @@ const STALE_NS: u64 = 2 * PERIOD_NS;
 const PAIR_WAIT_NS: u64 = PERIOD_NS;
 /// How long to poll for a state that is being published at this moment.
 const PAIR_SPIN_NS: u64 = 50_000;
-/// States kept for pairing: covers any reordering between the two queues.
-const STATE_RING: usize = 16;
+/// States kept for pairing: as many as a subscriber queue holds (`bus` QoS), so that however
+/// far the tremor stage falls behind estimation (a stall of its process), the state of every
+/// queued intent is still here. 16 (8 ms) lost the commands of a tremor stall.
+const STATE_RING: usize = 2048;
 
 /// steadytip actuation: subscribes `intent` (wakes on it) and `state`, publishes `command`
 /// (config section `[actuation]`). In realtime mode, when `intent` stops for more than two
@@ -58,6 +60,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let drain_states = |states: &mut VecDeque<StateSample>| -> Result<bool, RuntimeError> {
         let mut got = false;
         while let Some(s) = states_in.recv()? {
+            // The ring stays sorted by seq (binary search below): a seq that goes back means
+            // the instrument started over, and the older states belong to another run.
+            if states.back().is_some_and(|b| b.header.seq >= s.header.seq) {
+                states.clear();
+            }
             if states.len() == STATE_RING {
                 states.pop_front();
             }
@@ -73,7 +80,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
         while let Some((intent, since_ns)) = pending.front().copied() {
             let k = intent.header.seq;
-            if !states.iter().any(|s| s.header.seq >= k) {
+            // States arrive in seq order: the newest tells whether state k can still come.
+            if states.back().is_none_or(|s| s.header.seq < k) {
                 // Estimation is writing state k into our queue right now (the race above):
                 // it is microseconds away, and nothing else would wake us for it.
                 let until = now_ns() + PAIR_SPIN_NS;
@@ -82,9 +90,12 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             // State k, or the newest one before it if k was lost or is late beyond reason.
-            let state = states.iter().rev().find(|s| s.header.seq <= k).copied();
-            let newer_exists = states.iter().any(|s| s.header.seq > k);
-            let matched = state.is_some_and(|s| s.header.seq == k);
+            let (state, matched) = match states.binary_search_by_key(&k, |s| s.header.seq) {
+                Ok(i) => (Some(states[i]), true),
+                Err(0) => (None, false),
+                Err(i) => (Some(states[i - 1]), false),
+            };
+            let newer_exists = states.back().is_some_and(|s| s.header.seq > k);
             if !matched && !newer_exists && now_ns() - since_ns <= PAIR_WAIT_NS {
                 break;
             }

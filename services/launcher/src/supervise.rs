@@ -367,6 +367,16 @@ impl Supervisor {
 pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
     let cfg = &opts.config;
     cfg.validate()?;
+    // Two pipelines of one instance would fight over every channel (one publisher each):
+    // refuse before touching anything of the running one.
+    let running = bus::live_node_pids(&format!("{}-launcher", cfg.run.instance));
+    if let Some(pid) = running.first() {
+        return Err(LaunchError::Config(format!(
+            "instance {:?} is already running (its launcher is pid {pid}): stop it, or give \
+             this run another name (--instance NAME / run.instance)",
+            cfg.run.instance
+        )));
+    }
     let t0 = Instant::now();
     let run_dir = match &opts.record {
         Some(r) => PathBuf::from(format!("{}.parts", r.display())),

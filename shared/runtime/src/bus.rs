@@ -219,6 +219,29 @@ pub fn cleanup_dead_nodes() -> usize {
     cleaned
 }
 
+/// Pids of the live processes holding a node of this name (`<instance>-<process>`): a second
+/// pipeline with the same instance name finds the first one's launcher here.
+pub fn live_node_pids(name: &str) -> Vec<u32> {
+    use iceoryx2::node::NodeView;
+    set_log_level(LogLevel::Error);
+    let mut pids = Vec::new();
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = state {
+            if let Some(d) = view.details() {
+                if d.name().as_str() == name {
+                    pids.push(
+                        view.id()
+                            .pid::<ipc::Service>()
+                            .map_or(0, |p| p.value() as u32),
+                    );
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    pids
+}
+
 pub struct Output<T: Payload> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
