@@ -17,6 +17,7 @@ use thiserror::Error;
 use crate::drive::DriveConfig;
 pub use crate::imu::ImuConfig;
 use crate::manipulator::ManipulatorConfig;
+pub use crate::replay::ReplayConfig;
 pub use crate::tracker::TrackerConfig;
 
 /// Errors of the simulator. Configuration errors name the field as `sim.<field>` so a user can
@@ -32,6 +33,15 @@ pub enum SimError {
         reason: String,
         /// The offending value, formatted.
         got: String,
+    },
+    /// The replay recording (`sim.replay.file`) cannot be used: unreadable, malformed or too
+    /// short. `path` is the file actually tried (after [`crate::replay::resolve_file`]).
+    #[error("sim.replay.file {}: {reason}", path.display())]
+    Replay {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong with it (with the line of the first bad row when it is malformed).
+        reason: String,
     },
 }
 
@@ -125,7 +135,8 @@ impl Default for CalibrationConfig {
 /// World frame: z up (gravity is −z), x points to magnetic north. Body frame: z along the tool
 /// from the handle marker toward the tip.
 ///
-/// Sections: the hand motion is flat in `[sim]`; `[sim.jerks]`, `[sim.calibration]`, the IMU
+/// Sections: the hand motion is flat in `[sim]`; `[sim.jerks]`, `[sim.calibration]`, the replay
+/// of a recorded hand `[sim.replay]`, the IMU
 /// `[sim.imu]` (with one sub-table per sensor error effect) and the optical tracker
 /// `[sim.tracker]`, the piezo manipulator `[sim.manipulator]` and the open-loop drive
 /// `[sim.drive]` are tables of their own.
@@ -164,6 +175,8 @@ pub struct SimConfig {
     pub jerks: JerkConfig,
     /// Timing of the `calibration` scenario.
     pub calibration: CalibrationConfig,
+    /// Replay of a real recorded hand motion (`[sim.replay]`) in place of the synthetic one.
+    pub replay: ReplayConfig,
 
     /// The all-accelerometer IMU, magnetometer and temperature sensor, with their error effects.
     pub imu: ImuConfig,
@@ -194,6 +207,7 @@ impl Default for SimConfig {
             tip_offset_body_m: [0.0, 0.0, 0.18],
             jerks: JerkConfig::default(),
             calibration: CalibrationConfig::default(),
+            replay: ReplayConfig::default(),
             imu: ImuConfig::default(),
             tracker: TrackerConfig::default(),
             manipulator: ManipulatorConfig::default(),
@@ -313,6 +327,16 @@ impl SimConfig {
             -180.0,
             180.0,
         )?;
+        self.replay.validate()?;
+        if self.replay.enabled && matches!(self.scenario, Scenario::Calibration | Scenario::Clamped)
+        {
+            return Err(bad(
+                "replay.enabled",
+                "needs a hand-held scenario (hold, pointing, circle): the calibration fixture and \
+                 the vise have no hand to replay",
+                self.scenario,
+            ));
+        }
         self.imu.validate()?;
         self.tracker.validate()?;
         self.manipulator.validate()?;

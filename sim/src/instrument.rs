@@ -1,5 +1,7 @@
 //! The simulated instrument: hand motion → sensors, command → manipulator → tip.
 
+use std::sync::Arc;
+
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -10,6 +12,7 @@ use crate::config::{SimConfig, SimError};
 use crate::imu::{ImuModel, G_MPS2};
 use crate::manipulator::Manipulator;
 use crate::motion::{second_difference_of, HandMotion, HandPose};
+use crate::replay::Replay;
 use crate::tracker::Dropouts;
 /// Step of the central difference that gives the accelerometers' true acceleration (see
 /// [`crate::motion::second_difference`] for the error budget).
@@ -69,13 +72,18 @@ pub struct Instrument {
 }
 
 impl Instrument {
-    /// Validate `cfg` and draw the hand-motion parameters from its seed.
+    /// Validate `cfg`, draw the hand-motion parameters from its seed and, with
+    /// `sim.replay.enabled`, load the recording (once; [`SimError::Replay`] names the file).
     pub fn new(cfg: &SimConfig) -> Result<Self, SimError> {
         cfg.validate()?;
         let mut params = ChaCha8Rng::seed_from_u64(cfg.seed);
         let noise_seed = params.get_seed();
         params.set_stream(PARAM_STREAM);
-        let motion = HandMotion::new(cfg, &mut params);
+        let mut motion = HandMotion::new(cfg, &mut params);
+        if cfg.replay.enabled {
+            let replay = Replay::load(&cfg.replay)?;
+            motion = motion.with_replay(Arc::new(replay), cfg.replay.orientation);
+        }
         let dropout_key = params.random::<u64>();
         let imu = ImuModel::new(&cfg.imu, period_s(), noise_seed, DRIFT_STREAM);
         let manipulator = Manipulator::new(&cfg.manipulator, &cfg.drive, period_s())?;

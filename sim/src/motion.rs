@@ -7,12 +7,14 @@
 //! numerically at any instant.
 
 use std::f64::consts::{PI, TAU};
+use std::sync::Arc;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::{CalibrationConfig, Scenario, SimConfig};
+use crate::replay::{Replay, ReplayOrientation};
 use crate::tracker::PoissonEvents;
 
 /// Period between pointing targets.
@@ -156,6 +158,8 @@ pub struct HandMotion {
     target_key: u64,
     jerks: Option<Jerks>,
     calibration: Vec<CalSegment>,
+    /// A recorded hand replacing the synthetic translation ([`crate::replay`]).
+    replay: Option<(Arc<Replay>, ReplayOrientation)>,
 }
 
 /// Myoclonic jerks: Poisson arrivals, `A·sin⁴(π·τ/D)` along a random unit direction.
@@ -362,7 +366,22 @@ impl HandMotion {
             target_key,
             jerks,
             calibration,
+            replay: None,
         }
+    }
+
+    /// The same hand, its tip following `replay` (the synthetic voluntary motion, tremor,
+    /// drift and jerks are no longer used; the orientation is made as `orientation` says).
+    /// The random draws of [`new`](Self::new) are unchanged, so a seed's wander is the same
+    /// with and without replay.
+    pub fn with_replay(mut self, replay: Arc<Replay>, orientation: ReplayOrientation) -> Self {
+        self.replay = Some((replay, orientation));
+        self
+    }
+
+    /// The recording the tip follows, if any.
+    pub fn replay(&self) -> Option<&Replay> {
+        self.replay.as_ref().map(|(r, _)| r.as_ref())
     }
 
     /// True when a hand holds the instrument (tremor, jerks, drift and wander apply); false on
@@ -392,8 +411,12 @@ impl HandMotion {
             )
     }
 
-    /// Voluntary motion relative to home.
+    /// Voluntary motion relative to home (for a replay: the recording minus its tremor).
     pub fn intent_offset_m(&self, t_s: f64) -> Vector3<f64> {
+        if let Some((r, _)) = &self.replay {
+            let (pos, tremor) = r.at(t_s);
+            return pos - tremor;
+        }
         match self.scenario {
             Scenario::Hold | Scenario::Calibration | Scenario::Clamped => Vector3::zeros(),
             Scenario::Circle => {
@@ -417,6 +440,9 @@ impl HandMotion {
 
     /// The full pose at `t_s`.
     pub fn pose(&self, t_s: f64) -> HandPose {
+        if let Some((r, orientation)) = &self.replay {
+            return self.replay_pose(r, *orientation, t_s);
+        }
         let intent_pos_m = self.home_m + self.intent_offset_m(t_s);
         let (tremor_m, jerk_m, drift_m, orientation) = if self.hand_moves() {
             let tremor_m = Vector3::from_fn(|i, _| self.tremor[i].value(t_s));
@@ -446,6 +472,32 @@ impl HandMotion {
             drift_m,
             null_tip_pos_m,
             handle_pos_m,
+            orientation,
+        }
+    }
+}
+
+impl HandMotion {
+    fn replay_pose(&self, r: &Replay, orientation: ReplayOrientation, t_s: f64) -> HandPose {
+        let (pos, tremor_m) = r.at(t_s);
+        let null_tip_pos_m = self.home_m + pos;
+        let wander = || Vector3::from_fn(|i, _| self.wander[i].value(t_s));
+        let rot_body = match orientation {
+            ReplayOrientation::Constant => Vector3::zeros(),
+            ReplayOrientation::Wander => wander(),
+            ReplayOrientation::Synthetic => {
+                wander() + Vector3::from_fn(|i, _| self.angular_tremor[i].value(t_s))
+            }
+        };
+        let orientation = self.base * UnitQuaternion::from_scaled_axis(rot_body);
+        HandPose {
+            // `null_tip − tremor`: the decomposition adds up to one rounding.
+            intent_pos_m: null_tip_pos_m - tremor_m,
+            tremor_m,
+            jerk_m: Vector3::zeros(),
+            drift_m: Vector3::zeros(),
+            null_tip_pos_m,
+            handle_pos_m: null_tip_pos_m - orientation * self.tip_offset_body_m,
             orientation,
         }
     }

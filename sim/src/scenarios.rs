@@ -30,6 +30,7 @@ pub const PRESETS: &[Preset] = &[
     preset!("calibration"),
     preset!("clamped"),
     preset!("actuator-id"),
+    preset!("replay"),
 ];
 
 impl Preset {

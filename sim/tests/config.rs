@@ -5,6 +5,7 @@ use steadytip_sim::{Instrument, Scenario, SimConfig, SimError};
 fn field_of(e: &SimError) -> &str {
     match e {
         SimError::InvalidConfig { field, .. } => field,
+        SimError::Replay { .. } => "sim.replay.file",
     }
 }
 

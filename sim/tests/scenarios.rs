@@ -29,6 +29,8 @@ fn every_scenario_file_parses_validates_and_names_its_scenario() {
         ("tracing", Scenario::Circle),
         ("calibration", Scenario::Calibration),
         ("clamped", Scenario::Clamped),
+        // The hand is a recording; the scenario only has to be a hand-held one.
+        ("replay", Scenario::Hold),
     ];
     for (name, scenario) in cases {
         let path = repo_file(&format!("config/scenarios/{name}.toml"));
