@@ -3,9 +3,11 @@
 //! * [`allan`]: overlapping Allan deviation (same estimator as Python `allantools.oadev`,
 //!   `data_type='freq'`), its confidence (equivalent degrees of freedom) and the IEEE-952
 //!   noise terms read off the log-log curve;
-//! * [`plot`]: the log-log Allan plot as SVG.
+//! * [`plot`]: the log-log Allan plot as SVG;
+//! * [`identify`]: residual diagnosis and greedy selection of the effect a model lacks.
 
 pub mod allan;
+pub mod identify;
 pub mod plot;
 
 use thiserror::Error;
@@ -25,7 +27,7 @@ pub enum AnalysisError {
 }
 
 impl AnalysisError {
-    pub(crate) fn input(what: impl Into<String>, reason: impl Into<String>) -> Self {
+    pub fn input(what: impl Into<String>, reason: impl Into<String>) -> Self {
         AnalysisError::Input {
             what: what.into(),
             reason: reason.into(),

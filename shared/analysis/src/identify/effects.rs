@@ -1,0 +1,410 @@
+//! The library of candidate effects: each turns the data into regressors that a model linear
+//! in its parameters can take on. Every threshold and time constant is set from the data
+//! (input range, quantiles, record length, sample rate), never from outside knowledge.
+
+use super::stats::{mean, peaks, spectrum};
+use std::collections::BTreeMap;
+use steadytip_models::hysteresis::PlayBank;
+
+/// A parameter of a found effect.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(untagged)]
+pub enum Param {
+    Num(f64),
+    Text(String),
+    List(Vec<f64>),
+}
+
+/// The kinds of effect the library knows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EffectKind {
+    Delay,
+    Rate,
+    Hysteresis,
+    Saturation,
+    Creep,
+    Drift,
+    Temperature,
+    Coupling,
+    Periodic,
+    Harmonic,
+    Dynamics,
+    Autoregressive,
+}
+
+impl EffectKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EffectKind::Delay => "delay",
+            EffectKind::Rate => "rate",
+            EffectKind::Hysteresis => "hysteresis",
+            EffectKind::Saturation => "saturation",
+            EffectKind::Creep => "creep",
+            EffectKind::Drift => "drift",
+            EffectKind::Temperature => "temperature",
+            EffectKind::Coupling => "coupling",
+            EffectKind::Periodic => "periodic",
+            EffectKind::Harmonic => "harmonic",
+            EffectKind::Dynamics => "dynamics",
+            EffectKind::Autoregressive => "autoregressive",
+        }
+    }
+}
+
+/// One regressor column over the whole record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Col {
+    pub name: String,
+    pub data: Vec<f64>,
+}
+
+/// A candidate: columns to add, optionally one base column replaced (a pure delay replaces
+/// the input by its lagged copy, adding no parameter).
+#[derive(Debug, Clone)]
+pub struct Candidate {
+    pub kind: EffectKind,
+    /// Identifies the candidate so the same effect is not added twice.
+    pub key: String,
+    pub source: String,
+    pub add: Vec<Col>,
+    pub replace: Option<(usize, Col)>,
+    pub params: BTreeMap<String, Param>,
+}
+
+impl Candidate {
+    fn new(kind: EffectKind, source: &str, add: Vec<Col>) -> Self {
+        let mut params = BTreeMap::new();
+        params.insert("source".into(), Param::Text(source.into()));
+        Self {
+            kind,
+            key: format!("{}:{source}", kind.name()),
+            source: source.into(),
+            add,
+            replace: None,
+            params,
+        }
+    }
+    pub fn n_params(&self) -> usize {
+        self.add.len()
+    }
+}
+
+/// What the generators see.
+pub struct Context<'a> {
+    pub rate_hz: f64,
+    pub n_train: usize,
+    pub t_s: &'a [f64],
+}
+
+fn lag(x: &[f64], d: usize) -> Vec<f64> {
+    let n = x.len();
+    (0..n)
+        .map(|i| if i >= d { x[i - d] } else { x[0] })
+        .collect()
+}
+
+fn quantile(x: &[f64], q: f64) -> f64 {
+    let mut v = x.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn range(x: &[f64]) -> (f64, f64) {
+    x.iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        })
+}
+
+/// Central-difference derivative, per second.
+pub fn derivative(x: &[f64], rate_hz: f64) -> Vec<f64> {
+    let n = x.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
+            (x[b] - x[a]) * rate_hz / (b - a).max(1) as f64
+        })
+        .collect()
+}
+
+/// Pure delay of input `x` (base column `idx`): the lag 1..=max that best matches the part
+/// of the output the input explains, `partial = residual + b·x`.
+pub fn delay(
+    ctx: &Context,
+    name: &str,
+    idx: usize,
+    x: &[f64],
+    partial: &[f64],
+) -> Option<Candidate> {
+    let nt = ctx.n_train;
+    let max = ((0.05 * ctx.rate_hz).round() as usize)
+        .clamp(10, 200)
+        .min(nt / 10);
+    let mx = mean(&x[..nt]);
+    let xc: Vec<f64> = x[..nt].iter().map(|v| v - mx).collect();
+    let pm = mean(&partial[..nt]);
+    let pc: Vec<f64> = partial[..nt].iter().map(|v| v - pm).collect();
+    let score = |d: usize| {
+        let a = &pc[max..];
+        let b = &xc[max - d..nt - d];
+        let den = super::stats::dot(b, b).sqrt();
+        if den > 0.0 {
+            super::stats::dot(a, b) / den
+        } else {
+            0.0
+        }
+    };
+    let s0 = score(0);
+    let (best, sb) = (1..=max)
+        .map(|d| (d, score(d)))
+        .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()).then(b.0.cmp(&a.0)))?;
+    if sb.abs() <= s0.abs() {
+        return None;
+    }
+    let mut c = Candidate::new(EffectKind::Delay, name, vec![]);
+    c.replace = Some((
+        idx,
+        Col {
+            name: format!("{name}(t-{best})"),
+            data: lag(x, best),
+        },
+    ));
+    c.params
+        .insert("lag_samples".into(), Param::Num(best as f64));
+    c.params
+        .insert("delay_s".into(), Param::Num(best as f64 / ctx.rate_hz));
+    Some(c)
+}
+
+pub fn rate(ctx: &Context, name: &str, x: &[f64]) -> Candidate {
+    let dx = derivative(x, ctx.rate_hz);
+    let mx = mean(&x[..ctx.n_train]);
+    let add = vec![
+        Col {
+            name: format!("d{name}/dt"),
+            data: dx.clone(),
+        },
+        Col {
+            name: format!("|d{name}/dt|"),
+            data: dx.iter().map(|v| v.abs()).collect(),
+        },
+        Col {
+            name: format!("|d{name}/dt|*{name}"),
+            data: dx.iter().zip(x).map(|(d, v)| d.abs() * (v - mx)).collect(),
+        },
+    ];
+    Candidate::new(EffectKind::Rate, name, add)
+}
+
+/// Play-operator thresholds as fractions of the input's range on the training segment.
+pub const PLAY_FRACTIONS: [f64; 6] = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3];
+
+pub fn hysteresis(ctx: &Context, name: &str, x: &[f64]) -> Candidate {
+    let (lo, hi) = range(&x[..ctx.n_train]);
+    let r: Vec<f64> = PLAY_FRACTIONS.iter().map(|f| f * (hi - lo)).collect();
+    let mut bank = PlayBank::new(r.clone(), x[0]);
+    let mut cols: Vec<Vec<f64>> = vec![Vec::with_capacity(x.len()); r.len()];
+    for &v in x {
+        bank.step(v);
+        for (c, s) in cols.iter_mut().zip(bank.state_v()) {
+            c.push(*s);
+        }
+    }
+    let add = cols
+        .into_iter()
+        .zip(&r)
+        .map(|(data, r)| Col {
+            name: format!("play[{name}, r={r:.4e}]"),
+            data,
+        })
+        .collect();
+    let mut c = Candidate::new(EffectKind::Hysteresis, name, add);
+    c.params.insert("thresholds".into(), Param::List(r));
+    c
+}
+
+pub const DEADZONE_QUANTILES_LOW: [f64; 3] = [0.05, 0.15, 0.3];
+pub const DEADZONE_QUANTILES_HIGH: [f64; 3] = [0.7, 0.85, 0.95];
+
+pub fn saturation(ctx: &Context, name: &str, x: &[f64]) -> Candidate {
+    let xt = &x[..ctx.n_train];
+    let mut add = vec![];
+    let mut knees = vec![];
+    for q in DEADZONE_QUANTILES_LOW {
+        let d = quantile(xt, q);
+        knees.push(d);
+        add.push(Col {
+            name: format!("min({name}-{d:.4e},0)"),
+            data: x.iter().map(|v| (v - d).min(0.0)).collect(),
+        });
+    }
+    for q in DEADZONE_QUANTILES_HIGH {
+        let d = quantile(xt, q);
+        knees.push(d);
+        add.push(Col {
+            name: format!("max({name}-{d:.4e},0)"),
+            data: x.iter().map(|v| (v - d).max(0.0)).collect(),
+        });
+    }
+    let mut c = Candidate::new(EffectKind::Saturation, name, add);
+    c.params.insert("knees".into(), Param::List(knees));
+    c
+}
+
+/// Creep time constants: four, log-spaced from max(20 samples, T/300) to T/5 (T: record).
+pub fn creep_time_constants(ctx: &Context, n: usize) -> Vec<f64> {
+    let t = n as f64 / ctx.rate_hz;
+    let lo = (20.0 / ctx.rate_hz).max(t / 300.0);
+    let hi = t / 5.0;
+    if hi <= lo * 1.5 {
+        return vec![];
+    }
+    (0..4)
+        .map(|j| lo * (hi / lo).powf(j as f64 / 3.0))
+        .collect()
+}
+
+pub fn first_order_lag(x: &[f64], tau_s: f64, rate_hz: f64) -> Vec<f64> {
+    let a = (-1.0 / (tau_s * rate_hz)).exp();
+    let mut c = x[0];
+    x.iter()
+        .map(|&v| {
+            c = a * c + (1.0 - a) * v;
+            c
+        })
+        .collect()
+}
+
+pub fn creep(ctx: &Context, name: &str, x: &[f64]) -> Option<Candidate> {
+    let taus = creep_time_constants(ctx, x.len());
+    if taus.is_empty() {
+        return None;
+    }
+    let add = taus
+        .iter()
+        .map(|&tau| Col {
+            name: format!("lag[{name}, tau={tau:.3e}s]"),
+            data: first_order_lag(x, tau, ctx.rate_hz),
+        })
+        .collect();
+    let mut c = Candidate::new(EffectKind::Creep, name, add);
+    c.params
+        .insert("time_constants_s".into(), Param::List(taus));
+    Some(c)
+}
+
+pub fn drift(ctx: &Context) -> Candidate {
+    let t = ctx.t_s;
+    let add = vec![
+        Col {
+            name: "t".into(),
+            data: t.to_vec(),
+        },
+        Col {
+            name: "t^2".into(),
+            data: t.iter().map(|v| v * v).collect(),
+        },
+    ];
+    Candidate::new(EffectKind::Drift, "time", add)
+}
+
+pub fn coupling(name: &str, x: &[f64]) -> Candidate {
+    let lname = name.to_ascii_lowercase();
+    let kind = if lname.contains("temp") {
+        EffectKind::Temperature
+    } else {
+        EffectKind::Coupling
+    };
+    Candidate::new(
+        kind,
+        name,
+        vec![Col {
+            name: name.into(),
+            data: x.to_vec(),
+        }],
+    )
+}
+
+/// Sine/cosine at the largest peak of the training residual's spectrum.
+pub fn periodic(ctx: &Context, resid_train: &[f64]) -> Option<Candidate> {
+    let seg = (resid_train.len() / 4)
+        .next_power_of_two()
+        .clamp(256, 1 << 15);
+    let seg = if seg > resid_train.len() {
+        seg / 2
+    } else {
+        seg
+    };
+    let spec = spectrum(resid_train, ctx.rate_hz, seg);
+    if spec.len() < 8 {
+        return None;
+    }
+    let df = spec[1].0;
+    let (f, a) = *peaks(&spec, 3.0 * df, 1).first()?;
+    let w = 2.0 * std::f64::consts::PI * f;
+    let add = vec![
+        Col {
+            name: format!("sin(2pi {f:.4} t)"),
+            data: ctx.t_s.iter().map(|t| (w * t).sin()).collect(),
+        },
+        Col {
+            name: format!("cos(2pi {f:.4} t)"),
+            data: ctx.t_s.iter().map(|t| (w * t).cos()).collect(),
+        },
+    ];
+    let mut c = Candidate::new(EffectKind::Periodic, &format!("{f:.3} Hz"), add);
+    c.key = format!("periodic:{:.2}", f);
+    c.params.insert("freq_hz".into(), Param::Num(f));
+    c.params.insert("peak_amplitude_rms".into(), Param::Num(a));
+    Some(c)
+}
+
+pub fn harmonic(ctx: &Context, name: &str, x: &[f64]) -> Candidate {
+    let (lo, hi) = range(&x[..ctx.n_train]);
+    let (mid, half) = (0.5 * (lo + hi), 0.5 * (hi - lo));
+    let u: Vec<f64> = x.iter().map(|v| (v - mid) / half).collect();
+    let add = vec![
+        Col {
+            name: format!("{name}~^2"),
+            data: u.iter().map(|v| v * v).collect(),
+        },
+        Col {
+            name: format!("{name}~^3"),
+            data: u.iter().map(|v| v * v * v).collect(),
+        },
+    ];
+    let mut c = Candidate::new(EffectKind::Harmonic, name, add);
+    c.params.insert("centre".into(), Param::Num(mid));
+    c.params.insert("half_range".into(), Param::Num(half));
+    c
+}
+
+pub const DYNAMICS_LAGS: usize = 10;
+
+pub fn dynamics(name: &str, x: &[f64]) -> Candidate {
+    let add = (1..=DYNAMICS_LAGS)
+        .map(|d| Col {
+            name: format!("{name}(t-{d})"),
+            data: lag(x, d),
+        })
+        .collect();
+    let mut c = Candidate::new(EffectKind::Dynamics, name, add);
+    c.params
+        .insert("lags".into(), Param::Num(DYNAMICS_LAGS as f64));
+    c
+}
+
+pub const AR_LAGS: usize = 8;
+
+pub fn autoregressive(name: &str, y: &[f64]) -> Candidate {
+    let add = (1..=AR_LAGS)
+        .map(|d| Col {
+            name: format!("{name}(t-{d})"),
+            data: lag(y, d),
+        })
+        .collect();
+    let mut c = Candidate::new(EffectKind::Autoregressive, name, add);
+    c.params.insert("lags".into(), Param::Num(AR_LAGS as f64));
+    c
+}

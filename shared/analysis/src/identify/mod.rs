@@ -1,0 +1,683 @@
+//! Closing the loop with measured data: fit a model linear in its parameters, diagnose its
+//! residual on a separate validation segment, trace the residual to the effect the model
+//! lacks and add it — greedily, one effect per step — reporting the error before and after.
+//!
+//! # Method (the same defaults for every data set)
+//! 1. Split the record: the first [`Options::train_fraction`] (60 %) trains, the rest
+//!    validates (contiguous, so slow effects must extrapolate to count).
+//! 2. Base model: intercept + the named inputs, least squares (normal equations on column-
+//!    scaled regressors, solved with faer's QR).
+//! 3. Diagnose the validation residual: RMS, Welch spectrum and its peaks, autocorrelation
+//!    with the ±1.96/√N band and Ljung–Box test (25 lags), cross-correlation with every input,
+//!    noise floor (from differencing: `min_k std(Δᵏ r)/√C(2k,k)`, k = 1..3, which removes
+//!    smooth structure and keeps white noise).
+//! 4. Candidates ([`effects`]): for every input a pure delay (replaces the input by its lag),
+//!    input rate, hysteresis (play-operator bank), asymmetric saturation (dead-zone bank),
+//!    creep (bank of first-order lags), higher harmonics (x², x³), unmodelled dynamics
+//!    (lags 1..10); globally drift (t, t²), a periodic disturbance at the residual's largest
+//!    spectral peak, every other column (temperature, other axes: coupling), and for the
+//!    tremor family output autoregression. Each is fitted on train together with the current
+//!    model and scored by its validation SSE.
+//! 5. Significance: a validation-based paired test — the per-sample reduction of the squared
+//!    error is averaged over 20 contiguous blocks of the validation segment and a one-sided
+//!    sign test asks whether more blocks got better than chance (robust to autocorrelated
+//!    and heteroscedastic residuals, where an F-test on 10⁵ samples calls everything
+//!    significant); the train F-test p-value is reported beside it.
+//!    A candidate is eligible if p < 0.01 and it lowers validation RMSE by ≥ 2 %. Among the
+//!    eligible, those explaining ≥ 97 % of the best's variance reduction tie; the one with the
+//!    fewest parameters wins (a delay is one lag, not ten).
+//! 6. Add it, refit, repeat until nothing is eligible, the residual is white *and* at the
+//!    noise floor, or [`Options::max_steps`].
+
+pub mod effects;
+pub mod plot;
+pub mod stats;
+mod table;
+
+pub use effects::{Candidate, Col, EffectKind, Param};
+pub use table::DataTable;
+
+use crate::AnalysisError;
+use serde::Serialize;
+use stats::{autocorr, crosscorr, dot, rms, std};
+use std::collections::BTreeMap;
+
+/// What to identify.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spec {
+    /// Name of the model family, echoed in the report.
+    pub model: String,
+    pub output: String,
+    pub inputs: Vec<String>,
+    /// Try lagged outputs (the tremor family: a predictor of the output).
+    pub autoregressive: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Options {
+    pub train_fraction: f64,
+    pub max_steps: usize,
+    pub alpha: f64,
+    pub min_gain: f64,
+    pub tie_fraction: f64,
+    pub acf_lags: usize,
+    pub blocks: usize,
+    pub min_samples: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            train_fraction: 0.6,
+            max_steps: 6,
+            alpha: 0.01,
+            min_gain: 0.02,
+            tie_fraction: 0.97,
+            acf_lags: 25,
+            blocks: 20,
+            min_samples: 200,
+        }
+    }
+}
+
+/// Residual diagnostics on the validation segment.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Diagnostics {
+    pub rmse: f64,
+    pub noise_floor: f64,
+    pub ljung_box_q: f64,
+    pub ljung_box_p: f64,
+    /// Fraction of autocorrelation lags 1..L outside ±1.96/√N.
+    pub acf_outside_fraction: f64,
+    pub white: bool,
+    /// Largest spectral peaks (Hz, RMS amplitude).
+    pub peaks: Vec<(f64, f64)>,
+    /// Largest |cross-correlation| with each input and its lag (samples).
+    pub input_xcorr: Vec<(String, i64, f64)>,
+    #[serde(skip)]
+    pub acf: Vec<f64>,
+    #[serde(skip)]
+    pub spectrum: Vec<(f64, f64)>,
+}
+
+/// One added effect.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Step {
+    pub effect: String,
+    pub description: String,
+    pub params: BTreeMap<String, Param>,
+    pub rmse_before: f64,
+    pub rmse_after: f64,
+    pub p_value: f64,
+    pub f_test_p_value: f64,
+    /// The runners-up of this step (effect: validation RMSE), best first.
+    pub ranking: Vec<(String, f64)>,
+    #[serde(skip)]
+    pub kind: EffectKind,
+    /// (the step's fitted contribution, residual before) on validation, for the plot.
+    #[serde(skip)]
+    pub scatter: Vec<(f64, f64)>,
+}
+
+/// A regressor of the final model with its coefficient.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Term {
+    pub name: String,
+    pub coefficient: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Identification {
+    pub model: String,
+    pub output: String,
+    pub inputs: Vec<String>,
+    pub rate_hz: f64,
+    pub n_train: usize,
+    pub n_validation: usize,
+    pub rmse_initial: f64,
+    pub rmse_final: f64,
+    pub noise_floor: f64,
+    pub residual_white: bool,
+    pub steps: Vec<Step>,
+    pub terms: Vec<Term>,
+    pub initial: Diagnostics,
+    pub final_diagnostics: Diagnostics,
+    /// Columns not tried as regressors (non-finite values or constant), with why.
+    pub skipped_columns: Vec<(String, String)>,
+    #[serde(skip)]
+    pub residual_initial: Vec<f64>,
+    #[serde(skip)]
+    pub residual_final: Vec<f64>,
+}
+
+/// The current model: columns, train Gram matrix, fit.
+struct Fit {
+    cols: Vec<Col>,
+    gram: Vec<Vec<f64>>,
+    xty: Vec<f64>,
+    coef: Vec<f64>,
+    resid: Vec<f64>,
+}
+
+fn build_fit(cols: Vec<Col>, y: &[f64], nt: usize) -> Fit {
+    let p = cols.len();
+    let mut gram = vec![vec![0.0; p]; p];
+    for i in 0..p {
+        for j in 0..=i {
+            let g = dot(&cols[i].data[..nt], &cols[j].data[..nt]);
+            gram[i][j] = g;
+            gram[j][i] = g;
+        }
+    }
+    let xty: Vec<f64> = cols.iter().map(|c| dot(&c.data[..nt], &y[..nt])).collect();
+    let coef = stats::solve_gram(&gram, &xty);
+    let resid = residual(&cols, &coef, y, 0);
+    Fit {
+        cols,
+        gram,
+        xty,
+        coef,
+        resid,
+    }
+}
+
+/// `y − X b` from sample `from` on (entries before `from` are left 0).
+fn residual(cols: &[Col], coef: &[f64], y: &[f64], from: usize) -> Vec<f64> {
+    let mut r = y.to_vec();
+    r[..from].iter_mut().for_each(|v| *v = 0.0);
+    for (c, b) in cols.iter().zip(coef) {
+        for (ri, xi) in r[from..].iter_mut().zip(&c.data[from..]) {
+            *ri -= b * xi;
+        }
+    }
+    r
+}
+
+struct Score {
+    sse_val: f64,
+    sse_train: f64,
+    p_value: f64,
+    f_p: f64,
+    coef: Vec<f64>,
+    cols_idx: Vec<usize>,
+}
+
+fn noise_floor(r: &[f64]) -> f64 {
+    let mut d = r.to_vec();
+    let mut best = f64::INFINITY;
+    for (k, c) in [(1, 2.0f64), (2, 6.0), (3, 20.0)] {
+        let _ = k;
+        d = d.windows(2).map(|w| w[1] - w[0]).collect();
+        if d.len() < 2 {
+            break;
+        }
+        best = best.min(std(&d) / c.sqrt());
+    }
+    if best.is_finite() {
+        best
+    } else {
+        0.0
+    }
+}
+
+fn diagnose(r: &[f64], rate_hz: f64, inputs: &[(&str, &[f64])], opts: &Options) -> Diagnostics {
+    let n = r.len();
+    let lags = opts.acf_lags.min(n / 5).max(1);
+    let acf = autocorr(r, lags);
+    let (q, p) = stats::ljung_box(&acf, n);
+    let band = 1.96 / (n as f64).sqrt();
+    let outside = acf.iter().skip(1).filter(|a| a.abs() > band).count();
+    let seg = (n / 8).next_power_of_two().clamp(64, 1 << 14);
+    let seg = if seg > n { seg / 2 } else { seg };
+    let spectrum = stats::spectrum(r, rate_hz, seg);
+    let df = spectrum.get(1).map_or(0.0, |s| s.0);
+    let peaks = stats::peaks(&spectrum, 2.0 * df, 5);
+    let input_xcorr = inputs
+        .iter()
+        .map(|(name, u)| {
+            let xc = crosscorr(r, u, lags);
+            let (k, v) = xc
+                .into_iter()
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .unwrap_or((0, 0.0));
+            (name.to_string(), k, v)
+        })
+        .collect();
+    Diagnostics {
+        rmse: rms(r),
+        noise_floor: noise_floor(r),
+        ljung_box_q: q,
+        ljung_box_p: p,
+        acf_outside_fraction: outside as f64 / (acf.len() - 1).max(1) as f64,
+        white: p > opts.alpha,
+        peaks,
+        input_xcorr,
+        acf,
+        spectrum,
+    }
+}
+
+fn describe(c: &Candidate, coefs: &[(String, f64)], rate_hz: f64) -> String {
+    let num = |k: &str| match c.params.get(k) {
+        Some(Param::Num(v)) => *v,
+        _ => f64::NAN,
+    };
+    let list = |k: &str| match c.params.get(k) {
+        Some(Param::List(v)) => v
+            .iter()
+            .map(|x| format!("{x:.4}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        _ => String::new(),
+    };
+    let gains = coefs
+        .iter()
+        .map(|(_, b)| format!("{b:.4e}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let s = &c.source;
+    match c.kind {
+        EffectKind::Delay => format!(
+            "pure time delay: the output follows `{s}` {} samples ({:.4} s) late",
+            num("lag_samples"),
+            num("lag_samples") / rate_hz
+        ),
+        EffectKind::Rate => format!(
+            "rate-dependent response to `{s}`: terms in d{s}/dt, |d{s}/dt| and |d{s}/dt|·{s} (coefficients {gains})"
+        ),
+        EffectKind::Hysteresis => format!(
+            "hysteresis of the response to `{s}`: play operators with thresholds [{}] weighted [{gains}]",
+            list("thresholds")
+        ),
+        EffectKind::Saturation => format!(
+            "asymmetric saturation of `{s}`: slope changes at knees [{}] by [{gains}]",
+            list("knees")
+        ),
+        EffectKind::Creep => format!(
+            "slow creep after `{s}` changes: first-order lags with time constants [{}] s, gains [{gains}]",
+            list("time_constants_s")
+        ),
+        EffectKind::Drift => format!("slow drift in time: t and t² terms [{gains}] (per s, per s²)"),
+        EffectKind::Temperature => format!("temperature dependence on `{s}`: gain {gains}"),
+        EffectKind::Coupling => format!("cross-channel coupling from `{s}`: gain {gains}"),
+        EffectKind::Periodic => {
+            let a = if coefs.len() == 2 {
+                (coefs[0].1.powi(2) + coefs[1].1.powi(2)).sqrt()
+            } else {
+                f64::NAN
+            };
+            format!(
+                "periodic disturbance at {:.4} Hz, amplitude {a:.4e}",
+                num("freq_hz")
+            )
+        }
+        EffectKind::Harmonic => format!(
+            "higher harmonics of `{s}` (static curvature): quadratic and cubic terms [{gains}] of the input scaled to ±1"
+        ),
+        EffectKind::Dynamics => format!(
+            "unmodelled dynamics of the response to `{s}`: FIR on lags 1..{} (taps [{gains}])",
+            num("lags")
+        ),
+        EffectKind::Autoregressive => format!(
+            "autoregressive dynamics of the output (resonance / oscillator): lags 1..{} (coefficients [{gains}])",
+            num("lags")
+        ),
+    }
+}
+
+/// Progress callback: (step, candidate done, candidates, label).
+pub type Progress<'a> = &'a mut dyn FnMut(usize, usize, usize, &str);
+
+/// Runs the identification. `progress` is told about each candidate scored.
+pub fn identify(
+    table: &DataTable,
+    spec: &Spec,
+    opts: &Options,
+    progress: Progress<'_>,
+) -> Result<Identification, AnalysisError> {
+    let n = table.rows();
+    if n < opts.min_samples {
+        return Err(AnalysisError::input(
+            "data",
+            format!("too few samples: {n} (need at least {})", opts.min_samples),
+        ));
+    }
+    let check = |name: &str| -> Result<&[f64], AnalysisError> {
+        let c = table.column(name)?;
+        if let Some(i) = c.iter().position(|v| !v.is_finite()) {
+            return Err(AnalysisError::input(
+                format!("column {name:?}"),
+                format!("non-finite value (NaN/inf) at data row {}", i + 1),
+            ));
+        }
+        if std(c) <= 1e-12 * c.iter().fold(0.0f64, |a, v| a.max(v.abs())) || std(c) == 0.0 {
+            return Err(AnalysisError::input(
+                format!("column {name:?}"),
+                "is constant: nothing to identify from it",
+            ));
+        }
+        Ok(c)
+    };
+    let y = check(&spec.output)?.to_vec();
+    let mut inputs: Vec<(String, Vec<f64>)> = vec![];
+    for i in &spec.inputs {
+        if *i == spec.output {
+            return Err(AnalysisError::input(
+                format!("input {i:?}"),
+                "is the output itself",
+            ));
+        }
+        inputs.push((i.clone(), check(i)?.to_vec()));
+    }
+    let nt = ((n as f64) * opts.train_fraction).round() as usize;
+    let nv = n - nt;
+    let rate = table.rate_hz;
+    let t_s: Vec<f64> = (0..n).map(|i| i as f64 / rate).collect();
+    let ctx = effects::Context {
+        rate_hz: rate,
+        n_train: nt,
+        t_s: &t_s,
+    };
+    // Every other usable column is a candidate regressor.
+    let mut extra: Vec<(String, &[f64])> = vec![];
+    let mut skipped = vec![];
+    for (name, c) in table.names.iter().zip(&table.columns) {
+        if name == "t" || *name == spec.output || spec.inputs.contains(name) {
+            continue;
+        }
+        if c.iter().any(|v| !v.is_finite()) {
+            skipped.push((name.clone(), "non-finite values".into()));
+        } else if std(c) <= 1e-12 * c.iter().fold(0.0f64, |a, v| a.max(v.abs())) || std(c) == 0.0 {
+            skipped.push((name.clone(), "constant".into()));
+        } else {
+            extra.push((name.clone(), c));
+        }
+    }
+    let mut cols = vec![Col {
+        name: "1".into(),
+        data: vec![1.0; n],
+    }];
+    for (name, x) in &inputs {
+        cols.push(Col {
+            name: name.clone(),
+            data: x.clone(),
+        });
+    }
+    let mut fit = build_fit(cols, &y, nt);
+    let input_refs: Vec<(&str, &[f64])> = inputs
+        .iter()
+        .map(|(n, x)| (n.as_str(), x.as_slice()))
+        .collect();
+    let initial = diagnose(&fit.resid[nt..], rate, &input_refs, opts);
+    let residual_initial = fit.resid[nt..].to_vec();
+    let mut floor = initial.noise_floor;
+    let mut steps: Vec<Step> = vec![];
+    let mut used: Vec<String> = vec![];
+    let scale = std(&y).max(f64::MIN_POSITIVE);
+    let mut diag = initial.clone();
+    for step_no in 0..opts.max_steps {
+        let rmse_before = rms(&fit.resid[nt..]);
+        if rmse_before <= 1e-12 * scale || (diag.white && rmse_before <= 1.1 * floor) {
+            break;
+        }
+        // Generate the candidates.
+        let mut cands: Vec<Candidate> = vec![];
+        for (k, (name, x)) in inputs.iter().enumerate() {
+            let idx = fit.cols.iter().position(|c| c.name == *name);
+            if let Some(idx) = idx {
+                let b = fit.coef[idx];
+                let partial: Vec<f64> = fit.resid.iter().zip(x).map(|(r, v)| r + b * v).collect();
+                if let Some(c) = effects::delay(&ctx, name, idx, x, &partial) {
+                    cands.push(c);
+                }
+            }
+            let _ = k;
+            cands.push(effects::rate(&ctx, name, x));
+            cands.push(effects::hysteresis(&ctx, name, x));
+            cands.push(effects::saturation(&ctx, name, x));
+            if let Some(c) = effects::creep(&ctx, name, x) {
+                cands.push(c);
+            }
+            cands.push(effects::harmonic(&ctx, name, x));
+            cands.push(effects::dynamics(name, x));
+        }
+        cands.push(effects::drift(&ctx));
+        if let Some(c) = effects::periodic(&ctx, &fit.resid[..nt]) {
+            cands.push(c);
+        }
+        for (name, x) in &extra {
+            cands.push(effects::coupling(name, x));
+        }
+        if spec.autoregressive {
+            cands.push(effects::autoregressive(&spec.output, &y));
+        }
+        cands.retain(|c| !used.contains(&c.key));
+        let total = cands.len();
+        let mut scored: Vec<(usize, Score)> = vec![];
+        for (ci, c) in cands.iter().enumerate() {
+            progress(step_no + 1, ci, total, &c.key);
+            if let Some(s) = score(&fit, c, &y, nt, opts) {
+                scored.push((ci, s));
+            }
+        }
+        progress(step_no + 1, total, total, "");
+        let sse0 = dot(&fit.resid[nt..], &fit.resid[nt..]);
+        if std::env::var_os("STEADYTIP_IDENTIFY_DEBUG").is_some() {
+            for (i, s) in &scored {
+                eprintln!(
+                    "step {} {:<40} rmse {:.5e} p {:.2e} F-p {:.2e} (before {rmse_before:.5e})",
+                    step_no + 1,
+                    cands[*i].key,
+                    (s.sse_val / nv as f64).sqrt(),
+                    s.p_value,
+                    s.f_p
+                );
+            }
+        }
+        let eligible: Vec<&(usize, Score)> = scored
+            .iter()
+            .filter(|(_, s)| {
+                s.p_value < opts.alpha
+                    && (s.sse_val / nv as f64).sqrt() <= (1.0 - opts.min_gain) * rmse_before
+            })
+            .collect();
+        let Some(best_sse) = eligible
+            .iter()
+            .map(|(_, s)| s.sse_val)
+            .min_by(f64::total_cmp)
+        else {
+            break;
+        };
+        let best_gain = sse0 - best_sse;
+        let (ci, s) = eligible
+            .iter()
+            .filter(|(_, s)| sse0 - s.sse_val >= opts.tie_fraction * best_gain)
+            .min_by(|a, b| {
+                cands[a.0]
+                    .n_params()
+                    .cmp(&cands[b.0].n_params())
+                    .then(a.1.sse_val.total_cmp(&b.1.sse_val))
+            })
+            .map(|(ci, s)| (*ci, s))
+            .expect("the best is in the tie set");
+        let mut ranking: Vec<(String, f64)> = scored
+            .iter()
+            .map(|(i, s)| (cands[*i].key.clone(), (s.sse_val / nv as f64).sqrt()))
+            .collect();
+        ranking.sort_by(|a, b| a.1.total_cmp(&b.1));
+        ranking.truncate(6);
+        let cand = cands[ci].clone();
+        let _ = s;
+        // Apply and refit.
+        let mut cols = fit.cols.clone();
+        if let Some((idx, col)) = &cand.replace {
+            cols[*idx] = col.clone();
+        }
+        let first_new = cols.len();
+        cols.extend(cand.add.iter().cloned());
+        let resid_before = fit.resid[nt..].to_vec();
+        let s_p = s.p_value;
+        let s_f = s.f_p;
+        fit = build_fit(cols, &y, nt);
+        let rmse_after = rms(&fit.resid[nt..]);
+        // The step's columns and their coefficients.
+        let mut idxs: Vec<usize> = (first_new..fit.cols.len()).collect();
+        if let Some((idx, _)) = &cand.replace {
+            idxs.insert(0, *idx);
+        }
+        let coefs: Vec<(String, f64)> = idxs
+            .iter()
+            .map(|&i| (fit.cols[i].name.clone(), fit.coef[i]))
+            .collect();
+        let contrib: Vec<f64> = (nt..n)
+            .map(|k| {
+                idxs.iter()
+                    .map(|&i| fit.coef[i] * fit.cols[i].data[k])
+                    .sum()
+            })
+            .collect();
+        let stride = (nv / 3000).max(1);
+        let scatter = (0..nv)
+            .step_by(stride)
+            .map(|k| (contrib[k], resid_before[k]))
+            .collect();
+        let mut params = cand.params.clone();
+        params.insert(
+            "coefficients".into(),
+            Param::List(coefs.iter().map(|c| c.1).collect()),
+        );
+        let description = describe(&cand, &coefs, rate);
+        used.push(cand.key.clone());
+        steps.push(Step {
+            effect: cand.kind.name().into(),
+            description,
+            params,
+            rmse_before,
+            rmse_after,
+            p_value: s_p,
+            f_test_p_value: s_f,
+            ranking,
+            kind: cand.kind,
+            scatter,
+        });
+        diag = diagnose(&fit.resid[nt..], rate, &input_refs, opts);
+        floor = floor.min(diag.noise_floor);
+    }
+    let final_d = diagnose(&fit.resid[nt..], rate, &input_refs, opts);
+    floor = floor.min(final_d.noise_floor);
+    let rmse_final = final_d.rmse;
+    let terms = fit
+        .cols
+        .iter()
+        .zip(&fit.coef)
+        .map(|(c, b)| Term {
+            name: c.name.clone(),
+            coefficient: *b,
+        })
+        .collect();
+    Ok(Identification {
+        model: spec.model.clone(),
+        output: spec.output.clone(),
+        inputs: spec.inputs.clone(),
+        rate_hz: rate,
+        n_train: nt,
+        n_validation: nv,
+        rmse_initial: initial.rmse,
+        rmse_final,
+        noise_floor: floor,
+        residual_white: final_d.white,
+        steps,
+        terms,
+        initial,
+        residual_initial,
+        residual_final: fit.resid[nt..].to_vec(),
+        final_diagnostics: final_d,
+        skipped_columns: skipped,
+    })
+}
+
+/// Fits the current model plus a candidate on train and scores it on validation.
+fn score(fit: &Fit, c: &Candidate, y: &[f64], nt: usize, opts: &Options) -> Option<Score> {
+    let n = y.len();
+    let p0 = fit.cols.len();
+    // Column list: indices < p0 are the model's (one maybe replaced), then the added ones.
+    let rep = c.replace.as_ref().map(|(i, _)| *i);
+    let col = |i: usize| -> &[f64] {
+        if i < p0 {
+            if rep == Some(i) {
+                &c.replace.as_ref().expect("rep").1.data
+            } else {
+                &fit.cols[i].data
+            }
+        } else {
+            &c.add[i - p0].data
+        }
+    };
+    let p = p0 + c.add.len();
+    let fresh = |i: usize| i >= p0 || rep == Some(i);
+    let mut g = vec![vec![0.0; p]; p];
+    let mut r = vec![0.0; p];
+    for i in 0..p {
+        for j in 0..=i {
+            let v = if !fresh(i) && !fresh(j) {
+                fit.gram[i][j]
+            } else {
+                dot(&col(i)[..nt], &col(j)[..nt])
+            };
+            g[i][j] = v;
+            g[j][i] = v;
+        }
+        r[i] = if fresh(i) {
+            dot(&col(i)[..nt], &y[..nt])
+        } else {
+            fit.xty[i]
+        };
+    }
+    let coef = stats::solve_gram(&g, &r);
+    if coef.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    // Validation residual, and the train SSE from the Gram matrix.
+    let mut e = y[nt..].to_vec();
+    for (i, b) in coef.iter().enumerate() {
+        for (ei, xi) in e.iter_mut().zip(&col(i)[nt..]) {
+            *ei -= b * xi;
+        }
+    }
+    let yty = dot(&y[..nt], &y[..nt]);
+    let mut sse_train = yty;
+    for i in 0..p {
+        sse_train -= 2.0 * coef[i] * r[i];
+        for j in 0..p {
+            sse_train += coef[i] * g[i][j] * coef[j];
+        }
+    }
+    let sse_train = sse_train.max(0.0);
+    let sse0_train = dot(&fit.resid[..nt], &fit.resid[..nt]);
+    let q = (c.add.len()).max(1) as f64;
+    let dof = (nt as f64 - p as f64).max(1.0);
+    let fstat = ((sse0_train - sse_train) / q) / (sse_train / dof).max(f64::MIN_POSITIVE);
+    let f_p = stats::f_sf(fstat, q, dof);
+    let e0 = &fit.resid[nt..];
+    let sse_val = dot(&e, &e);
+    // Paired block test on validation.
+    let nv = n - nt;
+    let b = opts.blocks.min(nv / 10).max(2);
+    let d: Vec<f64> = (0..b)
+        .map(|k| {
+            let (lo, hi) = (k * nv / b, (k + 1) * nv / b);
+            (lo..hi).map(|i| e0[i] * e0[i] - e[i] * e[i]).sum::<f64>() / (hi - lo) as f64
+        })
+        .collect();
+    // One-sided sign test: how many blocks got better, against Binomial(b, ½).
+    let k = d.iter().filter(|v| **v > 0.0).count();
+    let p_value = stats::binomial_upper_tail(k, b);
+    Some(Score {
+        sse_val,
+        sse_train,
+        p_value,
+        f_p,
+        coef,
+        cols_idx: (0..p).collect(),
+    })
+}
