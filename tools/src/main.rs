@@ -7,6 +7,7 @@ mod error;
 mod estimate;
 mod export;
 mod fit_hysteresis;
+mod identify;
 mod inject;
 mod latency;
 mod logcheck;
@@ -105,6 +106,10 @@ enum Cmd {
     /// a drive/displacement record: fit on the first half, report RMSE and max error on the
     /// second, write the model file for the actuation stage.
     FitHysteresis(fit_hysteresis::Args),
+    /// Find the residual of a model on validation data, trace it to the effect the model
+    /// lacks (delay, rate, hysteresis, saturation, creep, drift, temperature, coupling,
+    /// periodic, harmonic, dynamics), add it, report the error before and after each step.
+    Identify(identify::IdentifyArgs),
 }
 
 #[derive(clap::Args)]
@@ -226,6 +231,7 @@ fn main() -> ExitCode {
         Cmd::Allan(a) => allan::run(a),
         Cmd::Estimate(a) => estimate::run(a),
         Cmd::FitHysteresis(a) => fit_hysteresis::run(a),
+        Cmd::Identify(a) => identify::run(a),
         Cmd::Bench { cmd } => bench::run(cmd).map(|_| true).map_err(CliError::Input),
         Cmd::Contract { markdown } => {
             if markdown {

@@ -24,8 +24,8 @@
 //!    and heteroscedastic residuals, where an F-test on 10⁵ samples calls everything
 //!    significant); the train F-test p-value is reported beside it.
 //!    A candidate is eligible if p < 0.01 and it lowers validation RMSE by ≥ 2 %. Among the
-//!    eligible, those explaining ≥ 97 % of the best's variance reduction tie; the one with the
-//!    fewest parameters wins (a delay is one lag, not ten).
+//!    eligible, those within 2 % of the best validation RMSE tie; the one with the fewest
+//!    parameters wins (a delay is one lag, not ten).
 //! 6. Add it, refit, repeat until nothing is eligible, the residual is white *and* at the
 //!    noise floor, or [`Options::max_steps`].
 
@@ -59,7 +59,9 @@ pub struct Options {
     pub max_steps: usize,
     pub alpha: f64,
     pub min_gain: f64,
-    pub tie_fraction: f64,
+    /// Candidates whose validation RMSE is within this factor of the best tie; the one with
+    /// the fewest parameters wins.
+    pub tie_ratio: f64,
     pub acf_lags: usize,
     pub blocks: usize,
     pub min_samples: usize,
@@ -72,7 +74,7 @@ impl Default for Options {
             max_steps: 6,
             alpha: 0.01,
             min_gain: 0.02,
-            tie_fraction: 0.97,
+            tie_ratio: 1.02,
             acf_lags: 25,
             blocks: 20,
             min_samples: 200,
@@ -195,11 +197,8 @@ fn residual(cols: &[Col], coef: &[f64], y: &[f64], from: usize) -> Vec<f64> {
 
 struct Score {
     sse_val: f64,
-    sse_train: f64,
     p_value: f64,
     f_p: f64,
-    coef: Vec<f64>,
-    cols_idx: Vec<usize>,
 }
 
 fn noise_floor(r: &[f64]) -> f64 {
@@ -488,10 +487,9 @@ pub fn identify(
         else {
             break;
         };
-        let best_gain = sse0 - best_sse;
         let (ci, s) = eligible
             .iter()
-            .filter(|(_, s)| sse0 - s.sse_val >= opts.tie_fraction * best_gain)
+            .filter(|(_, s)| s.sse_val.sqrt() <= opts.tie_ratio * best_sse.sqrt())
             .min_by(|a, b| {
                 cands[a.0]
                     .n_params()
@@ -505,9 +503,10 @@ pub fn identify(
             .map(|(i, s)| (cands[*i].key.clone(), (s.sse_val / nv as f64).sqrt()))
             .collect();
         ranking.sort_by(|a, b| a.1.total_cmp(&b.1));
-        ranking.truncate(6);
+        ranking.truncate(7);
         let cand = cands[ci].clone();
-        let _ = s;
+        ranking.retain(|r| r.0 != cand.key);
+        ranking.insert(0, (cand.key.clone(), (s.sse_val / nv as f64).sqrt()));
         // Apply and refit.
         let mut cols = fit.cols.clone();
         if let Some((idx, col)) = &cand.replace {
@@ -674,10 +673,7 @@ fn score(fit: &Fit, c: &Candidate, y: &[f64], nt: usize, opts: &Options) -> Opti
     let p_value = stats::binomial_upper_tail(k, b);
     Some(Score {
         sse_val,
-        sse_train,
         p_value,
         f_p,
-        coef,
-        cols_idx: (0..p).collect(),
     })
 }

@@ -1,0 +1,678 @@
+//! `steadytip identify`: find the residual of a model, trace it to the effect the model lacks,
+//! add it, and report the validation error before and after each step (issue 7). The method
+//! is `steadytip_analysis::identify`; this file reads the data (CSV with or without a header
+//! row, whitespace/tab/comma separated, or an MCAP log joined by `seq`), sets the family
+//! defaults, prints, writes the report and the extended model.
+
+use crate::CliError;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use steadytip_analysis::identify::{
+    self, plot, DataTable, EffectKind, Identification, Options, Param, Spec,
+};
+use steadytip_models::hysteresis::{fit, FitOptions, ModelKind};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Family {
+    Accel,
+    Actuator,
+    Tremor,
+    Tracking,
+    Generic,
+}
+
+impl Family {
+    fn name(self) -> &'static str {
+        match self {
+            Family::Accel => "accel",
+            Family::Actuator => "actuator",
+            Family::Tremor => "tremor",
+            Family::Tracking => "tracking",
+            Family::Generic => "generic",
+        }
+    }
+    /// Default output and inputs (columns of an exported log).
+    fn defaults(self) -> (&'static str, &'static [&'static str]) {
+        match self {
+            Family::Accel => ("raw.accel_v.0", &[]),
+            Family::Actuator => ("truth.piezo_ext_m.0", &["command.piezo_v.0"]),
+            Family::Tremor => ("truth.tremor_m.0", &[]),
+            Family::Tracking => ("truth.tip_pos_m.0", &["truth.intent_pos_m.0"]),
+            Family::Generic => ("", &[]),
+        }
+    }
+    /// MCAP columns kept as candidates (prefixes); others (simulator truth derived from the
+    /// output) would leak it.
+    fn mcap_prefixes(self) -> &'static [&'static str] {
+        match self {
+            Family::Accel => &["raw."],
+            Family::Actuator => &["command.", "truth.piezo_ext_m."],
+            Family::Tremor => &["truth.tremor_m.", "raw.tracker_tip_pos_m."],
+            Family::Tracking => &["truth.tip_pos_m.", "truth.intent_pos_m.", "command."],
+            Family::Generic => &[""],
+        }
+    }
+}
+
+#[derive(clap::Args, Debug)]
+pub struct IdentifyArgs {
+    /// Data: CSV (header row optional: without one the columns are c1, c2, …; comma, tab or
+    /// space separated) or an MCAP log (channels joined by seq, columns `channel.field`).
+    pub data: Option<PathBuf>,
+    /// Model family: sets the default output/inputs (actuator: truth.piezo_ext_m.0 from
+    /// command.piezo_v.0; accel: raw.accel_v.0; tremor: truth.tremor_m.0, with output
+    /// autoregression; tracking: truth.tip_pos_m.0 from truth.intent_pos_m.0; generic: give
+    /// --output and --inputs).
+    #[arg(long, value_enum, default_value = "generic")]
+    pub model: Family,
+    /// Output column.
+    #[arg(long)]
+    pub output: Option<String>,
+    /// Input columns, comma separated (the base model is linear in them).
+    #[arg(long, value_delimiter = ',')]
+    pub inputs: Option<Vec<String>>,
+    /// Sample rate, Hz (default: from the `t` column, s).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Write a markdown report with SVG plots into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the extended model (actuator: the hysteresis model file the actuation stage
+    /// loads; otherwise a TOML of the effects and terms).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Benchmark: 10 min of 2 kHz synthetic data with five inputs (DATA not needed).
+    #[arg(long)]
+    pub bench: bool,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+fn input_err(e: impl std::fmt::Display) -> CliError {
+    CliError::Input(e.to_string())
+}
+
+/// Reads a delimited text file. A first row that is not all numbers is the header.
+pub fn read_text(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Input(format!("{}: {e}", path.display())))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
+    let Some((_, first)) = lines.next() else {
+        return Err(CliError::Input(format!("{}: empty file", path.display())));
+    };
+    let delim: Option<char> = if first.contains(',') {
+        Some(',')
+    } else if first.contains('\t') {
+        Some('\t')
+    } else if first.contains(';') {
+        Some(';')
+    } else {
+        None
+    };
+    let split = |l: &str| -> Vec<String> {
+        match delim {
+            Some(d) => l.split(d).map(|f| f.trim().to_string()).collect(),
+            None => l.split_whitespace().map(str::to_string).collect(),
+        }
+    };
+    let parse = |f: &str| -> Option<f64> {
+        if f.is_empty() || f.eq_ignore_ascii_case("nan") {
+            Some(f64::NAN)
+        } else {
+            f.parse::<f64>().ok()
+        }
+    };
+    let mut head = split(first);
+    while head.last().is_some_and(|h| h.is_empty()) {
+        head.pop();
+    }
+    let numeric = head.iter().all(|f| !f.is_empty() && parse(f).is_some());
+    let names: Vec<String> = if numeric {
+        (1..=head.len()).map(|i| format!("c{i}")).collect()
+    } else {
+        head.clone()
+    };
+    let mut cols = vec![Vec::new(); names.len()];
+    let rows = if numeric {
+        vec![(0usize, first)]
+    } else {
+        vec![]
+    };
+    for (i, l) in rows.into_iter().chain(lines) {
+        let mut f = split(l);
+        while f.len() > names.len() && f.last().is_some_and(|h| h.is_empty()) {
+            f.pop();
+        }
+        if f.len() != names.len() {
+            return Err(CliError::Input(format!(
+                "{} line {}: {} fields, expected {}",
+                path.display(),
+                i + 1,
+                f.len(),
+                names.len()
+            )));
+        }
+        for (j, v) in f.iter().enumerate() {
+            let x = parse(v).ok_or_else(|| {
+                CliError::Input(format!(
+                    "{} line {}: column {:?}: {v:?} is not a number",
+                    path.display(),
+                    i + 1,
+                    names[j]
+                ))
+            })?;
+            cols[j].push(x);
+        }
+    }
+    if cols[0].is_empty() {
+        return Err(CliError::Input(format!("{}: no data rows", path.display())));
+    }
+    Ok((names, cols))
+}
+
+const HEADER_FIELDS: [&str; 6] = [
+    "seq",
+    "t_sample_ns",
+    "t_pub_ns",
+    "flags",
+    "pub_count",
+    "reserved",
+];
+
+/// Reads an MCAP log: every channel's fields as `channel.field`, rows joined by seq.
+pub fn read_mcap(path: &Path, prefixes: &[&str]) -> Result<(Vec<String>, Vec<Vec<f64>>), CliError> {
+    // topic -> seq -> (t_ns, values); names per topic.
+    let mut data: BTreeMap<String, (Vec<String>, BTreeMap<u64, (u64, Vec<f64>)>)> = BTreeMap::new();
+    for m in steadytip_record::read_messages(path)? {
+        let m = m?;
+        if m.topic.starts_with("health") {
+            continue;
+        }
+        let v = m.json()?;
+        let seq = v
+            .get("header")
+            .and_then(|h| h.get("seq"))
+            .and_then(|s| s.as_u64())
+            .unwrap_or(m.seq as u64);
+        let t_ns = v
+            .get("header")
+            .and_then(|h| h.get("t_sample_ns"))
+            .and_then(|s| s.as_u64())
+            .unwrap_or(m.publish_time_ns);
+        let mut cells = vec![];
+        crate::export::flatten("", &v, &mut cells);
+        let (names, vals): (Vec<String>, Vec<f64>) = cells
+            .into_iter()
+            .filter(|(n, _)| {
+                !HEADER_FIELDS
+                    .iter()
+                    .any(|h| n == h || n.starts_with(&format!("{h}.")))
+            })
+            .map(|(n, s)| {
+                (
+                    format!("{}.{n}", m.topic),
+                    s.parse::<f64>().unwrap_or(f64::NAN),
+                )
+            })
+            .unzip();
+        let e = data
+            .entry(m.topic.clone())
+            .or_insert_with(|| (names.clone(), BTreeMap::new()));
+        if e.0.len() == vals.len() {
+            e.1.entry(seq).or_insert((t_ns, vals));
+        }
+    }
+    if data.is_empty() {
+        return Err(CliError::Input(format!("{}: no samples", path.display())));
+    }
+    // Seqs present in every channel.
+    let mut seqs: Vec<u64> = data
+        .values()
+        .next()
+        .expect("nonempty")
+        .1
+        .keys()
+        .copied()
+        .collect();
+    for (_, (_, m)) in data.iter().skip(1) {
+        seqs.retain(|s| m.contains_key(s));
+    }
+    let mut names = vec!["t".to_string()];
+    let mut cols: Vec<Vec<f64>> = vec![vec![]];
+    let t0 = seqs
+        .first()
+        .and_then(|s| data.values().next().and_then(|d| d.1.get(s)))
+        .map_or(0, |v| v.0);
+    for s in &seqs {
+        let t = data
+            .values()
+            .next()
+            .and_then(|d| d.1.get(s))
+            .map_or(0, |v| v.0);
+        cols[0].push((t as i128 - t0 as i128) as f64 * 1e-9);
+    }
+    for (_, (n, m)) in &data {
+        for (j, name) in n.iter().enumerate() {
+            if !prefixes.iter().any(|p| name.starts_with(p)) {
+                continue;
+            }
+            names.push(name.clone());
+            cols.push(seqs.iter().map(|s| m[s].1[j]).collect());
+        }
+    }
+    Ok((names, cols))
+}
+
+fn load(a: &IdentifyArgs, path: &Path) -> Result<DataTable, CliError> {
+    let is_mcap = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let (names, cols) = if is_mcap {
+        read_mcap(path, a.model.mcap_prefixes())?
+    } else {
+        read_text(path)?
+    };
+    DataTable::new(names, cols, a.rate).map_err(input_err)
+}
+
+fn spec_of(a: &IdentifyArgs, table: &DataTable) -> Result<Spec, CliError> {
+    let (out, ins) = a.model.defaults();
+    let output = a.output.clone().unwrap_or_else(|| out.to_string());
+    if output.is_empty() {
+        return Err(CliError::Usage(format!(
+            "--model generic needs --output COL (columns: {})",
+            table.names.join(", ")
+        )));
+    }
+    let inputs = a
+        .inputs
+        .clone()
+        .unwrap_or_else(|| ins.iter().map(|s| s.to_string()).collect());
+    let inputs: Vec<String> = inputs.into_iter().filter(|s| !s.is_empty()).collect();
+    for c in std::iter::once(&output).chain(&inputs) {
+        table.column(c).map_err(input_err)?;
+    }
+    Ok(Spec {
+        model: a.model.name().into(),
+        output,
+        inputs,
+        autoregressive: a.model == Family::Tremor,
+    })
+}
+
+#[derive(Serialize)]
+struct JsonStep<'a> {
+    effect: &'a str,
+    description: &'a str,
+    params: &'a BTreeMap<String, Param>,
+    rmse_before: f64,
+    rmse_after: f64,
+    p_value: f64,
+}
+
+#[derive(Serialize)]
+struct JsonOut<'a> {
+    model: &'a str,
+    output: &'a str,
+    inputs: &'a [String],
+    rmse_initial: f64,
+    rmse_final: f64,
+    noise_floor: f64,
+    residual_white: bool,
+    steps: Vec<JsonStep<'a>>,
+    n_train: usize,
+    n_validation: usize,
+    rate_hz: f64,
+    ljung_box_p: f64,
+    elapsed_s: f64,
+}
+
+fn json(id: &Identification, elapsed: f64) -> String {
+    let j = JsonOut {
+        model: &id.model,
+        output: &id.output,
+        inputs: &id.inputs,
+        rmse_initial: id.rmse_initial,
+        rmse_final: id.rmse_final,
+        noise_floor: id.noise_floor,
+        residual_white: id.residual_white,
+        steps: id
+            .steps
+            .iter()
+            .map(|s| JsonStep {
+                effect: &s.effect,
+                description: &s.description,
+                params: &s.params,
+                rmse_before: s.rmse_before,
+                rmse_after: s.rmse_after,
+                p_value: s.p_value,
+            })
+            .collect(),
+        n_train: id.n_train,
+        n_validation: id.n_validation,
+        rate_hz: id.rate_hz,
+        ljung_box_p: id.final_diagnostics.ljung_box_p,
+        elapsed_s: elapsed,
+    };
+    serde_json::to_string_pretty(&j).unwrap_or_default()
+}
+
+pub fn text(id: &Identification) -> String {
+    let mut s = format!(
+        "{} model of `{}` from [{}]: {} train + {} validation samples at {:.6} Hz\n",
+        id.model,
+        id.output,
+        id.inputs.join(", "),
+        id.n_train,
+        id.n_validation,
+        id.rate_hz
+    );
+    s += &format!(
+        "validation RMSE {:.6e} (base model), noise floor {:.6e}\n",
+        id.rmse_initial, id.noise_floor
+    );
+    if id.steps.is_empty() {
+        s += "nothing significant found: the base model stands\n";
+    }
+    for (i, st) in id.steps.iter().enumerate() {
+        s += &format!(
+            "step {}: {:<14} RMSE {:.6e} -> {:.6e} ({:+.1} %), p = {:.2e}\n  {}\n",
+            i + 1,
+            st.effect,
+            st.rmse_before,
+            st.rmse_after,
+            100.0 * (st.rmse_after / st.rmse_before - 1.0),
+            st.p_value,
+            st.description
+        );
+    }
+    s += &format!(
+        "final validation RMSE {:.6e} ({:.1} % of the base), residual {} (Ljung-Box p = {:.2e}, {:.0} % of lags outside the 95 % band)\n",
+        id.rmse_final,
+        100.0 * id.rmse_final / id.rmse_initial,
+        if id.residual_white { "white" } else { "not white" },
+        id.final_diagnostics.ljung_box_p,
+        100.0 * id.final_diagnostics.acf_outside_fraction
+    );
+    s
+}
+
+fn report(dir: &Path, id: &Identification, data: &str) -> Result<(), CliError> {
+    std::fs::create_dir_all(dir).map_err(|e| CliError::Io(format!("{}: {e}", dir.display())))?;
+    let files = plot::write_all(dir, id).map_err(|e| CliError::Io(e.to_string()))?;
+    let mut md = format!("# steadytip identify: `{data}`\n\n```\n{}```\n\n", text(id));
+    md += "| step | effect | validation RMSE before | after | p-value | runners-up (validation RMSE) |\n|---|---|---|---|---|---|\n";
+    for (i, s) in id.steps.iter().enumerate() {
+        md += &format!(
+            "| {} | {} | {:.4e} | {:.4e} | {:.2e} | {} |\n",
+            i + 1,
+            s.effect,
+            s.rmse_before,
+            s.rmse_after,
+            s.p_value,
+            s.ranking
+                .iter()
+                .skip(1)
+                .take(3)
+                .map(|(k, r)| format!("{k} {r:.3e}"))
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
+    }
+    let d = |x: &identify::Diagnostics| {
+        format!(
+            "RMSE {:.4e}, noise floor {:.4e}, Ljung-Box Q {:.1} (p {:.2e}), {:.0} % of lags outside ±1.96/√N; spectral peaks {}; max |xcorr| with inputs {}",
+            x.rmse,
+            x.noise_floor,
+            x.ljung_box_q,
+            x.ljung_box_p,
+            100.0 * x.acf_outside_fraction,
+            x.peaks
+                .iter()
+                .map(|(f, a)| format!("{f:.2} Hz ({a:.2e})"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            x.input_xcorr
+                .iter()
+                .map(|(n, k, v)| format!("{n} {v:.2} at lag {k}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
+    md += &format!(
+        "\n## Residual diagnostics (validation)\n\n- before: {}\n- after: {}\n\n",
+        d(&id.initial),
+        d(&id.final_diagnostics)
+    );
+    for f in files {
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        md += &format!("![{name}]({name})\n\n");
+    }
+    std::fs::write(dir.join("report.md"), md)
+        .map_err(|e| CliError::Io(format!("{}: {e}", dir.display())))
+}
+
+#[derive(Serialize)]
+struct GenericFile<'a> {
+    format: u32,
+    model: &'a str,
+    output: &'a str,
+    inputs: &'a [String],
+    rate_hz: f64,
+    validation_rmse_initial: f64,
+    validation_rmse_final: f64,
+    effect: Vec<EffectEntry<'a>>,
+    term: &'a [identify::Term],
+}
+
+#[derive(Serialize)]
+struct EffectEntry<'a> {
+    kind: &'a str,
+    description: &'a str,
+    params: &'a BTreeMap<String, Param>,
+}
+
+fn write_model(
+    out: &Path,
+    a: &IdentifyArgs,
+    table: &DataTable,
+    id: &Identification,
+) -> Result<String, CliError> {
+    let text = if a.model == Family::Actuator && !id.inputs.is_empty() {
+        let found = |k: EffectKind| id.steps.iter().any(|s| s.kind == k);
+        let kind = if found(EffectKind::Rate) {
+            ModelKind::Rdpi
+        } else if found(EffectKind::Saturation) || found(EffectKind::Harmonic) {
+            ModelKind::Mpi
+        } else if found(EffectKind::Hysteresis) {
+            ModelKind::Pi
+        } else {
+            ModelKind::Linear
+        };
+        let drive = table.column(&id.inputs[0]).map_err(input_err)?;
+        let y = table.column(&id.output).map_err(input_err)?;
+        // Metres → µm (the model file's unit) when the column is in metres.
+        let k = if id.output.contains("_m.") || id.output.ends_with("_m") {
+            1e6
+        } else {
+            1.0
+        };
+        let disp: Vec<f64> = y.iter().map(|v| v * k).collect();
+        let mut o = FitOptions::new(kind);
+        o.creep = found(EffectKind::Creep);
+        let delay = id
+            .steps
+            .iter()
+            .find(|s| s.kind == EffectKind::Delay)
+            .and_then(|s| match s.params.get("lag_samples") {
+                Some(Param::Num(v)) => Some(*v as usize),
+                _ => None,
+            })
+            .unwrap_or(0);
+        o.max_delay_samples = (delay + 2).max(3);
+        let f = fit(drive, &disp, table.rate_hz, &o).map_err(input_err)?;
+        let mut m = f.model;
+        if let Some(fs) = m.fit.as_mut() {
+            fs.data = a
+                .data
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default();
+        }
+        m.to_toml_string().map_err(input_err)?
+    } else {
+        let g = GenericFile {
+            format: 1,
+            model: &id.model,
+            output: &id.output,
+            inputs: &id.inputs,
+            rate_hz: id.rate_hz,
+            validation_rmse_initial: id.rmse_initial,
+            validation_rmse_final: id.rmse_final,
+            effect: id
+                .steps
+                .iter()
+                .map(|s| EffectEntry {
+                    kind: &s.effect,
+                    description: &s.description,
+                    params: &s.params,
+                })
+                .collect(),
+            term: &id.terms,
+        };
+        format!(
+            "# steadytip identify: {} = sum of term.coefficient * term (regressors named as \
+             in the effects)\n{}",
+            id.output,
+            toml::to_string(&g).map_err(|e| CliError::Io(e.to_string()))?
+        )
+    };
+    std::fs::write(out, &text).map_err(|e| CliError::Io(format!("{}: {e}", out.display())))?;
+    Ok(text)
+}
+
+fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
+    if quiet {
+        return None;
+    }
+    let pb = indicatif::ProgressBar::new(0);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    Some(pb)
+}
+
+/// Synthetic benchmark data: 10 min at 2 kHz, five multisine inputs, hysteresis on the first.
+fn bench_table() -> DataTable {
+    let rate = 2000.0;
+    let n = 600 * 2000;
+    let mut cols = vec![];
+    let mut names = vec![];
+    for k in 0..5 {
+        let f0 = 0.2 + 0.37 * k as f64;
+        cols.push(
+            (0..n)
+                .map(|i| {
+                    let t = i as f64 / rate;
+                    (6.283 * f0 * t).sin() + 0.5 * (6.283 * 2.3 * f0 * t + k as f64).sin()
+                })
+                .collect::<Vec<f64>>(),
+        );
+        names.push(format!("u{k}"));
+    }
+    let mut bank = steadytip_models::hysteresis::PlayBank::new(vec![0.3], cols[0][0]);
+    let mut state = 12345u64;
+    let y: Vec<f64> = (0..n)
+        .map(|i| {
+            bank.step(cols[0][i]);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let noise = ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02;
+            1.0 + cols
+                .iter()
+                .enumerate()
+                .map(|(k, c)| (k + 1) as f64 * c[i])
+                .sum::<f64>()
+                + 0.5 * bank.state_v()[0]
+                + noise
+        })
+        .collect();
+    names.push("y".into());
+    cols.push(y);
+    DataTable::new(names, cols, Some(rate)).expect("valid bench table")
+}
+
+pub fn run(a: IdentifyArgs) -> Result<bool, CliError> {
+    let (table, spec, label) = if a.bench {
+        let t = bench_table();
+        let spec = Spec {
+            model: "generic".into(),
+            output: "y".into(),
+            inputs: (0..5).map(|k| format!("u{k}")).collect(),
+            autoregressive: false,
+        };
+        (t, spec, "bench (synthetic)".to_string())
+    } else {
+        let path = a
+            .data
+            .as_ref()
+            .ok_or_else(|| CliError::Usage("give DATA (a CSV or MCAP file), or --bench".into()))?;
+        let t = load(&a, path)?;
+        let spec = spec_of(&a, &t)?;
+        (t, spec, path.display().to_string())
+    };
+    let pb = progress_bar(a.quiet || table.rows() < 100_000);
+    let t0 = Instant::now();
+    let mut cb = |step: usize, done: usize, total: usize, what: &str| {
+        if let Some(pb) = &pb {
+            pb.set_prefix(format!("step {step}"));
+            pb.set_length(total as u64);
+            pb.set_position(done as u64);
+            pb.set_message(what.to_string());
+        }
+    };
+    let id = identify::identify(&table, &spec, &Options::default(), &mut cb).map_err(input_err)?;
+    let elapsed = t0.elapsed().as_secs_f64();
+    if let Some(pb) = &pb {
+        pb.finish_and_clear();
+    }
+    if a.json {
+        println!("{}", json(&id, elapsed));
+    } else {
+        print!("{}", text(&id));
+    }
+    if a.bench {
+        eprintln!(
+            "bench: {} samples x {} inputs ({:.0} s at {} Hz): identify in {elapsed:.2} s, {} step(s): {}",
+            table.rows(),
+            spec.inputs.len(),
+            table.rows() as f64 / table.rate_hz,
+            table.rate_hz,
+            id.steps.len(),
+            id.steps.iter().map(|s| s.effect.as_str()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    if let Some(dir) = &a.report {
+        report(dir, &id, &label)?;
+        eprintln!("wrote {}", dir.join("report.md").display());
+    }
+    if let Some(out) = &a.out {
+        write_model(out, &a, &table, &id)?;
+        eprintln!("wrote {}", out.display());
+    }
+    Ok(true)
+}
