@@ -460,7 +460,6 @@ pub fn identify(
             }
         }
         progress(step_no + 1, total, total, "");
-        let sse0 = dot(&fit.resid[nt..], &fit.resid[nt..]);
         if std::env::var_os("STEADYTIP_IDENTIFY_DEBUG").is_some() {
             for (i, s) in &scored {
                 eprintln!(

@@ -1,0 +1,238 @@
+//! `steadytip identify` on simulator data with an undeclared effect (the tool sees only the
+//! recording), on CSV files with unseen column names, and on bad input.
+
+use std::path::Path;
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
+
+/// Switches off every actuator effect but the ones under test.
+const QUIET_ACTUATOR: [&str; 4] = [
+    "manipulator.creep.enabled=false",
+    "manipulator.dynamics.enabled=false",
+    "manipulator.delay.enabled=false",
+    "manipulator.amplifier.enabled=false",
+];
+
+fn sim(dir: &Path, name: &str, sets: &[&str]) -> std::path::PathBuf {
+    let out = dir.join(name);
+    let mut c = Command::new(BIN);
+    c.args([
+        "sim",
+        "--scenario",
+        "actuator-id",
+        "--duration",
+        "10",
+        "-q",
+        "--record",
+    ])
+    .arg(&out);
+    for s in QUIET_ACTUATOR.iter().chain(sets) {
+        c.args(["--set", s]);
+    }
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+fn identify(args: &[&str]) -> serde_json::Value {
+    let o = Command::new(BIN)
+        .arg("identify")
+        .args(args)
+        .args(["--json", "-q"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+fn effects(j: &serde_json::Value) -> Vec<String> {
+    j["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["effect"].as_str().unwrap().to_string())
+        .collect()
+}
+
+fn first_fall(j: &serde_json::Value) -> f64 {
+    let r0 = j["rmse_initial"].as_f64().unwrap();
+    let r1 = j["steps"][0]["rmse_after"].as_f64().unwrap();
+    let floor = j["noise_floor"].as_f64().unwrap();
+    (r0 - r1) / (r0 - floor)
+}
+
+#[test]
+fn actuator_hysteresis_on_vs_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let on = sim(dir.path(), "on.mcap", &[]);
+    let off = sim(
+        dir.path(),
+        "off.mcap",
+        &["manipulator.hysteresis.enabled=false"],
+    );
+    let model = dir.path().join("model.toml");
+    let rep = dir.path().join("rep");
+    let j = identify(&[
+        on.to_str().unwrap(),
+        "--model",
+        "actuator",
+        "--out",
+        model.to_str().unwrap(),
+        "--report",
+        rep.to_str().unwrap(),
+    ]);
+    for k in [
+        "model",
+        "rmse_initial",
+        "rmse_final",
+        "noise_floor",
+        "residual_white",
+        "steps",
+    ] {
+        assert!(j.get(k).is_some(), "no {k} in {j}");
+    }
+    let e = effects(&j);
+    assert_eq!(e[0], "hysteresis", "{e:?}");
+    assert!(first_fall(&j) >= 0.5, "{j}");
+    // The model file the actuation stage loads.
+    let text = std::fs::read_to_string(&model).unwrap();
+    let m = steadytip_models::hysteresis::HysteresisModelFile::from_toml_str(&text).unwrap();
+    assert_ne!(m.model, steadytip_models::hysteresis::ModelKind::Linear);
+    assert!(rep.join("report.md").exists() && rep.join("spectra.svg").exists());
+    assert!(rep.join("step1_hysteresis.svg").exists());
+    // Hysteresis off: no hysteresis-like effect is reported. (The recording's truth follows
+    // the command one sample late, a real delay the tool may find.)
+    let j = identify(&[off.to_str().unwrap(), "--model", "actuator"]);
+    let e = effects(&j);
+    assert!(
+        e.iter().all(|x| x == "delay"),
+        "false positive with hysteresis off: {e:?}"
+    );
+}
+
+#[test]
+fn actuator_delay() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = sim(
+        dir.path(),
+        "delay.mcap",
+        &[
+            "manipulator.hysteresis.enabled=false",
+            "manipulator.delay.enabled=true",
+            "manipulator.delay.delay_s=0.005",
+        ],
+    );
+    let j = identify(&[f.to_str().unwrap(), "--model", "actuator"]);
+    let e = effects(&j);
+    assert_eq!(e[0], "delay", "{e:?}");
+    let lag = j["steps"][0]["params"]["lag_samples"].as_f64().unwrap();
+    assert!((10.0..=12.0).contains(&lag), "lag {lag}");
+    assert!(first_fall(&j) >= 0.5, "{j}");
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn csv_with_unseen_names_and_headerless() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = String::from("time_x,drive,Ambient Temp,response\n");
+    let mut h = String::new();
+    for i in 0..4000 {
+        let t = i as f64 / 500.0;
+        let u = (6.283 * 0.7 * t).sin() + 0.5 * (6.283 * 1.9 * t).sin();
+        let temp = 20.0 + 3.0 * (6.283 * 0.05 * t).sin();
+        let noise = ((i * 7919) % 1000) as f64 / 1000.0 - 0.5;
+        let y = 3.0 * u + 0.4 * (temp - 20.0) + 0.01 * noise;
+        s += &format!("{t},{u},{temp},{y}\n");
+        h += &format!("{t}\t{u}\t{temp}\t{y}\n");
+    }
+    let f = write(dir.path(), "a.csv", &s);
+    let j = identify(&[
+        &f, "--output", "response", "--inputs", "drive", "--rate", "500",
+    ]);
+    assert_eq!(effects(&j)[0], "temperature", "{j}");
+    let g = write(dir.path(), "b.dat", &h);
+    let j = identify(&[&g, "--output", "c4", "--inputs", "c2", "--rate", "500"]);
+    assert_eq!(effects(&j)[0], "coupling", "{j}");
+    let out = dir.path().join("m.toml");
+    let o = Command::new(BIN)
+        .args([
+            "identify", &g, "--output", "c4", "--inputs", "c2", "--rate", "500", "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let t: toml::Value = toml::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert!(t["term"].as_array().unwrap().len() >= 3);
+}
+
+#[test]
+fn bad_input_exits_2_with_a_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut ok = String::from("t,u,y,k\n");
+    let mut nan = ok.clone();
+    for i in 0..1000 {
+        let t = i as f64 * 1e-3;
+        ok += &format!("{t},{},{},1\n", t.sin(), 2.0 * t.sin());
+        nan += &format!(
+            "{t},{},{},1\n",
+            t.sin(),
+            if i == 500 {
+                "NaN".into()
+            } else {
+                (2.0 * t.sin()).to_string()
+            }
+        );
+    }
+    let cases = [
+        (
+            write(dir.path(), "empty.csv", ""),
+            vec!["--output", "y", "--inputs", "u"],
+            "empty",
+        ),
+        (
+            write(dir.path(), "nan.csv", &nan),
+            vec!["--output", "y", "--inputs", "u"],
+            "non-finite",
+        ),
+        (
+            write(dir.path(), "ok.csv", &ok),
+            vec!["--output", "y", "--inputs", "k"],
+            "constant",
+        ),
+        (
+            write(dir.path(), "ok2.csv", &ok),
+            vec!["--output", "y", "--inputs", "nope"],
+            "nope",
+        ),
+        (
+            write(dir.path(), "short.csv", "t,u,y\n0,1,2\n0.1,2,3\n0.2,3,5\n"),
+            vec!["--output", "y", "--inputs", "u"],
+            "too few",
+        ),
+        (
+            write(dir.path(), "text.csv", "t,u,y\n0,a,2\n"),
+            vec!["--output", "y", "--inputs", "u"],
+            "not a number",
+        ),
+        (write(dir.path(), "ok3.csv", &ok), vec![], "--output"),
+    ];
+    for (f, args, msg) in cases {
+        let o = Command::new(BIN)
+            .arg("identify")
+            .arg(&f)
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{f}: {err}");
+        assert!(err.contains(msg), "{f}: {err}");
+        assert!(!err.contains("panicked"), "{f}: {err}");
+    }
+}
