@@ -188,10 +188,13 @@ const HEADER_FIELDS: [&str; 6] = [
     "reserved",
 ];
 
+/// One channel of a log: field names, and per seq the sample time (ns) and values.
+type Channel = (Vec<String>, BTreeMap<u64, (u64, Vec<f64>)>);
+
 /// Reads an MCAP log: every channel's fields as `channel.field`, rows joined by seq.
 pub fn read_mcap(path: &Path, prefixes: &[&str]) -> Result<(Vec<String>, Vec<Vec<f64>>), CliError> {
     // topic -> seq -> (t_ns, values); names per topic.
-    let mut data: BTreeMap<String, (Vec<String>, BTreeMap<u64, (u64, Vec<f64>)>)> = BTreeMap::new();
+    let mut data: BTreeMap<String, Channel> = BTreeMap::new();
     for m in steadytip_record::read_messages(path)? {
         let m = m?;
         if m.topic.starts_with("health") {
@@ -260,7 +263,7 @@ pub fn read_mcap(path: &Path, prefixes: &[&str]) -> Result<(Vec<String>, Vec<Vec
             .map_or(0, |v| v.0);
         cols[0].push((t as i128 - t0 as i128) as f64 * 1e-9);
     }
-    for (_, (n, m)) in &data {
+    for (n, m) in data.values() {
         for (j, name) in n.iter().enumerate() {
             if !prefixes.iter().any(|p| name.starts_with(p)) {
                 continue;
@@ -587,7 +590,8 @@ fn bench_table() -> DataTable {
             (0..n)
                 .map(|i| {
                     let t = i as f64 / rate;
-                    (6.283 * f0 * t).sin() + 0.5 * (6.283 * 2.3 * f0 * t + k as f64).sin()
+                    (std::f64::consts::TAU * f0 * t).sin()
+                        + 0.5 * (std::f64::consts::TAU * 2.3 * f0 * t + k as f64).sin()
                 })
                 .collect::<Vec<f64>>(),
         );

@@ -144,8 +144,9 @@ fn csv_with_unseen_names_and_headerless() {
     let mut h = String::new();
     for i in 0..4000 {
         let t = i as f64 / 500.0;
-        let u = (6.283 * 0.7 * t).sin() + 0.5 * (6.283 * 1.9 * t).sin();
-        let temp = 20.0 + 3.0 * (6.283 * 0.05 * t).sin();
+        let u =
+            (std::f64::consts::TAU * 0.7 * t).sin() + 0.5 * (std::f64::consts::TAU * 1.9 * t).sin();
+        let temp = 20.0 + 3.0 * (std::f64::consts::TAU * 0.05 * t).sin();
         let noise = ((i * 7919) % 1000) as f64 / 1000.0 - 0.5;
         let y = 3.0 * u + 0.4 * (temp - 20.0) + 0.01 * noise;
         s += &format!("{t},{u},{temp},{y}\n");

@@ -20,7 +20,10 @@ struct Data {
 }
 
 fn multisine(rng: &mut ChaCha8Rng, freqs: &[f64], amp: f64) -> Vec<f64> {
-    let ph: Vec<f64> = freqs.iter().map(|_| rng.random::<f64>() * 6.283).collect();
+    let ph: Vec<f64> = freqs
+        .iter()
+        .map(|_| rng.random::<f64>() * std::f64::consts::TAU)
+        .collect();
     let md: Vec<f64> = freqs
         .iter()
         .map(|_| 0.05 + 0.1 * rng.random::<f64>())
@@ -33,7 +36,8 @@ fn multisine(rng: &mut ChaCha8Rng, freqs: &[f64], amp: f64) -> Vec<f64> {
                 .zip(&ph)
                 .zip(&md)
                 .map(|((f, p), m)| {
-                    amp * (1.0 + 0.5 * (6.283 * m * t).sin()) * (6.283 * f * t + p).sin()
+                    amp * (1.0 + 0.5 * (std::f64::consts::TAU * m * t).sin())
+                        * (std::f64::consts::TAU * f * t + p).sin()
                 })
                 .sum::<f64>()
                 / (freqs.len() as f64).sqrt()
@@ -55,7 +59,8 @@ fn data(seed: u64) -> Data {
     let temp: Vec<f64> = (0..N)
         .map(|i| {
             let t = i as f64 / RATE;
-            25.0 + 2.0 * (6.283 * 0.05 * t).sin() + 0.5 * (6.283 * 0.13 * t + 1.0).sin()
+            25.0 + 2.0 * (std::f64::consts::TAU * 0.05 * t).sin()
+                + 0.5 * (std::f64::consts::TAU * 0.13 * t + 1.0).sin()
         })
         .collect();
     let t = (0..N).map(|i| i as f64 / RATE).collect();
@@ -94,7 +99,7 @@ fn play(x: &[f64], r: f64) -> Vec<f64> {
 }
 
 fn resonance(x: &[f64], f: f64, zeta: f64) -> Vec<f64> {
-    let w = 6.283 * f;
+    let w = std::f64::consts::TAU * f;
     let dt = 1.0 / RATE;
     let (mut p, mut v) = (x[0], 0.0);
     x.iter()
@@ -139,7 +144,10 @@ fn run(seed: u64, hidden: &[&str]) -> Identification {
             }
             "coupling" => add(&mut extra, 0.3, &d.other.clone()),
             "periodic" => {
-                let s: Vec<f64> = d.t.iter().map(|t| (6.283 * 7.3 * t + 0.4).sin()).collect();
+                let s: Vec<f64> =
+                    d.t.iter()
+                        .map(|t| (std::f64::consts::TAU * 7.3 * t + 0.4).sin())
+                        .collect();
                 add(&mut extra, 0.2, &s)
             }
             "harmonic" => {
@@ -147,7 +155,10 @@ fn run(seed: u64, hidden: &[&str]) -> Identification {
                 add(&mut extra, 0.25, &s)
             }
             "small-periodic" => {
-                let s: Vec<f64> = d.t.iter().map(|t| (6.283 * 11.1 * t).sin()).collect();
+                let s: Vec<f64> =
+                    d.t.iter()
+                        .map(|t| (std::f64::consts::TAU * 11.1 * t).sin())
+                        .collect();
                 add(&mut extra, 0.06, &s)
             }
             other => panic!("unknown effect {other}"),

@@ -615,6 +615,7 @@ fn score(fit: &Fit, c: &Candidate, y: &[f64], nt: usize, opts: &Options) -> Opti
     let fresh = |i: usize| i >= p0 || rep == Some(i);
     let mut g = vec![vec![0.0; p]; p];
     let mut r = vec![0.0; p];
+    #[allow(clippy::needless_range_loop)] // symmetric fill
     for i in 0..p {
         for j in 0..=i {
             let v = if !fresh(i) && !fresh(j) {

@@ -403,7 +403,7 @@ pub fn binomial_upper_tail(k: usize, n: usize) -> f64 {
 
 /// P(F_{d1,d2} > f).
 pub fn f_sf(f: f64, d1: f64, d2: f64) -> f64 {
-    if !(f > 0.0) {
+    if f.is_nan() || f <= 0.0 {
         return 1.0;
     }
     if !f.is_finite() {

@@ -49,7 +49,7 @@ impl DataTable {
                 }
                 d.sort_by(f64::total_cmp);
                 let dt = d[d.len() / 2];
-                if !(dt > 0.0) {
+                if dt.is_nan() || dt <= 0.0 {
                     return Err(AnalysisError::input(
                         "t",
                         "is not increasing (median step <= 0)",
