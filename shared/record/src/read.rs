@@ -424,6 +424,60 @@ impl LogReader {
 
 /// Decodes a whole chunk record; only if all of it decodes (incl. the CRC of its records) are
 /// its records applied, so a damaged chunk contributes nothing.
+/// The records of a chunk. Decompressed and split here, every record length checked against
+/// what is left of the chunk: mcap's `ChunkReader` trusts an inner length, and one flipped bit
+/// there made it allocate exabytes and abort the process (found by `tests/fuzz_mcap.rs`).
+fn chunk_records(
+    header: &mcap::records::ChunkHeader,
+    data: &[u8],
+) -> Result<Vec<Record<'static>>, String> {
+    let size = header.uncompressed_size as usize;
+    let owned;
+    let raw: &[u8] = match header.compression.as_str() {
+        "" => data,
+        "zstd" => {
+            owned = zstd::bulk::decompress(data, size).map_err(|e| format!("zstd: {e}"))?;
+            &owned
+        }
+        "lz4" => {
+            use std::io::Read;
+            let mut out = Vec::with_capacity(size.min(MAX_CHUNK_UNCOMPRESSED as usize));
+            lz4::Decoder::new(data)
+                .map_err(|e| format!("lz4: {e}"))?
+                .take(size as u64 + 1)
+                .read_to_end(&mut out)
+                .map_err(|e| format!("lz4: {e}"))?;
+            owned = out;
+            &owned
+        }
+        other => return Err(format!("unsupported chunk compression {other:?}")),
+    };
+    if raw.len() != size {
+        return Err(format!(
+            "chunk decompressed to {} bytes, its header says {size}",
+            raw.len()
+        ));
+    }
+    let mut records = Vec::new();
+    let mut rest = raw;
+    while !rest.is_empty() {
+        if rest.len() < 9 {
+            return Err(format!("{} stray bytes at the end of a chunk", rest.len()));
+        }
+        let op = rest[0];
+        let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
+        let body_len = usize::try_from(len)
+            .ok()
+            .filter(|l| *l <= rest.len() - 9)
+            .ok_or_else(|| format!("record of {len} bytes in a chunk of {size}"))?;
+        let body = &rest[9..9 + body_len];
+        let record = mcap::parse_record(op, body).map_err(|e| e.to_string())?;
+        records.push(record.into_owned());
+        rest = &rest[9 + body_len..];
+    }
+    Ok(records)
+}
+
 fn decode_chunk(
     data: &[u8],
     path: &Arc<Path>,
@@ -441,9 +495,7 @@ fn decode_chunk(
             header.uncompressed_size
         ));
     }
-    let records = mcap::read::ChunkReader::new(header, &data)
-        .and_then(|r| r.collect::<Result<Vec<_>, _>>())
-        .map_err(|e| e.to_string())?;
+    let records = chunk_records(&header, &data)?;
     let mut messages = VecDeque::new();
     let mut first_error = None;
     for record in records {
