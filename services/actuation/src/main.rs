@@ -3,6 +3,7 @@
 use clap::Parser;
 use std::collections::VecDeque;
 use steadytip_contract::{flags, CommandSample, IntentSample, Stage, StateSample, PERIOD_NS};
+use steadytip_models::hysteresis::HysteresisModelFile;
 use steadytip_models::{Controller, ControllerConfig};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::pipe::IDLE_WAKE;
@@ -31,7 +32,19 @@ struct Cli {
 
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let cfg: ControllerConfig = cli.svc.section("actuation")?;
-    let mut ctl = Controller::new(&cfg)?;
+    // The stage does no I/O: the shell reads the optional hysteresis model.
+    let model = match &cfg.hysteresis_file {
+        Some(f) => {
+            let text = std::fs::read_to_string(f)
+                .map_err(|e| format!("actuation.hysteresis_file: {f}: {e}"))?;
+            Some(
+                HysteresisModelFile::from_toml_str(&text)
+                    .map_err(|e| format!("actuation.hysteresis_file: {f}: {e}"))?,
+            )
+        }
+        None => None,
+    };
+    let mut ctl = Controller::with_actuator_model(&cfg, model.as_ref())?;
     let mut shell = Shell::start("actuation", &cli.svc)?;
     let intents = shell.bus.input::<IntentSample>("intent", Role::Stage)?;
     let states_in = shell.bus.input::<StateSample>("state", Role::Polled)?;

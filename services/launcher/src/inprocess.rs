@@ -6,6 +6,7 @@ use crate::{summary, LaunchError, RunConfig, Summary};
 use std::path::Path;
 use std::time::Instant;
 use steadytip_contract::{flags, Payload, PERIOD_NS};
+use steadytip_models::hysteresis::HysteresisModelFile;
 use steadytip_models::{Pipeline, PipelineConfig};
 use steadytip_record::{LogOptions, LogWriter};
 use steadytip_sim::Instrument;
@@ -21,12 +22,27 @@ pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
     }
     let t0 = Instant::now();
     let mut inst = Instrument::new(&cfg.sim).map_err(|e| LaunchError::Config(e.to_string()))?;
-    let mut pipe = Pipeline::new(&PipelineConfig {
-        sensing: cfg.sensing.clone(),
-        estimation: cfg.estimation.clone(),
-        tremor: cfg.tremor.clone(),
-        actuation: cfg.actuation.clone(),
-    })
+    let model = match &cfg.actuation.hysteresis_file {
+        Some(f) => {
+            let text = std::fs::read_to_string(f)
+                .map_err(|e| LaunchError::Config(format!("actuation.hysteresis_file: {f}: {e}")))?;
+            Some(
+                HysteresisModelFile::from_toml_str(&text).map_err(|e| {
+                    LaunchError::Config(format!("actuation.hysteresis_file: {f}: {e}"))
+                })?,
+            )
+        }
+        None => None,
+    };
+    let mut pipe = Pipeline::with_actuator_model(
+        &PipelineConfig {
+            sensing: cfg.sensing.clone(),
+            estimation: cfg.estimation.clone(),
+            tremor: cfg.tremor.clone(),
+            actuation: cfg.actuation.clone(),
+        },
+        model.as_ref(),
+    )
     .map_err(|e| LaunchError::Config(e.to_string()))?;
     if record.exists() {
         std::fs::remove_file(record)

@@ -1,23 +1,211 @@
-//! Actuation stage: feedforward on the predicted hand motion plus integral feedback on the tip
-//! error (Micron paper, eqs. 14–18), limited to what the piezos can do, with a safe fallback
-//! when the inputs go stale.
+//! Actuation stage: the controllers of issue 6 behind one safety layer.
+//!
+//! | `[actuation] controller` | law |
+//! |---|---|
+//! | `none`        | uncompensated: the manipulator stays at neutral |
+//! | `feedback`    | PID on the tip error, seed 001 eq. 14: `d = Kp·e + Ki∫e + Kd·ė`, `e = set point − tip` |
+//! | `feedback_ff` | PID + Kalman feedforward on the estimated hand velocity, eqs. 17–18: `d = d_fb + α·d_ff`, `d_ff = −(Kp_ff·v + Ki_ff∫v + Kd_ff·a)` with `v` the Kalman null-tip velocity above the voluntary band |
+//! | `ours` (default) | feedforward of the tremor stage's *predicted* tremor over the loop latency plus the actuator's phase lag at the tremor frequency, divided by the actuator's gain there, plus slow integral feedback on the tip error |
+//!
+//! All controllers compute a world-frame tip displacement, rotate it into the body frame and
+//! pass it to the shared safety layer: workspace clamp (scaling toward neutral, see
+//! [`Manipulator::clamp_to_workspace`]), slew limit, hold then ramp to neutral on stale,
+//! invalid or non-finite input. The closed-form inverse kinematics then gives the stack
+//! extensions and, for every controller that drives the piezos, the inverse hysteresis model
+//! (optional, [`ActuatorModel`]) the drive voltages; without a model the linear map of
+//! [`Manipulator::volts_from_ext`] is used. Whatever the inputs, the command is finite, inside
+//! the workspace and the drive range (property test below).
 
 use crate::error::{non_negative, path, positive, ModelError};
+use crate::filters::Butterworth2;
+use crate::hysteresis::{Hysteresis, HysteresisModelFile, InverseHysteresis};
 use crate::manipulator::{Manipulator, ManipulatorConfig};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
 use steadytip_contract::{flags, CommandSample, Header, IntentSample, StateSample};
+
+/// Which control law drives the manipulator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// Uncompensated: neutral command.
+    None,
+    /// PID feedback on the tip error (seed 001, eq. 14).
+    Feedback,
+    /// PID feedback + Kalman feedforward on the hand velocity (seed 001, eqs. 17–18).
+    FeedbackFf,
+    /// Feedforward of the predicted tremor with latency and actuator-dynamics compensation,
+    /// plus integral feedback.
+    #[default]
+    Ours,
+}
+
+impl ControllerKind {
+    pub const ALL: [ControllerKind; 4] = [
+        ControllerKind::None,
+        ControllerKind::Feedback,
+        ControllerKind::FeedbackFf,
+        ControllerKind::Ours,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::None => "none",
+            ControllerKind::Feedback => "feedback",
+            ControllerKind::FeedbackFf => "feedback_ff",
+            ControllerKind::Ours => "ours",
+        }
+    }
+}
+
+/// Gains of the PID on the world-frame tip error (seed 001, eq. 14). The output is a tip
+/// displacement, so `kp` is dimensionless, `ki_per_s` in 1/s, `kd_s` in s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PidConfig {
+    pub kp: f64,
+    pub ki_per_s: f64,
+    pub kd_s: f64,
+}
+
+impl Default for PidConfig {
+    fn default() -> Self {
+        // Chosen on the simulator's 120 Hz, ζ = 0.2 stacks and ~1.5 ms loop delay: an integral
+        // crossover near 25 Hz keeps the resonance peak below unity loop gain.
+        Self {
+            kp: 0.2,
+            ki_per_s: 150.0,
+            kd_s: 0.0,
+        }
+    }
+}
+
+impl PidConfig {
+    fn validate_in(&self, s: &str) -> Result<(), ModelError> {
+        non_negative(&path(s, "kp"), self.kp)?;
+        non_negative(&path(s, "ki_per_s"), self.ki_per_s)?;
+        non_negative(&path(s, "kd_s"), self.kd_s)
+    }
+}
+
+/// The Kalman feedforward of seed 001 (eqs. 16–18): a PID on the hand-velocity error
+/// `ṗ_h − ṗ_s`, with the set-point velocity taken as the voluntary band of the hand velocity
+/// (below `split_hz`), so `v` is the Kalman null-tip velocity high-passed at `split_hz`.
+/// `∫v` is leaky (corner `leak_hz`) so a velocity bias cannot wind it up. `ki` is
+/// dimensionless (∫v is a displacement), `kp_s` in s (a lead), `kd_s2` in s².
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FeedforwardConfig {
+    pub kp_s: f64,
+    pub ki: f64,
+    pub kd_s2: f64,
+    /// Aggressiveness α of eq. 18: `d = d_fb + α·d_ff`.
+    pub aggressiveness: f64,
+    pub split_hz: f64,
+    pub leak_hz: f64,
+}
+
+impl Default for FeedforwardConfig {
+    fn default() -> Self {
+        Self {
+            kp_s: 0.001,
+            ki: 1.0,
+            kd_s2: 0.0,
+            aggressiveness: 1.0,
+            split_hz: 1.0,
+            leak_hz: 0.5,
+        }
+    }
+}
+
+impl FeedforwardConfig {
+    fn validate_in(&self, s: &str, rate_hz: f64) -> Result<(), ModelError> {
+        crate::error::finite(&path(s, "kp_s"), self.kp_s)?;
+        crate::error::finite(&path(s, "ki"), self.ki)?;
+        crate::error::finite(&path(s, "kd_s2"), self.kd_s2)?;
+        non_negative(&path(s, "aggressiveness"), self.aggressiveness)?;
+        crate::error::below_nyquist(&path(s, "split_hz"), self.split_hz, rate_hz)?;
+        non_negative(&path(s, "leak_hz"), self.leak_hz)?;
+        if self.leak_hz * 2.0 * PI / rate_hz >= 1.0 {
+            return Err(ModelError::invalid(
+                path(s, "leak_hz"),
+                format!("must be well below the sample rate (got {})", self.leak_hz),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What `ours` knows about the actuator between command and tip (identified once).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OursConfig {
+    /// Latency from the state's sample to the tip response, s: tracker age, the hold of the
+    /// command over a period (half a period on average), command latency, pure drive delay.
+    pub latency_s: f64,
+    /// Natural frequency of the stacks' mechanical mode, Hz (0 = no resonance model).
+    pub natural_freq_hz: f64,
+    pub damping_ratio: f64,
+    /// First-order lag of the amplifier, s.
+    pub amplifier_lag_s: f64,
+}
+
+impl Default for OursConfig {
+    fn default() -> Self {
+        Self {
+            // Chosen on `steadytip bench control` (hold, seed 1): the tremor stage's current
+            // estimate already leads the true tremor by about the loop latency, so only the
+            // actuator's phase lag (≈ 0.6 ms at 10 Hz) is added.
+            latency_s: 0.0,
+            natural_freq_hz: 120.0,
+            damping_ratio: 0.2,
+            amplifier_lag_s: 1e-4,
+        }
+    }
+}
+
+impl OursConfig {
+    fn validate_in(&self, s: &str) -> Result<(), ModelError> {
+        non_negative(&path(s, "latency_s"), self.latency_s)?;
+        if self.latency_s > 0.05 {
+            return Err(ModelError::invalid(
+                path(s, "latency_s"),
+                format!("must be <= 0.05 s (got {})", self.latency_s),
+            ));
+        }
+        non_negative(&path(s, "natural_freq_hz"), self.natural_freq_hz)?;
+        non_negative(&path(s, "damping_ratio"), self.damping_ratio)?;
+        non_negative(&path(s, "amplifier_lag_s"), self.amplifier_lag_s)
+    }
+
+    /// Gain and phase lag (rad, ≥ 0 for a lag) of amplifier + resonance at `f_hz`.
+    pub fn response(&self, f_hz: f64) -> (f64, f64) {
+        let w = 2.0 * PI * f_hz;
+        let (mut g, mut lag) = (1.0, (w * self.amplifier_lag_s).atan());
+        g /= (1.0 + (w * self.amplifier_lag_s).powi(2)).sqrt();
+        if self.natural_freq_hz > 0.0 {
+            let r = f_hz / self.natural_freq_hz;
+            let (re, im) = (1.0 - r * r, 2.0 * self.damping_ratio * r);
+            g /= (re * re + im * im).sqrt();
+            lag += im.atan2(re);
+        }
+        (g, lag)
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
     pub rate_hz: f64,
+    /// `none` | `feedback` | `feedback_ff` | `ours`.
+    pub controller: ControllerKind,
     pub manipulator: ManipulatorConfig,
-    /// How far ahead the null tip is extrapolated, s. The command computed for sample k acts
-    /// one period later, so a lead of one period cancels the first-order latency error.
+    /// `ours` without a tremor prediction (`prediction_horizon_ns = 0`): how far ahead the
+    /// null tip is extrapolated by its velocity, s.
     pub lead_s: f64,
-    /// Integral gain on the world-frame tip error, 1/s: removes slow offsets (tip-offset
-    /// calibration, piezo gain error) that feedforward alone leaves.
+    /// Integral gain of `ours` on the world-frame tip error, 1/s: removes slow offsets
+    /// (tip-offset calibration, piezo gain error) that feedforward alone leaves.
     pub ki_per_s: f64,
     /// Largest change of the commanded tip displacement per second, per body axis, m/s: keeps
     /// the piezos and the tissue safe from steps (start-up, tracker re-acquisition).
@@ -27,18 +215,41 @@ pub struct ControllerConfig {
     pub hold_periods: u32,
     /// Duration of the ramp from the held displacement to neutral, s.
     pub ramp_s: f64,
+    /// Feedback of `feedback` and `feedback_ff`.
+    pub pid: PidConfig,
+    /// Feedforward of `feedback_ff`.
+    pub feedforward: FeedforwardConfig,
+    pub ours: OursConfig,
+    /// Hysteresis model of one stack (`HysteresisModelFile` TOML, µm and V), whose exact
+    /// inverse turns extensions into drive voltages. Loaded by the shell (the stage does no
+    /// I/O): build with [`Controller::with_actuator_model`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hysteresis_file: Option<String>,
+    /// The file's drive range that corresponds to this instrument's `0..volts_per_stroke`,
+    /// V. Unset: the file is of this instrument's stacks (its V are our V, its µm our
+    /// extension). Set (e.g. `config/actuator.toml`, a 45 µm stack fitted at 0–3.6 V): the
+    /// drive is mapped linearly onto the range and the displacement scaled so that the file's
+    /// major loop over the range spans `manipulator.stroke_m`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hysteresis_input_range_v: Option<[f64; 2]>,
 }
 
 impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
             rate_hz: 2000.0,
+            controller: ControllerKind::default(),
             manipulator: ManipulatorConfig::default(),
             lead_s: 0.0005,
             ki_per_s: 20.0,
             max_slew_m_per_s: 0.05,
             hold_periods: 2,
             ramp_s: 0.05,
+            pid: PidConfig::default(),
+            feedforward: FeedforwardConfig::default(),
+            ours: OursConfig::default(),
+            hysteresis_file: None,
+            hysteresis_input_range_v: None,
         }
     }
 }
@@ -56,8 +267,120 @@ impl ControllerConfig {
         non_negative(&path(s, "ki_per_s"), self.ki_per_s)?;
         positive(&path(s, "max_slew_m_per_s"), self.max_slew_m_per_s)?;
         non_negative(&path(s, "ramp_s"), self.ramp_s)?;
+        self.pid.validate_in(&path(s, "pid"))?;
+        self.feedforward
+            .validate_in(&path(s, "feedforward"), self.rate_hz)?;
+        self.ours.validate_in(&path(s, "ours"))?;
+        if let Some([lo, hi]) = self.hysteresis_input_range_v {
+            if !(lo.is_finite() && hi.is_finite() && hi > lo) {
+                return Err(ModelError::invalid(
+                    path(s, "hysteresis_input_range_v"),
+                    format!("must be two finite voltages, ascending (got [{lo}, {hi}])"),
+                ));
+            }
+        }
         Ok(())
     }
+}
+
+/// The inverse hysteresis of the three stacks, with the unit mapping between the model file
+/// (µm, V of the fitted stack) and this instrument (m from neutral, `0..volts_per_stroke`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActuatorModel {
+    inv: [InverseHysteresis; 3],
+    /// File drive = `u_lo + v·u_per_v`.
+    u_lo: f64,
+    u_per_v: f64,
+    /// File displacement at our neutral (demagnetised there), µm.
+    z_neutral_um: f64,
+    /// File µm per metre of our extension.
+    um_per_m: f64,
+    full_v: f64,
+    dt_s: f64,
+    /// Pure delay of the fitted model, s (a feed-forward leads by it).
+    pub delay_s: f64,
+}
+
+impl ActuatorModel {
+    pub fn new(
+        m: &HysteresisModelFile,
+        range_v: Option<[f64; 2]>,
+        manip: &ManipulatorConfig,
+        rate_hz: f64,
+    ) -> Result<Self, ModelError> {
+        m.validate()?;
+        let full = manip.volts_per_stroke;
+        let (u_lo, u_per_v, um_per_m) = match range_v {
+            None => (0.0, 1.0, 1e6),
+            Some([lo, hi]) => {
+                // Major loop of the file's model over its range: up, then down.
+                let mut fwd = Hysteresis::new(m)?;
+                fwd.reset(lo);
+                let dt = 1.0 / m.sample_rate_hz;
+                let n = 400;
+                let mut z_hi = 0.0;
+                for k in 0..=n {
+                    z_hi = fwd.step(lo + (hi - lo) * k as f64 / n as f64, dt);
+                }
+                let mut z_lo = 0.0;
+                for k in 0..=n {
+                    z_lo = fwd.step(hi - (hi - lo) * k as f64 / n as f64, dt);
+                }
+                let span_um = z_hi - z_lo;
+                if !(span_um.is_finite() && span_um > 0.0) {
+                    return Err(ModelError::invalid(
+                        "actuation.hysteresis_input_range_v",
+                        format!("the model's loop over this range has no span ({span_um} µm)"),
+                    ));
+                }
+                (lo, (hi - lo) / full, span_um / manip.stroke_m)
+            }
+        };
+        let u_neutral = u_lo + 0.5 * full * u_per_v;
+        let mut fwd = Hysteresis::new(m)?;
+        fwd.reset(u_neutral);
+        let dt_s = 1.0 / rate_hz;
+        let z_neutral_um = fwd.step(u_neutral, dt_s);
+        let mut one = InverseHysteresis::new(m)?;
+        one.reset(u_neutral);
+        Ok(Self {
+            inv: [one.clone(), one.clone(), one],
+            u_lo,
+            u_per_v,
+            z_neutral_um,
+            um_per_m,
+            full_v: full,
+            dt_s,
+            delay_s: m.delay_s,
+        })
+    }
+
+    /// Drive voltages for extensions from neutral (m); always finite and in `0..=full`.
+    pub fn volts(&mut self, ext_from_neutral_m: &[f64; 3]) -> [f64; 3] {
+        let (lo, hi) = (self.u_lo, self.u_lo + self.full_v * self.u_per_v);
+        std::array::from_fn(|i| {
+            let z = self.z_neutral_um + ext_from_neutral_m[i] * self.um_per_m;
+            let u = self.inv[i].step_clamped(z, self.dt_s, lo, hi);
+            let v = (u - self.u_lo) / self.u_per_v;
+            if v.is_finite() {
+                v.clamp(0.0, self.full_v)
+            } else {
+                0.5 * self.full_v
+            }
+        })
+    }
+}
+
+/// Per-law state.
+#[derive(Debug, Clone, PartialEq)]
+struct LawState {
+    /// PID integral (feedback) or slow integral (ours), world frame, m.
+    integral_m: [f64; 3],
+    /// Voluntary-band low-pass of the null-tip velocity (feedforward).
+    vel_lp: [Butterworth2; 3],
+    vel_lp_started: bool,
+    /// Leaky ∫v, m.
+    ff_int_m: [f64; 3],
 }
 
 /// The controller remembers the displacement it last commanded: every new command, whether
@@ -65,16 +388,22 @@ impl ControllerConfig {
 /// jumps when the mode changes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Controller {
+    kind: ControllerKind,
     manip: Manipulator,
+    actuator: Option<ActuatorModel>,
     dt_s: f64,
     lead_s: f64,
     ki_per_s: f64,
+    pid: PidConfig,
+    ff: FeedforwardConfig,
+    ours: OursConfig,
     max_step_m: f64,
     hold_periods: u32,
     ramp_periods: u32,
     /// Bound on each integral axis, m: more than the manipulator can ever reach is useless.
     integral_limit_m: f64,
-    integral_m: [f64; 3],
+    law: LawState,
+    fresh_law: LawState,
     disp_body_m: [f64; 3],
     last_header: Header,
     stale_periods: u32,
@@ -82,21 +411,68 @@ pub struct Controller {
 }
 
 impl Controller {
+    /// Without a hysteresis model (linear drive). Refuses a config naming a
+    /// `hysteresis_file`: the shell must load it and call [`Self::with_actuator_model`].
     pub fn new(cfg: &ControllerConfig) -> Result<Self, ModelError> {
+        if let Some(f) = &cfg.hysteresis_file {
+            return Err(ModelError::invalid(
+                "actuation.hysteresis_file",
+                format!(
+                    "{f}: the model must be loaded by the caller (Controller::with_actuator_model)"
+                ),
+            ));
+        }
+        Self::with_actuator_model(cfg, None)
+    }
+
+    /// With the hysteresis model of the stacks (the parsed `hysteresis_file`), if any.
+    pub fn with_actuator_model(
+        cfg: &ControllerConfig,
+        model: Option<&HysteresisModelFile>,
+    ) -> Result<Self, ModelError> {
         cfg.validate()?;
         let manip = Manipulator::new(&cfg.manipulator)?;
+        let actuator = model
+            .map(|m| {
+                ActuatorModel::new(
+                    m,
+                    cfg.hysteresis_input_range_v,
+                    &cfg.manipulator,
+                    cfg.rate_hz,
+                )
+            })
+            .transpose()
+            .map_err(|e| match e {
+                ModelError::InvalidConfig { field, reason } if !field.starts_with("actuation") => {
+                    ModelError::invalid("actuation.hysteresis_file", format!("{field}: {reason}"))
+                }
+                other => other,
+            })?;
         let dt_s = 1.0 / cfg.rate_hz;
         let ramp_periods = (cfg.ramp_s * cfg.rate_hz).ceil().min(f64::from(u32::MAX)) as u32;
+        let lp = Butterworth2::new(cfg.feedforward.split_hz, cfg.rate_hz)?;
+        let law = LawState {
+            integral_m: [0.0; 3],
+            vel_lp: [lp.clone(), lp.clone(), lp],
+            vel_lp_started: false,
+            ff_int_m: [0.0; 3],
+        };
         Ok(Self {
+            kind: cfg.controller,
             integral_limit_m: cfg.manipulator.amplification * cfg.manipulator.stroke_m,
             manip,
+            actuator,
             dt_s,
             lead_s: cfg.lead_s,
             ki_per_s: cfg.ki_per_s,
+            pid: cfg.pid.clone(),
+            ff: cfg.feedforward.clone(),
+            ours: cfg.ours.clone(),
             max_step_m: cfg.max_slew_m_per_s * dt_s,
             hold_periods: cfg.hold_periods,
             ramp_periods,
-            integral_m: [0.0; 3],
+            fresh_law: law.clone(),
+            law,
             disp_body_m: [0.0; 3],
             last_header: Header::default(),
             stale_periods: 0,
@@ -108,21 +484,22 @@ impl Controller {
         &self.manip
     }
 
+    pub fn kind(&self) -> ControllerKind {
+        self.kind
+    }
+
+    /// Whether drive voltages go through the inverse hysteresis model.
+    pub fn has_actuator_model(&self) -> bool {
+        self.actuator.is_some()
+    }
+
     /// One control period for a fresh pair of inputs of the same sample.
     pub fn step(&mut self, intent: &IntentSample, state: &StateSample) -> CommandSample {
         self.last_header = intent.header;
         let Some(q) = usable_pose(intent, state) else {
             return self.degrade(intent.header, flags::INVALID_INPUT);
         };
-
-        let v3 = Vector3::from;
-        let target = v3(intent.intent_pos_m);
-        let null_pred = v3(state.null_tip_pos_m) + v3(state.null_tip_vel_mps) * self.lead_s;
-        let error = target - v3(state.tip_pos_m);
-        let lim = self.integral_limit_m;
-        let candidate =
-            (v3(self.integral_m) + error * (self.ki_per_s * self.dt_s)).map(|v| v.clamp(-lim, lim));
-        let d_world = target - null_pred + candidate;
+        let (d_world, candidate) = self.law(intent, state);
         let d_body = q.inverse() * d_world;
 
         let (clamped, sat_ws) = self
@@ -132,7 +509,7 @@ impl Controller {
         let saturated = sat_ws || sat_slew;
         if !saturated {
             // Anti-windup: integrate only while the command is what was asked for.
-            self.integral_m = [candidate.x, candidate.y, candidate.z];
+            self.law.integral_m = candidate;
         }
         self.stale_periods = 0;
         self.disp_body_m = disp;
@@ -141,6 +518,96 @@ impl Controller {
             header.flags |= flags::SATURATED;
         }
         self.command(header)
+    }
+
+    /// The control law: the world-frame displacement wanted and the integral it would commit.
+    fn law(&mut self, intent: &IntentSample, state: &StateSample) -> (Vector3<f64>, [f64; 3]) {
+        let v3 = Vector3::from;
+        let target = v3(intent.intent_pos_m);
+        let error = target - v3(state.tip_pos_m);
+        let lim = self.integral_limit_m;
+        let integrate =
+            |ki: f64, i: [f64; 3]| (v3(i) + error * (ki * self.dt_s)).map(|v| v.clamp(-lim, lim));
+        match self.kind {
+            ControllerKind::None => (Vector3::zeros(), [0.0; 3]),
+            ControllerKind::Ours => {
+                let cand = integrate(self.ki_per_s, self.law.integral_m);
+                let null = v3(state.null_tip_pos_m);
+                let null_pred = null + self.null_advance(intent, state);
+                (target - null_pred + cand, cand.into())
+            }
+            ControllerKind::Feedback | ControllerKind::FeedbackFf => {
+                let cand = integrate(self.pid.ki_per_s, self.law.integral_m);
+                // ė = ṗ_s − ṗ_tip; the set point moves at voluntary speed, neglected (eq. 16).
+                let de = -v3(state.tip_vel_mps);
+                let mut d = error * self.pid.kp + cand + de * self.pid.kd_s;
+                if self.kind == ControllerKind::FeedbackFf {
+                    d += self.feedforward(state) * self.ff.aggressiveness;
+                }
+                (d, cand.into())
+            }
+        }
+    }
+
+    /// Eq. 17 on the hand-velocity error (the null-tip velocity above the voluntary band).
+    fn feedforward(&mut self, state: &StateSample) -> Vector3<f64> {
+        let v = state.null_tip_vel_mps;
+        let l = &mut self.law;
+        if !l.vel_lp_started {
+            for i in 0..3 {
+                l.vel_lp[i].reset(v[i]);
+            }
+            l.vel_lp_started = true;
+        }
+        let leak = 1.0 - 2.0 * PI * self.ff.leak_hz * self.dt_s;
+        let lim = self.integral_limit_m;
+        let mut d = Vector3::zeros();
+        for i in 0..3 {
+            let v_hp = v[i] - l.vel_lp[i].step(v[i]);
+            l.ff_int_m[i] = (l.ff_int_m[i] * leak + v_hp * self.dt_s).clamp(-lim, lim);
+            d[i] = -(self.ff.kp_s * v_hp
+                + self.ff.ki * l.ff_int_m[i]
+                + self.ff.kd_s2 * state.null_tip_acc_mps2[i]);
+        }
+        d
+    }
+
+    /// How far the null tip moves between the state's sample and the moment the command
+    /// takes effect, as `ours` predicts it (world frame).
+    ///
+    /// With a tremor prediction (`tremor_pred_m` at `H = prediction_horizon_ns`) the tremor
+    /// is taken as a sinusoid at the estimated frequency `f` through the current estimate
+    /// `x₀` and the prediction `x_H`, and evaluated at `h` = latency + the actuator's phase
+    /// lag at `f` (as time) + the hysteresis model's delay:
+    /// `x_h = x₀ cos ωh + (x_H − x₀ cos ωH)·sin ωh / sin ωH`, divided by the actuator's gain
+    /// at `f`. (Linear in `h` when `f` is unknown.) The voluntary part needs no prediction:
+    /// the hand carries the tip along it. Without a prediction: the velocity over `lead_s`.
+    fn null_advance(&self, intent: &IntentSample, state: &StateSample) -> Vector3<f64> {
+        if intent.prediction_horizon_ns == 0 {
+            return Vector3::from(state.null_tip_vel_mps) * self.lead_s;
+        }
+        let big_h = intent.prediction_horizon_ns as f64 * 1e-9;
+        let delay = self.actuator.as_ref().map_or(0.0, |a| a.delay_s);
+        Vector3::from_fn(|i, _| {
+            let (x0, xh) = (intent.tremor_m[i], intent.tremor_pred_m[i]);
+            let f = intent.freq_hz[i];
+            let (x, g) = if f.is_finite() && f > 0.5 && f < 0.25 / big_h {
+                let w = 2.0 * PI * f;
+                let (g, lag) = self.ours.response(f);
+                let h = self.ours.latency_s + delay + lag / w;
+                let a_cos = (xh - x0 * (w * big_h).cos()) / (w * big_h).sin();
+                (x0 * (w * h).cos() + a_cos * (w * h).sin(), g)
+            } else {
+                let h = self.ours.latency_s + delay;
+                (x0 + (xh - x0) * h / big_h, 1.0)
+            };
+            let x = x / g.max(0.1);
+            if x.is_finite() {
+                x - x0
+            } else {
+                0.0
+            }
+        })
     }
 
     /// One control period without fresh inputs: hold, then ramp to neutral, then stay there.
@@ -152,7 +619,7 @@ impl Controller {
     fn degrade(&mut self, mut header: Header, cause: u32) -> CommandSample {
         // The integral was built against a tip we can no longer see; starting afresh is safer
         // than resuming with a stale correction.
-        self.integral_m = [0.0; 3];
+        self.law = self.fresh_law.clone();
         self.stale_periods = self.stale_periods.saturating_add(1);
         if self.stale_periods <= self.hold_periods {
             header.flags |= flags::HOLD | cause;
@@ -195,11 +662,15 @@ impl Controller {
         }
     }
 
-    fn command(&self, header: Header) -> CommandSample {
+    fn command(&mut self, header: Header) -> CommandSample {
         let ext = self.manip.inverse(&self.disp_body_m);
+        let piezo_v = match (&mut self.actuator, self.kind) {
+            (Some(a), k) if k != ControllerKind::None => a.volts(&ext),
+            _ => self.manip.volts_from_ext(&ext),
+        };
         CommandSample {
             header,
-            piezo_v: self.manip.volts_from_ext(&ext),
+            piezo_v,
             tip_offset_m: self.disp_body_m,
         }
     }
@@ -213,9 +684,13 @@ fn usable_pose(intent: &IntentSample, state: &StateSample) -> Option<UnitQuatern
     let finite = intent
         .intent_pos_m
         .iter()
+        .chain(&intent.tremor_m)
+        .chain(&intent.tremor_pred_m)
         .chain(&state.tip_pos_m)
+        .chain(&state.tip_vel_mps)
         .chain(&state.null_tip_pos_m)
         .chain(&state.null_tip_vel_mps)
+        .chain(&state.null_tip_acc_mps2)
         .chain(&state.handle_quat)
         .all(|v| v.is_finite());
     if lost || !finite {
@@ -438,6 +913,266 @@ mod tests {
         assert!(cfg.validate().is_err());
     }
 
+    fn real_stack() -> HysteresisModelFile {
+        HysteresisModelFile::from_toml_str(include_str!("../../../config/actuator.toml")).unwrap()
+    }
+
+    /// A linear "stack" of this instrument: 12.5 µm over 0–100 V, 0 µm at 0 V.
+    fn linear_stack() -> HysteresisModelFile {
+        HysteresisModelFile::from_toml_str(
+            "format = 1\nmodel = \"linear\"\nsample_rate_hz = 2000.0\ninput_offset_v = 0.0\n\
+             output_offset_um = 0.0\n[play]\nthresholds_v = [0.0]\nweights_um_per_v = [0.125]\n\
+             rate_coeffs_um_s_per_v2 = []\nmax_rate_v_per_s = 0.0\n",
+        )
+        .unwrap()
+    }
+
+    /// Sinusoidal null-tip motion along x on a plant whose tip at k+1 is the null tip plus
+    /// the displacement commanded at k; returns the tip error RMS over the last second divided
+    /// by the disturbance RMS.
+    fn residual_ratio(cfg: &ControllerConfig, f: f64, oracle_tremor: Option<f64>) -> f64 {
+        let mut c = Controller::new(cfg).unwrap();
+        let manip = c.manipulator().clone();
+        let amp = 20e-6;
+        let w = 2.0 * PI * f;
+        let n_at = |k: u64| amp * (w * k as f64 / FS).sin();
+        let mut d = [0.0; 3];
+        let (mut err, mut dist) = (Vec::new(), Vec::new());
+        for k in 0..6000u64 {
+            let t = k as f64 / FS;
+            let null = [n_at(k), 0.0, 0.0];
+            let tip = [null[0] + d[0], d[1], d[2]];
+            let mut i = intent(k, [0.0; 3]);
+            if let Some(h) = oracle_tremor {
+                i.tremor_m = null;
+                i.tremor_pred_m = [amp * (w * (t + h)).sin(), 0.0, 0.0];
+                i.freq_hz = [f; 3];
+                i.prediction_horizon_ns = (h * 1e9).round() as u64;
+            }
+            let state = StateSample {
+                tip_pos_m: tip,
+                tip_vel_mps: [0.0; 3],
+                null_tip_pos_m: null,
+                null_tip_vel_mps: [amp * w * (w * t).cos(), 0.0, 0.0],
+                handle_quat: [1.0, 0.0, 0.0, 0.0],
+                ..Default::default()
+            };
+            let cmd = c.step(&i, &state);
+            d = manip.forward(&manip.ext_from_volts(&cmd.piezo_v));
+            if k >= 4000 {
+                err.push(tip[0]);
+                dist.push(null[0]);
+            }
+        }
+        rms(&err) / rms(&dist)
+    }
+
+    /// Complex helpers for the frequency responses below.
+    fn cmul(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
+        (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0)
+    }
+    fn cdiv(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
+        let n = b.0 * b.0 + b.1 * b.1;
+        ((a.0 * b.0 + a.1 * b.1) / n, (a.1 * b.0 - a.0 * b.1) / n)
+    }
+    fn cabs(a: (f64, f64)) -> f64 {
+        a.0.hypot(a.1)
+    }
+
+    #[test]
+    fn feedback_integral_matches_the_sensitivity_of_the_loop() {
+        // d[k] = d[k−1] + Ki·T·e[k], e[k] = −tip[k], tip[k] = n[k] + d[k−1]:
+        // tip = S·n with S(z) = (1 − z⁻¹)/(1 − z⁻¹ + Ki·T·z⁻¹), at z = e^{jωT}.
+        let t_s = 1.0 / FS;
+        for (ki, f) in [(150.0, 10.0), (300.0, 5.0), (60.0, 12.0)] {
+            let cfg = ControllerConfig {
+                controller: ControllerKind::Feedback,
+                pid: PidConfig {
+                    kp: 0.0,
+                    ki_per_s: ki,
+                    kd_s: 0.0,
+                },
+                ..Default::default()
+            };
+            let wt = 2.0 * PI * f * t_s;
+            let zi = (wt.cos(), -wt.sin());
+            let one_minus = (1.0 - zi.0, -zi.1);
+            let s = cabs(one_minus)
+                / cabs((one_minus.0 + ki * t_s * zi.0, one_minus.1 + ki * t_s * zi.1));
+            let got = residual_ratio(&cfg, f, None);
+            assert!(
+                (got - s).abs() < 0.03 * s,
+                "ki {ki} f {f}: {got} vs |S| {s}"
+            );
+        }
+    }
+
+    #[test]
+    fn feedforward_matches_its_frequency_response() {
+        // Feedforward only: tip = n + z⁻¹·d_ff, d_ff = −(kp_s·v_hp + ∫leaky v_hp), v = jω·n,
+        // v_hp = (1 − LP₂(split))·v, ∫leaky = 1/(jω + ω_l): residual |1 − e^{−jωT}·HP·(kp_s·jω
+        // + jω/(jω + ω_l))| (the low-pass in continuous time: ±10 %).
+        let t_s = 1.0 / FS;
+        for (kp_s, f) in [(0.0, 10.0), (0.0005, 10.0), (0.001, 8.0)] {
+            let ff = FeedforwardConfig {
+                kp_s,
+                ..Default::default()
+            };
+            let cfg = ControllerConfig {
+                controller: ControllerKind::FeedbackFf,
+                pid: PidConfig {
+                    kp: 0.0,
+                    ki_per_s: 0.0,
+                    kd_s: 0.0,
+                },
+                feedforward: ff.clone(),
+                ..Default::default()
+            };
+            let w = 2.0 * PI * f;
+            let wc = 2.0 * PI * ff.split_hz;
+            let wl = 2.0 * PI * ff.leak_hz;
+            let jw = (0.0, w);
+            let s2 = cmul(jw, jw);
+            // v_hp = v − LP₂(v): the complement of the Butterworth low-pass.
+            let lp = cdiv(
+                (wc * wc, 0.0),
+                (s2.0 + wc * wc, s2.1 + 2f64.sqrt() * wc * w),
+            );
+            let hp = (1.0 - lp.0, -lp.1);
+            // The leaky sum T·Σ leakʲ v[k−j] = T/(1 − leak·z⁻¹) (the discrete form: its half
+            // sample of lead matters at this precision).
+            let leak = 1.0 - wl * t_s;
+            let zi = ((w * t_s).cos(), -(w * t_s).sin());
+            let integ = cmul(jw, cdiv((t_s, 0.0), (1.0 - leak * zi.0, -leak * zi.1)));
+            let g = cmul(hp, (integ.0, integ.1 + kp_s * w));
+            let g = cmul(g, ((w * t_s).cos(), -(w * t_s).sin()));
+            let want = cabs((1.0 - g.0, -g.1));
+            let got = residual_ratio(&cfg, f, None);
+            assert!(
+                (got - want).abs() < 0.1 * want + 0.005,
+                "kp_s {kp_s} f {f}: {got} vs {want}"
+            );
+            assert!(got < 0.25);
+        }
+    }
+
+    #[test]
+    fn ours_cancels_a_predicted_tremor_exactly() {
+        // The tremor stage predicts x(t + H) exactly; with the latency set to the plant's one
+        // period and no actuator dynamics, the sinusoid through x(t), x(t + H) evaluated at
+        // t + T is the tremor at the moment the command acts: no residual but rounding.
+        let t_s = 1.0 / FS;
+        let cfg = ControllerConfig {
+            ki_per_s: 0.0,
+            ours: OursConfig {
+                latency_s: t_s,
+                natural_freq_hz: 0.0,
+                damping_ratio: 0.0,
+                amplifier_lag_s: 0.0,
+            },
+            ..Default::default()
+        };
+        for (f, h) in [(10.0, 0.002), (8.0, 0.004), (12.0, 0.0005)] {
+            let r = residual_ratio(&cfg, f, Some(h));
+            assert!(r < 1e-6, "f {f} H {h}: {r}");
+        }
+        // With the actuator model on, the command is the tremor over the longer horizon,
+        // divided by the gain: on this ideal plant, the residual is the model's own phase
+        // and gain, |1 − e^{−jωΔ}/|G||, Δ = lag/ω.
+        let mut cfg2 = cfg.clone();
+        cfg2.ours.natural_freq_hz = 120.0;
+        cfg2.ours.damping_ratio = 0.2;
+        let (g, lag) = cfg2.ours.response(10.0);
+        let want = cabs((1.0 - lag.cos() / g, lag.sin() / g));
+        let got = residual_ratio(&cfg2, 10.0, Some(0.002));
+        assert!((got - want).abs() < 1e-3 * want, "{got} vs {want}");
+    }
+
+    #[test]
+    fn none_stays_at_neutral() {
+        let cfg = ControllerConfig {
+            controller: ControllerKind::None,
+            ..Default::default()
+        };
+        assert!((residual_ratio(&cfg, 10.0, None) - 1.0).abs() < 1e-12);
+        let mut c = Controller::with_actuator_model(&cfg, Some(&linear_stack())).unwrap();
+        let cmd = c.step(&intent(0, [0.0; 3]), &tracking_state());
+        assert_eq!(cmd.piezo_v, [50.0; 3]);
+        assert_eq!(cmd.tip_offset_m, [0.0; 3]);
+    }
+
+    #[test]
+    fn actuator_model_inverts_the_scaled_stack() {
+        // A linear model of this instrument's stack gives the linear drive.
+        let cfg = ControllerConfig::default();
+        let lin = linear_stack();
+        let mut a = ActuatorModel::new(&lin, None, &cfg.manipulator, 2000.0).unwrap();
+        let manip = Manipulator::new(&cfg.manipulator).unwrap();
+        for e in [[0.0; 3], [1e-6, -2e-6, 3e-6], [6.25e-6, -6.25e-6, 0.0]] {
+            let v = a.volts(&e);
+            let want = manip.volts_from_ext(&e);
+            for i in 0..3 {
+                assert!((v[i] - want[i]).abs() < 1e-9, "{e:?}: {v:?} vs {want:?}");
+            }
+        }
+        // The real stack (µm/V of a 45 µm, 0–3.6 V actuator) scaled to this stroke: the
+        // forward model fed the inverse's drive reproduces the wanted extension.
+        let real = real_stack();
+        let mut a = ActuatorModel::new(&real, Some([0.0, 3.6]), &cfg.manipulator, 2000.0).unwrap();
+        assert!((a.um_per_m * 12.5e-6 - 45.0).abs() < 10.0, "{}", a.um_per_m);
+        let mut fwd = Hysteresis::new(&real).unwrap();
+        fwd.reset(1.8);
+        for k in 0..2000 {
+            let t = k as f64 / FS;
+            let e = 4e-6 * (2.0 * PI * 3.0 * t).sin() + 1e-6 * (2.0 * PI * 11.0 * t).sin();
+            let v = a.volts(&[e, 0.0, 0.0])[0];
+            let z = fwd.step(a.u_lo + v * a.u_per_v, 1.0 / FS);
+            let back = (z - a.z_neutral_um) / a.um_per_m;
+            assert!((back - e).abs() < 1e-12, "k {k}: {back} vs {e}");
+        }
+    }
+
+    #[test]
+    fn controller_names_and_config() {
+        let cfg: ControllerConfig =
+            toml::from_str("controller = \"feedback_ff\"\n[pid]\nki_per_s = 100.0\n").unwrap();
+        assert_eq!(cfg.controller, ControllerKind::FeedbackFf);
+        assert!(toml::from_str::<ControllerConfig>("controller = \"pid\"\n").is_err());
+        let bad = ControllerConfig {
+            pid: PidConfig {
+                kp: -1.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .starts_with("actuation.pid.kp:"));
+        let bad = ControllerConfig {
+            hysteresis_file: Some("x.toml".into()),
+            ..Default::default()
+        };
+        assert!(Controller::new(&bad)
+            .unwrap_err()
+            .to_string()
+            .starts_with("actuation.hysteresis_file:"));
+        let bad = ControllerConfig {
+            hysteresis_input_range_v: Some([1.0, 1.0]),
+            ..Default::default()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .starts_with("actuation.hysteresis_input_range_v:"));
+        for k in ControllerKind::ALL {
+            let s = serde_json::to_string(&k).unwrap();
+            assert_eq!(s, format!("\"{}\"", k.name()));
+        }
+    }
+
     fn any_f64() -> impl Strategy<Value = f64> {
         prop_oneof![
             6 => -1e-4..1e-4f64,
@@ -486,11 +1221,17 @@ mod tests {
                 let s = StateSample {
                     header: i.header,
                     tip_pos_m: tp,
+                    tip_vel_mps: nv,
                     null_tip_pos_m: np,
                     null_tip_vel_mps: nv,
+                    null_tip_acc_mps2: ip,
                     handle_quat: q,
                     ..Default::default()
                 };
+                i.tremor_m = np;
+                i.tremor_pred_m = tp;
+                i.freq_hz = [10.0, f64::from(fl % 40), f64::NAN];
+                i.prediction_horizon_ns = u64::from(fl % 3) * 1_000_000;
                 Input::Step(Box::new((i, s)))
             });
         prop_oneof![4 => step, 1 => Just(Input::Stale)]
@@ -499,9 +1240,18 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(512))]
         #[test]
-        fn outputs_are_always_safe(inputs in prop::collection::vec(input(), 1..60)) {
-            let cfg = ControllerConfig::default();
-            let mut c = Controller::new(&cfg).unwrap();
+        fn outputs_are_always_safe(
+            inputs in prop::collection::vec(input(), 1..60),
+            kind in prop::sample::select(ControllerKind::ALL.to_vec()),
+            with_model in any::<bool>(),
+        ) {
+            let cfg = ControllerConfig {
+                controller: kind,
+                hysteresis_input_range_v: with_model.then_some([0.0, 3.6]),
+                ..Default::default()
+            };
+            let model = with_model.then(real_stack);
+            let mut c = Controller::with_actuator_model(&cfg, model.as_ref()).unwrap();
             let max_step = cfg.max_slew_m_per_s / cfg.rate_hz;
             let mut prev = [0.0; 3];
             for inp in &inputs {

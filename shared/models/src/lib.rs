@@ -24,7 +24,7 @@ pub mod tremor;
 #[cfg(test)]
 mod testutil;
 
-pub use control::{Controller, ControllerConfig};
+pub use control::{ActuatorModel, Controller, ControllerConfig, ControllerKind};
 pub use error::ModelError;
 pub use estimation::{Estimator, EstimatorConfig};
 pub use filters::Butterworth2;
@@ -89,6 +89,20 @@ impl Pipeline {
             estimator: Estimator::new(&cfg.estimation)?,
             tremor: TremorFilter::new(&cfg.tremor)?,
             controller: Controller::new(&cfg.actuation)?,
+        })
+    }
+
+    /// As [`Self::new`], with the parsed `actuation.hysteresis_file` (the caller reads it).
+    pub fn with_actuator_model(
+        cfg: &PipelineConfig,
+        model: Option<&hysteresis::HysteresisModelFile>,
+    ) -> Result<Self, ModelError> {
+        cfg.validate()?;
+        Ok(Self {
+            sensing: Sensing::new(&cfg.sensing)?,
+            estimator: Estimator::new(&cfg.estimation)?,
+            tremor: TremorFilter::new(&cfg.tremor)?,
+            controller: Controller::with_actuator_model(&cfg.actuation, model)?,
         })
     }
 

@@ -1,6 +1,7 @@
 //! `steadytip bench …`: algorithm benchmarks on real recordings and on the simulator, printed
 //! beside the seed's and the issues' anchor figures (ARCHITECTURE.md, principle 5).
 
+pub mod control;
 pub mod tremor;
 
 use clap::Subcommand;
@@ -11,11 +12,16 @@ pub enum BenchCmd {
     /// simulated scenarios: % of tremor RMS removed at 0 ms and at the actuation latency,
     /// delay, voluntary distortion, cost; beside issue 5's anchors.
     Tremor(tremor::TremorArgs),
+    /// Closed-loop tremor cancellation in the simulator, lockstep in-process, for every
+    /// controller (none, feedback, feedback_ff, ours) on hold, pointing, tracing and the
+    /// clamped floor: tip RMS / max error, reductions, attenuation at 10 Hz.
+    Control(control::ControlArgs),
 }
 
 /// Runs a bench; `Err` is a message for the user (bad input, unreadable file).
 pub fn run(cmd: BenchCmd) -> Result<(), String> {
     match cmd {
         BenchCmd::Tremor(a) => tremor::run(&a),
+        BenchCmd::Control(a) => control::run(&a),
     }
 }

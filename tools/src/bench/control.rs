@@ -1,0 +1,385 @@
+//! `steadytip bench control`: issue 6's closed-loop comparison of the controllers.
+//!
+//! Set-up: the simulator and the four pipeline stages in one process, lockstep (sample k →
+//! stages → command k applied before sample k+1, as `steadytip run --in-process`), the same
+//! seed and therefore the same hand motion and sensor noise for every controller. Tasks are
+//! the scenario presets hold, pointing, tracing and clamped (the floor: no hand motion). The
+//! M2S2 replay is skipped: the simulator has no replay scenario (`config/scenarios/`).
+//!
+//! Errors are from truth after the warm-up, 3-D norms: `rms_um`/`max_um` against the intended
+//! position `null_tip − tremor` (the intent plus the slow drift, which the surgeon corrects by
+//! eye and no tremor canceller should fight — `truth.tremor_m` is the tremor plus the jerks,
+//! what the pipeline must cancel); `rms_vs_intent_um` against `truth.intent_pos_m` alone, the
+//! figure `steadytip run`'s summary (`tip_error_rms_um`) reports. The attenuation at 10 Hz is
+//! `10·log10(P_err/P_hand)` at the 10 Hz bin of Hann-windowed 1 s spectra (averaged, summed
+//! over axes) of the tip error and of the hand's involuntary motion (`truth.tremor_m`).
+//!
+//! Every controller that drives the piezos uses the inverse hysteresis model: by default the
+//! simulator's stack is first identified open loop (scenario actuator-id, 20 s, mpi fit, as
+//! one would on the bench with a new instrument); `--hysteresis none` drives linearly,
+//! `--hysteresis FILE` loads a `HysteresisModelFile` of this instrument's stacks.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::f64::consts::PI;
+use std::path::PathBuf;
+use steadytip_contract::TruthSample;
+use steadytip_models::hysteresis::{fit, FitOptions, HysteresisModelFile, ModelKind};
+use steadytip_models::{ControllerKind, Pipeline, PipelineConfig};
+use steadytip_sim::{scenarios, Instrument, SimConfig};
+
+#[derive(clap::Args)]
+pub struct ControlArgs {
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Seconds simulated per task and controller (2 kHz), warm-up included.
+    #[arg(long, default_value_t = 20.0)]
+    pub duration: f64,
+    /// Seconds excluded from scoring at the start (filters converge; tremor warm-up is 2 s).
+    #[arg(long, default_value_t = 3.0)]
+    pub warmup: f64,
+    /// Seed of the simulator (hand motion, noise), the same for every controller.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Hysteresis model for the inverse: `identify` (fit the simulated stack first), `none`,
+    /// or a model file (TOML, `steadytip fit-hysteresis` format) of this instrument's stacks.
+    #[arg(long, default_value = "identify")]
+    pub hysteresis: String,
+    /// TOML file whose `[sensing]`, `[estimation]`, `[tremor]`, `[actuation]` sections set
+    /// the stages (else the defaults); `actuation.controller` is overridden per row.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Tasks to run (default: hold pointing tracing clamped).
+    #[arg(long, num_args = 1..)]
+    pub tasks: Vec<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    pub task: String,
+    pub controller: String,
+    pub rms_um: f64,
+    pub max_um: f64,
+    pub reduction_vs_uncompensated_pct: Option<f64>,
+    pub reduction_vs_feedback_pct: Option<f64>,
+    pub attenuation_10hz_db: Option<f64>,
+    pub rms_vs_intent_um: f64,
+    pub saturated_pct: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub tasks: Vec<Row>,
+    /// Clamped task with feedback only: the seed's "clamped (no tremor)" floor (1.4 µm).
+    pub floor_rms_um: Option<f64>,
+    /// Identification of the simulated stack: RMSE of the fitted model on held-back data, µm.
+    pub hysteresis: String,
+    pub hysteresis_validation_rmse_um: Option<f64>,
+    pub notes: Vec<String>,
+}
+
+const TASKS: [&str; 4] = ["hold", "pointing", "tracing", "clamped"];
+const SEG: usize = 2000;
+
+fn sim_config(task: &str, seed: u64) -> Result<SimConfig, String> {
+    let mut t = scenarios::load(task).map_err(|e| e.to_string())?;
+    t.insert("seed".into(), toml::Value::Integer(seed as i64));
+    toml::Value::Table(t)
+        .try_into()
+        .map_err(|e| format!("scenario {task}: {e}"))
+}
+
+fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, String> {
+    let mut cfg = PipelineConfig::default();
+    let Some(p) = &args.config else {
+        return Ok(cfg);
+    };
+    let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+    let t: toml::Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+    let sec = |n: &str| t.get(n).cloned();
+    let err = |n: &str, e: toml::de::Error| format!("{}: [{n}]: {e}", p.display());
+    if let Some(v) = sec("sensing") {
+        cfg.sensing = v.try_into().map_err(|e| err("sensing", e))?;
+    }
+    if let Some(v) = sec("estimation") {
+        cfg.estimation = v.try_into().map_err(|e| err("estimation", e))?;
+    }
+    if let Some(v) = sec("tremor") {
+        cfg.tremor = v.try_into().map_err(|e| err("tremor", e))?;
+    }
+    if let Some(v) = sec("actuation") {
+        cfg.actuation = v.try_into().map_err(|e| err("actuation", e))?;
+    }
+    Ok(cfg)
+}
+
+/// Open-loop identification of stack 0 of the simulated manipulator: drive V → extension µm,
+/// mpi with 10 play operators and 3 dead zones, fitted on the first 3/4 of 20 s.
+pub fn identify(seed: u64) -> Result<(HysteresisModelFile, f64), String> {
+    let mut cfg = sim_config("actuator-id", seed)?;
+    cfg.seed = seed;
+    let mut inst = Instrument::new(&cfg).map_err(|e| e.to_string())?;
+    let n = 40_000u64;
+    let (mut drive, mut ext) = (Vec::new(), Vec::new());
+    let mut prev = None;
+    for k in 0..n {
+        let (_, truth) = inst.sample(k);
+        if let Some(v) = prev {
+            drive.push(v);
+            ext.push(truth.piezo_ext_m[0] * 1e6);
+        }
+        prev = inst.open_loop_command(k).map(|c| c.piezo_v[0]);
+    }
+    let cut = drive.len() * 3 / 4;
+    let mut o = FitOptions::new(ModelKind::Mpi);
+    o.operators = Some(10);
+    o.deadzones = Some(3);
+    o.max_delay_samples = 2;
+    o.warmup_s = 0.5;
+    let model = fit(&drive[..cut], &ext[..cut], 2000.0, &o)
+        .map_err(|e| format!("identification: {e}"))?
+        .model;
+    // Validation: run the fitted model over the whole record, score the last quarter.
+    let z = steadytip_models::hysteresis::simulate(&model, &drive).map_err(|e| e.to_string())?;
+    let d = (model.delay_s * 2000.0).round() as usize;
+    let mut se = 0.0;
+    let mut m = 0;
+    for k in cut.max(d)..drive.len() {
+        se += (z[k] - ext[k]).powi(2);
+        m += 1;
+    }
+    Ok((model, (se / m.max(1) as f64).sqrt()))
+}
+
+struct Acc {
+    err2: f64,
+    err_int2: f64,
+    max: f64,
+    n: usize,
+    sat: usize,
+    err_seg: [Vec<f64>; 3],
+    hand_seg: [Vec<f64>; 3],
+    p_err: f64,
+    p_hand: f64,
+    segs: usize,
+}
+
+impl Acc {
+    fn new() -> Self {
+        Self {
+            err2: 0.0,
+            err_int2: 0.0,
+            max: 0.0,
+            n: 0,
+            sat: 0,
+            err_seg: Default::default(),
+            hand_seg: Default::default(),
+            p_err: 0.0,
+            p_hand: 0.0,
+            segs: 0,
+        }
+    }
+
+    fn add(&mut self, t: &TruthSample, saturated: bool) {
+        let mut e2 = 0.0;
+        for a in 0..3 {
+            let intended = t.null_tip_pos_m[a] - t.tremor_m[a];
+            let e = t.tip_pos_m[a] - intended;
+            e2 += e * e;
+            self.err_int2 += (t.tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
+            self.err_seg[a].push(e);
+            self.hand_seg[a].push(t.tremor_m[a]);
+        }
+        self.err2 += e2;
+        self.max = self.max.max(e2.sqrt());
+        self.n += 1;
+        self.sat += usize::from(saturated);
+        if self.err_seg[0].len() == SEG {
+            for a in 0..3 {
+                self.p_err += bin_power(&self.err_seg[a], 10.0);
+                self.p_hand += bin_power(&self.hand_seg[a], 10.0);
+                self.err_seg[a].clear();
+                self.hand_seg[a].clear();
+            }
+            self.segs += 1;
+        }
+    }
+}
+
+/// |X(f)|² of the Hann-windowed segment at 2 kHz.
+fn bin_power(x: &[f64], f: f64) -> f64 {
+    let n = x.len() as f64;
+    let (mut re, mut im) = (0.0, 0.0);
+    for (k, v) in x.iter().enumerate() {
+        let w = 0.5 - 0.5 * (2.0 * PI * k as f64 / n).cos();
+        let ph = 2.0 * PI * f * k as f64 / 2000.0;
+        re += w * v * ph.cos();
+        im -= w * v * ph.sin();
+    }
+    re * re + im * im
+}
+
+fn run_one(
+    task: &str,
+    kind: ControllerKind,
+    args: &ControlArgs,
+    base: &PipelineConfig,
+    model: Option<&HysteresisModelFile>,
+    pb: &ProgressBar,
+) -> Result<Row, String> {
+    let sim = sim_config(task, args.seed)?;
+    let mut inst = Instrument::new(&sim).map_err(|e| e.to_string())?;
+    let mut cfg = base.clone();
+    cfg.actuation.controller = kind;
+    cfg.actuation.hysteresis_file = None;
+    let mut pipe = Pipeline::with_actuator_model(&cfg, model).map_err(|e| e.to_string())?;
+    let n = (args.duration * 2000.0).round() as u64;
+    let warm = (args.warmup * 2000.0).round() as u64;
+    let mut acc = Acc::new();
+    let mut saturated = false;
+    for k in 0..n {
+        let (raw, truth) = inst.sample(k);
+        if k >= warm {
+            acc.add(&truth, saturated);
+        }
+        let (_, _, _, cmd) = pipe.step(&raw);
+        saturated = cmd.header.flags & steadytip_contract::flags::SATURATED != 0;
+        inst.apply(&cmd);
+        if k % 2000 == 0 {
+            pb.inc(2000);
+        }
+    }
+    let m = acc.n.max(1) as f64;
+    let atten =
+        (acc.segs > 0 && acc.p_hand > 1e-30).then(|| 10.0 * (acc.p_err / acc.p_hand).log10());
+    Ok(Row {
+        task: task.to_string(),
+        controller: kind.name().to_string(),
+        rms_um: (acc.err2 / m).sqrt() * 1e6,
+        max_um: acc.max * 1e6,
+        reduction_vs_uncompensated_pct: None,
+        reduction_vs_feedback_pct: None,
+        attenuation_10hz_db: atten,
+        rms_vs_intent_um: (acc.err_int2 / m).sqrt() * 1e6,
+        saturated_pct: 100.0 * acc.sat as f64 / m,
+    })
+}
+
+pub fn report(args: &ControlArgs) -> Result<Report, String> {
+    if !(args.duration > args.warmup + 1.0 && args.duration.is_finite()) {
+        return Err(format!(
+            "--duration must exceed --warmup ({} s) by at least 1 s (got {})",
+            args.warmup, args.duration
+        ));
+    }
+    let base = pipeline_config(args)?;
+    let tasks: Vec<String> = if args.tasks.is_empty() {
+        TASKS.iter().map(|s| s.to_string()).collect()
+    } else {
+        args.tasks.clone()
+    };
+    let mut notes = vec![
+        "replayed M2S2 tremor: skipped, the simulator has no replay scenario (config/scenarios/)"
+            .to_string(),
+    ];
+    let (model, val) = match args.hysteresis.as_str() {
+        "none" => (None, None),
+        "identify" => {
+            let (m, r) = identify(args.seed)?;
+            notes.push(format!(
+                "hysteresis: simulated stack identified open loop (mpi, 10 operators, delay {} s), validation RMSE {:.3} µm",
+                m.delay_s, r
+            ));
+            (Some(m), Some(r))
+        }
+        path => {
+            let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
+            let m =
+                HysteresisModelFile::from_toml_str(&text).map_err(|e| format!("{path}: {e}"))?;
+            (Some(m), None)
+        }
+    };
+    let total = (tasks.len() * ControllerKind::ALL.len()) as u64 * (args.duration * 2000.0) as u64;
+    let pb = if args.json || total < 400_000 {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    pb.set_style(
+        ProgressStyle::with_template("{bar:40} {percent:>3}% {msg} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut rows = vec![];
+    for task in &tasks {
+        let mut task_rows = vec![];
+        for kind in ControllerKind::ALL {
+            pb.set_message(format!("{task} / {}", kind.name()));
+            task_rows.push(run_one(task, kind, args, &base, model.as_ref(), &pb)?);
+        }
+        let none = task_rows[0].rms_um;
+        let fb = task_rows[1].rms_um;
+        for r in &mut task_rows {
+            let red = |b: f64| (b > 0.0).then(|| 100.0 * (1.0 - r.rms_um / b));
+            r.reduction_vs_uncompensated_pct = red(none);
+            r.reduction_vs_feedback_pct = red(fb);
+        }
+        rows.extend(task_rows);
+    }
+    pb.finish_and_clear();
+    let floor = rows
+        .iter()
+        .find(|r| r.task == "clamped" && r.controller == "feedback")
+        .map(|r| r.rms_um);
+    Ok(Report {
+        tasks: rows,
+        floor_rms_um: floor,
+        hysteresis: args.hysteresis.clone(),
+        hysteresis_validation_rmse_um: val,
+        notes,
+    })
+}
+
+pub fn run(args: &ControlArgs) -> Result<(), String> {
+    let r = report(args)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?
+        );
+        return Ok(());
+    }
+    let opt = |v: Option<f64>, w: usize| match v {
+        Some(v) => format!("{v:>w$.1}"),
+        None => format!("{:>w$}", "—"),
+    };
+    println!(
+        "closed loop, lockstep in-process, seed {}, {} s per run (first {} s not scored); errors vs intended position (intent + drift), µm",
+        args.seed, args.duration, args.warmup
+    );
+    println!(
+        "{:<9} {:<12} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10} {:>6}",
+        "task", "controller", "rms", "max", "red.unc%", "red.fb%", "att10dB", "rms_intent", "sat%"
+    );
+    for x in &r.tasks {
+        println!(
+            "{:<9} {:<12} {:>8.2} {:>8.2} {} {} {} {:>10.2} {:>6.2}",
+            x.task,
+            x.controller,
+            x.rms_um,
+            x.max_um,
+            opt(x.reduction_vs_uncompensated_pct, 9),
+            opt(x.reduction_vs_feedback_pct, 9),
+            opt(x.attenuation_10hz_db, 9),
+            x.rms_vs_intent_um,
+            x.saturated_pct
+        );
+    }
+    if let Some(f) = r.floor_rms_um {
+        println!("clamped floor (feedback): {f:.2} µm (seed 001: 1.4 µm); seed 001 hold-still: feedback 7.9 µm, feedback+feedforward 3.4 µm (−56.7 %)");
+    }
+    for n in &r.notes {
+        println!("note: {n}");
+    }
+    Ok(())
+}

@@ -1,0 +1,80 @@
+//! `steadytip bench control`: a short closed-loop run has the issue's JSON shape, every
+//! controller on every task, sane figures (ours and the feedback controllers beat the
+//! uncompensated tip on hold-still), and bad arguments fail cleanly.
+
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
+
+#[test]
+fn short_run_has_the_issue_shape() {
+    let o = Command::new(BIN)
+        .args([
+            "bench",
+            "control",
+            "--json",
+            "--duration",
+            "5",
+            "--warmup",
+            "3",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rows = v["tasks"].as_array().unwrap();
+    assert_eq!(rows.len(), 16, "{v}");
+    for task in ["hold", "pointing", "tracing", "clamped"] {
+        for c in ["none", "feedback", "feedback_ff", "ours"] {
+            let r = rows
+                .iter()
+                .find(|r| r["task"] == task && r["controller"] == c)
+                .unwrap_or_else(|| panic!("no row {task}/{c}: {v}"));
+            for k in [
+                "rms_um",
+                "max_um",
+                "reduction_vs_uncompensated_pct",
+                "reduction_vs_feedback_pct",
+                "attenuation_10hz_db",
+            ] {
+                assert!(r.get(k).is_some(), "{task}/{c} lacks {k}");
+            }
+            let rms = r["rms_um"].as_f64().unwrap();
+            assert!(rms.is_finite() && rms >= 0.0 && r["max_um"].as_f64().unwrap() >= rms);
+        }
+    }
+    let get = |t: &str, c: &str, k: &str| {
+        rows.iter()
+            .find(|r| r["task"] == t && r["controller"] == c)
+            .unwrap()[k]
+            .as_f64()
+    };
+    let none = get("hold", "none", "rms_um").unwrap();
+    assert!(none > 10.0, "hold-still tremor {none} µm");
+    for c in ["feedback", "feedback_ff", "ours"] {
+        let e = get("hold", c, "rms_um").unwrap();
+        assert!(e < 0.8 * none, "{c}: {e} vs uncompensated {none}");
+        assert!(get("hold", c, "attenuation_10hz_db").unwrap() < -3.0, "{c}");
+    }
+    assert!(get("hold", "ours", "rms_um") < get("hold", "feedback", "rms_um"));
+    // The clamped floor: no hand motion, so no attenuation figure and nothing to reduce.
+    assert_eq!(get("clamped", "none", "rms_um"), Some(0.0));
+    assert!(get("clamped", "ours", "attenuation_10hz_db").is_none());
+    assert!(v["floor_rms_um"].as_f64().is_some());
+}
+
+#[test]
+fn bad_arguments_fail_cleanly() {
+    let o = Command::new(BIN)
+        .args(["bench", "control", "--duration", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{:?}", o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--duration"));
+    let o = Command::new(BIN)
+        .args(["bench", "control", "--hysteresis", "/nonexistent.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent.toml"));
+}
