@@ -66,6 +66,11 @@ impl Default for ChaosConfig {
     }
 }
 
+/// Shortest random stop, s.
+const MIN_CHAOS_STOP_S: f64 = 0.002;
+/// Most random faults one run may draw (the schedule is held in memory).
+const MAX_CHAOS_FAULTS: u64 = 1_000_000;
+
 fn bad(field: &str, reason: String) -> LaunchError {
     LaunchError::Config(format!("{field}: {reason}"))
 }
@@ -113,7 +118,14 @@ pub fn validate(
             ));
         }
     }
-    if chaos.kills + chaos.stops > 0 {
+    let count = u64::from(chaos.kills) + u64::from(chaos.stops);
+    if count > MAX_CHAOS_FAULTS {
+        return Err(bad(
+            "chaos.kills",
+            format!("kills + stops must be at most {MAX_CHAOS_FAULTS}; got {count}"),
+        ));
+    }
+    if count > 0 {
         for (i, p) in chaos.processes.iter().enumerate() {
             check_process(&format!("chaos.processes[{i}]"), p)?;
         }
@@ -124,7 +136,11 @@ pub fn validate(
                 "needed when the run has no duration".into(),
             ));
         }
-        if !(chaos.start_s.is_finite() && chaos.start_s >= 0.0 && end > chaos.start_s) {
+        if !(chaos.start_s.is_finite()
+            && chaos.start_s >= 0.0
+            && end.is_finite()
+            && end > chaos.start_s)
+        {
             return Err(bad(
                 "chaos.start_s",
                 format!(
@@ -133,10 +149,16 @@ pub fn validate(
                 ),
             ));
         }
-        if !(chaos.stop_max_s.is_finite() && chaos.stop_max_s > 0.0 && chaos.stop_max_s <= 60.0) {
+        if !(chaos.stop_max_s.is_finite()
+            && chaos.stop_max_s >= MIN_CHAOS_STOP_S
+            && chaos.stop_max_s <= 60.0)
+        {
             return Err(bad(
                 "chaos.stop_max_s",
-                format!("must be in (0, 60] s; got {}", chaos.stop_max_s),
+                format!(
+                    "must be in [{MIN_CHAOS_STOP_S}, 60] s (stops last at least 2 ms); got {}",
+                    chaos.stop_max_s
+                ),
             ));
         }
     }
@@ -154,7 +176,7 @@ fn chaos_end_s(chaos: &ChaosConfig, duration_s: f64) -> f64 {
 /// Every fault of the run, explicit and random, in time order. Deterministic for a seed.
 pub fn schedule(faults: &[FaultSpec], chaos: &ChaosConfig, duration_s: f64) -> Vec<FaultSpec> {
     let mut all = faults.to_vec();
-    if chaos.kills + chaos.stops > 0 {
+    if chaos.kills > 0 || chaos.stops > 0 {
         let mut rng = ChaCha8Rng::seed_from_u64(chaos.seed);
         let procs: Vec<String> = if chaos.processes.is_empty() {
             PROCESSES.iter().map(|p| p.to_string()).collect()
@@ -162,10 +184,10 @@ pub fn schedule(faults: &[FaultSpec], chaos: &ChaosConfig, duration_s: f64) -> V
             chaos.processes.clone()
         };
         let end = chaos_end_s(chaos, duration_s);
-        for i in 0..chaos.kills + chaos.stops {
+        for i in 0..u64::from(chaos.kills) + u64::from(chaos.stops) {
             let at_s = rng.random_range(chaos.start_s..end);
             let process = procs[rng.random_range(0..procs.len())].clone();
-            let stop = i >= chaos.kills;
+            let stop = i >= u64::from(chaos.kills);
             all.push(FaultSpec {
                 at_s,
                 process,
@@ -175,7 +197,7 @@ pub fn schedule(faults: &[FaultSpec], chaos: &ChaosConfig, duration_s: f64) -> V
                     FaultAction::Kill
                 },
                 for_s: if stop {
-                    rng.random_range(0.002..=chaos.stop_max_s)
+                    rng.random_range(MIN_CHAOS_STOP_S..=chaos.stop_max_s)
                 } else {
                     0.0
                 },
