@@ -3,6 +3,7 @@
 mod allan;
 mod baseline;
 mod bench;
+mod calibrate;
 mod error;
 mod estimate;
 mod export;
@@ -105,6 +106,10 @@ enum Cmd {
     /// a drive/displacement record: fit on the first half, report RMSE and max error on the
     /// second, write the model file for the actuation stage.
     FitHysteresis(fit_hysteresis::Args),
+    /// Fit the accelerometer (linear, phenomenological) and magnetometer calibration from a
+    /// recorded calibration procedure; prints RMSE per model, writes the sensing stage's
+    /// calibration file.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 #[derive(clap::Args)]
@@ -226,6 +231,7 @@ fn main() -> ExitCode {
         Cmd::Allan(a) => allan::run(a),
         Cmd::Estimate(a) => estimate::run(a),
         Cmd::FitHysteresis(a) => fit_hysteresis::run(a),
+        Cmd::Calibrate(a) => calibrate::run(a),
         Cmd::Bench { cmd } => bench::run(cmd).map(|_| true).map_err(CliError::Input),
         Cmd::Contract { markdown } => {
             if markdown {

@@ -10,6 +10,7 @@
 // fields) with one index; zipping four iterators would be harder to read.
 #![allow(clippy::needless_range_loop)]
 
+pub mod calibration;
 pub mod control;
 pub mod error;
 pub mod estimation;

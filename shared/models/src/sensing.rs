@@ -1,5 +1,6 @@
 //! Sensing stage: hardware voltages → calibrated SI measurements with validity.
 
+use crate::calibration::Calibration;
 use crate::error::{finite, non_zero, path, positive, ModelError};
 use serde::{Deserialize, Serialize};
 use steadytip_contract::{flags, CalibratedSample, RawSample, VALID_MAG, VALID_TRACKER};
@@ -26,6 +27,17 @@ pub struct SensingConfig {
     pub temp_offset_v: f64,
     /// Temperature sensor sensitivity, V/°C.
     pub temp_scale_v_per_c: f64,
+    /// A calibrated |specific force| above this on a channel is out of range (not a real
+    /// reading of the instrument), m/s²: flagged, the last good value held.
+    pub accel_range_mps2: f64,
+    /// Calibration file made by `steadytip calibrate` (format: [`crate::calibration`]). When
+    /// set, its accelerometer model (linear or phenomenological, with temperature
+    /// compensation if it has it) and magnetometer hard/soft-iron correction replace
+    /// `accel_bias_v`, `accel_scale_v_per_g` and `gravity_mps2`; the magnetometer is first
+    /// converted with `mag_bias_v`/`mag_scale_v_per_ut`. Read once when the stage is built
+    /// (relative paths from the process's working directory).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration_file: Option<String>,
 }
 
 impl Default for SensingConfig {
@@ -39,6 +51,8 @@ impl Default for SensingConfig {
             mag_scale_v_per_ut: [0.01; 3],
             temp_offset_v: 0.5,
             temp_scale_v_per_c: 0.01,
+            accel_range_mps2: 50.0,
+            calibration_file: None,
         }
     }
 }
@@ -72,7 +86,28 @@ impl SensingConfig {
         }
         finite(&path(s, "temp_offset_v"), self.temp_offset_v)?;
         non_zero(&path(s, "temp_scale_v_per_c"), self.temp_scale_v_per_c)?;
+        positive(&path(s, "accel_range_mps2"), self.accel_range_mps2)?;
+        if self.calibration_file.is_some() {
+            self.load_calibration_in(s)?;
+        }
         Ok(())
+    }
+
+    /// Reads and checks `calibration_file` (`None` when it is not set).
+    pub fn load_calibration(&self) -> Result<Option<Calibration>, ModelError> {
+        self.load_calibration_in("sensing")
+    }
+
+    fn load_calibration_in(&self, s: &str) -> Result<Option<Calibration>, ModelError> {
+        let Some(f) = &self.calibration_file else {
+            return Ok(None);
+        };
+        let field = path(s, "calibration_file");
+        let text = std::fs::read_to_string(f)
+            .map_err(|e| ModelError::invalid(&field, format!("cannot read {f}: {e}")))?;
+        Calibration::from_toml(f, &text)
+            .map(Some)
+            .map_err(|e| ModelError::invalid(&field, e.to_string()))
     }
 }
 
@@ -82,21 +117,43 @@ impl SensingConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sensing {
     cfg: SensingConfig,
+    cal: Option<Calibration>,
     last: CalibratedSample,
 }
 
 impl Sensing {
+    /// Builds the stage; reads `cfg.calibration_file` if set (the only I/O, once, here).
     pub fn new(cfg: &SensingConfig) -> Result<Self, ModelError> {
         cfg.validate()?;
+        let cal = cfg.load_calibration()?;
+        Self::with_calibration(cfg, cal)
+    }
+
+    /// Builds the stage with an already loaded calibration (`None`: the nominal numbers of
+    /// `cfg`); `cfg.calibration_file` is ignored.
+    pub fn with_calibration(
+        cfg: &SensingConfig,
+        cal: Option<Calibration>,
+    ) -> Result<Self, ModelError> {
+        let cfg = SensingConfig {
+            calibration_file: None,
+            ..cfg.clone()
+        };
+        cfg.validate()?;
+        if let Some(c) = &cal {
+            c.validate()?;
+        }
         let last = CalibratedSample {
             // Identity, not the all-zero default: held values must be a valid pose.
             handle_quat: [1.0, 0.0, 0.0, 0.0],
             ..Default::default()
         };
-        Ok(Self {
-            cfg: cfg.clone(),
-            last,
-        })
+        Ok(Self { cfg, cal, last })
+    }
+
+    /// The calibration in use (`None`: nominal numbers).
+    pub fn calibration(&self) -> Option<&Calibration> {
+        self.cal.as_ref()
     }
 
     pub fn step(&mut self, raw: &RawSample) -> CalibratedSample {
@@ -106,7 +163,17 @@ impl Sensing {
         out.valid_mask = 0;
         let mut flag_bits = 0;
 
+        // Temperature first: the calibration's temperature compensation needs it.
+        let temp = (raw.temp_v - c.temp_offset_v) / c.temp_scale_v_per_c;
+        let temp_ok = temp.is_finite() && (-60.0..=150.0).contains(&temp);
+        if temp_ok {
+            out.temp_c = temp;
+        } else {
+            flag_bits |= flags::INVALID_INPUT;
+        }
+
         let [lo, hi] = c.accel_rail_v;
+        let mut ok = [false; 6];
         for i in 0..6 {
             let v = raw.accel_v[i];
             if !v.is_finite() {
@@ -114,27 +181,36 @@ impl Sensing {
             } else if v <= lo || v >= hi {
                 flag_bits |= flags::INVALID_INPUT | flags::ACCEL_SATURATED;
             } else {
-                let a = (v - c.accel_bias_v[i]) / c.accel_scale_v_per_g[i] * c.gravity_mps2;
-                if a.is_finite() {
+                ok[i] = true;
+            }
+        }
+        let accel: [Option<f64>; 6] = match &self.cal {
+            Some(cal) => cal.accel_mps2(&raw.accel_v, &ok, Some(out.temp_c)),
+            None => std::array::from_fn(|i| {
+                ok[i].then(|| {
+                    (raw.accel_v[i] - c.accel_bias_v[i]) / c.accel_scale_v_per_g[i] * c.gravity_mps2
+                })
+            }),
+        };
+        for i in 0..6 {
+            match accel[i] {
+                Some(a) if a.is_finite() && a.abs() <= c.accel_range_mps2 => {
                     out.accel_mps2[i] = a;
                     out.valid_mask |= 1 << i;
-                } else {
-                    flag_bits |= flags::INVALID_INPUT;
                 }
+                // Saturated or non-finite inputs were flagged above; what is left is an
+                // out-of-range result or an unusable cross-axis input.
+                _ => flag_bits |= flags::INVALID_INPUT,
             }
         }
 
-        let mag = [0, 1, 2].map(|i| (raw.mag_v[i] - c.mag_bias_v[i]) / c.mag_scale_v_per_ut[i]);
+        let mut mag = [0, 1, 2].map(|i| (raw.mag_v[i] - c.mag_bias_v[i]) / c.mag_scale_v_per_ut[i]);
+        if let Some(cal) = &self.cal {
+            mag = cal.mag_ut(mag);
+        }
         if mag.iter().all(|m| m.is_finite()) {
             out.mag_ut = mag;
             out.valid_mask |= VALID_MAG;
-        } else {
-            flag_bits |= flags::INVALID_INPUT;
-        }
-
-        let temp = (raw.temp_v - c.temp_offset_v) / c.temp_scale_v_per_c;
-        if temp.is_finite() {
-            out.temp_c = temp;
         } else {
             flag_bits |= flags::INVALID_INPUT;
         }
