@@ -137,7 +137,7 @@ fn sim_calibration_reproduces_the_seed_figures_and_beats_nominal_on_a_hold() {
         phen_truth < 0.050 && phen_truth < 0.2 * lin_truth,
         "{phen_truth}"
     );
-    assert_eq!(rep["segments"].as_array().unwrap().len() >= 9, true);
+    assert!(rep["segments"].as_array().unwrap().len() >= 9);
 
     // The file in the sensing stage, on a hold recording (hand-held, tremor): lower error than
     // the nominal numbers against the true specific force.

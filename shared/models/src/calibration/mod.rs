@@ -428,7 +428,7 @@ pub fn fit_phen_channel(points: &[(f64, f64, f64, f64)]) -> Result<[f64; 8], Mod
     let svd = x.svd(true, true);
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();
-    if !(smin > 1e-6 * smax) {
+    if smin.is_nan() || smin <= 1e-6 * smax {
         return Err(ModelError::InvalidData(format!(
             "phenomenological fit is not determined by these static positions (condition {:.1e}): \
              it needs tilted positions (the rolls of the calibration procedure) besides the six \
@@ -488,7 +488,8 @@ pub fn fit_mag(points: &[[f64; 3]]) -> Result<MagCal, ModelError> {
     }
     let m = DMatrix::from_row_slice(points.len(), 9, &rows);
     let svd = m.svd(true, true);
-    if !(svd.singular_values.min() > 1e-6 * svd.singular_values.max()) {
+    let (lo, hi) = (svd.singular_values.min(), svd.singular_values.max());
+    if lo.is_nan() || lo <= 1e-6 * hi {
         return Err(ModelError::InvalidData(
             "magnetometer orientations do not cover enough directions for a hard/soft-iron fit"
                 .into(),

@@ -426,7 +426,7 @@ pub fn fit_procedure(s: &[ProcedureSample], opt: &FitOptions) -> Result<FitResul
             });
         mid[c] = 0.5 * (mx + mn);
         half[c] = 0.5 * (mx - mn);
-        if !(half[c] > 1e-6) {
+        if half[c].is_nan() || half[c] <= 1e-6 {
             return Err(bad(format!(
                 "accelerometer channel {c} does not change over the recording: not a \
                  calibration procedure (the instrument must be turned through ±1 g on every axis)"
