@@ -3,6 +3,7 @@
 mod allan;
 mod baseline;
 mod bench;
+mod calibrate;
 mod error;
 mod estimate;
 mod export;
@@ -110,6 +111,10 @@ enum Cmd {
     /// lacks (delay, rate, hysteresis, saturation, creep, drift, temperature, coupling,
     /// periodic, harmonic, dynamics), add it, report the error before and after each step.
     Identify(identify::IdentifyArgs),
+    /// Fit the accelerometer (linear, phenomenological) and magnetometer calibration from a
+    /// recorded calibration procedure; prints RMSE per model, writes the sensing stage's
+    /// calibration file.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 #[derive(clap::Args)]
@@ -232,6 +237,7 @@ fn main() -> ExitCode {
         Cmd::Estimate(a) => estimate::run(a),
         Cmd::FitHysteresis(a) => fit_hysteresis::run(a),
         Cmd::Identify(a) => identify::run(a),
+        Cmd::Calibrate(a) => calibrate::run(a),
         Cmd::Bench { cmd } => bench::run(cmd).map(|_| true).map_err(CliError::Input),
         Cmd::Contract { markdown } => {
             if markdown {
