@@ -190,7 +190,7 @@ proptest! {
 
     #[test]
     fn magic_then_random_bytes_never_panic(tail in prop::collection::vec(any::<u8>(), 0..512)) {
-        check(&[&mcap::MAGIC[..], &tail].concat());
+        check(&[mcap::MAGIC, &tail].concat());
     }
 
     #[test]
