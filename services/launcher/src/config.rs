@@ -53,8 +53,10 @@ impl Default for ProcessPolicy {
             restart: Restart::OnFailure,
             max_restarts: 5,
             backoff_ms: 10,
-            backoff_max_ms: 1000,
-            healthy_after_s: 5.0,
+            // A restart must come within the publishers' history (2048 samples = 1 s) or the
+            // logger loses samples: a 100-kill soak with a 1 s cap lost 3338.
+            backoff_max_ms: 200,
+            healthy_after_s: 1.0,
         }
     }
 }
