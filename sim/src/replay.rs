@@ -175,7 +175,7 @@ impl ReplayConfig {
 
 /// Where `file` is read from: itself when it exists (relative paths against the current
 /// directory), else — for `../shared/data/REST` or `shared/data/REST` — `REST` in the shared
-/// data folder ([`m2s2::find_shared_dir`]'s parent), else itself (and the read will fail
+/// data folder ([`steadytip_datasets::find_data_dir`]), else itself (and the read will fail
 /// naming it).
 pub fn resolve_file(file: &Path) -> PathBuf {
     if file.is_absolute() || file.exists() {
@@ -190,9 +190,7 @@ pub fn resolve_file(file: &Path) -> PathBuf {
     if is(lead, "shared") && is(lead + 1, "data") {
         let rest: PathBuf = comps[lead + 2..].iter().collect();
         let cwd = std::env::current_dir().unwrap_or_default();
-        if let Some(root) =
-            m2s2::find_shared_dir(&cwd).and_then(|d| d.parent().map(Path::to_path_buf))
-        {
+        if let Some(root) = steadytip_datasets::find_data_dir(&cwd, "") {
             let candidate = root.join(rest);
             if candidate.exists() {
                 return candidate;

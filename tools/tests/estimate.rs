@@ -11,16 +11,10 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// The shared recordings beside the project root (see `steadytip_datasets::find_data_dir`).
 fn data_dir() -> PathBuf {
-    if let Ok(d) = std::env::var("STEADYTIP_DATA") {
-        return PathBuf::from(d);
-    }
-    let root = root().canonicalize().unwrap();
-    root.ancestors()
-        .skip(1)
-        .map(|a| a.join("shared").join("data"))
-        .find(|d| d.join("README.md").is_file())
-        .unwrap_or_else(|| root.join("..").join("shared").join("data"))
+    steadytip_datasets::find_data_dir(Path::new(env!("CARGO_MANIFEST_DIR")), "")
+        .expect("../shared/data beside the project root (or set STEADYTIP_DATA)")
 }
 
 fn repoimu() -> PathBuf {

@@ -10,12 +10,10 @@ use steadytip_models::hysteresis::HysteresisModelFile;
 
 const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
 
+/// The PICMA records beside the project root (see `steadytip_datasets::find_data_dir`).
 fn data_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .ancestors()
-        .map(|a| a.join("shared/data/piezo-picma-p885"))
-        .find(|p| p.is_dir())
-        .expect("../shared/data/piezo-picma-p885 beside the project root")
+    steadytip_datasets::find_data_dir(Path::new(env!("CARGO_MANIFEST_DIR")), "piezo-picma-p885")
+        .expect("../shared/data/piezo-picma-p885 beside the project root (or set STEADYTIP_DATA)")
 }
 
 fn run(args: &[&str]) -> (Option<i32>, String, String) {

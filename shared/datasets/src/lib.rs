@@ -7,7 +7,7 @@ pub mod mpu6050;
 pub mod piezo;
 pub mod repoimu;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 /// Errors of every reader in this crate.
@@ -30,3 +30,17 @@ pub enum DataError {
 }
 
 pub mod m2s2;
+
+/// Where a folder of the shared recordings is: `$STEADYTIP_DATA/<sub>` if that variable is set,
+/// else the first `shared/data/<sub>` found walking up from `start` (the data folder sits beside
+/// the project root, and a git worktree may sit deeper than the main checkout). `sub = ""` is the
+/// data folder itself.
+pub fn find_data_dir(start: &Path, sub: &str) -> Option<PathBuf> {
+    if let Some(d) = std::env::var_os("STEADYTIP_DATA") {
+        return Some(PathBuf::from(d).join(sub));
+    }
+    start
+        .ancestors()
+        .map(|a| a.join("shared/data").join(sub))
+        .find(|d| d.is_dir())
+}

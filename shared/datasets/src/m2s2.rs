@@ -119,17 +119,9 @@ pub fn parse(path: &Path, text: &str) -> Result<Recording, DataError> {
     })
 }
 
-/// Where the shared recordings are: `$STEADYTIP_DATA/tremor-m2s2` if that variable is set, else
-/// the first `shared/data/tremor-m2s2` found walking up from `start` (the data folder sits beside
-/// the project root, and a git worktree may sit deeper than the main checkout).
+/// Where the shared M2S2 recordings are (see [`crate::find_data_dir`]).
 pub fn find_shared_dir(start: &Path) -> Option<PathBuf> {
-    if let Some(d) = std::env::var_os("STEADYTIP_DATA") {
-        return Some(PathBuf::from(d).join("tremor-m2s2"));
-    }
-    start
-        .ancestors()
-        .map(|a| a.join("shared/data/tremor-m2s2"))
-        .find(|d| d.is_dir())
+    crate::find_data_dir(start, "tremor-m2s2")
 }
 
 /// The `.csv` files of a folder, sorted by name (so every run lists them in the same order).
