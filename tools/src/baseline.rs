@@ -51,7 +51,7 @@ pub fn bare_timer(samples: u64, cpu: Option<usize>, spin_ns: u64) -> ChainHists 
             ..Default::default()
         };
         for k in 0..samples {
-            let late = t.wait_with(k, || {});
+            let (late, ()) = t.wait_with(k, || {});
             h.timer_late.record(late);
             h.end_to_end.record(late);
             if late > PERIOD_NS {
@@ -215,7 +215,7 @@ pub fn udp_chain(samples: u64, cpu: Option<usize>, spin_ns: u64) -> Result<Chain
         let mut late = Hist::default();
         let mut buf = [0u8; PACKET_BYTES];
         for k in 0..samples {
-            late.record(t.wait_with(k, || {}));
+            late.record(t.wait_with(k, || {}).0);
             let mut stamps = [0u64; STAMPS];
             stamps[0] = k;
             stamps[1] = t.due_ns(k);

@@ -9,6 +9,8 @@ use steadytip_contract::{flags, Payload, PERIOD_NS};
 use steadytip_models::hysteresis::HysteresisModelFile;
 use steadytip_models::{Pipeline, PipelineConfig};
 use steadytip_record::{LogOptions, LogWriter};
+use steadytip_runtime::clock::now_ns;
+use steadytip_runtime::hist::Hist;
 use steadytip_sim::Instrument;
 
 /// Run `cfg.samples()` samples in-process, write every channel to `record`, summarise.
@@ -58,16 +60,37 @@ pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
     fn put<T: Payload>(w: &mut LogWriter, s: &T, t: u64) -> Result<(), LaunchError> {
         Ok(w.write(T::CHANNEL, s, t)?)
     }
+    // Compute time of each stage per sample: what the chain costs without IPC or scheduling,
+    // to read beside the multi-process hop latencies.
+    let mut cost: Vec<(&str, Hist)> =
+        ["instrument", "sensing", "estimation", "tremor", "actuation"]
+            .into_iter()
+            .map(|name| (name, Hist::default()))
+            .collect();
+    let mut timed = |i: usize, t0: u64| cost[i].1.record(now_ns().saturating_sub(t0));
     for k in 0..n {
         let t = k * PERIOD_NS;
+        let t0 = now_ns();
         let (mut raw, mut truth) = inst.sample(k);
+        timed(0, t0);
         for h in [&mut raw.header, &mut truth.header] {
             h.t_sample_ns = t;
             if k + 1 == n {
                 h.flags |= flags::END_OF_RUN;
             }
         }
-        let (cal, state, intent, cmd) = pipe.step(&raw);
+        let t0 = now_ns();
+        let cal = pipe.sensing.step(&raw);
+        timed(1, t0);
+        let t0 = now_ns();
+        let state = pipe.estimator.step(&cal);
+        timed(2, t0);
+        let t0 = now_ns();
+        let intent = pipe.tremor.step(&state);
+        timed(3, t0);
+        let t0 = now_ns();
+        let cmd = pipe.controller.step(&intent, &state);
+        timed(4, t0);
         inst.apply(&cmd);
         put(&mut w, &raw, t)?;
         put(&mut w, &cal, t)?;
@@ -82,5 +105,9 @@ pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
     s.duration_s = n as f64 / cfg.run.rate_hz;
     s.wall_s = t0.elapsed().as_secs_f64();
     s.record = Some(record.display().to_string());
+    s.stage_cost_us = cost
+        .iter()
+        .map(|(name, h)| (name.to_string(), h.percentiles_us()))
+        .collect();
     Ok(s)
 }

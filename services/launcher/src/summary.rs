@@ -46,6 +46,10 @@ pub struct Summary {
     pub latency_on_time_us: Percentiles,
     /// Previous stage's publish → this stage's publish, µs.
     pub hop_latency_us: BTreeMap<String, Percentiles>,
+    /// Compute time of each stage per sample, µs: measured by the in-process runner only
+    /// (empty otherwise), where no IPC or scheduling is in the way.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub stage_cost_us: BTreeMap<String, Percentiles>,
     /// Commands issued by the safe state while the input was stale (hold / ramp to neutral),
     /// each repeating the last input's `seq`.
     pub safe_state_commands: u64,
@@ -306,6 +310,12 @@ impl Summary {
             o.push_str(&format!(
                 "  hop →{:<10} p50 {:>6.1}  p99 {:>7.1}  max {:>8.1}\n",
                 hop, p.p50, p.p99, p.max
+            ));
+        }
+        for (stage, p) in &self.stage_cost_us {
+            o.push_str(&format!(
+                "  cost {:<12} p50 {:>6.2}  p99 {:>7.2}  max {:>8.1}  µs\n",
+                stage, p.p50, p.p99, p.max
             ));
         }
         o.push_str(&format!(

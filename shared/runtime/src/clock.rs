@@ -67,13 +67,13 @@ impl Ticker {
         self.epoch_ns + k * self.period_ns
     }
     /// Wait for tick k in two parts, running `early` in between (in the window that would
-    /// otherwise be spun away); returns how late the tick was met.
-    pub fn wait_with(&self, k: u64, early: impl FnOnce()) -> u64 {
+    /// otherwise be spun away); returns how late the tick was met, and what `early` returned.
+    pub fn wait_with<R>(&self, k: u64, early: impl FnOnce() -> R) -> (u64, R) {
         let due = self.due_ns(k);
         sleep_until_before(due, self.spin_ns);
-        early();
+        let r = early();
         spin_until(due);
-        now_ns().saturating_sub(due)
+        (now_ns().saturating_sub(due), r)
     }
     /// The first tick not yet due at time `t_ns` (used to resume after a restart).
     pub fn next_tick_at(&self, t_ns: u64) -> u64 {

@@ -43,17 +43,15 @@ struct Ports {
 }
 
 impl Ports {
-    /// Produce and publish `raw` for sample k; return its `truth`, which the caller publishes
-    /// off the critical path (the chain shares one CPU: work done after the raw wake-up and
-    /// before we sleep delays the sensing stage).
+    /// Publish `raw` for a sample computed by [`Instrument::sample`]; return its `truth`, which
+    /// the caller publishes off the critical path (the chain shares one CPU: work done after the
+    /// raw wake-up and before we sleep delays the sensing stage).
     fn publish(
         &self,
-        inst: &mut Instrument,
-        k: u64,
+        (mut raw, mut truth): (RawSample, TruthSample),
         t_sample_ns: u64,
         header_flags: u32,
     ) -> Result<TruthSample, Box<dyn std::error::Error>> {
-        let (mut raw, mut truth) = inst.sample(k);
         for h in [&mut raw.header, &mut truth.header] {
             h.t_sample_ns = t_sample_ns;
             h.flags |= header_flags;
@@ -63,6 +61,31 @@ impl Ports {
         truth.header.t_pub_ns[Stage::Instrument as usize] = t;
         self.raw.send(&raw)?;
         Ok(truth)
+    }
+
+    /// Apply every command that has arrived. A command acts when it arrived, not when this
+    /// loop gets to it: its arrival is its actuation publish stamp (the IPC hop, ~10 µs, is
+    /// below the physics sub-step), kept within [`earliest_ns`, now] — it cannot have arrived
+    /// before the sample it answers went out nor after we read it — and put on the sample
+    /// clock (sample 0 at the epoch). An arrival the physics has already passed acts at once.
+    fn apply_commands(
+        &self,
+        inst: &mut Instrument,
+        ticker: &Ticker,
+        earliest_ns: u64,
+    ) -> Result<(), Box<dyn std::error::Error>> {
+        let received_ns = now_ns();
+        while let Some(cmd) = self.commands.recv()? {
+            let stamp = cmd.header.t_pub_ns[Stage::Actuation as usize];
+            let arrival_ns = if stamp == 0 {
+                received_ns
+            } else {
+                stamp.clamp(earliest_ns.min(received_ns), received_ns)
+            };
+            let t_s = arrival_ns.saturating_sub(ticker.due_ns(0)) as f64 * 1e-9;
+            inst.apply_at(&cmd, t_s);
+        }
+        Ok(())
     }
 }
 
@@ -122,37 +145,28 @@ fn realtime(
     };
     ticker.spin_ns = spin_ns;
     let mut truth: Option<TruthSample> = None;
-    let mut sent: Result<(), Box<dyn std::error::Error>> = Ok(());
     while k < budget && !signals::requested() {
-        // The previous sample's truth goes out in the window before the deadline that would
-        // otherwise be spun away.
-        let late_ns = ticker.wait_with(k, || {
-            if let Some(t) = truth.take() {
-                sent = ports.truth.send(&t).map_err(Into::into);
-            }
-        });
-        std::mem::replace(&mut sent, Ok(()))?;
-        // A command acts when it arrived, not when this loop gets to it: its arrival is its
-        // actuation publish stamp (the IPC hop, ~10 µs, is below the physics sub-step), kept
-        // within [previous tick, now] — it cannot have arrived before the sample it answers
-        // went out nor after we read it — and put on the sample clock (sample 0 at the epoch).
-        let received_ns = now_ns();
+        // In the window before the deadline that would otherwise be spun away: the previous
+        // sample's truth goes out, and sample k is computed. It depends only on the commands
+        // that arrived before it is due — normally the answer to k−1, long since here — so
+        // the chain starts the moment the tick comes instead of ~4 µs later (the cost of
+        // `Instrument::sample`, `steadytip run --in-process`). A command still arriving in the
+        // spin acts at the sample (as any arrival the physics has passed: at once).
         let earliest_ns = ticker.due_ns(k.saturating_sub(1));
-        while let Some(cmd) = ports.commands.recv()? {
-            let stamp = cmd.header.t_pub_ns[Stage::Actuation as usize];
-            let arrival_ns = if stamp == 0 {
-                received_ns
-            } else {
-                stamp.clamp(earliest_ns.min(received_ns), received_ns)
-            };
-            let t_s = arrival_ns.saturating_sub(ticker.due_ns(0)) as f64 * 1e-9;
-            inst.apply_at(&cmd, t_s);
-        }
+        let (late_ns, sample) = ticker.wait_with(k, || {
+            truth
+                .take()
+                .map_or(Ok(()), |t| ports.truth.send(&t).map_err(Into::into))
+                .and_then(|()| ports.apply_commands(inst, &ticker, earliest_ns))
+                .map(|()| inst.sample(k))
+        });
+        let sample = sample?;
+        ports.apply_commands(inst, &ticker, earliest_ns)?;
         let mut f = end_flag(k, budget);
         if late_ns > PERIOD_NS {
             f |= flags::LATE;
         }
-        truth = Some(ports.publish(inst, k, ticker.due_ns(k), f)?);
+        truth = Some(ports.publish(sample, ticker.due_ns(k), f)?);
         shell.handled(&Default::default());
         k += 1;
     }
@@ -172,7 +186,7 @@ fn lockstep(
         return Ok(());
     }
     let mut k = 0u64;
-    let truth = ports.publish(inst, k, now_ns(), end_flag(k, budget))?;
+    let truth = ports.publish(inst.sample(k), now_ns(), end_flag(k, budget))?;
     ports.truth.send(&truth)?;
     let mut sent_ns = now_ns();
     let mut result: Result<(), Box<dyn std::error::Error>> = Ok(());
@@ -191,7 +205,7 @@ fn lockstep(
             if k >= budget {
                 return Ok(false);
             }
-            match ports.publish(inst, k, now_ns(), end_flag(k, budget)) {
+            match ports.publish(inst.sample(k), now_ns(), end_flag(k, budget)) {
                 Ok(truth) => ports.truth.send(&truth)?,
                 Err(e) => {
                     result = Err(e);
