@@ -7,10 +7,8 @@ use steadytip_models::hysteresis::HysteresisModelFile;
 use steadytip_models::{Controller, ControllerConfig};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::pipe::IDLE_WAKE;
-use steadytip_runtime::watchdog::steps_owed;
 use steadytip_runtime::{
-    exit_on_error, wait_loop_watched, ClockMode, Role, RuntimeError, ServiceArgs, Shell, Wake,
-    Watchdog,
+    exit_on_error, wait_loop, ClockMode, Role, RuntimeError, ServiceArgs, Shell, Wake,
 };
 
 /// Input older than this is stale (ARCHITECTURE.md principle 4: two periods).
@@ -56,13 +54,13 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     shell.ready();
 
     let realtime = cli.svc.clock == ClockMode::Realtime;
-    // Lockstep never goes stale: the instrument waits for us. In realtime the watchdog wakes
-    // us at the stale limit and once a period after it; the wait itself keeps a long timeout
-    // (a ~1 ms one cost every sample ~7 µs here: runtime::watchdog).
-    let watchdog = if realtime {
-        Some(Watchdog::start(STALE_NS, PERIOD_NS, cli.svc.cpu)?)
+    // Lockstep never goes stale: the instrument waits for us. In realtime we wake at the
+    // latest a little after the stale limit: a timeout of exactly one period would fire in
+    // phase with the chain, just as the next intent arrives, and cost that sample ~8 µs.
+    let timeout = if realtime {
+        std::time::Duration::from_nanos(STALE_NS + PERIOD_NS / 4)
     } else {
-        None
+        IDLE_WAKE
     };
     // Intent k must be paired with state k. Both come from the same estimation output, but
     // iceoryx2 fills the subscribers' queues one after another, so tremor can have published
@@ -88,7 +86,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
         Ok(got)
     };
-    wait_loop_watched(&intents, watchdog.as_ref(), IDLE_WAKE, |wake| {
+    wait_loop(&intents, timeout, |wake| {
         drain_states(&mut states)?;
         while let Some(intent) = intents.recv()? {
             pending.push_back((intent, now_ns()));
@@ -124,12 +122,6 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             shell.handled(&cmd.header);
             // After the end of the run, silence is not a fault.
             last_input_ns = (intent.header.flags & flags::END_OF_RUN == 0).then(now_ns);
-            if let Some(w) = &watchdog {
-                match last_input_ns {
-                    Some(t) => w.fed(t),
-                    None => w.disarm(),
-                }
-            }
             stale_steps = 0;
         }
         if realtime {
@@ -137,7 +129,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 // One safe-state step per period elapsed since the input went stale; after a
                 // late wake-up the missed steps are taken at once and one command sent for them.
                 let now = now_ns();
-                let due = steps_owed(t, now, STALE_NS, PERIOD_NS);
+                let due = now.saturating_sub(t + STALE_NS).div_ceil(PERIOD_NS);
                 if due > stale_steps {
                     let mut cmd = ctl.on_stale();
                     for _ in stale_steps + 1..due.min(stale_steps + 1000) {

@@ -324,18 +324,6 @@ pub enum Wake {
 pub fn wait_loop<T: Payload>(
     input: &Input<T>,
     timeout: Duration,
-    on_wake: impl FnMut(Wake) -> Result<bool, RuntimeError>,
-) -> Result<(), RuntimeError> {
-    wait_loop_watched(input, None, timeout, on_wake)
-}
-
-/// [`wait_loop`], also woken (as [`Wake::Timeout`]) by `watchdog` when the input goes stale: a
-/// stage that must act on silence within a period or two uses this instead of a short
-/// `timeout` (see [`crate::watchdog`] for why).
-pub fn wait_loop_watched<T: Payload>(
-    input: &Input<T>,
-    watchdog: Option<&crate::Watchdog>,
-    timeout: Duration,
     mut on_wake: impl FnMut(Wake) -> Result<bool, RuntimeError>,
 ) -> Result<(), RuntimeError> {
     let listener = input
@@ -348,38 +336,20 @@ pub fn wait_loop_watched<T: Payload>(
     let guard = waitset
         .attach_notification(listener)
         .map_err(|e| RuntimeError::bus("attach listener", e))?;
-    let watchdog_guard = match watchdog {
-        Some(w) => Some(
-            waitset
-                .attach_notification(w.socket())
-                .map_err(|e| RuntimeError::bus("attach watchdog", e))?,
-        ),
-        None => None,
-    };
     loop {
         let mut wake = Wake::Timeout;
-        let mut poked = false;
         waitset
             .wait_and_process_once_with_timeout(
                 |id| {
                     if id.has_event_from(&guard) {
                         wake = Wake::Data;
                     }
-                    poked |= watchdog_guard
-                        .as_ref()
-                        .is_some_and(|g| id.has_event_from(g));
                     CallbackProgression::Continue
                 },
                 timeout,
             )
             .map_err(|e| RuntimeError::bus("wait", e))?;
         input.clear_events();
-        if poked {
-            // Only then: a read of an empty socket would cost the data path a syscall.
-            if let Some(w) = watchdog {
-                w.clear();
-            }
-        }
         if crate::signals::requested() {
             wake = Wake::Signal;
         }

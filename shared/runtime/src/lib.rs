@@ -12,10 +12,8 @@ pub mod pipe;
 pub mod rt;
 pub mod shell;
 pub mod signals;
-pub mod watchdog;
 
 pub use args::{ClockMode, ServiceArgs};
-pub use bus::{wait_loop, wait_loop_watched, Bus, Input, Output, Role, Wake};
+pub use bus::{wait_loop, Bus, Input, Output, Role, Wake};
 pub use error::RuntimeError;
 pub use shell::{exit_on_error, Shell};
-pub use watchdog::Watchdog;

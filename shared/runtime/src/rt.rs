@@ -39,26 +39,12 @@ pub fn cpu_count() -> usize {
 /// so the launcher, pinned off the chain's CPU, calls this between fork and exec.
 /// Async-signal-safe: one syscall on a stack value.
 pub fn unpin() -> std::io::Result<()> {
-    allow_cpus(|_| true)
-}
-
-/// Keep the calling thread off `cpu` (on every other online CPU); nothing changes on a
-/// machine with one CPU. For helper threads of a chain process, e.g. the stage watchdog.
-pub fn avoid_cpu(cpu: usize) -> std::io::Result<()> {
-    if cpu_count() < 2 {
-        return Ok(());
-    }
-    allow_cpus(|c| c != cpu)
-}
-
-/// Set the calling thread's CPU set to the online CPUs `allow` accepts. Async-signal-safe.
-fn allow_cpus(allow: impl Fn(usize) -> bool) -> std::io::Result<()> {
     // SAFETY: the cpu_set_t is ours; CPU_SET stays below CPU_SETSIZE.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         let n =
             libc::sysconf(libc::_SC_NPROCESSORS_ONLN).clamp(1, libc::CPU_SETSIZE as libc::c_long);
-        for c in (0..n as usize).filter(|c| allow(*c)) {
+        for c in 0..n as usize {
             libc::CPU_SET(c, &mut set);
         }
         if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
