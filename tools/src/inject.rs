@@ -7,10 +7,11 @@ use crate::CliError;
 use std::time::Duration;
 use steadytip_contract::{health_channel, HealthSample};
 use steadytip_launcher::config::PROCESSES;
+use steadytip_launcher::faults::{CorruptMode, CORRUPTIBLE};
 use steadytip_runtime::{Bus, ClockMode, Role};
 
 #[derive(clap::Args)]
-#[command(group(clap::ArgGroup::new("fault").required(true).args(["kill", "stop"])))]
+#[command(group(clap::ArgGroup::new("fault").required(true).args(["kill", "stop", "corrupt"])))]
 pub struct InjectArgs {
     /// SIGKILL this process.
     #[arg(long, value_name = "PROCESS")]
@@ -18,10 +19,18 @@ pub struct InjectArgs {
     /// SIGSTOP this process, SIGCONT after --for.
     #[arg(long, value_name = "PROCESS")]
     pub stop: Option<String>,
+    /// Make this process (instrument, sensing, estimation or tremor) publish corrupted output
+    /// for --for seconds, the way given by --mode. Delivered as a queued signal
+    /// (SIGRTMIN+2, mode and length in its value) that the process's shell honours.
+    #[arg(long, value_name = "PROCESS")]
+    pub corrupt: Option<String>,
+    /// How --corrupt corrupts: nan | out_of_range | seq_jump | time_backwards.
+    #[arg(long, default_value = "nan")]
+    pub mode: String,
     /// Wait this long first, s.
     #[arg(long, default_value_t = 0.0)]
     pub at: f64,
-    /// Length of a stop, s.
+    /// Length of a stop or a corruption, s.
     #[arg(long = "for", default_value_t = 0.05)]
     pub for_s: f64,
     /// Instance of the running pipeline.
@@ -67,11 +76,24 @@ fn pid_of(instance: &str, process: &str) -> Result<i32, CliError> {
 }
 
 pub fn run(a: &InjectArgs) -> Result<String, CliError> {
-    let (process, sig) = match (&a.kill, &a.stop) {
-        (Some(p), None) => (p, libc::SIGKILL),
-        (None, Some(p)) => (p, libc::SIGSTOP),
-        _ => return Err(CliError::Usage("give one of --kill or --stop".into())),
+    let (process, sig) = match (&a.kill, &a.stop, &a.corrupt) {
+        (Some(p), None, None) => (p, libc::SIGKILL),
+        (None, Some(p), None) => (p, libc::SIGSTOP),
+        (None, None, Some(p)) => (p, 0),
+        _ => {
+            return Err(CliError::Usage(
+                "give one of --kill, --stop or --corrupt".into(),
+            ))
+        }
     };
+    let mode = CorruptMode::parse(&a.mode).map_err(|e| CliError::Usage(format!("--mode: {e}")))?;
+    if a.corrupt.is_some() && !CORRUPTIBLE.contains(&process.as_str()) {
+        return Err(CliError::Usage(format!(
+            "--corrupt {process}: expected one of {} (actuation is the last line of defence, \
+             the logger publishes no samples)",
+            CORRUPTIBLE.join(", ")
+        )));
+    }
     if !PROCESSES.contains(&process.as_str()) {
         return Err(CliError::Usage(format!(
             "unknown process {process:?}; expected one of {}",
@@ -88,6 +110,21 @@ pub fn run(a: &InjectArgs) -> Result<String, CliError> {
     std::thread::sleep(Duration::from_secs_f64(a.at));
     let pid = pid_of(&a.instance, process)?;
     let t_ns = steadytip_runtime::clock::now_ns();
+    if a.corrupt.is_some() {
+        if a.for_s <= 0.0 {
+            return Err(CliError::Usage(
+                "--for: a corruption needs a length > 0".into(),
+            ));
+        }
+        let ms = (a.for_s * 1e3).round() as u32;
+        steadytip_runtime::guard::request_corruption(pid, mode, ms)
+            .map_err(|e| CliError::Io(format!("corrupt {process} (pid {pid}): {e}")))?;
+        return Ok(format!(
+            "{process} (pid {pid}) publishes {} output from {t_ns} ns for {:.3} s",
+            mode.name(),
+            a.for_s
+        ));
+    }
     // SAFETY: sending a signal to a pid we just checked.
     if unsafe { libc::kill(pid, sig) } != 0 {
         return Err(CliError::Io(format!(

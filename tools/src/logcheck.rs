@@ -20,6 +20,12 @@ pub struct LogcheckArgs {
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Judge only what the logger lost (holes in a publisher's own `pub_count`, and samples
+    /// the next stage's logged output proves were published): the `seq` gaps that restarted
+    /// stages leave by design (a killed stage's samples were never published) are still
+    /// listed, but do not fail the check. What `steadytip soak` counts.
+    #[arg(long)]
+    pub logger: bool,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -40,7 +46,10 @@ pub struct LogcheckReport {
     pub gaps: Vec<(String, u64, u64)>,
     pub missing_samples: u64,
     pub segments: Vec<SegmentSpan>,
-    /// No channel has a gap.
+    /// Samples published but not in the log, per channel, and every such hole.
+    pub logger_lost: u64,
+    pub logger_loss: steadytip_launcher::faults::LoggerLoss,
+    /// No channel has a gap (`--logger`: the logger lost nothing).
     pub ok: bool,
 }
 
@@ -75,9 +84,17 @@ pub fn run(a: &LogcheckArgs) -> Result<LogcheckReport, CliError> {
         segments.push(span);
     }
     let gaps = seq.gaps();
+    let logger_loss = steadytip_launcher::faults::logger_loss(&a.files)?;
+    let logger_lost = logger_loss.total();
     Ok(LogcheckReport {
         missing_samples: seq.total_gaps(),
-        ok: gaps.is_empty(),
+        ok: if a.logger {
+            logger_lost == 0
+        } else {
+            gaps.is_empty() && logger_lost == 0
+        },
+        logger_lost,
+        logger_loss,
         channels: seq.summary(),
         gaps,
         segments,
@@ -110,11 +127,14 @@ impl LogcheckReport {
         for (ch, a, b) in &self.gaps {
             s += &format!("GAP {ch}: seq {a}..={b} ({} samples)\n", b - a + 1);
         }
-        s += if self.ok {
-            "OK: no gaps\n"
-        } else {
-            "GAPS FOUND\n"
-        };
+        for g in &self.logger_loss.gaps {
+            s += &format!(
+                "LOST BY THE LOGGER {}: {} samples ({}, seq {}..{}, at {} ns)\n",
+                g.channel, g.samples, g.kind, g.from_seq, g.to_seq, g.t_ns
+            );
+        }
+        s += &format!("logger lost {} samples\n", self.logger_lost);
+        s += if self.ok { "OK\n" } else { "GAPS FOUND\n" };
         s
     }
 }

@@ -33,6 +33,10 @@ pub struct SoakArgs {
     pub record: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
+    /// Write every fault (with its outcome), death and logger-loss gap here as JSON, to trace
+    /// a loss or a slow recovery to the fault that caused it.
+    #[arg(long)]
+    pub events: Option<PathBuf>,
     #[arg(long)]
     pub instance: Option<String>,
     #[arg(long)]
@@ -65,6 +69,8 @@ pub struct SoakReport {
     pub safe_state_ms: Millis,
     pub unsafe_commands: u64,
     pub logger_samples_lost: u64,
+    /// Per channel, and every gap with its kind and time (`faults::logger_loss`).
+    pub logger_loss: steadytip_launcher::faults::LoggerLoss,
     /// Deaths that no injected kill caused.
     pub crashes: u64,
     pub failure: Option<String>,
@@ -113,6 +119,15 @@ pub fn run(a: &SoakArgs) -> Result<SoakReport, CliError> {
         bin_dir: a.bin_dir.clone().unwrap_or_else(supervise::default_bin_dir),
         verbose: a.verbose,
     })?;
+    if let Some(path) = &a.events {
+        let v = serde_json::json!({
+            "faults": s.faults,
+            "deaths": s.deaths,
+            "logger_loss": s.logger_loss,
+        });
+        std::fs::write(path, serde_json::to_vec_pretty(&v).unwrap_or_default())
+            .map_err(|e| CliError::Io(format!("write {}: {e}", path.display())))?;
+    }
     let done: Vec<_> = s.faults.iter().filter(|f| !f.skipped).collect();
     let kills: Vec<_> = done
         .iter()
@@ -138,6 +153,7 @@ pub fn run(a: &SoakArgs) -> Result<SoakReport, CliError> {
         safe_state_ms: millis(&safe),
         unsafe_commands: s.unsafe_commands,
         logger_samples_lost: s.logger_samples_lost,
+        logger_loss: s.logger_loss.clone(),
         crashes,
         restarts_accounted: restarts == kills.len() as u64 && crashes == 0,
         failure: s.failure,

@@ -6,9 +6,11 @@ use steadytip_contract::{flags, CommandSample, IntentSample, Stage, StateSample,
 use steadytip_models::hysteresis::HysteresisModelFile;
 use steadytip_models::{Controller, ControllerConfig};
 use steadytip_runtime::clock::now_ns;
+use steadytip_runtime::guard::{InputGuard, REFUSED_FLAGS};
 use steadytip_runtime::pipe::IDLE_WAKE;
 use steadytip_runtime::{
-    exit_on_error, wait_loop, ClockMode, Role, RuntimeError, ServiceArgs, Shell, Wake,
+    exit_on_error, wait_loop_with_timer, ClockMode, DeadlineTimer, Role, RuntimeError, ServiceArgs,
+    Shell, Wake,
 };
 
 /// Input older than this is stale (ARCHITECTURE.md principle 4: two periods).
@@ -54,14 +56,13 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     shell.ready();
 
     let realtime = cli.svc.clock == ClockMode::Realtime;
-    // Lockstep never goes stale: the instrument waits for us. In realtime we wake at the
-    // latest a little after the stale limit: a timeout of exactly one period would fire in
-    // phase with the chain, just as the next intent arrives, and cost that sample ~8 µs.
-    let timeout = if realtime {
-        std::time::Duration::from_nanos(STALE_NS + PERIOD_NS / 4)
-    } else {
-        IDLE_WAKE
-    };
+    // Lockstep never goes stale: the instrument waits for us. In realtime a timer armed at
+    // the moment the input goes stale (and then at each further safe-state step) wakes us on
+    // time: a WaitSet timeout is whole milliseconds (epoll), so the former 1.125 ms timeout
+    // fired at 2 ms and the safe state came ~1 ms after the input went stale (p50 1.10 ms in
+    // the 100-kill soak). The timeout now only paces health when everything is quiet.
+    let timer = DeadlineTimer::new()?;
+    let timeout = IDLE_WAKE;
     // Intent k must be paired with state k. Both come from the same estimation output, but
     // iceoryx2 fills the subscribers' queues one after another, so tremor can have published
     // intent k before state k is in our queue: an intent waits for its state.
@@ -70,9 +71,17 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let mut last_input_ns: Option<u64> = None;
     // Safe-state steps taken since the input last arrived.
     let mut stale_steps = 0u64;
-    let drain_states = |states: &mut VecDeque<StateSample>| -> Result<bool, RuntimeError> {
+    // Both inputs pass the guard every stage shell applies (the tremor and estimation
+    // processes could be the corrupt ones): a refused sample is flagged CORRUPT_INPUT, and
+    // the controller goes to its safe state instead of acting on it.
+    let mut intent_guard = InputGuard::new();
+    let mut state_guard = InputGuard::new();
+    let mut drain_states = |states: &mut VecDeque<StateSample>| -> Result<bool, RuntimeError> {
         let mut got = false;
-        while let Some(s) = states_in.recv()? {
+        while let Some(mut s) = states_in.recv()? {
+            if state_guard.check(&s).is_err() {
+                s.header.flags |= REFUSED_FLAGS;
+            }
             // The ring stays sorted by seq (binary search below): a seq that goes back means
             // the instrument started over, and the older states belong to another run.
             if states.back().is_some_and(|b| b.header.seq >= s.header.seq) {
@@ -86,9 +95,12 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
         Ok(got)
     };
-    wait_loop(&intents, timeout, |wake| {
+    wait_loop_with_timer(&intents, &timer, timeout, |wake| {
         drain_states(&mut states)?;
-        while let Some(intent) = intents.recv()? {
+        while let Some(mut intent) = intents.recv()? {
+            if intent_guard.check(&intent).is_err() {
+                intent.header.flags |= REFUSED_FLAGS;
+            }
             pending.push_back((intent, now_ns()));
         }
         while let Some((intent, since_ns)) = pending.front().copied() {
@@ -140,6 +152,15 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                     commands.send(&cmd)?;
                     shell.handled(&cmd.header);
                 }
+            }
+            // The next moment `due` above grows: the input goes stale (> 2 periods), then
+            // every period after. Re-armed only when it moves (once per command).
+            // An intent waiting for its state gives up after PAIR_WAIT_NS: wake for that too.
+            let stale_at = last_input_ns.map(|t| t + STALE_NS + stale_steps * PERIOD_NS + 1);
+            let pair_at = pending.front().map(|p| p.1 + PAIR_WAIT_NS + 1);
+            match stale_at.into_iter().chain(pair_at).min() {
+                Some(at) => timer.arm_at(at, 0)?,
+                None => timer.disarm()?,
             }
         }
         shell.health_tick();

@@ -90,6 +90,9 @@ pub struct RunSection {
     pub handoff: bool,
     /// mlockall in every process.
     pub lock_memory: bool,
+    /// SCHED_FIFO priority (1–99) of the chain's processes (instrument → actuation; not the
+    /// logger); 0 = the normal scheduler. Opt-in: measured worse on the shared VM (README).
+    pub realtime_priority: u8,
     /// The instrument spins this long before each sample deadline instead of sleeping.
     pub timer_spin_us: u64,
     /// How long every process has to come up before the run is refused.
@@ -108,6 +111,7 @@ impl Default for RunSection {
             logger_cpu: None,
             handoff: false,
             lock_memory: false,
+            realtime_priority: 0,
             timer_spin_us: steadytip_runtime::clock::DEFAULT_SPIN_NS / 1000,
             startup_timeout_s: 10.0,
         }
@@ -186,6 +190,15 @@ impl RunConfig {
             return Err(bad(
                 "run.timer_spin_us",
                 format!("must be below the period (500 µs); got {}", r.timer_spin_us),
+            ));
+        }
+        if r.realtime_priority > 99 {
+            return Err(bad(
+                "run.realtime_priority",
+                format!(
+                    "must be 0 (normal scheduler) or a SCHED_FIFO priority 1..=99; got {}",
+                    r.realtime_priority
+                ),
             ));
         }
         if !(r.startup_timeout_s.is_finite() && r.startup_timeout_s > 0.0) {

@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use steadytip_contract::{flags, Stage, PERIOD_NS};
 use steadytip_record::read_messages;
+pub use steadytip_runtime::guard::CorruptMode;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -20,7 +21,15 @@ pub enum FaultAction {
     Kill,
     /// SIGSTOP, then SIGCONT after `for_s`: a stall (a page fault storm, a debugger).
     Stop,
+    /// The process publishes corrupted output (`mode`) for `for_s`: asked by a queued signal
+    /// that its shell honours (`steadytip_runtime::guard`), so the bad samples go out through
+    /// its own publisher.
+    Corrupt,
 }
+
+/// The processes whose output can be corrupted: those upstream of actuation. Actuation's
+/// `command` is the last line of defence itself, and the logger publishes no samples.
+pub const CORRUPTIBLE: [&str; 4] = ["instrument", "sensing", "estimation", "tremor"];
 
 /// One scheduled fault.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -31,9 +40,12 @@ pub struct FaultSpec {
     /// One of the processes (see `PROCESSES`).
     pub process: String,
     pub action: FaultAction,
-    /// Length of a stop, s (ignored for kill).
+    /// Length of a stop or a corruption, s (ignored for kill).
     #[serde(default)]
     pub for_s: f64,
+    /// How a corrupt fault corrupts: nan | out_of_range | seq_jump | time_backwards.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mode: Option<CorruptMode>,
 }
 
 /// Random faults: `kills` and `stops` (of 2 ms up to `stop_max_s`), uniformly in time over
@@ -111,11 +123,39 @@ pub fn validate(
                 format!("must be in 0..=60 s; got {}", f.for_s),
             ));
         }
-        if f.action == FaultAction::Stop && f.for_s <= 0.0 {
+        if f.action != FaultAction::Kill && f.for_s <= 0.0 {
             return Err(bad(
                 &format!("{field}.for_s"),
-                "a stop needs a length > 0".into(),
+                "a stop or a corruption needs a length > 0".into(),
             ));
+        }
+        match (f.action, f.mode) {
+            (FaultAction::Corrupt, None) => {
+                return Err(bad(
+                    &format!("{field}.mode"),
+                    "a corrupt fault needs mode = \"nan\" | \"out_of_range\" | \"seq_jump\" | \
+                     \"time_backwards\""
+                        .into(),
+                ))
+            }
+            (FaultAction::Corrupt, Some(_)) if !CORRUPTIBLE.contains(&f.process.as_str()) => {
+                return Err(bad(
+                    &format!("{field}.process"),
+                    format!(
+                        "{:?} cannot be corrupted; expected one of {} (actuation is the \
+                         last line of defence, the logger publishes no samples)",
+                        f.process,
+                        CORRUPTIBLE.join(", ")
+                    ),
+                ))
+            }
+            (FaultAction::Kill | FaultAction::Stop, Some(_)) => {
+                return Err(bad(
+                    &format!("{field}.mode"),
+                    "only a corrupt fault has a mode".into(),
+                ))
+            }
+            _ => {}
         }
     }
     let count = u64::from(chaos.kills) + u64::from(chaos.stops);
@@ -201,6 +241,7 @@ pub fn schedule(faults: &[FaultSpec], chaos: &ChaosConfig, duration_s: f64) -> V
                 } else {
                     0.0
                 },
+                mode: None,
             });
         }
     }
@@ -226,6 +267,17 @@ pub struct FaultEvent {
     /// Actuation's input went stale (two periods after the last intent before the fault) →
     /// its first safe-state command, ms. For faults upstream of actuation.
     pub safe_state_ms: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mode: Option<CorruptMode>,
+    /// Corrupt faults: commands published while the corruption lasted that were flagged
+    /// CORRUPT_INPUT (actuation saw the corruption and went safe).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub corrupt_flagged: Option<u64>,
+    /// Corrupt faults: commands published while the corruption lasted (after one period for
+    /// samples already in flight) that were *not* in the safe state: acted on bad input.
+    /// Must be 0.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub corrupt_acted: Option<u64>,
 }
 
 /// The channel a process publishes and the header stamp of its publish.
@@ -260,6 +312,8 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
     // Publish times per channel, and of the safe-state commands.
     let mut pubs: BTreeMap<&'static str, Vec<u64>> = BTreeMap::new();
     let mut safe_cmds = Vec::new();
+    // (publish time, flags) of every command.
+    let mut cmd_flags: Vec<(u64, u32)> = Vec::new();
     let wanted: Vec<(&str, usize)> = PROCESSES.iter().filter_map(|p| output_of(p)).collect();
     for path in segments {
         for m in read_messages(path)? {
@@ -278,9 +332,12 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
             if t == 0 {
                 continue;
             }
-            if ch == "command" && h["flags"].as_u64().unwrap_or(0) & flags::STALE_INPUT as u64 != 0
-            {
-                safe_cmds.push(t);
+            let fl = h["flags"].as_u64().unwrap_or(0) as u32;
+            if ch == "command" {
+                cmd_flags.push((t, fl));
+                if fl & flags::STALE_INPUT != 0 {
+                    safe_cmds.push(t);
+                }
             }
             pubs.entry(ch).or_default().push(t);
         }
@@ -290,6 +347,8 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
         v.dedup();
     }
     safe_cmds.sort_unstable();
+    cmd_flags.sort_unstable();
+    cmd_flags.dedup();
     let empty = Vec::new();
     let intents = pubs.get("intent").unwrap_or(&empty);
     for e in events.iter_mut().filter(|e| !e.skipped) {
@@ -299,6 +358,26 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
         let times = pubs.get(ch).unwrap_or(&empty);
         if e.action == FaultAction::Kill {
             e.recovery_ms = first_after(times, e.t_ns).map(|t| (t - e.t_ns) as f64 / 1e6);
+        }
+        if e.action == FaultAction::Corrupt {
+            let end = e.t_ns + (e.for_s * 1e9) as u64;
+            let from = cmd_flags.partition_point(|c| c.0 < e.t_ns);
+            let to = cmd_flags.partition_point(|c| c.0 <= end);
+            let during = &cmd_flags[from..to];
+            e.corrupt_flagged = Some(
+                during
+                    .iter()
+                    .filter(|c| c.1 & flags::CORRUPT_INPUT != 0)
+                    .count() as u64,
+            );
+            let safe = flags::HOLD | flags::RAMP_TO_NEUTRAL;
+            e.corrupt_acted = Some(
+                during
+                    .iter()
+                    .filter(|c| c.0 > e.t_ns + PERIOD_NS && c.1 & safe == 0)
+                    .count() as u64,
+            );
+            continue;
         }
         // Upstream of actuation, the fault starves it: its input goes stale two periods
         // after the last intent it got.
@@ -378,13 +457,56 @@ pub fn unsafe_commands(
     Ok(bad)
 }
 
-/// Samples the logger lost: published but not in the log. Every send stamps the publisher's
-/// own count (`header.pub_count`, from 0 at each process start), so within one publisher life
-/// a missing count is a lost sample — exactly, whatever the stages skipped by design.
-/// Publisher lives are told apart by the count starting again at 0; messages are taken in
-/// publish-time order, each once (segments overlap after a logger restart).
-pub fn logger_losses(segments: &[PathBuf]) -> Result<u64, LaunchError> {
-    let mut per_channel: BTreeMap<String, Vec<(u64, u32)>> = BTreeMap::new();
+/// One hole in the log that only the logger can have made.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct LossGap {
+    pub channel: String,
+    /// `pub_count`: publish counts missing inside one publisher life (between the logged
+    /// samples `after_seq` and `before_seq`); `consumed`: samples `from..=to` that the next
+    /// stage's logged output proves were published, but that are not in the log.
+    pub kind: &'static str,
+    pub from_seq: u64,
+    pub to_seq: u64,
+    pub samples: u64,
+    /// Publish time of the last logged sample before the gap, ns (CLOCK_MONOTONIC).
+    pub t_ns: u64,
+}
+
+/// Everything the logger lost, found two independent ways.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LoggerLoss {
+    /// Samples lost, per channel (both kinds, each sample counted once).
+    pub per_channel: BTreeMap<String, u64>,
+    pub gaps: Vec<LossGap>,
+}
+
+impl LoggerLoss {
+    pub fn total(&self) -> u64 {
+        self.per_channel.values().sum()
+    }
+}
+
+/// Channel → the channel whose samples it is computed from, seq for seq. A logged output with
+/// seq `s` proves its input `s` was published.
+const CONSUMES: [(&str, &str); 3] = [
+    ("calibrated", "raw"),
+    ("state", "calibrated"),
+    ("intent", "state"),
+];
+
+/// Samples the logger lost: published but not in the log. Two checks, so that a hole is found
+/// wherever it is in a publisher's life:
+/// * Every send stamps the publisher's own count (`header.pub_count`, from 0 at each process
+///   start), so inside one publisher life a missing count is a lost sample — exactly, whatever
+///   the stages skipped by design. Lives are told apart by the count starting again at 0;
+///   messages are taken in publish-time order, each once (segments overlap after a logger
+///   restart).
+/// * The end of a life has no later count to show a hole (a publisher killed while the logger
+///   was down, whose history died with it): there, the next stage's logged output for seq `s`
+///   proves that input `s` was published (`CONSUMES`).
+pub fn logger_loss(segments: &[PathBuf]) -> Result<LoggerLoss, LaunchError> {
+    // (publish time, count, seq) per channel.
+    let mut per_channel: BTreeMap<String, Vec<(u64, u32, u64)>> = BTreeMap::new();
     for path in segments {
         for m in read_messages(path)? {
             let m = m?;
@@ -400,27 +522,94 @@ pub fn logger_losses(segments: &[PathBuf]) -> Result<u64, LaunchError> {
                 .filter(|t| *t > 0)
                 .or_else(|| h["t_sample_ns"].as_u64())
                 .unwrap_or(0);
+            let seq = h["seq"].as_u64().unwrap_or(0);
             per_channel
                 .entry(m.topic.clone())
                 .or_default()
-                .push((t, count as u32));
+                .push((t, count as u32, seq));
         }
     }
-    let mut lost = 0u64;
-    for msgs in per_channel.values_mut() {
+    let mut loss = LoggerLoss::default();
+    for (ch, msgs) in per_channel.iter_mut() {
         msgs.sort_unstable();
         msgs.dedup();
-        let mut prev: Option<u32> = None;
-        for &(_, c) in msgs.iter() {
-            match prev {
-                Some(p) if c == 0 && p != u32::MAX => {} // a restarted publisher
-                Some(p) if c > p => lost += (c - p - 1) as u64,
-                _ => {}
+        let mut prev: Option<(u64, u32, u64)> = None;
+        let mut lost = 0;
+        for &(t, c, seq) in msgs.iter() {
+            if let Some((pt, p, pseq)) = prev {
+                // c == 0 after p: a restarted publisher (its first sample).
+                if c > p + 1 && c != 0 {
+                    let n = u64::from(c - p - 1);
+                    lost += n;
+                    loss.gaps.push(LossGap {
+                        channel: ch.clone(),
+                        kind: "pub_count",
+                        from_seq: pseq,
+                        to_seq: seq,
+                        samples: n,
+                        t_ns: pt,
+                    });
+                }
             }
-            prev = Some(c);
+            prev = Some((t, c, seq));
+        }
+        if lost > 0 {
+            *loss.per_channel.entry(ch.clone()).or_default() += lost;
         }
     }
-    Ok(lost)
+    for (consumer, producer) in CONSUMES {
+        let (Some(out), Some(inp)) = (per_channel.get(consumer), per_channel.get(producer)) else {
+            continue;
+        };
+        let logged: std::collections::HashSet<u64> = inp.iter().map(|m| m.2).collect();
+        // Publish time of each logged input seq, to place a gap in time.
+        let mut by_seq: Vec<(u64, u64)> = inp.iter().map(|m| (m.2, m.0)).collect();
+        by_seq.sort_unstable();
+        let mut missing: Vec<u64> = out
+            .iter()
+            .map(|m| m.2)
+            .filter(|s| !logged.contains(s))
+            .collect();
+        missing.sort_unstable();
+        missing.dedup();
+        // Those already counted by a pub_count gap of the producer are not counted again.
+        let counted: Vec<(u64, u64)> = loss
+            .gaps
+            .iter()
+            .filter(|g| g.channel == producer && g.kind == "pub_count")
+            .map(|g| (g.from_seq, g.to_seq))
+            .collect();
+        missing.retain(|s| !counted.iter().any(|(a, b)| a < s && s < b));
+        let mut i = 0;
+        while i < missing.len() {
+            let mut j = i;
+            while j + 1 < missing.len() && missing[j + 1] == missing[j] + 1 {
+                j += 1;
+            }
+            let t_ns = by_seq
+                .partition_point(|(s, _)| *s < missing[i])
+                .checked_sub(1)
+                .map_or(0, |k| by_seq[k].1);
+            let n = (j - i + 1) as u64;
+            *loss.per_channel.entry(producer.to_string()).or_default() += n;
+            loss.gaps.push(LossGap {
+                channel: producer.to_string(),
+                kind: "consumed",
+                from_seq: missing[i],
+                to_seq: missing[j],
+                samples: n,
+                t_ns,
+            });
+            i = j + 1;
+        }
+    }
+    loss.gaps.sort_by_key(|g| g.t_ns);
+    Ok(loss)
+}
+
+/// The number of samples the logger lost (see [`logger_loss`]).
+pub fn logger_losses(segments: &[PathBuf]) -> Result<u64, LaunchError> {
+    Ok(logger_loss(segments)?.total())
 }
 
 #[cfg(test)]
@@ -468,6 +657,7 @@ mod tests {
             process: p.into(),
             action: a,
             for_s: d,
+            mode: None,
         };
         let c = ChaosConfig::default();
         let e = validate(&[f("sensin", 1.0, FaultAction::Kill, 0.0)], &c, 10.0).unwrap_err();
@@ -485,6 +675,48 @@ mod tests {
         let e = validate(&[], &c, 1.5).unwrap_err();
         assert!(e.to_string().contains("chaos.start_s"), "{e}");
         assert!(validate(&[], &c, 10.0).is_ok());
+        let c = ChaosConfig::default();
+        let corrupt = |p: &str, mode: Option<CorruptMode>, d: f64| FaultSpec {
+            mode,
+            ..f(p, 1.0, FaultAction::Corrupt, d)
+        };
+        let e = validate(&[corrupt("sensing", None, 0.5)], &c, 10.0).unwrap_err();
+        assert!(e.to_string().contains("faults[0].mode"), "{e}");
+        let e = validate(
+            &[corrupt("actuation", Some(CorruptMode::Nan), 0.5)],
+            &c,
+            10.0,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("faults[0].process"), "{e}");
+        let e = validate(&[corrupt("sensing", Some(CorruptMode::Nan), 0.0)], &c, 10.0).unwrap_err();
+        assert!(e.to_string().contains("faults[0].for_s"), "{e}");
+        let e = validate(
+            &[FaultSpec {
+                mode: Some(CorruptMode::Nan),
+                ..f("sensing", 1.0, FaultAction::Kill, 0.0)
+            }],
+            &c,
+            10.0,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("faults[0].mode"), "{e}");
+        assert!(validate(
+            &[corrupt("tremor", Some(CorruptMode::SeqJump), 0.5)],
+            &c,
+            10.0
+        )
+        .is_ok());
+        // From TOML, the way a run config gives it.
+        let spec: FaultSpec = toml::from_str(
+            "at_s = 2.0\nprocess = \"estimation\"\naction = \"corrupt\"\nmode = \"time_backwards\"\nfor_s = 0.3",
+        )
+        .unwrap();
+        assert_eq!(spec.mode, Some(CorruptMode::TimeBackwards));
+        assert!(toml::from_str::<FaultSpec>(
+            "at_s = 2.0\nprocess = \"estimation\"\naction = \"corrupt\"\nmode = \"zero\""
+        )
+        .is_err());
     }
 
     #[test]

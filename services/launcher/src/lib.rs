@@ -8,6 +8,7 @@ pub mod config;
 pub mod error;
 pub mod faults;
 pub mod inprocess;
+pub mod standby;
 pub mod summary;
 pub mod supervise;
 

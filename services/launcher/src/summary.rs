@@ -60,6 +60,8 @@ pub struct Summary {
     pub unsafe_commands: u64,
     /// Samples missing from the log that no process death explains.
     pub logger_samples_lost: u64,
+    /// Where they were lost, per channel and gap (see `faults::logger_loss`).
+    pub logger_loss: crate::faults::LoggerLoss,
     /// Injected faults and their outcome (recovery, safe state).
     pub faults: Vec<crate::faults::FaultEvent>,
     pub segments: usize,

@@ -118,6 +118,8 @@ pub struct Supervisor {
     deaths: Vec<Death>,
     verbose: bool,
     stopping: bool,
+    /// Keeps what a dying process or logger would take with it (standby.rs; realtime only).
+    standby: Option<crate::standby::Standby>,
 }
 
 impl Supervisor {
@@ -200,6 +202,12 @@ impl Supervisor {
             fatal = Some(format!("{name} (pid {pid}) {reason} ({why})"));
             self.log(fatal.as_deref().unwrap_or_default());
         }
+        // What only the dead process (or the dead logger) still held, before its resources go.
+        if let Some(sb) = self.standby.as_mut() {
+            if let Err(e) = sb.on_death(name) {
+                self.log(&format!("standby recorder: {e}"));
+            }
+        }
         // Its ports hold slots (the one publisher a channel allows): free them now.
         bus::cleanup_dead_nodes();
         self.deaths.push(Death {
@@ -215,6 +223,11 @@ impl Supervisor {
 
     /// Wait up to `timeout` for child events; returns a fatal reason if one happened.
     fn pump(&mut self, timeout: Duration) -> Option<String> {
+        if let Some(sb) = self.standby.as_mut() {
+            if let Err(e) = sb.drain() {
+                self.log(&format!("standby recorder: {e}"));
+            }
+        }
         let mut fatal = None;
         if let Ok((pid, status)) = self.reaper.recv_timeout(timeout) {
             fatal = self.on_exit(pid, status);
@@ -270,9 +283,17 @@ impl Supervisor {
                 let sig = match f.action {
                     FaultAction::Kill => libc::SIGKILL,
                     FaultAction::Stop => libc::SIGSTOP,
+                    FaultAction::Corrupt => 0,
                 };
-                // SAFETY: signalling our own child.
-                unsafe { libc::kill(pid, sig) };
+                if let (FaultAction::Corrupt, Some(mode)) = (f.action, f.mode) {
+                    let ms = (f.for_s * 1e3).round() as u32;
+                    if let Err(e) = steadytip_runtime::guard::request_corruption(pid, mode, ms) {
+                        self.log(&format!("corrupt {}: {e}", f.process));
+                    }
+                } else {
+                    // SAFETY: signalling our own child.
+                    unsafe { libc::kill(pid, sig) };
+                }
                 if f.action == FaultAction::Stop {
                     self.to_continue
                         .push((now + Duration::from_secs_f64(f.for_s), pid));
@@ -298,6 +319,9 @@ impl Supervisor {
                 skipped,
                 recovery_ms: None,
                 safe_state_ms: None,
+                mode: f.mode,
+                corrupt_flagged: None,
+                corrupt_acted: None,
             });
         }
     }
@@ -367,6 +391,12 @@ impl Supervisor {
 pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
     let cfg = &opts.config;
     cfg.validate()?;
+    // Owner-only: the run folder, its MCAP segments, the record and its config copy, and
+    // (inherited by every process) the shared memory, sockets and lock files iceoryx2
+    // creates. iceoryx2 0.10 itself sets owner-only modes on its segments unless built with
+    // `dev_permissions`; the mask also covers what it creates with the default mode.
+    // SAFETY: umask only sets the process's file-creation mask.
+    unsafe { libc::umask(0o077) };
     // Two pipelines of one instance would fight over every channel (one publisher each):
     // refuse before touching anything of the running one.
     let running = bus::live_node_pids(&format!("{}-launcher", cfg.run.instance));
@@ -448,6 +478,12 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         if cfg.run.handoff && name != "logger" {
             a.push("--handoff".into());
         }
+        if cfg.run.realtime_priority > 0 && name != "logger" {
+            a.extend([
+                "--rt-priority".into(),
+                cfg.run.realtime_priority.to_string(),
+            ]);
+        }
         match name {
             "logger" => a.extend(["--out-dir".into(), run_dir.display().to_string()]),
             // `--epoch-ns` is added at the first start: see `start_and_supervise`.
@@ -486,10 +522,19 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         deaths: Vec::new(),
         verbose: opts.verbose,
         stopping: false,
+        standby: match cfg.run.clock {
+            steadytip_runtime::ClockMode::Realtime => {
+                Some(crate::standby::Standby::open(&bus, &run_dir, &PROCESSES)?)
+            }
+            steadytip_runtime::ClockMode::Lockstep => None,
+        },
     };
 
     let failure = start_and_supervise(&mut sup, &bus, &health, cfg);
     sup.stop_all();
+    if let Some(sb) = sup.standby.take() {
+        sb.finish()?;
+    }
     let wall_s = t0.elapsed().as_secs_f64();
     drop(health);
     drop(bus);
@@ -512,7 +557,8 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         cfg.actuation.manipulator.volts_per_stroke,
         cfg.actuation.max_slew_m_per_s,
     )?;
-    s.logger_samples_lost = faults::logger_losses(&segments)?;
+    s.logger_loss = faults::logger_loss(&segments)?;
+    s.logger_samples_lost = s.logger_loss.total();
     s.failure = failure.clone();
     if let Some(out) = &opts.record {
         summary::merge_segments(&segments, out)?;

@@ -74,6 +74,10 @@ pub mod flags {
     /// The instrument's last sample of the run: downstream, silence after it is the end of
     /// the stream, not a fault (actuation does not go to its safe state).
     pub const END_OF_RUN: u32 = 1 << 9;
+    /// An input failed its stage shell's guard (non-finite or physically impossible value,
+    /// `seq` or sample time breaking the instrument's clock): the stage was not stepped with
+    /// it, the output repeats the last good one, and actuation goes to its safe state.
+    pub const CORRUPT_INPUT: u32 = 1 << 10;
 }
 
 /// Common first field of every payload: 64 bytes.

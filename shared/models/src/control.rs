@@ -497,7 +497,9 @@ impl Controller {
     pub fn step(&mut self, intent: &IntentSample, state: &StateSample) -> CommandSample {
         self.last_header = intent.header;
         let Some(q) = usable_pose(intent, state) else {
-            return self.degrade(intent.header, flags::INVALID_INPUT);
+            // Say why: a refused (corrupt) input, or merely an unusable pose.
+            let corrupt = (intent.header.flags | state.header.flags) & flags::CORRUPT_INPUT;
+            return self.degrade(intent.header, flags::INVALID_INPUT | corrupt);
         };
         let (d_world, candidate) = self.law(intent, state);
         let d_body = q.inverse() * d_world;
@@ -680,7 +682,10 @@ impl Controller {
 /// quaternion that is plausibly a rotation, and a tracked tip (without it the feedback would
 /// act on an extrapolation).
 fn usable_pose(intent: &IntentSample, state: &StateSample) -> Option<UnitQuaternion<f64>> {
-    let lost = (intent.header.flags | state.header.flags) & flags::TRACKER_LOST != 0;
+    // A corrupt input (refused by a stage shell's guard) is never acted on.
+    let lost = (intent.header.flags | state.header.flags)
+        & (flags::TRACKER_LOST | flags::CORRUPT_INPUT)
+        != 0;
     let finite = intent
         .intent_pos_m
         .iter()
@@ -898,6 +903,20 @@ mod tests {
         zero_q.handle_quat = [0.0; 4];
         let r = c.step(&intent(3, [0.0; 3]), &zero_q);
         assert_ne!(r.header.flags & flags::RAMP_TO_NEUTRAL, 0);
+        // An input a shell's guard refused is never acted on, though its values look fine.
+        let mut c = Controller::new(&ControllerConfig::default()).unwrap();
+        let good = c.step(&intent(0, [0.0; 3]), &tracking_state());
+        let mut refused = intent(1, [30e-6, 0.0, 0.0]);
+        refused.header.flags |= flags::CORRUPT_INPUT;
+        let h = c.step(&refused, &tracking_state());
+        assert_ne!(h.header.flags & flags::HOLD, 0);
+        assert_ne!(h.header.flags & flags::CORRUPT_INPUT, 0);
+        assert_eq!(h.piezo_v, good.piezo_v);
+        let mut refused_state = tracking_state();
+        refused_state.header.flags |= flags::CORRUPT_INPUT;
+        let h = c.step(&intent(2, [30e-6, 0.0, 0.0]), &refused_state);
+        assert_ne!(h.header.flags & (flags::HOLD | flags::RAMP_TO_NEUTRAL), 0);
+        assert_ne!(h.header.flags & flags::CORRUPT_INPUT, 0);
     }
 
     #[test]

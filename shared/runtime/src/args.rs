@@ -43,6 +43,10 @@ pub struct ServiceArgs {
     /// Yield the CPU after each publish (for a chain that shares one CPU).
     #[arg(long)]
     pub handoff: bool,
+    /// SCHED_FIFO at this priority (1–99); 0 = the normal scheduler. Where not permitted the
+    /// process warns and runs on.
+    #[arg(long, default_value_t = 0)]
+    pub rt_priority: u8,
 }
 
 impl ServiceArgs {

@@ -7,13 +7,16 @@ pub mod bus;
 pub mod clock;
 pub mod config;
 pub mod error;
+pub mod guard;
 pub mod hist;
 pub mod pipe;
 pub mod rt;
 pub mod shell;
 pub mod signals;
+pub mod timer;
 
 pub use args::{ClockMode, ServiceArgs};
 pub use bus::{wait_loop, Bus, Input, Output, Role, Wake};
 pub use error::RuntimeError;
 pub use shell::{exit_on_error, Shell};
+pub use timer::{wait_loop_with_timer, DeadlineTimer};

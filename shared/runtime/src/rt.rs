@@ -1,6 +1,6 @@
 //! Realtime process setup. Measured here (ARCHITECTURE.md): 1 ns timer slack and a chain that
-//! shares one CPU give the lowest latency; SCHED_FIFO made it worse on this VM, so we do not
-//! set it.
+//! shares one CPU give the lowest latency; SCHED_FIFO made it worse on this VM, so it is an
+//! opt-in (`run.realtime_priority`, README "RT setup" has the side-by-side figures).
 
 /// Apply the realtime settings; returns warnings (a bench without the privilege should still
 /// run, and say what it could not do).
@@ -22,6 +22,31 @@ pub fn setup(cpu: Option<usize>, lock_memory: bool) -> Vec<String> {
         }
     }
     warnings
+}
+
+/// SCHED_FIFO at `priority` (1–99) for the whole process. Returns a warning where it is not
+/// permitted (no CAP_SYS_NICE / RLIMIT_RTPRIO): the process then runs on the normal scheduler.
+pub fn set_fifo(priority: u8) -> Option<String> {
+    if priority == 0 {
+        return None;
+    }
+    if priority > 99 {
+        return Some(format!(
+            "SCHED_FIFO priority {priority}: must be 1..=99; normal scheduler kept"
+        ));
+    }
+    let param = libc::sched_param {
+        sched_priority: libc::c_int::from(priority),
+    };
+    // SAFETY: sched_setscheduler on ourselves (pid 0) with a valid sched_param.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        return Some(format!(
+            "SCHED_FIFO priority {priority} not permitted ({}): normal scheduler kept \
+             (needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least {priority})",
+            std::io::Error::last_os_error()
+        ));
+    }
+    None
 }
 
 /// Number of CPUs online (not just those this process is allowed on now).

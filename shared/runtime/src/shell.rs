@@ -23,7 +23,13 @@ impl Shell {
     /// Signals, realtime setup (warnings go to stderr), bus and health channel.
     pub fn start(name: &'static str, args: &ServiceArgs) -> Result<Shell, RuntimeError> {
         signals::install();
-        for w in rt::setup(args.cpu, args.lock_memory) {
+        // Every process listens for `steadytip inject --corrupt`; the stage shells and the
+        // instrument apply it to their output (guard.rs).
+        crate::guard::install_corrupt_handler();
+        for w in rt::setup(args.cpu, args.lock_memory)
+            .into_iter()
+            .chain(rt::set_fifo(args.rt_priority))
+        {
             eprintln!("steadytip-{name}: warning: {w}");
         }
         let mut bus = Bus::open(&args.instance, name, args.clock)?;

@@ -61,6 +61,10 @@ impl Ports {
         let t = now_ns();
         raw.header.t_pub_ns[Stage::Instrument as usize] = t;
         truth.header.t_pub_ns[Stage::Instrument as usize] = t;
+        // `steadytip inject --corrupt instrument`: the raw output goes bad, the truth stays.
+        if let Some(mode) = steadytip_runtime::guard::active_corruption(t) {
+            mode.apply(&mut raw);
+        }
         self.raw.send(&raw)?;
         Ok(truth)
     }
