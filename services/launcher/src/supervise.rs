@@ -120,6 +120,9 @@ pub struct Supervisor {
     stopping: bool,
     /// Keeps what a dying process or logger would take with it (standby.rs; realtime only).
     standby: Option<crate::standby::Standby>,
+    /// Pids sent SIGKILL and not reaped yet: a second fault on one of them is skipped (it
+    /// would be a kill without a death of its own; the 100-kill soak drew one).
+    killed: Vec<i32>,
 }
 
 impl Supervisor {
@@ -157,6 +160,7 @@ impl Supervisor {
 
     /// Handle one reaped child. Returns a fatal reason if the run cannot go on.
     fn on_exit(&mut self, pid: i32, status: i32) -> Option<String> {
+        self.killed.retain(|k| *k != pid);
         let i = self.procs.iter().position(|p| p.pid == Some(pid))?;
         let (clean, reason) = describe(status);
         let at_s = self.t0.elapsed().as_secs_f64();
@@ -277,7 +281,8 @@ impl Supervisor {
                 .find(|p| p.name == f.process)
                 .and_then(|p| p.pid);
             let stopped = pid.is_some_and(|pid| self.to_continue.iter().any(|c| c.1 == pid));
-            let skipped = pid.is_none() || (stopped && f.action == FaultAction::Stop);
+            let dying = pid.is_some_and(|pid| self.killed.contains(&pid));
+            let skipped = pid.is_none() || dying || (stopped && f.action == FaultAction::Stop);
             let t_ns = steadytip_runtime::clock::now_ns();
             if let (Some(pid), false) = (pid, skipped) {
                 let sig = match f.action {
@@ -293,6 +298,9 @@ impl Supervisor {
                 } else {
                     // SAFETY: signalling our own child.
                     unsafe { libc::kill(pid, sig) };
+                    if sig == libc::SIGKILL {
+                        self.killed.push(pid);
+                    }
                 }
                 if f.action == FaultAction::Stop {
                     self.to_continue
@@ -522,6 +530,7 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         deaths: Vec::new(),
         verbose: opts.verbose,
         stopping: false,
+        killed: Vec::new(),
         standby: match cfg.run.clock {
             steadytip_runtime::ClockMode::Realtime => {
                 Some(crate::standby::Standby::open(&bus, &run_dir, &PROCESSES)?)
