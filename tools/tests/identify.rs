@@ -237,3 +237,55 @@ fn bad_input_exits_2_with_a_message() {
         assert!(!err.contains("panicked"), "{f}: {err}");
     }
 }
+
+/// Closing the loop (issue 7, item 4): identify the actuator blind on an open-loop recording
+/// with every stack effect of the simulator on, write the model with `--out`, and run the
+/// pipeline with it as `actuation.hysteresis_file`: the tip error falls against the same run
+/// with the nominal linear actuator model.
+#[test]
+fn identified_actuator_model_lowers_the_tip_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("id.mcap");
+    let o = Command::new(BIN)
+        .args(["sim", "--scenario", "actuator-id", "--duration", "20", "-q"])
+        .arg("--record")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let model = dir.path().join("actuator.toml");
+    let j = identify(&[
+        rec.to_str().unwrap(),
+        "--model",
+        "actuator",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(!effects(&j).is_empty(), "{j}");
+    let tip_error_um = |file: Option<&Path>| -> f64 {
+        let name = if file.is_some() { "with" } else { "without" };
+        let cfg = dir.path().join(format!("{name}.toml"));
+        let mut text = String::from("[sim]\nseed = 3\nscenario = \"tracing\"\n");
+        if let Some(f) = file {
+            text += &format!("\n[actuation]\nhysteresis_file = {:?}\n", f.to_str().unwrap());
+        }
+        std::fs::write(&cfg, text).unwrap();
+        let summary = dir.path().join(format!("{name}.json"));
+        let o = Command::new(BIN)
+            .args(["run", "--in-process", "--duration", "8", "-q", "--config"])
+            .arg(&cfg)
+            .arg("--record")
+            .arg(dir.path().join(format!("{name}.mcap")))
+            .arg("--summary-json")
+            .arg(&summary)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        s["tip_error_rms_um"].as_f64().unwrap()
+    };
+    let (nominal, identified) = (tip_error_um(None), tip_error_um(Some(&model)));
+    eprintln!("tip error RMS: nominal actuator model {nominal:.3} um, identified {identified:.3} um");
+    assert!(identified < 0.9 * nominal, "{identified} vs {nominal}");
+}

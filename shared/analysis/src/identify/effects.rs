@@ -104,10 +104,17 @@ fn lag(x: &[f64], d: usize) -> Vec<f64> {
         .collect()
 }
 
-fn quantile(x: &[f64], q: f64) -> f64 {
-    let mut v = x.to_vec();
+/// The `q` quantile of an ascending-sorted sample.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// The training segment of `x`, sorted (the dead-zone knees are its quantiles; sorted once per
+/// input, not once per knee and step).
+pub fn sorted_train(ctx: &Context, x: &[f64]) -> Vec<f64> {
+    let mut v = x[..ctx.n_train].to_vec();
     v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
+    v
 }
 
 fn range(x: &[f64]) -> (f64, f64) {
@@ -198,7 +205,7 @@ pub fn rate(ctx: &Context, name: &str, x: &[f64]) -> Candidate {
 }
 
 /// Play-operator thresholds as fractions of the input's range on the training segment.
-pub const PLAY_FRACTIONS: [f64; 6] = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3];
+pub const PLAY_FRACTIONS: [f64; 7] = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4];
 
 pub fn hysteresis(ctx: &Context, name: &str, x: &[f64]) -> Candidate {
     let (lo, hi) = range(&x[..ctx.n_train]);
@@ -227,8 +234,9 @@ pub fn hysteresis(ctx: &Context, name: &str, x: &[f64]) -> Candidate {
 pub const DEADZONE_QUANTILES_LOW: [f64; 3] = [0.05, 0.15, 0.3];
 pub const DEADZONE_QUANTILES_HIGH: [f64; 3] = [0.7, 0.85, 0.95];
 
-pub fn saturation(ctx: &Context, name: &str, x: &[f64]) -> Candidate {
-    let xt = &x[..ctx.n_train];
+/// `sorted`: the input's training segment, sorted ([`sorted_train`]).
+pub fn saturation(name: &str, x: &[f64], sorted: &[f64]) -> Candidate {
+    let xt = sorted;
     let mut add = vec![];
     let mut knees = vec![];
     for q in DEADZONE_QUANTILES_LOW {
@@ -309,21 +317,38 @@ pub fn drift(ctx: &Context) -> Candidate {
     Candidate::new(EffectKind::Drift, "time", add)
 }
 
-pub fn coupling(name: &str, x: &[f64]) -> Candidate {
+/// Another column `z` (a temperature, another axis or channel): `z`, its curvature
+/// `(z − z̄)²` and its products with each input `(z − z̄)·u` — an offset and a gain that depend
+/// on `z`, as temperature changes a sensor's bias and scale factor and as the seed's
+/// phenomenological cross-axis model makes bias quadratic in the other axes and the scale
+/// factor depend on the normal axis.
+pub fn coupling(ctx: &Context, name: &str, x: &[f64], inputs: &[(&str, &[f64])]) -> Candidate {
     let lname = name.to_ascii_lowercase();
     let kind = if lname.contains("temp") {
         EffectKind::Temperature
     } else {
         EffectKind::Coupling
     };
-    Candidate::new(
-        kind,
-        name,
-        vec![Col {
+    let m = mean(&x[..ctx.n_train]);
+    let mut add = vec![
+        Col {
             name: name.into(),
             data: x.to_vec(),
-        }],
-    )
+        },
+        Col {
+            name: format!("({name}-{m:.4e})^2"),
+            data: x.iter().map(|v| (v - m) * (v - m)).collect(),
+        },
+    ];
+    for (u_name, u) in inputs {
+        add.push(Col {
+            name: format!("({name}-{m:.4e})*{u_name}"),
+            data: x.iter().zip(*u).map(|(v, w)| (v - m) * w).collect(),
+        });
+    }
+    let mut c = Candidate::new(kind, name, add);
+    c.params.insert("centre".into(), Param::Num(m));
+    c
 }
 
 /// Sine/cosine at the largest peak of the training residual's spectrum.

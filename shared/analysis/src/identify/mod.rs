@@ -19,10 +19,11 @@
 //!    tremor family output autoregression. Each is fitted on train together with the current
 //!    model and scored by its validation SSE.
 //! 5. Significance: a validation-based paired test — the per-sample reduction of the squared
-//!    error is averaged over 20 contiguous blocks of the validation segment and a one-sided
-//!    sign test asks whether more blocks got better than chance (robust to autocorrelated
-//!    and heteroscedastic residuals, where an F-test on 10⁵ samples calls everything
-//!    significant); the train F-test p-value is reported beside it.
+//!    error is averaged over 20 contiguous blocks of the validation segment; a one-sided sign
+//!    test (more blocks better than chance) and a one-sided t-test on the 20 block means
+//!    (mean reduction > 0), combined by Bonferroni, ask whether it is real (robust to
+//!    autocorrelated and heteroscedastic residuals, where an F-test on 10⁵ samples calls
+//!    everything significant); the train F-test p-value is reported beside it.
 //!    A candidate is eligible if p < 0.01 and it lowers validation RMSE by ≥ 2 %. Among the
 //!    eligible, those within 2 % of the best validation RMSE tie; the one with the fewest
 //!    parameters wins (a delay is one lag, not ten).
@@ -159,22 +160,29 @@ struct Fit {
     xty: Vec<f64>,
     coef: Vec<f64>,
     resid: Vec<f64>,
+    /// `yᵀy` and the residual's sum of squares on train.
+    yty_train: f64,
+    sse_train: f64,
 }
 
 fn build_fit(cols: Vec<Col>, y: &[f64], nt: usize) -> Fit {
     let p = cols.len();
-    let mut gram = vec![vec![0.0; p]; p];
+    let train: Vec<&[f64]> = cols.iter().map(|c| &c.data[..nt]).collect();
+    let mut against = train.clone();
+    against.push(&y[..nt]);
+    let mut gram = stats::cross_gram(&train, &against);
+    let xty: Vec<f64> = gram.iter_mut().map(|row| row.pop().unwrap_or(0.0)).collect();
+    // Exactly symmetric (the blocked sums of (i, j) and (j, i) are the same products).
     for i in 0..p {
-        for j in 0..=i {
-            let g = dot(&cols[i].data[..nt], &cols[j].data[..nt]);
-            gram[i][j] = g;
-            gram[j][i] = g;
+        for j in 0..i {
+            gram[i][j] = gram[j][i];
         }
     }
-    let xty: Vec<f64> = cols.iter().map(|c| dot(&c.data[..nt], &y[..nt])).collect();
     let coef = stats::solve_gram(&gram, &xty);
     let resid = residual(&cols, &coef, y, 0);
     Fit {
+        yty_train: dot(&y[..nt], &y[..nt]),
+        sse_train: dot(&resid[..nt], &resid[..nt]),
         cols,
         gram,
         xty,
@@ -297,8 +305,12 @@ fn describe(c: &Candidate, coefs: &[(String, f64)], rate_hz: f64) -> String {
             list("time_constants_s")
         ),
         EffectKind::Drift => format!("slow drift in time: t and t² terms [{gains}] (per s, per s²)"),
-        EffectKind::Temperature => format!("temperature dependence on `{s}`: gain {gains}"),
-        EffectKind::Coupling => format!("cross-channel coupling from `{s}`: gain {gains}"),
+        EffectKind::Temperature => format!(
+            "temperature dependence on `{s}`: offset and curvature, and gain change per input (coefficients [{gains}])"
+        ),
+        EffectKind::Coupling => format!(
+            "cross-channel coupling from `{s}`: offset and curvature, and gain change per input (coefficients [{gains}])"
+        ),
         EffectKind::Periodic => {
             let a = if coefs.len() == 2 {
                 (coefs[0].1.powi(2) + coefs[1].1.powi(2)).sqrt()
@@ -403,6 +415,10 @@ pub fn identify(
         });
     }
     let mut fit = build_fit(cols, &y, nt);
+    let sorted_inputs: Vec<Vec<f64>> = inputs
+        .iter()
+        .map(|(_, x)| effects::sorted_train(&ctx, x))
+        .collect();
     let input_refs: Vec<(&str, &[f64])> = inputs
         .iter()
         .map(|(n, x)| (n.as_str(), x.as_slice()))
@@ -419,91 +435,98 @@ pub fn identify(
         if rmse_before <= 1e-12 * scale || (diag.white && rmse_before <= 1.1 * floor) {
             break;
         }
-        // Generate the candidates.
-        let mut cands: Vec<Candidate> = vec![];
+        // The candidates, generated lazily: one candidate's columns exist at a time (ten
+        // minutes at 2 kHz is 9.6 MB per column and a step has ~30 columns per input), and
+        // the chosen one is generated again. Every generator is deterministic.
+        type Gen<'g> = Box<dyn Fn() -> Option<Candidate> + 'g>;
+        let mut gens: Vec<Gen<'_>> = vec![];
+        let fit_ref = &fit;
+        let ctx_ref = &ctx;
         for (k, (name, x)) in inputs.iter().enumerate() {
-            let idx = fit.cols.iter().position(|c| c.name == *name);
-            if let Some(idx) = idx {
-                let b = fit.coef[idx];
-                let partial: Vec<f64> = fit.resid.iter().zip(x).map(|(r, v)| r + b * v).collect();
-                if let Some(c) = effects::delay(&ctx, name, idx, x, &partial) {
-                    cands.push(c);
-                }
+            let (name, x) = (name.as_str(), x.as_slice());
+            if let Some(idx) = fit_ref.cols.iter().position(|c| c.name == name) {
+                gens.push(Box::new(move || {
+                    let b = fit_ref.coef[idx];
+                    let partial: Vec<f64> =
+                        fit_ref.resid.iter().zip(x).map(|(r, v)| r + b * v).collect();
+                    effects::delay(ctx_ref, name, idx, x, &partial)
+                }));
             }
-            let _ = k;
-            cands.push(effects::rate(&ctx, name, x));
-            cands.push(effects::hysteresis(&ctx, name, x));
-            cands.push(effects::saturation(&ctx, name, x));
-            if let Some(c) = effects::creep(&ctx, name, x) {
-                cands.push(c);
-            }
-            cands.push(effects::harmonic(&ctx, name, x));
-            cands.push(effects::dynamics(name, x));
+            let sorted = sorted_inputs[k].as_slice();
+            gens.push(Box::new(move || Some(effects::rate(ctx_ref, name, x))));
+            gens.push(Box::new(move || Some(effects::hysteresis(ctx_ref, name, x))));
+            gens.push(Box::new(move || Some(effects::saturation(name, x, sorted))));
+            gens.push(Box::new(move || effects::creep(ctx_ref, name, x)));
+            gens.push(Box::new(move || Some(effects::harmonic(ctx_ref, name, x))));
+            gens.push(Box::new(move || Some(effects::dynamics(name, x))));
         }
-        cands.push(effects::drift(&ctx));
-        if let Some(c) = effects::periodic(&ctx, &fit.resid[..nt]) {
-            cands.push(c);
-        }
+        gens.push(Box::new(move || Some(effects::drift(ctx_ref))));
+        gens.push(Box::new(move || {
+            effects::periodic(ctx_ref, &fit_ref.resid[..nt])
+        }));
         for (name, x) in &extra {
-            cands.push(effects::coupling(name, x));
+            let (name, x) = (name.as_str(), *x);
+            let ins = input_refs.as_slice();
+            gens.push(Box::new(move || Some(effects::coupling(ctx_ref, name, x, ins))));
         }
         if spec.autoregressive {
-            cands.push(effects::autoregressive(&spec.output, &y));
+            let (name, y) = (spec.output.as_str(), y.as_slice());
+            gens.push(Box::new(move || Some(effects::autoregressive(name, y))));
         }
-        cands.retain(|c| !used.contains(&c.key));
-        let total = cands.len();
-        let mut scored: Vec<(usize, Score)> = vec![];
-        for (ci, c) in cands.iter().enumerate() {
-            progress(step_no + 1, ci, total, &c.key);
-            if let Some(s) = score(&fit, c, &y, nt, opts) {
-                scored.push((ci, s));
+        let total = gens.len();
+        // (generator, key, kind, parameters, score)
+        let mut scored: Vec<(usize, String, usize, Score)> = vec![];
+        for (gi, g) in gens.iter().enumerate() {
+            let Some(c) = g() else { continue };
+            if used.contains(&c.key) {
+                continue;
+            }
+            progress(step_no + 1, gi, total, &c.key);
+            if let Some(s) = score(fit_ref, &c, &y, nt, opts) {
+                scored.push((gi, c.key.clone(), c.n_params(), s));
             }
         }
         progress(step_no + 1, total, total, "");
         if std::env::var_os("STEADYTIP_IDENTIFY_DEBUG").is_some() {
-            for (i, s) in &scored {
+            for (_, key, _, s) in &scored {
                 eprintln!(
                     "step {} {:<40} rmse {:.5e} p {:.2e} F-p {:.2e} (before {rmse_before:.5e})",
                     step_no + 1,
-                    cands[*i].key,
+                    key,
                     (s.sse_val / nv as f64).sqrt(),
                     s.p_value,
                     s.f_p
                 );
             }
         }
-        let eligible: Vec<&(usize, Score)> = scored
+        let eligible: Vec<&(usize, String, usize, Score)> = scored
             .iter()
-            .filter(|(_, s)| {
+            .filter(|(_, _, _, s)| {
                 s.p_value < opts.alpha
                     && (s.sse_val / nv as f64).sqrt() <= (1.0 - opts.min_gain) * rmse_before
             })
             .collect();
         let Some(best_sse) = eligible
             .iter()
-            .map(|(_, s)| s.sse_val)
+            .map(|(_, _, _, s)| s.sse_val)
             .min_by(f64::total_cmp)
         else {
             break;
         };
-        let (ci, s) = eligible
+        let (gi, s) = eligible
             .iter()
-            .filter(|(_, s)| s.sse_val.sqrt() <= opts.tie_ratio * best_sse.sqrt())
-            .min_by(|a, b| {
-                cands[a.0]
-                    .n_params()
-                    .cmp(&cands[b.0].n_params())
-                    .then(a.1.sse_val.total_cmp(&b.1.sse_val))
-            })
-            .map(|(ci, s)| (*ci, s))
+            .filter(|(_, _, _, s)| s.sse_val.sqrt() <= opts.tie_ratio * best_sse.sqrt())
+            .min_by(|a, b| a.2.cmp(&b.2).then(a.3.sse_val.total_cmp(&b.3.sse_val)))
+            .map(|(gi, _, _, s)| (*gi, s))
             .expect("the best is in the tie set");
         let mut ranking: Vec<(String, f64)> = scored
             .iter()
-            .map(|(i, s)| (cands[*i].key.clone(), (s.sse_val / nv as f64).sqrt()))
+            .map(|(_, k, _, s)| (k.clone(), (s.sse_val / nv as f64).sqrt()))
             .collect();
         ranking.sort_by(|a, b| a.1.total_cmp(&b.1));
         ranking.truncate(7);
-        let cand = cands[ci].clone();
+        let cand = gens[gi]().expect("a generator that gave a candidate gives it again");
+        drop(gens);
         ranking.retain(|r| r.0 != cand.key);
         ranking.insert(0, (cand.key.clone(), (s.sse_val / nv as f64).sqrt()));
         // Apply and refit.
@@ -612,39 +635,47 @@ fn score(fit: &Fit, c: &Candidate, y: &[f64], nt: usize, opts: &Options) -> Opti
         }
     };
     let p = p0 + c.add.len();
-    let fresh = |i: usize| i >= p0 || rep == Some(i);
+    let fresh_idx: Vec<usize> = (0..p).filter(|&i| i >= p0 || rep == Some(i)).collect();
     let mut g = vec![vec![0.0; p]; p];
     let mut r = vec![0.0; p];
     #[allow(clippy::needless_range_loop)] // symmetric fill
-    for i in 0..p {
-        for j in 0..=i {
-            let v = if !fresh(i) && !fresh(j) {
-                fit.gram[i][j]
-            } else {
-                dot(&col(i)[..nt], &col(j)[..nt])
-            };
-            g[i][j] = v;
-            g[j][i] = v;
+    for i in 0..p0 {
+        for j in 0..p0 {
+            g[i][j] = fit.gram[i][j];
         }
-        r[i] = if fresh(i) {
-            dot(&col(i)[..nt], &y[..nt])
-        } else {
-            fit.xty[i]
-        };
+        r[i] = fit.xty[i];
+    }
+    // The fresh rows of the Gram matrix (against every column and y) in one cache-blocked
+    // pass over the training rows: the memory traffic of one read of each column instead of
+    // one per pair.
+    let mut against: Vec<&[f64]> = (0..p).map(|i| &col(i)[..nt]).collect();
+    against.push(&y[..nt]);
+    let fresh_cols: Vec<&[f64]> = fresh_idx.iter().map(|&i| &col(i)[..nt]).collect();
+    let cross = stats::cross_gram(&fresh_cols, &against);
+    for (row, &i) in cross.iter().zip(&fresh_idx) {
+        for j in 0..p {
+            g[i][j] = row[j];
+            g[j][i] = row[j];
+        }
+        r[i] = row[p];
     }
     let coef = stats::solve_gram(&g, &r);
     if coef.iter().any(|v| !v.is_finite()) {
         return None;
     }
-    // Validation residual, and the train SSE from the Gram matrix.
+    // Validation residual (chunked so that it stays in cache while every column is
+    // subtracted), and the train SSE from the Gram matrix.
     let mut e = y[nt..].to_vec();
-    for (i, b) in coef.iter().enumerate() {
-        for (ei, xi) in e.iter_mut().zip(&col(i)[nt..]) {
-            *ei -= b * xi;
+    const CHUNK: usize = 4096;
+    for (k, ec) in e.chunks_mut(CHUNK).enumerate() {
+        let (lo, len) = (nt + k * CHUNK, ec.len());
+        for (i, b) in coef.iter().enumerate() {
+            for (ei, xi) in ec.iter_mut().zip(&col(i)[lo..lo + len]) {
+                *ei -= b * xi;
+            }
         }
     }
-    let yty = dot(&y[..nt], &y[..nt]);
-    let mut sse_train = yty;
+    let mut sse_train = fit.yty_train;
     for i in 0..p {
         sse_train -= 2.0 * coef[i] * r[i];
         for j in 0..p {
@@ -652,7 +683,7 @@ fn score(fit: &Fit, c: &Candidate, y: &[f64], nt: usize, opts: &Options) -> Opti
         }
     }
     let sse_train = sse_train.max(0.0);
-    let sse0_train = dot(&fit.resid[..nt], &fit.resid[..nt]);
+    let sse0_train = fit.sse_train;
     let q = (c.add.len()).max(1) as f64;
     let dof = (nt as f64 - p as f64).max(1.0);
     let fstat = ((sse0_train - sse_train) / q) / (sse_train / dof).max(f64::MIN_POSITIVE);
@@ -665,12 +696,20 @@ fn score(fit: &Fit, c: &Candidate, y: &[f64], nt: usize, opts: &Options) -> Opti
     let d: Vec<f64> = (0..b)
         .map(|k| {
             let (lo, hi) = (k * nv / b, (k + 1) * nv / b);
-            (lo..hi).map(|i| e0[i] * e0[i] - e[i] * e[i]).sum::<f64>() / (hi - lo) as f64
+            (dot(&e0[lo..hi], &e0[lo..hi]) - dot(&e[lo..hi], &e[lo..hi])) / (hi - lo) as f64
         })
         .collect();
-    // One-sided sign test: how many blocks got better, against Binomial(b, ½).
+    // Two one-sided tests on the block means, combined by Bonferroni (p = 2·min): a sign test
+    // (how many blocks got better, against Binomial(b, ½)), which holds when the improvement
+    // is everywhere but uneven in size, and a t-test (Diebold–Mariano with block averaging:
+    // block means of a few hundred samples are close to normal and nearly independent even
+    // when the residual is coloured), which holds when the improvement is large in most
+    // blocks but a few get worse (one effect masking another: a non-linearity under a
+    // warm-up drift). Either alone misses one of the two.
     let k = d.iter().filter(|v| **v > 0.0).count();
-    let p_value = stats::binomial_upper_tail(k, b);
+    let p_sign = stats::binomial_upper_tail(k, b);
+    let p_t = stats::mean_greater_than_zero_p(&d);
+    let p_value = (2.0 * p_sign.min(p_t)).min(1.0);
     Some(Score {
         sse_val,
         p_value,

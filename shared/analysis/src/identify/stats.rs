@@ -27,6 +27,31 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
+/// `out[i][j] = Σ_k fresh[i][k]·against[j][k]`, in one pass over the rows in blocks that fit
+/// in cache (every slice has the same length).
+pub fn cross_gram(fresh: &[&[f64]], against: &[&[f64]]) -> Vec<Vec<f64>> {
+    const BLOCK: usize = 2048;
+    let n = fresh
+        .iter()
+        .chain(against)
+        .map(|c| c.len())
+        .min()
+        .unwrap_or(0);
+    let mut out = vec![vec![0.0; against.len()]; fresh.len()];
+    let mut lo = 0;
+    while lo < n {
+        let hi = (lo + BLOCK).min(n);
+        for (row, f) in out.iter_mut().zip(fresh) {
+            let f = &f[lo..hi];
+            for (o, a) in row.iter_mut().zip(against) {
+                *o += dot(f, &a[lo..hi]);
+            }
+        }
+        lo = hi;
+    }
+    out
+}
+
 pub fn mean(x: &[f64]) -> f64 {
     if x.is_empty() {
         0.0
@@ -390,6 +415,20 @@ pub fn t_sf(t: f64, nu: f64) -> f64 {
     } else {
         1.0 - tail
     }
+}
+
+/// One-sided p-value of Student's t-test that the mean of `d` is > 0 (`d.len() − 1` dof).
+pub fn mean_greater_than_zero_p(d: &[f64]) -> f64 {
+    let n = d.len();
+    if n < 2 {
+        return 1.0;
+    }
+    let m = mean(d);
+    let var = d.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (n - 1) as f64;
+    if var <= 0.0 {
+        return if m > 0.0 { 0.0 } else { 1.0 };
+    }
+    t_sf(m / (var / n as f64).sqrt(), (n - 1) as f64)
 }
 
 /// P(X ≥ k) for X ~ Binomial(n, ½).
