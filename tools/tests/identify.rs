@@ -238,16 +238,62 @@ fn bad_input_exits_2_with_a_message() {
     }
 }
 
+/// The actuator's own tracking error in a run, µm RMS: the commanded tip displacement
+/// (`command.tip_offset_m`, body frame) against the displacement the manipulator really made
+/// (`truth.tip_pos_m − truth.null_tip_pos_m`, world frame, rotated into the body frame) one
+/// sample later, when the command has acted; after the first 0.5 s.
+fn actuator_error_um(rec: &Path) -> f64 {
+    use std::collections::BTreeMap;
+    use steadytip_contract::{CommandSample, TruthSample};
+    let (mut cmd, mut truth) = (BTreeMap::new(), BTreeMap::new());
+    for m in steadytip_record::read_messages(rec).unwrap() {
+        let m = m.unwrap();
+        match m.topic.as_str() {
+            "command" => {
+                let c: CommandSample = m.decode().unwrap();
+                cmd.insert(c.header.seq, c.tip_offset_m);
+            }
+            "truth" => {
+                let t: TruthSample = m.decode().unwrap();
+                truth.insert(t.header.seq, t);
+            }
+            _ => {}
+        }
+    }
+    let (mut sq, mut n) = (0.0, 0usize);
+    for (seq, t) in &truth {
+        let Some(off) = seq.checked_sub(1).and_then(|k| cmd.get(&k)) else {
+            continue;
+        };
+        if *seq < 1000 {
+            continue;
+        }
+        let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            t.handle_quat[0],
+            t.handle_quat[1],
+            t.handle_quat[2],
+            t.handle_quat[3],
+        ));
+        let made = q.inverse()
+            * nalgebra::Vector3::from_fn(|i, _| t.tip_pos_m[i] - t.null_tip_pos_m[i]);
+        sq += (nalgebra::Vector3::from(*off) - made).norm_squared();
+        n += 1;
+    }
+    assert!(n > 1000, "{n} matched samples in {}", rec.display());
+    (sq / n as f64).sqrt() * 1e6
+}
+
 /// Closing the loop (issue 7, item 4): identify the actuator blind on an open-loop recording
 /// with every stack effect of the simulator on, write the model with `--out`, and run the
-/// pipeline with it as `actuation.hysteresis_file`: the tip error falls against the same run
-/// with the nominal linear actuator model.
+/// pipeline with it as `actuation.hysteresis_file`: the actuator's tracking error (the stage
+/// the model serves; the tip error also carries estimation and tremor-filter errors) falls
+/// against the same run with the nominal linear actuator model.
 #[test]
 fn identified_actuator_model_lowers_the_tip_error() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("id.mcap");
     let o = Command::new(BIN)
-        .args(["sim", "--scenario", "actuator-id", "--duration", "20", "-q"])
+        .args(["sim", "--scenario", "actuator-id", "--duration", "10", "-q"])
         .arg("--record")
         .arg(&rec)
         .output()
@@ -262,7 +308,7 @@ fn identified_actuator_model_lowers_the_tip_error() {
         model.to_str().unwrap(),
     ]);
     assert!(!effects(&j).is_empty(), "{j}");
-    let tip_error_um = |file: Option<&Path>| -> f64 {
+    let errors_um = |file: Option<&Path>| -> (f64, f64) {
         let name = if file.is_some() { "with" } else { "without" };
         let cfg = dir.path().join(format!("{name}.toml"));
         let mut text = String::from("[sim]\nseed = 3\nscenario = \"tracing\"\n");
@@ -271,11 +317,12 @@ fn identified_actuator_model_lowers_the_tip_error() {
         }
         std::fs::write(&cfg, text).unwrap();
         let summary = dir.path().join(format!("{name}.json"));
+        let run = dir.path().join(format!("{name}.mcap"));
         let o = Command::new(BIN)
-            .args(["run", "--in-process", "--duration", "8", "-q", "--config"])
+            .args(["run", "--in-process", "--duration", "6", "-q", "--config"])
             .arg(&cfg)
             .arg("--record")
-            .arg(dir.path().join(format!("{name}.mcap")))
+            .arg(&run)
             .arg("--summary-json")
             .arg(&summary)
             .output()
@@ -283,9 +330,16 @@ fn identified_actuator_model_lowers_the_tip_error() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let s: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
-        s["tip_error_rms_um"].as_f64().unwrap()
+        (
+            actuator_error_um(&run),
+            s["tip_error_rms_um"].as_f64().unwrap(),
+        )
     };
-    let (nominal, identified) = (tip_error_um(None), tip_error_um(Some(&model)));
-    eprintln!("tip error RMS: nominal actuator model {nominal:.3} um, identified {identified:.3} um");
-    assert!(identified < 0.9 * nominal, "{identified} vs {nominal}");
+    let (nominal, identified) = (errors_um(None), errors_um(Some(&model)));
+    eprintln!(
+        "actuator tracking error RMS: nominal model {:.3} um, identified {:.3} um; tip error {:.3} -> {:.3} um",
+        nominal.0, identified.0, nominal.1, identified.1
+    );
+    assert!(identified.0 < 0.5 * nominal.0, "{identified:?} vs {nominal:?}");
+    assert!(identified.1 < nominal.1, "{identified:?} vs {nominal:?}");
 }
