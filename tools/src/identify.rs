@@ -620,7 +620,29 @@ fn bench_table() -> DataTable {
     DataTable::new(names, cols, Some(rate)).expect("valid bench table")
 }
 
+/// CPU time of this process so far, s (user + system, all threads).
+fn process_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant.
+    if unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) } != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
 pub fn run(a: IdentifyArgs) -> Result<bool, CliError> {
+    // Every candidate allocates and frees columns of the record's length (9.6 MB for ten
+    // minutes at 2 kHz). glibc serves blocks that large with mmap and returns them at once, so
+    // each one is faulted in and zeroed again by the kernel (a quarter of the CPU time of
+    // `--bench`); from the heap, freed blocks are reused.
+    // SAFETY: mallopt only changes allocator tuning parameters; no memory is touched.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+    }
     let (table, spec, label) = if a.bench {
         let t = bench_table();
         let spec = Spec {
@@ -641,6 +663,7 @@ pub fn run(a: IdentifyArgs) -> Result<bool, CliError> {
     };
     let pb = progress_bar(a.quiet || table.rows() < 100_000);
     let t0 = Instant::now();
+    let cpu0 = process_cpu_s();
     let mut cb = |step: usize, done: usize, total: usize, what: &str| {
         if let Some(pb) = &pb {
             pb.set_prefix(format!("step {step}"));
@@ -651,6 +674,7 @@ pub fn run(a: IdentifyArgs) -> Result<bool, CliError> {
     };
     let id = identify::identify(&table, &spec, &Options::default(), &mut cb).map_err(input_err)?;
     let elapsed = t0.elapsed().as_secs_f64();
+    let cpu_s = process_cpu_s() - cpu0;
     if let Some(pb) = &pb {
         pb.finish_and_clear();
     }
@@ -661,7 +685,7 @@ pub fn run(a: IdentifyArgs) -> Result<bool, CliError> {
     }
     if a.bench {
         eprintln!(
-            "bench: {} samples x {} inputs ({:.0} s at {} Hz): identify in {elapsed:.2} s, {} step(s): {}",
+            "bench: {} samples x {} inputs ({:.0} s at {} Hz): identify in {elapsed:.2} s wall, {cpu_s:.2} s CPU (wall exceeds CPU only when the machine is shared), {} step(s): {}",
             table.rows(),
             spec.inputs.len(),
             table.rows() as f64 / table.rate_hz,

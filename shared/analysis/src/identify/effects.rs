@@ -152,12 +152,17 @@ pub fn delay(
     let xc: Vec<f64> = x[..nt].iter().map(|v| v - mx).collect();
     let pm = mean(&partial[..nt]);
     let pc: Vec<f64> = partial[..nt].iter().map(|v| v - pm).collect();
+    // Σ_{i ≥ max} pc[i]·xc[i − d] for every d in one cache-blocked pass, and the norms of
+    // the lagged windows from a running sum of squares.
+    let num = super::stats::lagged_dots(&pc, &xc, max, max);
+    let mut sq = vec![0.0; nt + 1];
+    for (i, v) in xc.iter().enumerate() {
+        sq[i + 1] = sq[i] + v * v;
+    }
     let score = |d: usize| {
-        let a = &pc[max..];
-        let b = &xc[max - d..nt - d];
-        let den = super::stats::dot(b, b).sqrt();
+        let den = (sq[nt - d] - sq[max - d]).max(0.0).sqrt();
         if den > 0.0 {
-            super::stats::dot(a, b) / den
+            num[d] / den
         } else {
             0.0
         }

@@ -52,6 +52,23 @@ pub fn cross_gram(fresh: &[&[f64]], against: &[&[f64]]) -> Vec<Vec<f64>> {
     out
 }
 
+/// `out[d] = Σ_{i=start}^{n−1} a[i]·b[i − d]` for d in 0..=max_lag (`start ≥ max_lag`,
+/// n = min length): every lag per block of rows, so `b`'s block stays in cache.
+pub fn lagged_dots(a: &[f64], b: &[f64], start: usize, max_lag: usize) -> Vec<f64> {
+    const BLOCK: usize = 4096;
+    let n = a.len().min(b.len());
+    let mut out = vec![0.0; max_lag + 1];
+    let mut lo = start.max(max_lag);
+    while lo < n {
+        let hi = (lo + BLOCK).min(n);
+        for (d, o) in out.iter_mut().enumerate() {
+            *o += dot(&a[lo..hi], &b[lo - d..hi - d]);
+        }
+        lo = hi;
+    }
+    out
+}
+
 pub fn mean(x: &[f64]) -> f64 {
     if x.is_empty() {
         0.0
