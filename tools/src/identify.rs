@@ -73,6 +73,10 @@ pub struct IdentifyArgs {
     /// Input columns, comma separated (the base model is linear in them).
     #[arg(long, value_delimiter = ',')]
     pub inputs: Option<Vec<String>>,
+    /// Columns not to use at all (not even as candidate regressors), comma separated: e.g. a
+    /// reference the input was computed from.
+    #[arg(long, value_delimiter = ',')]
+    pub exclude: Option<Vec<String>>,
     /// Sample rate, Hz (default: from the `t` column, s).
     #[arg(long)]
     pub rate: Option<f64>,
@@ -284,7 +288,18 @@ fn load(a: &IdentifyArgs, path: &Path) -> Result<DataTable, CliError> {
     } else {
         read_text(path)?
     };
-    DataTable::new(names, cols, a.rate).map_err(input_err)
+    let mut t = DataTable::new(names, cols, a.rate).map_err(input_err)?;
+    for x in a.exclude.iter().flatten().filter(|x| !x.is_empty()) {
+        let i = t.index(x).ok_or_else(|| {
+            input_err(format!(
+                "--exclude {x:?}: not in the data; columns are {}",
+                t.names.join(", ")
+            ))
+        })?;
+        t.names.remove(i);
+        t.columns.remove(i);
+    }
+    Ok(t)
 }
 
 fn spec_of(a: &IdentifyArgs, table: &DataTable) -> Result<Spec, CliError> {

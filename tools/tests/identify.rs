@@ -223,6 +223,20 @@ fn bad_input_exits_2_with_a_message() {
             "not a number",
         ),
         (write(dir.path(), "ok3.csv", &ok), vec![], "--output"),
+        (
+            write(dir.path(), "ok4.csv", &ok),
+            vec!["--output", "y", "--inputs", "u", "--exclude", "nope"],
+            "--exclude",
+        ),
+        (
+            write(
+                dir.path(),
+                "nan_input.csv",
+                &nan.replace("t,u,y,k", "t,y,u,k"),
+            ),
+            vec!["--output", "y", "--inputs", "u"],
+            "non-finite",
+        ),
     ];
     for (f, args, msg) in cases {
         let o = Command::new(BIN)
@@ -274,8 +288,8 @@ fn actuator_error_um(rec: &Path) -> f64 {
             t.handle_quat[2],
             t.handle_quat[3],
         ));
-        let made = q.inverse()
-            * nalgebra::Vector3::from_fn(|i, _| t.tip_pos_m[i] - t.null_tip_pos_m[i]);
+        let made =
+            q.inverse() * nalgebra::Vector3::from_fn(|i, _| t.tip_pos_m[i] - t.null_tip_pos_m[i]);
         sq += (nalgebra::Vector3::from(*off) - made).norm_squared();
         n += 1;
     }
@@ -313,7 +327,10 @@ fn identified_actuator_model_lowers_the_tip_error() {
         let cfg = dir.path().join(format!("{name}.toml"));
         let mut text = String::from("[sim]\nseed = 3\nscenario = \"tracing\"\n");
         if let Some(f) = file {
-            text += &format!("\n[actuation]\nhysteresis_file = {:?}\n", f.to_str().unwrap());
+            text += &format!(
+                "\n[actuation]\nhysteresis_file = {:?}\n",
+                f.to_str().unwrap()
+            );
         }
         std::fs::write(&cfg, text).unwrap();
         let summary = dir.path().join(format!("{name}.json"));
@@ -340,6 +357,9 @@ fn identified_actuator_model_lowers_the_tip_error() {
         "actuator tracking error RMS: nominal model {:.3} um, identified {:.3} um; tip error {:.3} -> {:.3} um",
         nominal.0, identified.0, nominal.1, identified.1
     );
-    assert!(identified.0 < 0.5 * nominal.0, "{identified:?} vs {nominal:?}");
+    assert!(
+        identified.0 < 0.5 * nominal.0,
+        "{identified:?} vs {nominal:?}"
+    );
     assert!(identified.1 < nominal.1, "{identified:?} vs {nominal:?}");
 }

@@ -179,7 +179,13 @@ fn piezo_case(seed: u64, effect: &str) -> Data {
 fn play_bank_only() -> ManipulatorConfig {
     let d = steadytip_sim::HysteresisConfig::default();
     let n = d.weights.len();
-    hysteresis_cfg(d.thresholds_v, d.weights, vec![0.0; n], vec![0.0], vec![1.0])
+    hysteresis_cfg(
+        d.thresholds_v,
+        d.weights,
+        vec![0.0; n],
+        vec![0.0],
+        vec![1.0],
+    )
 }
 
 /// Accelerometer data with only white noise and the effects named on.
@@ -242,9 +248,8 @@ fn imu(seed: u64, effects: &[&str]) -> Data {
     for (k, &ts) in t.iter().enumerate() {
         let d: Vec<f64> = (0..3).map(|j| eval(&slow[j], ts)).collect();
         let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-9);
-        let f = nalgebra::Vector3::from_fn(|j, _| {
-            G_MPS2 * (d[j] / norm + 0.02 * eval(&fast[j], ts))
-        });
+        let f =
+            nalgebra::Vector3::from_fn(|j, _| G_MPS2 * (d[j] / norm + 0.02 * eval(&fast[j], ts)));
         let mut gauss = || noise.sample(&mut rng);
         let mut v = model.accel_v(k as u64, ts, &[f, f, f], &mut gauss);
         if periodic {
@@ -428,7 +433,11 @@ fn two_effects_in_order_of_size() {
                 .as_array()
                 .unwrap()
                 .iter()
-                .map(|s| format!("{} -> {:.3e}", s["effect"], s["rmse_after"].as_f64().unwrap()))
+                .map(|s| format!(
+                    "{} -> {:.3e}",
+                    s["effect"],
+                    s["rmse_after"].as_f64().unwrap()
+                ))
                 .collect::<Vec<_>>()
         );
         // The effect a case is named after (`creep3` is creep).

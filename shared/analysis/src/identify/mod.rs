@@ -171,8 +171,12 @@ fn build_fit(cols: Vec<Col>, y: &[f64], nt: usize) -> Fit {
     let mut against = train.clone();
     against.push(&y[..nt]);
     let mut gram = stats::cross_gram(&train, &against);
-    let xty: Vec<f64> = gram.iter_mut().map(|row| row.pop().unwrap_or(0.0)).collect();
+    let xty: Vec<f64> = gram
+        .iter_mut()
+        .map(|row| row.pop().unwrap_or(0.0))
+        .collect();
     // Exactly symmetric (the blocked sums of (i, j) and (j, i) are the same products).
+    #[allow(clippy::needless_range_loop)] // symmetric copy
     for i in 0..p {
         for j in 0..i {
             gram[i][j] = gram[j][i];
@@ -447,14 +451,20 @@ pub fn identify(
             if let Some(idx) = fit_ref.cols.iter().position(|c| c.name == name) {
                 gens.push(Box::new(move || {
                     let b = fit_ref.coef[idx];
-                    let partial: Vec<f64> =
-                        fit_ref.resid.iter().zip(x).map(|(r, v)| r + b * v).collect();
+                    let partial: Vec<f64> = fit_ref
+                        .resid
+                        .iter()
+                        .zip(x)
+                        .map(|(r, v)| r + b * v)
+                        .collect();
                     effects::delay(ctx_ref, name, idx, x, &partial)
                 }));
             }
             let sorted = sorted_inputs[k].as_slice();
             gens.push(Box::new(move || Some(effects::rate(ctx_ref, name, x))));
-            gens.push(Box::new(move || Some(effects::hysteresis(ctx_ref, name, x))));
+            gens.push(Box::new(move || {
+                Some(effects::hysteresis(ctx_ref, name, x))
+            }));
             gens.push(Box::new(move || Some(effects::saturation(name, x, sorted))));
             gens.push(Box::new(move || effects::creep(ctx_ref, name, x)));
             gens.push(Box::new(move || Some(effects::harmonic(ctx_ref, name, x))));
@@ -467,7 +477,9 @@ pub fn identify(
         for (name, x) in &extra {
             let (name, x) = (name.as_str(), *x);
             let ins = input_refs.as_slice();
-            gens.push(Box::new(move || Some(effects::coupling(ctx_ref, name, x, ins))));
+            gens.push(Box::new(move || {
+                Some(effects::coupling(ctx_ref, name, x, ins))
+            }));
         }
         if spec.autoregressive {
             let (name, y) = (spec.output.as_str(), y.as_slice());
