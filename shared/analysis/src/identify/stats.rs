@@ -27,6 +27,48 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
+/// `out[i][j] = Σ_k fresh[i][k]·against[j][k]`, in one pass over the rows in blocks that fit
+/// in cache (every slice has the same length).
+pub fn cross_gram(fresh: &[&[f64]], against: &[&[f64]]) -> Vec<Vec<f64>> {
+    const BLOCK: usize = 2048;
+    let n = fresh
+        .iter()
+        .chain(against)
+        .map(|c| c.len())
+        .min()
+        .unwrap_or(0);
+    let mut out = vec![vec![0.0; against.len()]; fresh.len()];
+    let mut lo = 0;
+    while lo < n {
+        let hi = (lo + BLOCK).min(n);
+        for (row, f) in out.iter_mut().zip(fresh) {
+            let f = &f[lo..hi];
+            for (o, a) in row.iter_mut().zip(against) {
+                *o += dot(f, &a[lo..hi]);
+            }
+        }
+        lo = hi;
+    }
+    out
+}
+
+/// `out[d] = Σ_{i=start}^{n−1} a[i]·b[i − d]` for d in 0..=max_lag (`start ≥ max_lag`,
+/// n = min length): every lag per block of rows, so `b`'s block stays in cache.
+pub fn lagged_dots(a: &[f64], b: &[f64], start: usize, max_lag: usize) -> Vec<f64> {
+    const BLOCK: usize = 4096;
+    let n = a.len().min(b.len());
+    let mut out = vec![0.0; max_lag + 1];
+    let mut lo = start.max(max_lag);
+    while lo < n {
+        let hi = (lo + BLOCK).min(n);
+        for (d, o) in out.iter_mut().enumerate() {
+            *o += dot(&a[lo..hi], &b[lo - d..hi - d]);
+        }
+        lo = hi;
+    }
+    out
+}
+
 pub fn mean(x: &[f64]) -> f64 {
     if x.is_empty() {
         0.0
@@ -390,6 +432,20 @@ pub fn t_sf(t: f64, nu: f64) -> f64 {
     } else {
         1.0 - tail
     }
+}
+
+/// One-sided p-value of Student's t-test that the mean of `d` is > 0 (`d.len() − 1` dof).
+pub fn mean_greater_than_zero_p(d: &[f64]) -> f64 {
+    let n = d.len();
+    if n < 2 {
+        return 1.0;
+    }
+    let m = mean(d);
+    let var = d.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (n - 1) as f64;
+    if var <= 0.0 {
+        return if m > 0.0 { 0.0 } else { 1.0 };
+    }
+    t_sf(m / (var / n as f64).sqrt(), (n - 1) as f64)
 }
 
 /// P(X ≥ k) for X ~ Binomial(n, ½).
