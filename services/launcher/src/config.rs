@@ -90,8 +90,9 @@ pub struct RunSection {
     pub handoff: bool,
     /// mlockall in every process.
     pub lock_memory: bool,
-    /// SCHED_FIFO priority (1–99) of the chain's processes (instrument → actuation; not the
-    /// logger); 0 = the normal scheduler. Opt-in: measured worse on the shared VM (README).
+    /// SCHED_FIFO priority (1–95) of the instrument; each later stage of the chain gets one
+    /// more (actuation: +4); the logger stays on the normal scheduler. 0 = the normal
+    /// scheduler for all. Opt-in (README "RT setup").
     pub realtime_priority: u8,
     /// The instrument spins this long before each sample deadline instead of sleeping.
     pub timer_spin_us: u64,
@@ -192,11 +193,12 @@ impl RunConfig {
                 format!("must be below the period (500 µs); got {}", r.timer_spin_us),
             ));
         }
-        if r.realtime_priority > 99 {
+        if r.realtime_priority > 95 {
             return Err(bad(
                 "run.realtime_priority",
                 format!(
-                    "must be 0 (normal scheduler) or a SCHED_FIFO priority 1..=99; got {}",
+                    "must be 0 (normal scheduler) or a SCHED_FIFO priority 1..=95 (the chain \
+                     takes it to +4); got {}",
                     r.realtime_priority
                 ),
             ));

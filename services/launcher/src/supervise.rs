@@ -486,10 +486,16 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         if cfg.run.handoff && name != "logger" {
             a.push("--handoff".into());
         }
-        if cfg.run.realtime_priority > 0 && name != "logger" {
+        // Priorities rise along the chain, so each stage preempts the one that woke it at
+        // once and the earlier stages' tails run after the command is out (with one priority
+        // for all, a woken stage queued behind those tails).
+        let chain_pos = steadytip_contract::Stage::ALL
+            .iter()
+            .position(|s| s.name() == name);
+        if let (true, Some(pos)) = (cfg.run.realtime_priority > 0, chain_pos) {
             a.extend([
                 "--rt-priority".into(),
-                cfg.run.realtime_priority.to_string(),
+                (cfg.run.realtime_priority as usize + pos).to_string(),
             ]);
         }
         match name {
