@@ -8,16 +8,13 @@
 //! commands wait in a queue ordered by activation sub-step; two that fall on the same sub-step
 //! leave only the later, so the queue is bounded by the latency window.
 //!
-//! Kinematics: the seed models the mechanism as a Lee & Shah RS-type parallel manipulator with a
-//! closed-form inverse but does not give the equations, so this is the linearised map about
-//! neutral (exact for the small motions of the stacks): with `e_i` the extension from the rest
-//! extension and `θ_i` the actuator directions (120° apart),
-//! `x = A_lat·⅔·Σ e_i cos θ_i`, `y = A_lat·⅔·Σ e_i sin θ_i`, `z = A·⅓·Σ e_i`.
-//! The workspace is the image of the stacks' travel `0..stroke` (hard stops in
-//! [`crate::piezo`]), so saturation is per stack, as in the hardware. With `A_lat = A = 9.4`
-//! (default, the map the existing actuation stage inverts) the lateral reach is ±68 µm; the
-//! seed's ±650 µm lateral workspace corresponds to a tip lever `A_lat ≈ 90` (the tip ~10
-//! platform radii ahead of the platform).
+//! Kinematics: the tilt-and-heave parallel mechanism of [`steadytip_models::manipulator`]
+//! (seed 000's 3-DOF parallel manipulator, closed-form inverse, workspace ⌀650 µm laterally and
+//! 117.5 µm axially with the defaults): the same struct the actuation stage inverts, here run
+//! forward on the stacks' extensions from their rest extension. The geometry fields below are
+//! the physical instrument's; the actuation stage has its own copy (its belief), equal by
+//! default. The workspace is the image of the stacks' travel `0..stroke` (hard stops in
+//! [`crate::piezo`]), so saturation is per stack, as in the hardware.
 
 use std::collections::VecDeque;
 
@@ -31,6 +28,10 @@ use crate::piezo::{
     AmplifierConfig, CreepConfig, DelayConfig, DynamicsConfig, HysteresisConfig, PiezoModel,
     StackState,
 };
+use steadytip_models::manipulator::{
+    Manipulator as Kinematics, ManipulatorConfig as KinematicsConfig,
+};
+use steadytip_models::ModelError;
 
 /// Geometry, timing and every switchable effect of the manipulator: `[sim.manipulator]` and its
 /// sub-tables `amplifier`, `hysteresis`, `creep`, `dynamics`, `delay`.
@@ -39,13 +40,14 @@ use crate::piezo::{
 pub struct ManipulatorConfig {
     /// Travel of one piezo stack between its hard stops, m (seed: 12.5 µm).
     pub stroke_m: f64,
-    /// Axial motion amplification of the parallel mechanism (seed: 9.4×).
+    /// Flexure amplification from stack extension to leg travel (seed: 9.4×).
     pub amplification: f64,
-    /// Lateral amplification (tip lever of the tilting platform); 9.4 matches the existing
-    /// actuation stage, ≈ 90 gives the seed's ±650 µm lateral workspace.
-    pub lateral_amplification: f64,
-    /// Direction of each actuator in the body x-y plane, degrees (three directions 120° apart).
+    /// Direction of each leg in the body x-y plane, degrees (three directions 120° apart).
     pub actuator_angles_deg: [f64; 3],
+    /// Radius of the legs' platform joints around the tool axis, m.
+    pub joint_radius_m: f64,
+    /// Platform centre to tool tip along the platform normal, m (the lever of the tilt).
+    pub tip_length_m: f64,
     /// Physics sub-steps per 2 kHz sample (≥ 5: ≥ 10 kHz integration).
     pub substeps_per_sample: u32,
     /// Lockstep and in-process runs: a command acts this long after the sample it answers, s
@@ -67,9 +69,10 @@ impl Default for ManipulatorConfig {
     fn default() -> Self {
         Self {
             stroke_m: 12.5e-6,
-            amplification: 9.4,
-            lateral_amplification: 9.4,
-            actuator_angles_deg: [90.0, 210.0, 330.0],
+            amplification: KinematicsConfig::default().amplification,
+            actuator_angles_deg: KinematicsConfig::default().actuator_angles_deg,
+            joint_radius_m: KinematicsConfig::default().joint_radius_m,
+            tip_length_m: KinematicsConfig::default().tip_length_m,
             substeps_per_sample: 10,
             lockstep_latency_s: 5e-5,
             amplifier: AmplifierConfig::default(),
@@ -88,25 +91,8 @@ impl ManipulatorConfig {
         let f = |n: &str| format!("{s}.{n}");
         positive(&f("stroke_m"), self.stroke_m, 1e-2)?;
         positive(&f("amplification"), self.amplification, 1e3)?;
-        positive(&f("lateral_amplification"), self.lateral_amplification, 1e3)?;
-        let r = self.actuator_angles_deg.map(f64::to_radians);
-        let (c, sn) = (r.map(f64::cos), r.map(f64::sin));
-        let sum = |g: &dyn Fn(usize) -> f64| (0..3).map(g).sum::<f64>();
-        // The map inverts as `e_i = (x cos θ_i/A_lat + y sin θ_i/A_lat + z/A)` only for three
-        // directions 120° apart (Σcos = Σsin = Σcos·sin = 0, Σcos² = Σsin² = 3/2).
-        let sym = sum(&|i| c[i]).abs()
-            + sum(&|i| sn[i]).abs()
-            + sum(&|i| c[i] * sn[i]).abs()
-            + (sum(&|i| c[i] * c[i]) - 1.5).abs()
-            + (sum(&|i| sn[i] * sn[i]) - 1.5).abs();
-        // NaN (a non-finite angle) fails too.
-        if sym.is_nan() || sym >= 1e-9 {
-            return Err(bad(
-                &f("actuator_angles_deg"),
-                "must be three finite directions 120° apart",
-                self.actuator_angles_deg,
-            ));
-        }
+        positive(&f("joint_radius_m"), self.joint_radius_m, 1.0)?;
+        positive(&f("tip_length_m"), self.tip_length_m, 1.0)?;
         if !(5..=1000).contains(&self.substeps_per_sample) {
             return Err(bad(
                 &f("substeps_per_sample"),
@@ -116,11 +102,35 @@ impl ManipulatorConfig {
         }
         in_range(&f("lockstep_latency_s"), self.lockstep_latency_s, 0.0, 0.05)?;
         self.amplifier.validate(&f("amplifier"))?;
+        // The remaining geometry checks (120° spacing, small tilts) are the kinematics' own.
+        self.kinematics_config()
+            .validate_in(s)
+            .map_err(|e| match e {
+                // Its reason already quotes the value.
+                ModelError::InvalidConfig { field, reason } => SimError::InvalidConfig {
+                    field: format!("sim.{field}"),
+                    got: reason,
+                    reason: "invalid geometry".into(),
+                },
+                other => bad(s, &other.to_string(), ""),
+            })?;
         let span = self.amplifier.max_v - self.amplifier.min_v;
         self.hysteresis.validate(&f("hysteresis"), span)?;
         self.creep.validate(&f("creep"))?;
         self.dynamics.validate(&f("dynamics"))?;
         self.delay.validate(&f("delay"))
+    }
+
+    /// The geometry as the shared kinematics takes it (the drive range is the amplifier's).
+    pub fn kinematics_config(&self) -> KinematicsConfig {
+        KinematicsConfig {
+            amplification: self.amplification,
+            stroke_m: self.stroke_m,
+            volts_per_stroke: self.amplifier.max_v - self.amplifier.min_v,
+            actuator_angles_deg: self.actuator_angles_deg,
+            joint_radius_m: self.joint_radius_m,
+            tip_length_m: self.tip_length_m,
+        }
     }
 }
 
@@ -140,9 +150,7 @@ pub struct Manipulator {
     rest: StackState,
     /// Extension of a stack at rest at the neutral drive: the kinematic zero.
     rest_ext_m: f64,
-    amplification: f64,
-    lateral_amplification: f64,
-    cos_sin: [(f64, f64); 3],
+    kinematics: Kinematics,
     substeps_per_sample: u64,
     /// Sub-steps of pure delay.
     delay_substeps: u64,
@@ -189,12 +197,8 @@ impl Manipulator {
             stacks: [rest.clone(), rest.clone(), rest.clone()],
             rest,
             model,
-            amplification: cfg.amplification,
-            lateral_amplification: cfg.lateral_amplification,
-            cos_sin: cfg.actuator_angles_deg.map(|a| {
-                let r = a.to_radians();
-                (r.cos(), r.sin())
-            }),
+            kinematics: Kinematics::new(&cfg.kinematics_config())
+                .map_err(|e| bad("manipulator", &e.to_string(), ""))?,
             substeps_per_sample: n,
             delay_substeps,
             lockstep_latency_s: cfg.lockstep_latency_s,
@@ -376,15 +380,16 @@ impl Manipulator {
         self.kinematics(self.extension_m())
     }
 
-    /// Forward kinematics (linearised, see the module doc) of absolute extensions.
+    /// Forward kinematics (see the module doc) of absolute extensions.
     pub fn kinematics(&self, ext_abs_m: [f64; 3]) -> Vector3<f64> {
-        let (mut lat, mut ax) = (Vector3::zeros(), 0.0);
-        for (ext, (c, s)) in ext_abs_m.iter().zip(self.cos_sin) {
-            let e = ext - self.rest_ext_m;
-            lat += Vector3::new(e * c, e * s, 0.0);
-            ax += e;
-        }
-        lat * (2.0 / 3.0 * self.lateral_amplification)
-            + Vector3::new(0.0, 0.0, self.amplification * ax / 3.0)
+        Vector3::from(
+            self.kinematics
+                .forward(&ext_abs_m.map(|e| e - self.rest_ext_m)),
+        )
+    }
+
+    /// The shared kinematics struct of this instrument's geometry.
+    pub fn geometry(&self) -> &Kinematics {
+        &self.kinematics
     }
 }

@@ -381,41 +381,49 @@ fn effects_off_give_an_ideal_linear_stack() {
         let e = man.extension_m();
         assert_eq!(e, [lin(&m, v), lin(&m, 100.0 - v), lin(&m, 50.0)], "{v} V");
     }
-    // Kinematics: equal extensions move the tip axially by A·e; one stack moves it toward its
-    // direction by ⅔·A_lat·e laterally and ⅓·A·e axially.
+    // Kinematics (the shared tilt-and-heave mechanism): equal extensions move the tip axially
+    // by A·e; one stack tilts the platform, swinging the tip away from that leg by the lever
+    // L/r·⅔·A·e laterally (to first order) while the centre rises by ⅓·A·e.
     let n = man.rest_extension_m();
     let e = 1e-6;
     let d = man.kinematics([n + e; 3]);
     assert!(d.x.abs() < 1e-18 && d.y.abs() < 1e-18 && (d.z - 9.4 * e).abs() < 1e-18);
+    let lever = m.tip_length_m / m.joint_radius_m;
     for (i, a) in m.actuator_angles_deg.iter().enumerate() {
         let mut ext = [n; 3];
         ext[i] += e;
         let d = man.kinematics(ext);
         let r = a.to_radians();
-        let want = [
-            2.0 / 3.0 * 9.4 * e * r.cos(),
-            2.0 / 3.0 * 9.4 * e * r.sin(),
-            9.4 * e / 3.0,
-        ];
+        let lat = -lever * 2.0 / 3.0 * 9.4 * e;
+        // Second order: the tilt (~8e-4 rad) changes the lateral figure by ~3e-7 relative and
+        // lowers the tip by L·tilt²/2 ~ 1.4e-8 m.
         assert!(
-            (d - nalgebra::Vector3::from(want)).norm() < 1e-18,
-            "stack {i}"
+            (d.x - lat * r.cos()).abs() < 1e-6 * lat.abs(),
+            "stack {i}: {d:?}"
+        );
+        assert!(
+            (d.y - lat * r.sin()).abs() < 1e-6 * lat.abs(),
+            "stack {i}: {d:?}"
+        );
+        assert!((d.z - 9.4 * e / 3.0).abs() < 2e-8, "stack {i}: {d:?}");
+        // And it is the same struct the actuation stage inverts.
+        let back = man.geometry().inverse(&[d.x, d.y, d.z]);
+        assert!(
+            (back[i] - e).abs() < 1e-18 && back.iter().map(|b| b.abs()).sum::<f64>() < e + 1e-17
         );
     }
     // Workspace: full stroke axially is 9.4 × 12.5 µm ≈ 117 µm (the seed's "> 100 µm").
     let span = man.kinematics([m.stroke_m; 3]).z - man.kinematics([0.0; 3]).z;
     assert!((span - 9.4 * 12.5e-6).abs() < 1e-15);
-    // The lateral lever scales x and y only.
-    let mut wide = m.clone();
-    wide.lateral_amplification = 90.0;
-    let w = Manipulator::new(&wide, &DriveConfig::default(), period_s()).unwrap();
+    // Laterally the seed's X_max = Y_max = 650 µm: stacks at 330° and 210° pushed apart reach
+    // 2/√3·D·L/r ≈ 383 µm along x (a corner of the hexagon); a ⌀650 µm disc fits in every
+    // direction.
     let mut ext = [n; 3];
     ext[2] = m.stroke_m;
     ext[1] = 0.0;
-    let d = w.kinematics(ext);
-    // Stacks at 330° and 210° pushed apart: x = ⅔·90·(6.25 µm·cos 330° − 6.25 µm·cos 210°).
-    assert!((d.x - 2.0 / 3.0 * 90.0 * 6.25e-6 * 3f64.sqrt()).abs() < 1e-12);
-    assert!(d.x > 640e-6, "the seed's ±650 µm class: {}", d.x);
+    let d = man.kinematics(ext);
+    assert!(d.x < -380e-6 && d.x > -386e-6, "{}", d.x);
+    assert!((2.0 * man.geometry().lateral_reach_m() - 650e-6).abs() < 2e-6);
 }
 
 #[test]

@@ -53,7 +53,10 @@ proptest! {
             let d: f64 = truth.tip_pos_m.iter().zip(truth.null_tip_pos_m)
                 .map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
             let m = &cfg.manipulator;
-            prop_assert!(d <= m.amplification.max(m.lateral_amplification) * m.stroke_m);
+            // Farthest reach: a corner of the lateral hexagon, 1.16 × the inscribed radius,
+            // with margin because hysteresis leaves the rest extension off mid-stroke.
+            let reach = 1.4 * inst.manipulator().geometry().lateral_reach_m();
+            prop_assert!(d <= reach.hypot(m.amplification * m.stroke_m), "{}", d);
             inst.apply(&CommandSample { piezo_v: *v, ..CommandSample::default() });
         }
     }

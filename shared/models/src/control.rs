@@ -459,7 +459,7 @@ impl Controller {
         };
         Ok(Self {
             kind: cfg.controller,
-            integral_limit_m: cfg.manipulator.amplification * cfg.manipulator.stroke_m,
+            integral_limit_m: manip.reach_bound_m(),
             manip,
             actuator,
             dt_s,
