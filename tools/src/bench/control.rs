@@ -3,8 +3,8 @@
 //! Set-up: the simulator and the four pipeline stages in one process, lockstep (sample k →
 //! stages → command k applied before sample k+1, as `steadytip run --in-process`), the same
 //! seed and therefore the same hand motion and sensor noise for every controller. Tasks are
-//! the scenario presets hold, pointing, tracing and clamped (the floor: no hand motion). The
-//! M2S2 replay is skipped: the simulator has no replay scenario (`config/scenarios/`).
+//! the scenario presets hold, pointing, tracing, replay (a real M2S2 hand recording, see
+//! `config/scenarios/replay.toml`) and clamped (the floor: no hand motion).
 //!
 //! Errors are from truth after the warm-up, 3-D norms: `rms_um`/`max_um` against the intended
 //! position `null_tip − tremor` (the intent plus the slow drift, which the surgeon corrects by
@@ -46,11 +46,22 @@ pub struct ControlArgs {
     /// or a model file (TOML, `steadytip fit-hysteresis` format) of this instrument's stacks.
     #[arg(long, default_value = "identify")]
     pub hysteresis: String,
+    /// Model kind identified when `--hysteresis identify`: mpi or rdpi (rate-dependent, the
+    /// simulated stack's own structure).
+    #[arg(long, default_value = "mpi")]
+    pub identify_model: String,
+    /// Play operators of the identified model (dead zones: a third of it, at least 3).
+    #[arg(long, default_value_t = 16)]
+    pub identify_operators: usize,
+    /// Identify a creep term too.
+    #[arg(long)]
+    pub identify_creep: bool,
     /// TOML file whose `[sensing]`, `[estimation]`, `[tremor]`, `[actuation]` sections set
     /// the stages (else the defaults); `actuation.controller` is overridden per row.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Tasks to run (default: hold pointing tracing clamped).
+    /// Tasks to run: scenario names or files (default: hold pointing tracing replay clamped;
+    /// replay is the M2S2 recording of `config/scenarios/replay.toml`).
     #[arg(long, num_args = 1..)]
     pub tasks: Vec<String>,
 }
@@ -79,7 +90,7 @@ pub struct Report {
     pub notes: Vec<String>,
 }
 
-const TASKS: [&str; 4] = ["hold", "pointing", "tracing", "clamped"];
+const TASKS: [&str; 5] = ["hold", "pointing", "tracing", "replay", "clamped"];
 const SEG: usize = 2000;
 
 fn sim_config(task: &str, seed: u64) -> Result<SimConfig, String> {
@@ -115,8 +126,13 @@ fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, String> {
 }
 
 /// Open-loop identification of stack 0 of the simulated manipulator: drive V → extension µm,
-/// mpi with 10 play operators and 3 dead zones, fitted on the first 3/4 of 20 s.
-pub fn identify(seed: u64) -> Result<(HysteresisModelFile, f64), String> {
+/// `kind` with `operators` play operators, fitted on the first 3/4 of 20 s.
+pub fn identify(
+    seed: u64,
+    kind: ModelKind,
+    operators: usize,
+    creep: bool,
+) -> Result<(HysteresisModelFile, f64), String> {
     let mut cfg = sim_config("actuator-id", seed)?;
     cfg.seed = seed;
     let mut inst = Instrument::new(&cfg).map_err(|e| e.to_string())?;
@@ -132,9 +148,10 @@ pub fn identify(seed: u64) -> Result<(HysteresisModelFile, f64), String> {
         prev = inst.open_loop_command(k).map(|c| c.piezo_v[0]);
     }
     let cut = drive.len() * 3 / 4;
-    let mut o = FitOptions::new(ModelKind::Mpi);
-    o.operators = Some(10);
-    o.deadzones = Some(3);
+    let mut o = FitOptions::new(kind);
+    o.operators = Some(operators.max(2));
+    o.deadzones = Some((operators / 3).max(3));
+    o.creep = creep;
     o.max_delay_samples = 2;
     o.warmup_s = 0.5;
     let model = fit(&drive[..cut], &ext[..cut], 2000.0, &o)
@@ -279,17 +296,23 @@ pub fn report(args: &ControlArgs) -> Result<Report, String> {
     } else {
         args.tasks.clone()
     };
-    let mut notes = vec![
-        "replayed M2S2 tremor: skipped, the simulator has no replay scenario (config/scenarios/)"
-            .to_string(),
-    ];
+    let mut notes = vec![];
     let (model, val) = match args.hysteresis.as_str() {
         "none" => (None, None),
         "identify" => {
-            let (m, r) = identify(args.seed)?;
+            let kind = match args.identify_model.as_str() {
+                "mpi" => ModelKind::Mpi,
+                "rdpi" => ModelKind::Rdpi,
+                other => {
+                    return Err(format!(
+                        "--identify-model: mpi or rdpi (got {other})"
+                    ))
+                }
+            };
+            let (m, r) = identify(args.seed, kind, args.identify_operators, args.identify_creep)?;
             notes.push(format!(
-                "hysteresis: simulated stack identified open loop (mpi, 10 operators, delay {} s), validation RMSE {:.3} µm",
-                m.delay_s, r
+                "hysteresis: simulated stack identified open loop ({}, {} operators, creep {}, delay {} s), validation RMSE {:.4} µm",
+                args.identify_model, args.identify_operators, args.identify_creep, m.delay_s, r
             ));
             (Some(m), Some(r))
         }
