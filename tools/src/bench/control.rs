@@ -28,7 +28,7 @@ use steadytip_models::hysteresis::{fit, FitOptions, HysteresisModelFile, ModelKi
 use steadytip_models::{ControllerKind, Pipeline, PipelineConfig};
 use steadytip_sim::{scenarios, Instrument, SimConfig};
 
-#[derive(clap::Args)]
+#[derive(clap::Args, Clone)]
 pub struct ControlArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
@@ -60,6 +60,15 @@ pub struct ControlArgs {
     /// the stages (else the defaults); `actuation.controller` is overridden per row.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Also run the same scenario through the multi-process pipeline (`steadytip run --clock
+    /// lockstep`, controller `ours`, this bench's hysteresis model) and compare its summary's
+    /// `tip_error_rms_um` with the in-process figure over the same span (after 0.5 s). Takes
+    /// the first task; the run config is this file with `[sim]` set to the task's preset.
+    #[arg(long)]
+    pub vs_run: bool,
+    /// Run config the `--vs-run` comparison starts from.
+    #[arg(long, default_value = "config/default.toml")]
+    pub run_config: PathBuf,
     /// Tasks to run: scenario names or files (default: hold pointing tracing replay clamped;
     /// replay is the M2S2 recording of `config/scenarios/replay.toml`).
     #[arg(long, num_args = 1..)]
@@ -82,12 +91,28 @@ pub struct Row {
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
     pub tasks: Vec<Row>,
+    /// `--vs-run`: the multi-process run of the first task against the in-process bench.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vs_run: Option<VsRun>,
     /// Clamped task with feedback only: the seed's "clamped (no tremor)" floor (1.4 µm).
     pub floor_rms_um: Option<f64>,
     /// Identification of the simulated stack: RMSE of the fitted model on held-back data, µm.
     pub hysteresis: String,
     pub hysteresis_validation_rmse_um: Option<f64>,
     pub notes: Vec<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct VsRun {
+    pub task: String,
+    /// The command that reproduces the multi-process figure (its config is kept).
+    pub run_command: String,
+    pub run_tip_error_rms_um: f64,
+    /// The in-process bench's `rms_vs_intent_um` for the same task, seed, duration and
+    /// warm-up (0.5 s, the summary's).
+    pub bench_tip_error_rms_um: f64,
+    /// `100·(run − bench)/bench`.
+    pub difference_pct: f64,
 }
 
 const TASKS: [&str; 5] = ["hold", "pointing", "tracing", "replay", "clamped"];
@@ -283,6 +308,98 @@ fn run_one(
     })
 }
 
+/// The `--vs-run` comparison (see [`ControlArgs::vs_run`]).
+fn vs_run(
+    task: &str,
+    args: &ControlArgs,
+    base: &PipelineConfig,
+    model: Option<&HysteresisModelFile>,
+) -> Result<VsRun, String> {
+    let rc = &args.run_config;
+    let text = std::fs::read_to_string(rc).map_err(|e| format!("{}: {e}", rc.display()))?;
+    let mut cfg: toml::Table =
+        toml::from_str(&text).map_err(|e| format!("{}: {e}", rc.display()))?;
+    let mut sim = scenarios::load(task).map_err(|e| e.to_string())?;
+    sim.insert("seed".into(), toml::Value::Integer(args.seed as i64));
+    cfg.insert("sim".into(), toml::Value::Table(sim));
+    let dir = std::env::temp_dir().join(format!("steadytip-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let act = cfg
+        .entry("actuation")
+        .or_insert_with(|| toml::Value::Table(Default::default()));
+    let act = act
+        .as_table_mut()
+        .ok_or_else(|| format!("{}: [actuation] must be a table", rc.display()))?;
+    act.insert("controller".into(), toml::Value::String("ours".into()));
+    if let Some(m) = model {
+        let p = dir.join("stack.toml");
+        let t = m.to_toml_string().map_err(|e| e.to_string())?;
+        std::fs::write(&p, t).map_err(|e| format!("{}: {e}", p.display()))?;
+        act.insert(
+            "hysteresis_file".into(),
+            toml::Value::String(p.display().to_string()),
+        );
+        act.remove("hysteresis_input_range_v");
+    }
+    let cfg_path = dir.join("run.toml");
+    let cfg_text = toml::to_string(&cfg).map_err(|e| e.to_string())?;
+    std::fs::write(&cfg_path, cfg_text).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+    let summary = dir.join("summary.json");
+    let exe = std::env::current_exe().map_err(|e| format!("own executable: {e}"))?;
+    let instance = format!("bench{}", std::process::id());
+    let run_args = [
+        "run".to_string(),
+        "--config".into(),
+        cfg_path.display().to_string(),
+        "--clock".into(),
+        "lockstep".into(),
+        "--duration".into(),
+        format!("{}", args.duration),
+        "--instance".into(),
+        instance,
+        "--quiet".into(),
+        "--summary-json".into(),
+        summary.display().to_string(),
+    ];
+    let out = std::process::Command::new(&exe)
+        .args(&run_args)
+        .output()
+        .map_err(|e| format!("{}: {e}", exe.display()))?;
+    if !out.status.success() {
+        return Err(format!(
+            "steadytip run failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let js: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&summary).map_err(|e| format!("{}: {e}", summary.display()))?,
+    )
+    .map_err(|e| format!("{}: {e}", summary.display()))?;
+    let run_rms = js["tip_error_rms_um"]
+        .as_f64()
+        .ok_or_else(|| format!("{}: no tip_error_rms_um", summary.display()))?;
+    // The summary scores after its first 1000 samples (0.5 s); score the bench the same way.
+    let mut a = args.clone();
+    a.warmup = 0.5;
+    let row = run_one(
+        task,
+        ControllerKind::Ours,
+        &a,
+        base,
+        model,
+        &ProgressBar::hidden(),
+    )?;
+    let bench = row.rms_vs_intent_um;
+    Ok(VsRun {
+        task: task.to_string(),
+        run_command: format!("steadytip {}", run_args.join(" ")),
+        run_tip_error_rms_um: run_rms,
+        bench_tip_error_rms_um: bench,
+        difference_pct: 100.0 * (run_rms - bench) / bench,
+    })
+}
+
 pub fn report(args: &ControlArgs) -> Result<Report, String> {
     if !(args.duration > args.warmup + 1.0 && args.duration.is_finite()) {
         return Err(format!(
@@ -354,8 +471,14 @@ pub fn report(args: &ControlArgs) -> Result<Report, String> {
         .iter()
         .find(|r| r.task == "clamped" && r.controller == "feedback")
         .map(|r| r.rms_um);
+    let vs = if args.vs_run {
+        Some(vs_run(&tasks[0], args, &base, model.as_ref())?)
+    } else {
+        None
+    };
     Ok(Report {
         tasks: rows,
+        vs_run: vs,
         floor_rms_um: floor,
         hysteresis: args.hysteresis.clone(),
         hysteresis_validation_rmse_um: val,
@@ -400,6 +523,12 @@ pub fn run(args: &ControlArgs) -> Result<(), String> {
     }
     if let Some(f) = r.floor_rms_um {
         println!("clamped floor (feedback): {f:.2} µm (seed 001: 1.4 µm); seed 001 hold-still: feedback 7.9 µm, feedback+feedforward 3.4 µm (−56.7 %)");
+    }
+    if let Some(v) = &r.vs_run {
+        println!(
+            "multi-process vs in-process ({}, ours, after 0.5 s): run {:.2} µm, bench {:.2} µm, difference {:+.1} %\n  {}",
+            v.task, v.run_tip_error_rms_um, v.bench_tip_error_rms_um, v.difference_pct, v.run_command
+        );
     }
     for n in &r.notes {
         println!("note: {n}");
