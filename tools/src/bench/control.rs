@@ -420,13 +420,14 @@ pub fn report(args: &ControlArgs) -> Result<Report, String> {
             let kind = match args.identify_model.as_str() {
                 "mpi" => ModelKind::Mpi,
                 "rdpi" => ModelKind::Rdpi,
-                other => {
-                    return Err(format!(
-                        "--identify-model: mpi or rdpi (got {other})"
-                    ))
-                }
+                other => return Err(format!("--identify-model: mpi or rdpi (got {other})")),
             };
-            let (m, r) = identify(args.seed, kind, args.identify_operators, args.identify_creep)?;
+            let (m, r) = identify(
+                args.seed,
+                kind,
+                args.identify_operators,
+                args.identify_creep,
+            )?;
             notes.push(format!(
                 "hysteresis: simulated stack identified open loop ({}, {} operators, creep {}, delay {} s), validation RMSE {:.4} µm",
                 args.identify_model, args.identify_operators, args.identify_creep, m.delay_s, r
