@@ -23,8 +23,8 @@ fn short_run_has_the_issue_shape() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rows = v["tasks"].as_array().unwrap();
-    assert_eq!(rows.len(), 16, "{v}");
-    for task in ["hold", "pointing", "tracing", "clamped"] {
+    assert_eq!(rows.len(), 20, "{v}");
+    for task in ["hold", "pointing", "tracing", "replay", "clamped"] {
         for c in ["none", "feedback", "feedback_ff", "ours"] {
             let r = rows
                 .iter()
@@ -61,6 +61,51 @@ fn short_run_has_the_issue_shape() {
     assert_eq!(get("clamped", "none", "rms_um"), Some(0.0));
     assert!(get("clamped", "ours", "attenuation_10hz_db").is_none());
     assert!(v["floor_rms_um"].as_f64().is_some());
+    // The real hand (M2S2 replay): every compensating controller reduces the error.
+    let none = get("replay", "none", "rms_um").unwrap();
+    for c in ["feedback", "feedback_ff", "ours"] {
+        assert!(get("replay", c, "rms_um").unwrap() < none, "replay {c}");
+    }
+}
+
+/// The multi-process lockstep pipeline runs the same stages on the same simulated hand, so
+/// its summary must agree with the in-process figure (bit-identical stages: to rounding of
+/// the logged JSON, far inside the issue's 10 %).
+#[test]
+fn multi_process_run_agrees_with_the_bench() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let o = Command::new(BIN)
+        .current_dir(&root)
+        .args([
+            "bench",
+            "control",
+            "--json",
+            "--duration",
+            "4",
+            "--warmup",
+            "2",
+            "--tasks",
+            "hold",
+            "--vs-run",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = &v["vs_run"];
+    let (run, bench) = (
+        r["run_tip_error_rms_um"].as_f64().unwrap(),
+        r["bench_tip_error_rms_um"].as_f64().unwrap(),
+    );
+    assert!(bench > 1.0, "{v}");
+    assert!(
+        (run - bench).abs() <= 0.01 * bench,
+        "run {run} vs bench {bench}"
+    );
+    assert!(r["run_command"]
+        .as_str()
+        .unwrap()
+        .contains("--clock lockstep"));
 }
 
 #[test]
@@ -77,4 +122,10 @@ fn bad_arguments_fail_cleanly() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent.toml"));
+    let o = Command::new(BIN)
+        .args(["bench", "control", "--identify-model", "pi"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--identify-model"));
 }

@@ -13,8 +13,8 @@ pub enum BenchCmd {
     /// delay, voluntary distortion, cost; beside issue 5's anchors.
     Tremor(tremor::TremorArgs),
     /// Closed-loop tremor cancellation in the simulator, lockstep in-process, for every
-    /// controller (none, feedback, feedback_ff, ours) on hold, pointing, tracing and the
-    /// clamped floor: tip RMS / max error, reductions, attenuation at 10 Hz.
+    /// controller (none, feedback, feedback_ff, ours) on hold, pointing, tracing, the
+    /// M2S2 replay and the clamped floor: tip RMS / max error, reductions, attenuation at 10 Hz.
     Control(control::ControlArgs),
 }
 
