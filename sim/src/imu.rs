@@ -371,7 +371,8 @@ pub struct ImuConfig {
 impl Default for ImuConfig {
     fn default() -> Self {
         Self {
-            accel_pos_body_m: [[0.0, 0.0, 0.0], [0.0, 0.0, 0.05], [0.01, 0.0, 0.02]],
+            // The estimation stage's default geometry (one definition: the two must agree).
+            accel_pos_body_m: steadytip_models::kinematics::DEFAULT_ACCEL_POS_BODY_M,
             accel_bias_v: 2.5,
             accel_scale_v_per_g: 1.0,
             mag_field_ut: 50.0,

@@ -40,6 +40,9 @@ class StateSample(ctypes.Structure):
         ("handle_pos_m", V3),
         ("handle_quat", ctypes.c_double * 4),
         ("handle_rate_rad_s", V3),
+        ("imu_quat", ctypes.c_double * 4),
+        ("imu_rate_rad_s", V3),
+        ("imu_tip_disp_m", V3),
     ]
 
     @staticmethod
@@ -49,7 +52,7 @@ class StateSample(ctypes.Structure):
 
 def main() -> None:
     instance, want, timeout_s = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
-    assert ctypes.sizeof(StateSample) == 288, ctypes.sizeof(StateSample)
+    assert ctypes.sizeof(StateSample) == 368, ctypes.sizeof(StateSample)
     iox2.set_log_level(iox2.LogLevel.Error)
     node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
     deadline = time.monotonic() + timeout_s

@@ -212,6 +212,13 @@ pub struct StateSample {
     pub handle_quat: [f64; 4],
     /// Body angular rate, rad/s.
     pub handle_rate_rad_s: [f64; 3],
+    /// Inertial attitude (all-accelerometer IMU + magnetometer, quaternion Kalman filter),
+    /// world-from-body `[w, x, y, z]`, world = North-West-Up with magnetic north.
+    pub imu_quat: [f64; 4],
+    /// Body angular rate from the estimation's rate source, drift-corrected, rad/s.
+    pub imu_rate_rad_s: [f64; 3],
+    /// Tip displacement in the tremor band (inertial, high-passed), world frame, m.
+    pub imu_tip_disp_m: [f64; 3],
 }
 payload!(StateSample, "state", "steadytip.StateSample");
 

@@ -1,11 +1,15 @@
-//! Estimation stage: Kalman-filtered motion of the tip and of the "null tip".
+//! Estimation stage: Kalman-filtered motion of the tip and of the "null tip" from the optical
+//! tracker, and the seed-000 inertial chain (differential kinematics, quaternion KF with TRIAD,
+//! gravity removal, augmented-state KF, tip displacement) from the accelerometer array and the
+//! magnetometer ([`crate::inertial`]).
 
 use crate::error::{below_nyquist, finite, path, positive, ModelError};
 use crate::filters::Butterworth2;
+use crate::inertial::{inertial_flags, InertialConfig, InertialEstimator, InertialInput, RateSource};
 use crate::kalman::CaKalman1;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
-use steadytip_contract::{flags, CalibratedSample, StateSample, VALID_TRACKER};
+use steadytip_contract::{flags, CalibratedSample, StateSample, VALID_MAG, VALID_TRACKER};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -23,6 +27,9 @@ pub struct EstimatorConfig {
     /// Corner of the low-pass on the quaternion-difference body rate, Hz: the difference of two
     /// noisy poses 0.5 ms apart is mostly noise without it.
     pub rate_lowpass_hz: f64,
+    /// The inertial chain (`[estimation.inertial]`): rate source, accelerometer geometry and
+    /// solver, quaternion KF, augmented-state KF.
+    pub inertial: InertialConfig,
 }
 
 impl Default for EstimatorConfig {
@@ -33,6 +40,7 @@ impl Default for EstimatorConfig {
             pos_meas_std_m: 10e-6,
             jerk_psd: 1.0,
             rate_lowpass_hz: 50.0,
+            inertial: InertialConfig::default(),
         }
     }
 }
@@ -55,6 +63,15 @@ impl EstimatorConfig {
             self.rate_lowpass_hz,
             self.rate_hz,
         )?;
+        let inertial = path(s, "inertial");
+        self.inertial.validate_in(&inertial)?;
+        if self.inertial.rate_source == RateSource::Gyro {
+            return Err(ModelError::invalid(
+                path(&inertial, "rate_source"),
+                "\"gyro\" needs a gyroscope, and the calibrated channel of this instrument \
+                 carries none (three dual-axis accelerometers): use \"differential\"",
+            ));
+        }
         Ok(())
     }
 }
@@ -72,6 +89,7 @@ pub struct Estimator {
     /// Periods since `prev_quat` was measured: after a tracker gap the rate is the rotation
     /// over the whole gap.
     periods_since_quat: u32,
+    inertial: InertialEstimator,
     last: StateSample,
 }
 
@@ -84,8 +102,15 @@ impl Estimator {
         let lp = Butterworth2::new(cfg.rate_lowpass_hz, cfg.rate_hz)?;
         let last = StateSample {
             handle_quat: [1.0, 0.0, 0.0, 0.0],
+            imu_quat: [1.0, 0.0, 0.0, 0.0],
             ..Default::default()
         };
+        let inertial = InertialEstimator::new(
+            &cfg.inertial,
+            cfg.tip_offset_body_m,
+            cfg.rate_hz,
+            "estimation.inertial",
+        )?;
         Ok(Self {
             dt_s,
             tip_offset_body_m: Vector3::from(cfg.tip_offset_body_m),
@@ -94,6 +119,7 @@ impl Estimator {
             rate_lp: [lp.clone(), lp.clone(), lp],
             prev_quat: None,
             periods_since_quat: 0,
+            inertial,
             last,
         })
     }
@@ -142,6 +168,20 @@ impl Estimator {
         if !self.tip[0].is_initialized() {
             flag_bits |= flags::WARMING_UP;
         }
+
+        let input = InertialInput {
+            seq: cal.header.seq,
+            accel_mps2: (cal.valid_mask & 0x3f == 0x3f).then_some(cal.accel_mps2),
+            gyro_rad_s: None,
+            mag: (cal.valid_mask & VALID_MAG != 0).then_some(cal.mag_ut),
+        };
+        let o = self.inertial.step(&input);
+        if o.flags & (inertial_flags::COASTED | inertial_flags::RESTARTED) != 0 {
+            flag_bits |= flags::INVALID_INPUT;
+        }
+        out.imu_quat = o.q;
+        out.imu_rate_rad_s = o.rate_rad_s;
+        out.imu_tip_disp_m = o.tip_disp_m;
         out.header.flags |= flag_bits;
 
         if !state_is_finite(&out) {
@@ -206,6 +246,9 @@ fn state_is_finite(s: &StateSample) -> bool {
         .chain(&s.handle_pos_m)
         .chain(&s.handle_quat)
         .chain(&s.handle_rate_rad_s)
+        .chain(&s.imu_quat)
+        .chain(&s.imu_rate_rad_s)
+        .chain(&s.imu_tip_disp_m)
         .all(|v| v.is_finite())
 }
 

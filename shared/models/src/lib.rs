@@ -10,13 +10,16 @@
 // fields) with one index; zipping four iterators would be harder to read.
 #![allow(clippy::needless_range_loop)]
 
+pub mod askf;
 pub mod calibration;
 pub mod control;
 pub mod error;
 pub mod estimation;
 pub mod filters;
 pub mod hysteresis;
+pub mod inertial;
 pub mod kalman;
+pub mod kinematics;
 pub mod manipulator;
 pub mod orientation;
 pub mod sensing;
