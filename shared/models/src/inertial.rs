@@ -60,8 +60,13 @@ pub fn differential_orientation_defaults() -> OrientationKfConfig {
         lever_arm_m: 0.1,
         // The simulator's HMC-2003-class 0.1 µT white noise (units: µT here).
         mag_noise: 0.1,
-        mag_disturbance_rad: 0.05,
-        mag_disturbance_corr_s: 30.0,
+        // The integrated rate walks fast (K above), so heading must come from the field on a
+        // ~1 s scale: a calibrated magnetometer in a still field (the simulator's has no
+        // disturbance) is trusted to 3 mrad per 1 s correlation time. With the RepoIMU
+        // default (0.05 rad, 30 s) heading follows the drifting rate and is lost within 20 s
+        // (`steadytip bench estimation`: > 100° vs 0.9° RMS).
+        mag_disturbance_rad: 0.003,
+        mag_disturbance_corr_s: 1.0,
         max_dt_s: 0.05,
         accel_gate_fraction: 0.5,
     }
@@ -344,5 +349,241 @@ impl InertialEstimator {
         for i in 0..3 {
             self.disp_m[i] = self.leak * self.disp_m[i] + t * vel_mps[i];
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::DEFAULT_ACCEL_POS_BODY_M;
+    use crate::orientation::{propagate, quat_angle_between, quat_conj, quat_mul};
+    use crate::testutil::Noise;
+    use std::f64::consts::PI;
+    use steadytip_contract::ACCEL_AXES;
+
+    const FS: f64 = 2000.0;
+
+    fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    }
+
+    fn rotate_to_body(q: &Quat, v: [f64; 3]) -> [f64; 3] {
+        let p = quat_mul(&quat_mul(&quat_conj(q), &[0.0, v[0], v[1], v[2]]), q);
+        [p[1], p[2], p[3]]
+    }
+
+    /// Body rate of the synthetic hand: 0.4 Hz wrist sway and 8 Hz angular tremor.
+    fn rate(t: f64) -> ([f64; 3], [f64; 3]) {
+        let (a, b) = (2.0 * PI * 0.4, 2.0 * PI * 8.0);
+        let w = [
+            0.3 * (a * t).sin() + 0.02 * (b * t).sin(),
+            0.2 * (a * t).cos() + 0.03 * (b * t).cos(),
+            0.1 * (a * t).sin() + 0.01 * (b * t).sin(),
+        ];
+        let wd = [
+            0.3 * a * (a * t).cos() + 0.02 * b * (b * t).cos(),
+            -0.2 * a * (a * t).sin() - 0.03 * b * (b * t).sin(),
+            0.1 * a * (a * t).cos() + 0.01 * b * (b * t).cos(),
+        ];
+        (w, wd)
+    }
+
+    /// Truth attitudes and the six noisy channels plus the field of a body rotating about its
+    /// origin (no linear acceleration), starting level and facing north.
+    fn world(n: usize, seed: u64) -> Vec<(Quat, [f64; 6], [f64; 3])> {
+        let mut noise = Noise::new(seed);
+        let g_up = [0.0, 0.0, STANDARD_GRAVITY_MPS2];
+        let inc = 60f64.to_radians();
+        let mag_w = [50.0 * inc.cos(), 0.0, -50.0 * inc.sin()];
+        let mut q = QUAT_IDENTITY;
+        let mut out = Vec::with_capacity(n);
+        for k in 0..n {
+            let t = k as f64 / FS;
+            if k > 0 {
+                // Midpoint rate over the step: second-order exact attitude.
+                let (w, _) = rate(t - 0.5 / FS);
+                q = propagate(&q, &w, 1.0 / FS);
+            }
+            let (w, wd) = rate(t);
+            let f0 = rotate_to_body(&q, g_up);
+            let ch = std::array::from_fn(|c| {
+                let p = DEFAULT_ACCEL_POS_BODY_M[c / 2];
+                let tang = cross(wd, p);
+                let cent = cross(w, cross(w, p));
+                let ax = ACCEL_AXES[c];
+                f0[ax] + tang[ax] + cent[ax] + 0.0221 * noise.gauss()
+            });
+            let m = rotate_to_body(&q, mag_w);
+            out.push((q, ch, m.map(|v| v + 0.1 * noise.gauss())));
+        }
+        out
+    }
+
+    fn est() -> InertialEstimator {
+        InertialEstimator::new(&InertialConfig::default(), [0.0, 0.0, 0.18], FS, "inertial").unwrap()
+    }
+
+    #[test]
+    fn bad_samples_are_flagged_coasted_and_recovered_from() {
+        let n = 40_000;
+        let w = world(n, 3);
+        // Reference: the same samples without faults.
+        let mut clean = est();
+        let clean_err: Vec<f64> = w
+            .iter()
+            .enumerate()
+            .map(|(k, (q, a, m))| {
+                let o = clean.step(&InertialInput {
+                    seq: k as u64,
+                    accel_mps2: Some(*a),
+                    gyro_rad_s: None,
+                    mag: Some(*m),
+                });
+                quat_angle_between(&o.q, q)
+            })
+            .collect();
+        // Faults at 10 s: 20 samples with a NaN channel, at 12 s 40 saturated samples (sensing
+        // clears their valid bits: no accelerometers), at 14 s a 50 ms gap (100 samples never
+        // delivered).
+        let mut e = est();
+        let mut err = vec![f64::NAN; n];
+        for (k, (q, a, m)) in w.iter().enumerate() {
+            if (28_000..28_100).contains(&k) {
+                continue;
+            }
+            let mut accel = Some(*a);
+            if (20_000..20_020).contains(&k) {
+                let mut bad = *a;
+                bad[2] = f64::NAN;
+                accel = Some(bad);
+            }
+            if (24_000..24_040).contains(&k) {
+                accel = None;
+            }
+            let o = e.step(&InertialInput {
+                seq: k as u64,
+                accel_mps2: accel,
+                gyro_rad_s: None,
+                mag: Some(*m),
+            });
+            assert!(
+                o.q.iter()
+                    .chain(&o.rate_rad_s)
+                    .chain(&o.tip_disp_m)
+                    .chain(&o.velocity_mps)
+                    .all(|v| v.is_finite()),
+                "non-finite output at {k}"
+            );
+            if (20_000..20_020).contains(&k) || (24_000..24_040).contains(&k) {
+                assert_ne!(o.flags & inertial_flags::COASTED, 0, "sample {k} not flagged");
+            }
+            if k == 28_100 {
+                assert_ne!(o.flags & inertial_flags::GAP, 0);
+                assert_eq!(o.flags & inertial_flags::RESTARTED, 0);
+            }
+            if k > 4000 && ![20_000..20_020, 24_000..24_040, 28_100..28_101]
+                .iter()
+                .any(|r| r.contains(&k))
+            {
+                assert_eq!(o.flags & (inertial_flags::COASTED | inertial_flags::GAP), 0, "{k}");
+            }
+            err[k] = quat_angle_between(&o.q, q);
+        }
+        let rms = |v: &[f64]| {
+            let f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+            (f.iter().map(|x| x * x).sum::<f64>() / f.len() as f64).sqrt()
+        };
+        let clean_rms = rms(&clean_err[4000..]);
+        // While coasting (≤ 50 ms on the last angular acceleration) the attitude may move off
+        // by at most the rate error of the coast: |Ω̇|·t²/2 ≈ 3·0.05²/2 ≈ 4e-3 rad on top of
+        // the clean error.
+        let worst = err[19_000..30_000]
+            .iter()
+            .zip(&clean_err[19_000..30_000])
+            .filter(|(e, _)| e.is_finite())
+            .map(|(e, c)| e - c)
+            .fold(0.0f64, f64::max);
+        assert!(worst < 4e-3, "coasting added {worst} rad");
+        // Recovered: two seconds after the last fault it is the clean filter again (within
+        // 20 % of its RMS, the filter's own noise being the same samples' noise).
+        let (after, clean_after) = (rms(&err[32_000..]), rms(&clean_err[32_000..]));
+        assert!(
+            (after - clean_after).abs() < 0.2 * clean_after,
+            "after {after} vs clean {clean_after}"
+        );
+        eprintln!("clean RMS {clean_rms} rad, after faults {after} vs {clean_after}, worst extra {worst}");
+        // A far too long gap restarts instead of extrapolating.
+        let o = e.step(&InertialInput {
+            seq: 100_000,
+            accel_mps2: Some(w[0].1),
+            gyro_rad_s: None,
+            mag: Some(w[0].2),
+        });
+        assert_ne!(o.flags & inertial_flags::RESTARTED, 0);
+    }
+
+    #[test]
+    fn fused_attitude_does_not_drift_while_integration_does() {
+        // 20 s of the synthetic hand. Fused: the TRIAD tilt of one sample is good to
+        // ~σ_A/g ≈ 1.6e-3 rad and heading to ~0.1 µT/25 µT ≈ 4e-3 rad, averaged down by the
+        // filter; 0.02 rad (1.1°) bounds it with margin. Pure integration of the same rate
+        // carries the rate's random walk and the running-mean offset (it loses the sway's
+        // slow rate), so it must end far (≥ 10×) off.
+        let n = 40_000;
+        let w = world(n, 8);
+        let mut e = est();
+        let mut q_int = QUAT_IDENTITY;
+        let (mut fused_last, mut int_last) = (0.0f64, 0.0f64);
+        for (k, (q, a, m)) in w.iter().enumerate() {
+            let o = e.step(&InertialInput {
+                seq: k as u64,
+                accel_mps2: Some(*a),
+                gyro_rad_s: None,
+                mag: Some(*m),
+            });
+            if k > 0 {
+                q_int = propagate(&q_int, &o.raw_rate_rad_s, 1.0 / FS);
+            }
+            if k >= n - 2000 {
+                fused_last = fused_last.max(quat_angle_between(&o.q, q));
+                int_last = int_last.max(quat_angle_between(&q_int, q));
+            }
+        }
+        eprintln!("last second: fused max {fused_last} rad, integration max {int_last} rad");
+        assert!(fused_last < 0.02, "fused {fused_last}");
+        assert!(int_last > 10.0 * fused_last, "integration {int_last} vs {fused_last}");
+    }
+
+    #[test]
+    fn gyro_source_uses_the_gyro() {
+        let cfg = InertialConfig {
+            rate_source: RateSource::Gyro,
+            ..Default::default()
+        };
+        let mut e = InertialEstimator::new(&cfg, [0.0; 3], FS, "i").unwrap();
+        let w = world(4000, 2);
+        let mut o = None;
+        for (k, (_, a, m)) in w.iter().enumerate() {
+            let (g, _) = rate(k as f64 / FS);
+            o = Some(e.step(&InertialInput {
+                seq: k as u64,
+                accel_mps2: Some(*a),
+                gyro_rad_s: Some(g),
+                mag: Some(*m),
+            }));
+        }
+        let o = o.unwrap();
+        let (g, _) = rate(3999.0 / FS);
+        assert_eq!(o.raw_rate_rad_s, g);
+        let cfg = InertialConfig {
+            displacement_leak_s: -1.0,
+            ..Default::default()
+        };
+        let err = InertialEstimator::new(&cfg, [0.0; 3], FS, "estimation.inertial").unwrap_err();
+        assert!(err.to_string().starts_with("estimation.inertial.displacement_leak_s"));
     }
 }

@@ -63,6 +63,12 @@ pub struct KinematicsConfig {
     /// that would ramp the rate by 1 rad/s every second; with the mean removed it becomes a
     /// constant rate offset (≈ bias·τ), which the orientation filter's bias state absorbs.
     pub ang_acc_mean_tau_s: f64,
+    /// Largest rate the full solvers' centripetal term is given, rad/s: beyond it the rate
+    /// is scaled down to this. The free-running full solve is unstable (rate errors feed
+    /// back through the centripetal term at 2|Ω||P|/lever per second); a bound on |Ω| turns
+    /// a runaway into a bounded error while the orientation filter re-anchors the rate.
+    /// Default 5 (a wrist turns at ≲ 1–2 rad/s in microsurgery).
+    pub centripetal_max_rate_rad_s: f64,
 }
 
 /// Default chip positions: chip 0 (x, z) at the origin, chip 1 (y, z) and chip 2 (x, y) 50 mm
@@ -80,6 +86,7 @@ impl Default for KinematicsConfig {
             max_iterations: 5,
             tolerance_rad_s: 1e-10,
             ang_acc_mean_tau_s: 2.0,
+            centripetal_max_rate_rad_s: 5.0,
         }
     }
 }
@@ -99,6 +106,10 @@ impl KinematicsConfig {
         }
         crate::error::positive(&path(s, "tolerance_rad_s"), self.tolerance_rad_s)?;
         crate::error::non_negative(&path(s, "ang_acc_mean_tau_s"), self.ang_acc_mean_tau_s)?;
+        crate::error::positive(
+            &path(s, "centripetal_max_rate_rad_s"),
+            self.centripetal_max_rate_rad_s,
+        )?;
         Ok(())
     }
 }
@@ -311,8 +322,17 @@ impl DifferentialKinematics {
         // rate's increment plus that mean.
         let mean = self.ang_acc_mean;
         let mut w = w - t * mean;
+        let max_rate = self.cfg.centripetal_max_rate_rad_s;
+        let clamp = |v: Vector3<f64>| {
+            let n = v.norm();
+            if n > max_rate {
+                v * (max_rate / n)
+            } else {
+                v
+            }
+        };
         let resid = |a: &Vector3<f64>, w: &Vector3<f64>| {
-            f - self.model(a, &((w - prev) / t + mean), &(w - offset))
+            f - self.model(a, &((w - prev) / t + mean), &clamp(w - offset))
         };
         let mut r = resid(&a, &w);
         let mut cost = r.norm_squared();
@@ -320,7 +340,7 @@ impl DifferentialKinematics {
         let mut iterations = 0;
         for _ in 0..self.cfg.max_iterations {
             iterations += 1;
-            let wt = w - offset;
+            let wt = clamp(w - offset);
             let mut j = Matrix6::zeros();
             for c in 0..6 {
                 let (e, p) = (&self.axis[c], &self.pos[c]);

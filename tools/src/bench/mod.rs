@@ -2,6 +2,7 @@
 //! beside the seed's and the issues' anchor figures (ARCHITECTURE.md, principle 5).
 
 pub mod control;
+pub mod estimation;
 pub mod tremor;
 
 use clap::Subcommand;
@@ -16,6 +17,10 @@ pub enum BenchCmd {
     /// controller (none, feedback, feedback_ff, ours) on hold, pointing, tracing and the
     /// clamped floor: tip RMS / max error, reductions, attenuation at 10 Hz.
     Control(control::ControlArgs),
+    /// Estimation in the simulator against truth: orientation error of every filter
+    /// (quaternion KF on differential or 3-gyro rate, TRIAD, pure integration, tracker), body
+    /// rate per source, the seed's angular-resolution table (6A vs 3G-3A), tip displacement.
+    Estimation(estimation::EstimationArgs),
 }
 
 /// Runs a bench; `Err` is a message for the user (bad input, unreadable file).
@@ -23,5 +28,6 @@ pub fn run(cmd: BenchCmd) -> Result<(), String> {
     match cmd {
         BenchCmd::Tremor(a) => tremor::run(&a),
         BenchCmd::Control(a) => control::run(&a),
+        BenchCmd::Estimation(a) => estimation::run(&a),
     }
 }

@@ -1,0 +1,613 @@
+//! `steadytip bench estimation`: issue 4's estimation figures in the simulator, against truth.
+//!
+//! Set-up: the simulated instrument, the sensing stage and the estimation stage in one process
+//! (open loop: the manipulator stays at neutral, which does not change the handle's motion),
+//! one seed, so every filter sees the same samples. Beside the stage, the same samples feed
+//! the inertial chain with each differential solver (analytic Ω² ≈ 0, Gauss–Newton,
+//! Levenberg–Marquardt) and with a simulated conventional 3-gyro IMU (the seed's 3G-3A: the
+//! true body rate plus white noise of `--gyro-noise-deg-s`), and the plain alternatives:
+//! TRIAD alone, pure integration of the differential rate from the true initial attitude, the
+//! raw tracker quaternion, naive double integration of the gravity-removed acceleration.
+//!
+//! Truth: `Instrument::hand_pose` (attitude; body rate by a ±0.1 ms central difference of the
+//! attitude, error ~1e-8 rad/s), `truth.null_tip_pos_m` (tip). Inertial displacement is
+//! scored in the band it estimates: truth and the tracker's null tip go through the same
+//! first-order leak (`estimation.inertial.displacement_leak_s`).
+//!
+//! Without `--calibration` the simulator's deterministic sensor errors that a calibration
+//! removes (bias/scale, cross-axis, non-linearity, misalignment, hard/soft iron) are switched
+//! off and the sensing stage uses the nominal numbers: the figures are then those of a
+//! calibrated instrument with the seed's stochastic errors (white noise, random walk, bias
+//! instability), temperature drift and quantisation. With `--calibration FILE` every effect
+//! is on and the sensing stage loads the file (`steadytip calibrate`).
+
+use serde::Serialize;
+use std::path::PathBuf;
+use steadytip_contract::{VALID_MAG, VALID_TRACKER};
+use steadytip_models::inertial::{
+    differential_orientation_defaults, InertialConfig, InertialEstimator, InertialInput,
+    RateSource,
+};
+use steadytip_models::kinematics::{DifferentialKinematics, KinematicsSolver};
+use steadytip_models::orientation::{
+    dcm_to_quat, propagate, quat_angle_between, quat_to_rotvec, triad, OrientationKfConfig, Quat,
+};
+use steadytip_models::{Estimator, PipelineConfig, Sensing};
+use steadytip_sim::{scenarios, Instrument, SimConfig};
+
+#[derive(clap::Args)]
+pub struct EstimationArgs {
+    /// Print JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Seconds simulated (2 kHz), warm-up included.
+    #[arg(long, default_value_t = 20.0)]
+    pub duration: f64,
+    /// Seconds excluded from scoring at the start (filters converge).
+    #[arg(long, default_value_t = 3.0)]
+    pub warmup: f64,
+    /// Seed of the simulator (hand motion, noise).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Scenario (hold, pointing, tracing, clamped, …).
+    #[arg(long, default_value = "hold")]
+    pub scenario: String,
+    /// White noise of the conventional IMU's rate gyros, °/s per 2 kHz sample (seed: Tokin
+    /// CG-L43D in the 3G-3A IMU, 1.41 °/s).
+    #[arg(long, default_value_t = 1.41)]
+    pub gyro_noise_deg_s: f64,
+    /// Sensing calibration file (`steadytip calibrate`); with it every simulated sensor error
+    /// is on.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// TOML file whose `[estimation]` section sets the stage and the inertial chains (else
+    /// the defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// Orientation error of one filter against truth, after the warm-up.
+#[derive(Debug, Clone, Serialize)]
+pub struct OrientationRow {
+    pub filter: String,
+    pub rms_deg: f64,
+    pub max_deg: f64,
+    /// RMS over the first and the last minute scored (or the first and last sixth of the run
+    /// when shorter than six minutes): drift shows as last ≫ first.
+    pub rms_first_deg: f64,
+    pub rms_last_deg: f64,
+}
+
+/// Body-rate error of one source against truth, per body axis (std, °/s).
+#[derive(Debug, Clone, Serialize)]
+pub struct RateRow {
+    pub source: String,
+    pub std_deg_s: [f64; 3],
+    pub rms_deg_s: [f64; 3],
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TipRow {
+    pub estimate: String,
+    pub rms_um: f64,
+    pub max_um: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ResolutionRow {
+    pub axis: String,
+    pub gyro_3g3a_deg_s: f64,
+    pub accel_6a_deg_s: f64,
+    pub reduction_pct: f64,
+    pub improvement: f64,
+    pub seed_3g3a_deg_s: f64,
+    pub seed_6a_deg_s: f64,
+    pub seed_improvement: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct NoiseFigures {
+    pub accel_white_mps2_per_sample: f64,
+    pub accel_random_walk_mps2_sqrt_s: f64,
+    pub accel_bias_instability_mps2: f64,
+    pub gyro_white_deg_s_per_sample: f64,
+    pub mag_white_ut: f64,
+    pub tracker_pos_m: f64,
+    pub tracker_rot_rad: f64,
+    pub accel_pos_body_m: [[f64; 3]; 3],
+    /// Predicted 1σ of Ω̇ per sample from the geometry (σ²·diag(H⁻¹H⁻ᵀ)), rad/s².
+    pub predicted_ang_acc_sigma_rad_s2: [f64; 3],
+    pub calibrated_errors_off: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub scenario: String,
+    pub seed: u64,
+    pub duration_s: f64,
+    pub warmup_s: f64,
+    pub noise: NoiseFigures,
+    pub orientation: Vec<OrientationRow>,
+    pub rate: Vec<RateRow>,
+    pub resolution: Vec<ResolutionRow>,
+    pub tip: Vec<TipRow>,
+    pub tip_band_signal_rms_um: f64,
+}
+
+fn sim_config(args: &EstimationArgs) -> Result<SimConfig, String> {
+    let mut t = scenarios::load(&args.scenario).map_err(|e| e.to_string())?;
+    t.insert("seed".into(), toml::Value::Integer(args.seed as i64));
+    let mut cfg: SimConfig = toml::Value::Table(t)
+        .try_into()
+        .map_err(|e| format!("scenario {}: {e}", args.scenario))?;
+    if args.calibration.is_none() {
+        let imu = &mut cfg.imu;
+        imu.bias_scale.enabled = false;
+        imu.cross_axis.enabled = false;
+        imu.nonlinearity.enabled = false;
+        imu.misalignment.enabled = false;
+        imu.mag_iron.enabled = false;
+    }
+    Ok(cfg)
+}
+
+/// Running orientation error statistics.
+#[derive(Default)]
+struct AngleAcc {
+    sq: f64,
+    max: f64,
+    n: u64,
+    first_sq: f64,
+    first_n: u64,
+    last: Vec<f64>,
+}
+
+impl AngleAcc {
+    fn add(&mut self, e_rad: f64, in_first: bool) {
+        let e = e_rad.to_degrees();
+        self.sq += e * e;
+        self.max = self.max.max(e);
+        self.n += 1;
+        if in_first {
+            self.first_sq += e * e;
+            self.first_n += 1;
+        }
+        self.last.push(e);
+    }
+    fn row(&self, name: &str, last_n: usize) -> OrientationRow {
+        let tail = &self.last[self.last.len().saturating_sub(last_n)..];
+        let rms = |s: f64, n: u64| (s / n.max(1) as f64).sqrt();
+        OrientationRow {
+            filter: name.to_string(),
+            rms_deg: rms(self.sq, self.n),
+            max_deg: self.max,
+            rms_first_deg: rms(self.first_sq, self.first_n),
+            rms_last_deg: rms(tail.iter().map(|e| e * e).sum(), tail.len() as u64),
+        }
+    }
+}
+
+#[derive(Default)]
+struct RateAcc {
+    sum: [f64; 3],
+    sq: [f64; 3],
+    n: u64,
+}
+
+impl RateAcc {
+    fn add(&mut self, est: &[f64; 3], truth: &[f64; 3]) {
+        for i in 0..3 {
+            let e = (est[i] - truth[i]).to_degrees();
+            self.sum[i] += e;
+            self.sq[i] += e * e;
+        }
+        self.n += 1;
+    }
+    fn row(&self, name: &str) -> RateRow {
+        let n = self.n.max(1) as f64;
+        RateRow {
+            source: name.to_string(),
+            std_deg_s: std::array::from_fn(|i| {
+                (self.sq[i] / n - (self.sum[i] / n).powi(2)).max(0.0).sqrt()
+            }),
+            rms_deg_s: std::array::from_fn(|i| (self.sq[i] / n).sqrt()),
+        }
+    }
+}
+
+#[derive(Default)]
+struct TipAcc {
+    sq: f64,
+    max: f64,
+    n: u64,
+}
+
+impl TipAcc {
+    fn add(&mut self, est: &[f64; 3], truth: &[f64; 3]) {
+        let e2: f64 = (0..3).map(|i| (est[i] - truth[i]).powi(2)).sum();
+        self.sq += e2;
+        self.max = self.max.max(e2.sqrt());
+        self.n += 1;
+    }
+    fn row(&self, name: &str) -> TipRow {
+        TipRow {
+            estimate: name.to_string(),
+            rms_um: (self.sq / self.n.max(1) as f64).sqrt() * 1e6,
+            max_um: self.max * 1e6,
+        }
+    }
+}
+
+/// Deterministic standard normal draws (xorshift64* + Box–Muller) for the simulated gyro.
+struct Gauss(u64, Option<f64>);
+
+impl Gauss {
+    fn uniform(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let r = self.0.wrapping_mul(0x2545_F491_4F6C_DD1D);
+        ((r >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    fn next(&mut self) -> f64 {
+        if let Some(v) = self.1.take() {
+            return v;
+        }
+        let (u1, u2) = (self.uniform(), self.uniform());
+        let r = (-2.0 * u1.ln()).sqrt();
+        let a = 2.0 * std::f64::consts::PI * u2;
+        self.1 = Some(r * a.sin());
+        r * a.cos()
+    }
+}
+
+fn quat_of(q: &nalgebra::UnitQuaternion<f64>) -> Quat {
+    [q.w, q.i, q.j, q.k]
+}
+
+/// Quaternion-KF tuning for a gyro with white noise `sigma_rad_s` per sample at `rate_hz`:
+/// ARW = σ/√rate; the simulated gyro has no bias, so a small bias walk.
+fn gyro_orientation(sigma_rad_s: f64, rate_hz: f64) -> OrientationKfConfig {
+    OrientationKfConfig {
+        gyro_arw_rad_s_sqrt_hz: sigma_rad_s / rate_hz.sqrt(),
+        gyro_bias_rw_rad_s_sqrt_s: 1e-4,
+        gyro_bias_init_rad_s: 0.01,
+        ..differential_orientation_defaults()
+    }
+}
+
+pub fn report(args: &EstimationArgs) -> Result<Report, String> {
+    if !(args.duration.is_finite() && args.warmup >= 0.0 && args.duration > args.warmup + 1.0) {
+        return Err(format!(
+            "--duration must exceed --warmup + 1 s (got {} and {})",
+            args.duration, args.warmup
+        ));
+    }
+    if !(args.gyro_noise_deg_s.is_finite() && args.gyro_noise_deg_s > 0.0) {
+        return Err(format!(
+            "--gyro-noise-deg-s must be > 0 (got {})",
+            args.gyro_noise_deg_s
+        ));
+    }
+    let sim = sim_config(args)?;
+    let mut inst = Instrument::new(&sim).map_err(|e| e.to_string())?;
+    let mut pcfg = PipelineConfig::default();
+    if let Some(p) = &args.config {
+        let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+        let t: toml::Table =
+            toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+        if let Some(v) = t.get("estimation").cloned() {
+            pcfg.estimation = v
+                .try_into()
+                .map_err(|e| format!("{}: [estimation]: {e}", p.display()))?;
+        }
+    }
+    pcfg.sensing.calibration_file = args
+        .calibration
+        .as_ref()
+        .map(|p| p.to_string_lossy().into_owned());
+    let mut sensing = Sensing::new(&pcfg.sensing).map_err(|e| e.to_string())?;
+    let mut stage = Estimator::new(&pcfg.estimation).map_err(|e| e.to_string())?;
+    let rate_hz = pcfg.estimation.rate_hz;
+    let tip_body = pcfg.estimation.tip_offset_body_m;
+    let base = pcfg.estimation.inertial.clone();
+    let with_solver = |s: KinematicsSolver| {
+        let mut c = base.clone();
+        c.kinematics.solver = s;
+        c
+    };
+    let solvers = [
+        ("analytic (Ω²≈0)", KinematicsSolver::Analytic),
+        ("gauss-newton", KinematicsSolver::GaussNewton),
+        ("levenberg-marquardt", KinematicsSolver::LevenbergMarquardt),
+    ];
+    let mut inertial: Vec<InertialEstimator> = solvers
+        .iter()
+        .map(|(_, s)| InertialEstimator::new(&with_solver(*s), tip_body, rate_hz, "bench"))
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    let gyro_sigma = args.gyro_noise_deg_s.to_radians();
+    let gyro_cfg = InertialConfig {
+        rate_source: RateSource::Gyro,
+        orientation: gyro_orientation(gyro_sigma, rate_hz),
+        ..base.clone()
+    };
+    let mut gyro_est = InertialEstimator::new(&gyro_cfg, tip_body, rate_hz, "bench")
+        .map_err(|e| e.to_string())?;
+    let mut gauss = Gauss(0x9E37_79B9_7F4A_7C15 ^ args.seed.wrapping_mul(0xD1B5_4A32_D192_ED03), None);
+
+    let n = (args.duration * rate_hz).round() as u64;
+    let warm = (args.warmup * rate_hz).round() as u64;
+    let scored = n - warm;
+    // "First" / "last" windows: one minute, or a sixth of the scored run if shorter.
+    let window = ((60.0 * rate_hz) as u64).min(scored / 6).max(1);
+
+    let names_q = [
+        "quaternion KF (differential + TRIAD): the stage",
+        "quaternion KF, analytic solver",
+        "quaternion KF, levenberg-marquardt",
+        "quaternion KF (3-gyro IMU + TRIAD)",
+        "TRIAD only",
+        "pure integration of the differential rate",
+        "tracker quaternion (raw)",
+    ];
+    let mut q_acc: Vec<AngleAcc> = (0..names_q.len()).map(|_| AngleAcc::default()).collect();
+    let mut r_acc: Vec<RateAcc> = (0..5).map(|_| RateAcc::default()).collect();
+    let mut tip_acc: Vec<TipAcc> = (0..3).map(|_| TipAcc::default()).collect();
+    let mut signal = TipAcc::default();
+
+    let leak = (-1.0 / (base.displacement_leak_s * rate_hz)).exp();
+    let dt = 1.0 / rate_hz;
+    let mut q_int: Option<Quat> = None;
+    let mut prev_truth_null: Option<[f64; 3]> = None;
+    let mut prev_tracker_null: Option<[f64; 3]> = None;
+    let (mut d_truth, mut d_tracker, mut d_naive, mut v_naive) =
+        ([0.0; 3], [0.0; 3], [0.0; 3], [0.0; 3]);
+
+    for k in 0..n {
+        let (raw, truth) = inst.sample(k);
+        let cal = sensing.step(&raw);
+        let state = stage.step(&cal);
+        let t = k as f64 * dt;
+        let pose = inst.hand_pose(t);
+        let q_true = quat_of(&pose.orientation);
+        let h = 1e-4;
+        let (qa, qb) = (
+            inst.hand_pose(t - h).orientation,
+            inst.hand_pose(t + h).orientation,
+        );
+        let rv = quat_to_rotvec(&quat_of(&(qa.inverse() * qb)));
+        let w_true = rv.map(|v| v / (2.0 * h));
+
+        let accel_ok = cal.valid_mask & 0x3f == 0x3f;
+        let input = InertialInput {
+            seq: k,
+            accel_mps2: accel_ok.then_some(cal.accel_mps2),
+            gyro_rad_s: None,
+            mag: (cal.valid_mask & VALID_MAG != 0).then_some(cal.mag_ut),
+        };
+        let outs: Vec<_> = inertial.iter_mut().map(|e| e.step(&input)).collect();
+        let gyro = w_true.map(|w| w + gyro_sigma * gauss.next());
+        let go = gyro_est.step(&InertialInput {
+            gyro_rad_s: Some(gyro),
+            ..input
+        });
+        let gn = &outs[1];
+        let qi = q_int.get_or_insert(q_true);
+        *qi = propagate(qi, &gn.raw_rate_rad_s, dt);
+        let triad_q = triad(&gn.specific_force_mps2, &cal.mag_ut)
+            .ok()
+            .map(|c| dcm_to_quat(&c));
+
+        // Inertial tremor-band truth and the tracker's null tip in the same band.
+        let tn = truth.null_tip_pos_m;
+        if let Some(p) = prev_truth_null {
+            for i in 0..3 {
+                d_truth[i] = leak * d_truth[i] + (tn[i] - p[i]);
+            }
+        }
+        prev_truth_null = Some(tn);
+        if cal.valid_mask & VALID_TRACKER != 0 {
+            let sn = state.null_tip_pos_m;
+            if let Some(p) = prev_tracker_null {
+                for i in 0..3 {
+                    d_tracker[i] = leak * d_tracker[i] + (sn[i] - p[i]);
+                }
+            }
+            prev_tracker_null = Some(sn);
+        }
+        // Naive: integrate the gravity-removed acceleration twice (same leak on position).
+        for i in 0..3 {
+            v_naive[i] += dt * gn.accel_world_mps2[i];
+            d_naive[i] = leak * d_naive[i] + dt * v_naive[i];
+        }
+
+        if k < warm {
+            continue;
+        }
+        let first = k < warm + window;
+        let est_q = [
+            state.imu_quat,
+            outs[0].q,
+            outs[2].q,
+            go.q,
+            triad_q.unwrap_or([f64::NAN; 4]),
+            *qi,
+            cal.handle_quat,
+        ];
+        for (a, q) in q_acc.iter_mut().zip(&est_q) {
+            if q.iter().all(|v| v.is_finite()) {
+                a.add(quat_angle_between(q, &q_true), first);
+            }
+        }
+        r_acc[0].add(&state.imu_rate_rad_s, &w_true);
+        r_acc[1].add(&outs[0].rate_rad_s, &w_true);
+        r_acc[2].add(&outs[2].rate_rad_s, &w_true);
+        r_acc[3].add(&go.rate_rad_s, &w_true);
+        r_acc[4].add(&gyro, &w_true);
+        tip_acc[0].add(&state.imu_tip_disp_m, &d_truth);
+        tip_acc[1].add(&d_tracker, &d_truth);
+        tip_acc[2].add(&d_naive, &d_truth);
+        signal.add(&d_truth, &[0.0; 3]);
+    }
+
+    let last_n = window as usize;
+    let orientation = names_q
+        .iter()
+        .zip(&q_acc)
+        .map(|(name, a)| a.row(name, last_n))
+        .collect();
+    let rate: Vec<RateRow> = [
+        "differential + QKF (gauss-newton): the stage",
+        "differential + QKF (analytic)",
+        "differential + QKF (levenberg-marquardt)",
+        "3-gyro + QKF",
+        "3-gyro raw",
+    ]
+    .iter()
+    .zip(&r_acc)
+    .map(|(name, a)| a.row(name))
+    .collect();
+
+    // The seed's table compares the rate error std of the two IMUs: 3G-3A as its gyros read
+    // (raw), 6A as the fused differential estimate.
+    let seed = [(1.41, 1.08e-2), (1.41, 1.08e-2), (1.41, 4.42e-2)];
+    let resolution = ["x", "y", "z"]
+        .iter()
+        .enumerate()
+        .map(|(i, axis)| {
+            let g = rate[4].std_deg_s[i];
+            let a = rate[0].std_deg_s[i];
+            ResolutionRow {
+                axis: axis.to_string(),
+                gyro_3g3a_deg_s: g,
+                accel_6a_deg_s: a,
+                reduction_pct: 100.0 * (1.0 - a / g),
+                improvement: g / a,
+                seed_3g3a_deg_s: seed[i].0,
+                seed_6a_deg_s: seed[i].1,
+                seed_improvement: seed[i].0 / seed[i].1,
+            }
+        })
+        .collect();
+
+    let kin = DifferentialKinematics::new(&base.kinematics, rate_hz, "estimation.inertial.kinematics")
+        .map_err(|e| e.to_string())?;
+    let noise_cfg = &sim.imu.noise;
+    let white = if noise_cfg.enabled {
+        noise_cfg.vrw_mps2_per_sqrt_hz * rate_hz.sqrt()
+    } else {
+        0.0
+    };
+    let (_, ang_sigma, _) = kin.resolution(white, 1.0);
+    Ok(Report {
+        scenario: args.scenario.clone(),
+        seed: args.seed,
+        duration_s: args.duration,
+        warmup_s: args.warmup,
+        noise: NoiseFigures {
+            accel_white_mps2_per_sample: white,
+            accel_random_walk_mps2_sqrt_s: noise_cfg.arw_mps2_per_sqrt_s,
+            accel_bias_instability_mps2: noise_cfg.bias_instability_mps2,
+            gyro_white_deg_s_per_sample: args.gyro_noise_deg_s,
+            mag_white_ut: noise_cfg.mag_white_ut,
+            tracker_pos_m: sim.tracker.noise.pos_m,
+            tracker_rot_rad: sim.tracker.noise.rot_rad,
+            accel_pos_body_m: sim.imu.accel_pos_body_m,
+            predicted_ang_acc_sigma_rad_s2: ang_sigma,
+            calibrated_errors_off: args.calibration.is_none(),
+        },
+        orientation,
+        rate,
+        resolution,
+        tip: vec![
+            tip_acc[0].row("inertial (augmented-state KF): the stage"),
+            tip_acc[1].row("tracker null tip (CA KF), same band"),
+            tip_acc[2].row("naive double integration, same band"),
+        ],
+        tip_band_signal_rms_um: signal.row("").rms_um,
+    })
+}
+
+pub fn run(args: &EstimationArgs) -> Result<(), String> {
+    let r = report(args)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?
+        );
+        return Ok(());
+    }
+    let nz = &r.noise;
+    println!(
+        "estimation in the simulator: scenario {}, seed {}, {} s at 2 kHz (first {} s not scored), {}",
+        r.scenario,
+        r.seed,
+        r.duration_s,
+        r.warmup_s,
+        if nz.calibrated_errors_off {
+            "calibratable sensor errors off (a calibrated instrument)"
+        } else {
+            "every sensor error on, sensing with the calibration file"
+        }
+    );
+    println!(
+        "noise: accelerometers {:.1} mm/s² white per sample, random walk {:.1e} m/s²/√s, bias instability {:.1e} m/s²; gyros (3G-3A) {:.2} °/s; magnetometer {:.2} µT; tracker {:.0} µm / {:.1e} rad",
+        nz.accel_white_mps2_per_sample * 1e3,
+        nz.accel_random_walk_mps2_sqrt_s,
+        nz.accel_bias_instability_mps2,
+        nz.gyro_white_deg_s_per_sample,
+        nz.mag_white_ut,
+        nz.tracker_pos_m * 1e6,
+        nz.tracker_rot_rad
+    );
+    println!(
+        "accelerometer chips at {:?} m; predicted Ω̇ σ per sample {:.3?} rad/s²",
+        nz.accel_pos_body_m, nz.predicted_ang_acc_sigma_rad_s2
+    );
+    println!("\norientation error vs truth (°)");
+    println!(
+        "{:<50} {:>8} {:>8} {:>10} {:>10}",
+        "filter", "rms", "max", "rms first", "rms last"
+    );
+    for o in &r.orientation {
+        println!(
+            "{:<50} {:>8.3} {:>8.3} {:>10.3} {:>10.3}",
+            o.filter, o.rms_deg, o.max_deg, o.rms_first_deg, o.rms_last_deg
+        );
+    }
+    println!("\nbody-rate error vs truth, std per axis x / y / z (°/s)");
+    for x in &r.rate {
+        println!(
+            "{:<50} {:>9.4} {:>9.4} {:>9.4}",
+            x.source, x.std_deg_s[0], x.std_deg_s[1], x.std_deg_s[2]
+        );
+    }
+    println!("\nangular resolution, all-accelerometer (6A) vs conventional (3G-3A) IMU (seed 000 table)");
+    println!(
+        "{:<5} {:>12} {:>12} {:>10} {:>9} | {:>10} {:>10} {:>8}",
+        "axis", "3G-3A °/s", "6A °/s", "reduction", "improv.", "seed 3G3A", "seed 6A", "seed ×"
+    );
+    for x in &r.resolution {
+        println!(
+            "{:<5} {:>12.4} {:>12.5} {:>9.1}% {:>8.1}× | {:>10.2} {:>10.2e} {:>7.0}×",
+            x.axis,
+            x.gyro_3g3a_deg_s,
+            x.accel_6a_deg_s,
+            x.reduction_pct,
+            x.improvement,
+            x.seed_3g3a_deg_s,
+            x.seed_6a_deg_s,
+            x.seed_improvement
+        );
+    }
+    println!(
+        "\ntip displacement in the tremor band (leak {} s), error vs truth (µm); truth band RMS {:.2} µm",
+        steadytip_models::inertial::InertialConfig::default().displacement_leak_s,
+        r.tip_band_signal_rms_um
+    );
+    for x in &r.tip {
+        println!("{:<50} {:>10.2} {:>10.2}", x.estimate, x.rms_um, x.max_um);
+    }
+    Ok(())
+}
