@@ -14,11 +14,23 @@ use steadytip_models::{Estimator, EstimatorConfig};
 fn sample(k: u64) -> CalibratedSample {
     let t = k as f64 / 2000.0;
     let w0 = 2.0 * PI * 8.0;
-    let w = [0.05 * (w0 * t).sin(), 0.08 * (w0 * t).cos(), 0.03 * (w0 * t).sin()];
-    let wd = [0.05 * w0 * (w0 * t).cos(), -0.08 * w0 * (w0 * t).sin(), 0.03 * w0 * (w0 * t).cos()];
+    let w = [
+        0.05 * (w0 * t).sin(),
+        0.08 * (w0 * t).cos(),
+        0.03 * (w0 * t).sin(),
+    ];
+    let wd = [
+        0.05 * w0 * (w0 * t).cos(),
+        -0.08 * w0 * (w0 * t).sin(),
+        0.03 * w0 * (w0 * t).cos(),
+    ];
     let pos = steadytip_models::kinematics::DEFAULT_ACCEL_POS_BODY_M;
     let cross = |a: [f64; 3], b: [f64; 3]| {
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
     };
     let mut accel = [0.0; 6];
     for c in 0..6 {

@@ -226,7 +226,12 @@ mod tests {
             }
         }
         let rms = |x: f64| (x / count as f64).sqrt();
-        assert!(rms(ev2) < 0.2 * rms(v2), "velocity error {} of {}", rms(ev2), rms(v2));
+        assert!(
+            rms(ev2) < 0.2 * rms(v2),
+            "velocity error {} of {}",
+            rms(ev2),
+            rms(v2)
+        );
         // Bias tracked to a fraction of the tremor acceleration amplitude.
         assert!(rms(eb2) < 0.02, "bias error {}", rms(eb2));
         assert!(naive_v > 0.1, "naive velocity {naive_v}");
@@ -247,6 +252,8 @@ mod tests {
             ..Default::default()
         };
         let e = AugmentedKf::new(&cfg, 2000.0, "estimation.askf").unwrap_err();
-        assert!(e.to_string().starts_with("estimation.askf.velocity_spread_mps:"));
+        assert!(e
+            .to_string()
+            .starts_with("estimation.askf.velocity_spread_mps:"));
     }
 }

@@ -5,7 +5,9 @@
 
 use crate::error::{below_nyquist, finite, path, positive, ModelError};
 use crate::filters::Butterworth2;
-use crate::inertial::{inertial_flags, InertialConfig, InertialEstimator, InertialInput, RateSource};
+use crate::inertial::{
+    inertial_flags, InertialConfig, InertialEstimator, InertialInput, RateSource,
+};
 use crate::kalman::CaKalman1;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};

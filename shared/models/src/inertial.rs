@@ -187,7 +187,8 @@ impl InertialEstimator {
         for (i, v) in tip_body_m.iter().enumerate() {
             crate::error::finite(&format!("tip_body_m[{i}]"), *v)?;
         }
-        let kin = DifferentialKinematics::new(&cfg.kinematics, rate_hz, &path(section, "kinematics"))?;
+        let kin =
+            DifferentialKinematics::new(&cfg.kinematics, rate_hz, &path(section, "kinematics"))?;
         let qkf = OrientationKf::new(&cfg.orientation)
             .map_err(|e| ModelError::invalid(path(section, "orientation"), e.to_string()))?;
         let askf0 = AugmentedKf::new(&cfg.askf, rate_hz, &path(section, "askf"))?;
@@ -219,7 +220,9 @@ impl InertialEstimator {
 
     pub fn step(&mut self, s: &InertialInput) -> InertialOutput {
         let mut flags = 0;
-        let gap = self.last_seq.map_or(0, |l| s.seq.saturating_sub(l).saturating_sub(1));
+        let gap = self
+            .last_seq
+            .map_or(0, |l| s.seq.saturating_sub(l).saturating_sub(1));
         if gap > 0 {
             flags |= inertial_flags::GAP;
             if gap > u64::from(self.cfg.max_gap_samples) {
@@ -424,7 +427,8 @@ mod tests {
     }
 
     fn est() -> InertialEstimator {
-        InertialEstimator::new(&InertialConfig::default(), [0.0, 0.0, 0.18], FS, "inertial").unwrap()
+        InertialEstimator::new(&InertialConfig::default(), [0.0, 0.0, 0.18], FS, "inertial")
+            .unwrap()
     }
 
     #[test]
@@ -479,17 +483,26 @@ mod tests {
                 "non-finite output at {k}"
             );
             if (20_000..20_020).contains(&k) || (24_000..24_040).contains(&k) {
-                assert_ne!(o.flags & inertial_flags::COASTED, 0, "sample {k} not flagged");
+                assert_ne!(
+                    o.flags & inertial_flags::COASTED,
+                    0,
+                    "sample {k} not flagged"
+                );
             }
             if k == 28_100 {
                 assert_ne!(o.flags & inertial_flags::GAP, 0);
                 assert_eq!(o.flags & inertial_flags::RESTARTED, 0);
             }
-            if k > 4000 && ![20_000..20_020, 24_000..24_040, 28_100..28_101]
-                .iter()
-                .any(|r| r.contains(&k))
+            if k > 4000
+                && ![20_000..20_020, 24_000..24_040, 28_100..28_101]
+                    .iter()
+                    .any(|r| r.contains(&k))
             {
-                assert_eq!(o.flags & (inertial_flags::COASTED | inertial_flags::GAP), 0, "{k}");
+                assert_eq!(
+                    o.flags & (inertial_flags::COASTED | inertial_flags::GAP),
+                    0,
+                    "{k}"
+                );
             }
             err[k] = quat_angle_between(&o.q, q);
         }
@@ -515,7 +528,9 @@ mod tests {
             (after - clean_after).abs() < 0.2 * clean_after,
             "after {after} vs clean {clean_after}"
         );
-        eprintln!("clean RMS {clean_rms} rad, after faults {after} vs {clean_after}, worst extra {worst}");
+        eprintln!(
+            "clean RMS {clean_rms} rad, after faults {after} vs {clean_after}, worst extra {worst}"
+        );
         // A far too long gap restarts instead of extrapolating.
         let o = e.step(&InertialInput {
             seq: 100_000,
@@ -555,7 +570,10 @@ mod tests {
         }
         eprintln!("last second: fused max {fused_last} rad, integration max {int_last} rad");
         assert!(fused_last < 0.02, "fused {fused_last}");
-        assert!(int_last > 10.0 * fused_last, "integration {int_last} vs {fused_last}");
+        assert!(
+            int_last > 10.0 * fused_last,
+            "integration {int_last} vs {fused_last}"
+        );
     }
 
     #[test]
@@ -584,6 +602,8 @@ mod tests {
             ..Default::default()
         };
         let err = InertialEstimator::new(&cfg, [0.0; 3], FS, "estimation.inertial").unwrap_err();
-        assert!(err.to_string().starts_with("estimation.inertial.displacement_leak_s"));
+        assert!(err
+            .to_string()
+            .starts_with("estimation.inertial.displacement_leak_s"));
     }
 }

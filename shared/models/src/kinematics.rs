@@ -224,7 +224,11 @@ impl DifferentialKinematics {
 
     /// The running mean of Ω̇ currently removed before integration, rad/s².
     pub fn ang_acc_mean_rad_s2(&self) -> [f64; 3] {
-        [self.ang_acc_mean.x, self.ang_acc_mean.y, self.ang_acc_mean.z]
+        [
+            self.ang_acc_mean.x,
+            self.ang_acc_mean.y,
+            self.ang_acc_mean.z,
+        ]
     }
 
     /// Model of the six channels for `[A, Ω̇]` and rate `w`.
@@ -245,7 +249,11 @@ impl DifferentialKinematics {
         f_mps2: &[f64; 6],
         rate_offset_rad_s: &[f64; 3],
     ) -> Option<KinematicsOutput> {
-        if !f_mps2.iter().chain(rate_offset_rad_s).all(|v| v.is_finite()) {
+        if !f_mps2
+            .iter()
+            .chain(rate_offset_rad_s)
+            .all(|v| v.is_finite())
+        {
             self.coast(1);
             return None;
         }
@@ -491,8 +499,7 @@ mod tests {
         // misses the centripetal term |Ω|²·|P| ≈ 1.4²·0.05 ≈ 0.1 m/s², i.e. Ω̇ wrong by up to
         // ~10 rad/s² over the 10 mm lever (free-running, that integrates to rad/s in a second).
         let (_, _, an, _) = run(KinematicsSolver::Analytic, 1.0, 1.0, 0.0, true);
-        let (gn, gn_acc, gn_wdot, gn_it) =
-            run(KinematicsSolver::GaussNewton, 1.0, 1.0, 0.0, true);
+        let (gn, gn_acc, gn_wdot, gn_it) = run(KinematicsSolver::GaussNewton, 1.0, 1.0, 0.0, true);
         let (lm, _, lm_wdot, lm_it) =
             run(KinematicsSolver::LevenbergMarquardt, 1.0, 1.0, 0.0, true);
         eprintln!("anchored max Ω̇ error: analytic {an}, gauss-newton {gn_wdot}, levenberg-marquardt {lm_wdot} rad/s²");
@@ -517,7 +524,9 @@ mod tests {
         // analytic solution's bias does (×2).
         let (gn, _, _, _) = run(KinematicsSolver::GaussNewton, 1.0, 1.0, 0.0, false);
         let (an, _, _, _) = run(KinematicsSolver::Analytic, 1.0, 1.0, 0.0, false);
-        eprintln!("free-running max rate error at 0.25 / 0.5 / 1 s: gauss-newton {gn:?}, analytic {an:?}");
+        eprintln!(
+            "free-running max rate error at 0.25 / 0.5 / 1 s: gauss-newton {gn:?}, analytic {an:?}"
+        );
         assert!(gn[1] > 5.0 * gn[0], "gauss-newton {gn:?}");
         assert!(an[1] < 3.0 * an[0], "analytic {an:?}");
     }
@@ -529,7 +538,10 @@ mod tests {
         // term's integral (≤ 5e-4/0.01 · 0.5 s = 0.025 rad/s).
         let (an, _, _, _) = run(KinematicsSolver::Analytic, 0.0, 0.5, 0.0, false);
         let (gn, _, _, _) = run(KinematicsSolver::GaussNewton, 0.0, 0.5, 0.0, false);
-        assert!(an[2] < 0.025 && gn[2] < RIGHT_ENDPOINT_BOUND, "{an:?} {gn:?}");
+        assert!(
+            an[2] < 0.025 && gn[2] < RIGHT_ENDPOINT_BOUND,
+            "{an:?} {gn:?}"
+        );
     }
 
     #[test]
@@ -548,7 +560,11 @@ mod tests {
             k.reset([0.0; 3]);
             let mut o = KinematicsOutput::default();
             for _ in 0..2000 {
-                let mut f = channels(Vector3::new(0.0, 0.0, 9.8), Vector3::zeros(), Vector3::zeros());
+                let mut f = channels(
+                    Vector3::new(0.0, 0.0, 9.8),
+                    Vector3::zeros(),
+                    Vector3::zeros(),
+                );
                 for v in &mut f {
                     *v += sigma * n.gauss();
                 }
@@ -561,7 +577,11 @@ mod tests {
         for i in 0..3 {
             let rms = (sq[i] / runs as f64).sqrt();
             // 40 samples of a χ² with 40 dof: the RMS is within ±35 % at 3σ.
-            assert!((rms / pred[i] - 1.0).abs() < 0.35, "axis {i}: {rms} vs {}", pred[i]);
+            assert!(
+                (rms / pred[i] - 1.0).abs() < 0.35,
+                "axis {i}: {rms} vs {}",
+                pred[i]
+            );
         }
         // Geometry diag(r, L, r): y has the 5× longer lever, so 5× the resolution.
         assert!((pred[0] / pred[1] - 5.0).abs() < 0.5, "{pred:?}");
@@ -573,7 +593,11 @@ mod tests {
         // so Ω̇x reads 1 rad/s² too high. Plain integration ramps the rate by 1 rad/s per
         // second; with the running mean (τ = 2 s) removed the error settles at b·τ = 2 rad/s
         // (to the discrete EMA's 1/(2·2000·2) and the settling e^{−t/τ}) and stays there.
-        let still = channels(Vector3::new(0.0, 0.0, 9.8), Vector3::zeros(), Vector3::zeros());
+        let still = channels(
+            Vector3::new(0.0, 0.0, 9.8),
+            Vector3::zeros(),
+            Vector3::zeros(),
+        );
         let mut f = still;
         f[3] += 0.01;
         let run = |tau: f64, seconds: f64| {
@@ -602,7 +626,10 @@ mod tests {
         let e = DifferentialKinematics::new(&cfg, FS, "estimation.kinematics")
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("estimation.kinematics.accel_pos_body_m:"), "{e}");
+        assert!(
+            e.starts_with("estimation.kinematics.accel_pos_body_m:"),
+            "{e}"
+        );
         let cfg = KinematicsConfig {
             max_iterations: 0,
             ..Default::default()
@@ -610,7 +637,11 @@ mod tests {
         assert!(DifferentialKinematics::new(&cfg, FS, "k").is_err());
         let mut k = solver(KinematicsSolver::LevenbergMarquardt);
         k.reset([0.1, 0.0, 0.0]);
-        let mut f = channels(Vector3::new(0.0, 0.0, 9.8), Vector3::zeros(), Vector3::zeros());
+        let mut f = channels(
+            Vector3::new(0.0, 0.0, 9.8),
+            Vector3::zeros(),
+            Vector3::zeros(),
+        );
         assert!(k.step(&f, &[0.0; 3]).is_some());
         f[3] = f64::NAN;
         assert!(k.step(&f, &[0.0; 3]).is_none());

@@ -25,8 +25,7 @@ use serde::Serialize;
 use std::path::PathBuf;
 use steadytip_contract::{VALID_MAG, VALID_TRACKER};
 use steadytip_models::inertial::{
-    differential_orientation_defaults, InertialConfig, InertialEstimator, InertialInput,
-    RateSource,
+    differential_orientation_defaults, InertialConfig, InertialEstimator, InertialInput, RateSource,
 };
 use steadytip_models::kinematics::{DifferentialKinematics, KinematicsSolver};
 use steadytip_models::orientation::{
@@ -294,8 +293,7 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     let mut pcfg = PipelineConfig::default();
     if let Some(p) = &args.config {
         let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-        let t: toml::Table =
-            toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+        let t: toml::Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
         if let Some(v) = t.get("estimation").cloned() {
             pcfg.estimation = v
                 .try_into()
@@ -332,9 +330,12 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         orientation: gyro_orientation(gyro_sigma, rate_hz),
         ..base.clone()
     };
-    let mut gyro_est = InertialEstimator::new(&gyro_cfg, tip_body, rate_hz, "bench")
-        .map_err(|e| e.to_string())?;
-    let mut gauss = Gauss(0x9E37_79B9_7F4A_7C15 ^ args.seed.wrapping_mul(0xD1B5_4A32_D192_ED03), None);
+    let mut gyro_est =
+        InertialEstimator::new(&gyro_cfg, tip_body, rate_hz, "bench").map_err(|e| e.to_string())?;
+    let mut gauss = Gauss(
+        0x9E37_79B9_7F4A_7C15 ^ args.seed.wrapping_mul(0xD1B5_4A32_D192_ED03),
+        None,
+    );
 
     let n = (args.duration * rate_hz).round() as u64;
     let warm = (args.warmup * rate_hz).round() as u64;
@@ -491,8 +492,9 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         })
         .collect();
 
-    let kin = DifferentialKinematics::new(&base.kinematics, rate_hz, "estimation.inertial.kinematics")
-        .map_err(|e| e.to_string())?;
+    let kin =
+        DifferentialKinematics::new(&base.kinematics, rate_hz, "estimation.inertial.kinematics")
+            .map_err(|e| e.to_string())?;
     let noise_cfg = &sim.imu.noise;
     let white = if noise_cfg.enabled {
         noise_cfg.vrw_mps2_per_sqrt_hz * rate_hz.sqrt()
@@ -583,7 +585,9 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
             x.source, x.std_deg_s[0], x.std_deg_s[1], x.std_deg_s[2]
         );
     }
-    println!("\nangular resolution, all-accelerometer (6A) vs conventional (3G-3A) IMU (seed 000 table)");
+    println!(
+        "\nangular resolution, all-accelerometer (6A) vs conventional (3G-3A) IMU (seed 000 table)"
+    );
     println!(
         "{:<5} {:>12} {:>12} {:>10} {:>9} | {:>10} {:>10} {:>8}",
         "axis", "3G-3A °/s", "6A °/s", "reduction", "improv.", "seed 3G3A", "seed 6A", "seed ×"
