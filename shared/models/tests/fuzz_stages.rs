@@ -106,9 +106,10 @@ fn state() -> impl Strategy<Value = StateSample> {
         (arr::<3>(), arr::<3>(), arr::<3>()),
         (arr::<3>(), arr::<3>(), arr::<3>()),
         (arr::<3>(), arr::<4>(), arr::<3>()),
+        (arr::<4>(), arr::<3>(), arr::<3>()),
     )
         .prop_map(
-            |(header, (tp, tv, ta), (np, nv, na), (hp, hq, hr))| StateSample {
+            |(header, (tp, tv, ta), (np, nv, na), (hp, hq, hr), (iq, ir, id))| StateSample {
                 header,
                 tip_pos_m: tp,
                 tip_vel_mps: tv,
@@ -119,6 +120,9 @@ fn state() -> impl Strategy<Value = StateSample> {
                 handle_pos_m: hp,
                 handle_quat: hq,
                 handle_rate_rad_s: hr,
+                imu_quat: iq,
+                imu_rate_rad_s: ir,
+                imu_tip_disp_m: id,
             },
         )
 }
