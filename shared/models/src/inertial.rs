@@ -1,0 +1,610 @@
+//! The seed-000 inertial estimation chain, a pure state machine: angular rate from the
+//! configured source (differential accelerometers or a gyroscope), quaternion propagation fused
+//! with TRIAD of gravity and magnetic north in the quaternion Kalman filter, gravity removal in
+//! the world frame, the augmented-state KF per world axis and the tip displacement
+//! `Δp_tip = v T + ^W C_B (Ω × P_tip) T` (the seed's tip-displacement equation, its rotation
+//! term per step), kept in the tremor band by a first-order leak.
+
+use crate::askf::{AugmentedKf, AugmentedKfConfig};
+use crate::error::{path, positive, ModelError};
+use crate::kinematics::{DifferentialKinematics, KinematicsConfig};
+use crate::orientation::{
+    orientation_flags, quat_to_dcm, ImuSample, OrientationKf, OrientationKfConfig, Quat,
+    QUAT_IDENTITY, STANDARD_GRAVITY_MPS2,
+};
+use serde::{Deserialize, Serialize};
+
+/// Where the angular rate comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RateSource {
+    /// The seed's instrument: integrated angular acceleration of the accelerometer array.
+    Differential,
+    /// A rate gyroscope (common IMUs).
+    Gyro,
+}
+
+/// Configuration of [`InertialEstimator`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InertialConfig {
+    pub rate_source: RateSource,
+    pub kinematics: KinematicsConfig,
+    /// The quaternion KF. Its "gyro" terms describe the rate source: for the differential
+    /// source the integrated rate walks like a gyro bias (see the defaults).
+    pub orientation: OrientationKfConfig,
+    pub askf: AugmentedKfConfig,
+    /// Time constant of the leak that keeps the inertial displacement in the tremor band
+    /// (first-order high-pass, corner 1/(2πτ)), s. Default 0.5 (0.32 Hz: voluntary motion below
+    /// ~1 Hz is partly kept, drift removed).
+    pub displacement_leak_s: f64,
+    /// Longest gap crossed by prediction, samples; a longer one restarts the filters.
+    pub max_gap_samples: u32,
+}
+
+/// Quaternion-KF defaults for the differential source, from the resolution of the default
+/// geometry (`DifferentialKinematics::resolution` with the ADXL-203's 22.1 mm/s²): the worst
+/// axis has σ_Ω̇ ≈ 3.1 rad/s² per sample over its 10 mm lever, so the integrated rate walks
+/// with K = σ_Ω̇·√T ≈ 0.07 rad/s/√s (the filter's bias random walk); what is left white is the
+/// solver's own discretisation error (1e-4 rad/s/√Hz).
+pub fn differential_orientation_defaults() -> OrientationKfConfig {
+    OrientationKfConfig {
+        gyro_arw_rad_s_sqrt_hz: 1e-4,
+        gyro_bias_rw_rad_s_sqrt_s: 0.07,
+        // The integration starts from rest: the initial rate is known to the hand's stillness.
+        gyro_bias_init_rad_s: 0.05,
+        // Seed figure: σ_A = 22.1/√2 mm/s² for the origin's specific force (two chips per axis).
+        accel_noise_mps2: 0.0156,
+        // Hand-held tremor and slow motion: ~0.3 m/s² of specific force that is not gravity.
+        accel_motion_mps2: 0.3,
+        lever_arm_m: 0.1,
+        // The simulator's HMC-2003-class 0.1 µT white noise (units: µT here).
+        mag_noise: 0.1,
+        // The integrated rate walks fast (K above), so heading must come from the field on a
+        // ~1 s scale: a calibrated magnetometer in a still field (the simulator's has no
+        // disturbance) is trusted to 3 mrad per 1 s correlation time. With the RepoIMU
+        // default (0.05 rad, 30 s) heading follows the drifting rate and is lost within 20 s
+        // (`steadytip bench estimation`: > 100° vs 0.9° RMS).
+        mag_disturbance_rad: 0.003,
+        mag_disturbance_corr_s: 1.0,
+        max_dt_s: 0.05,
+        accel_gate_fraction: 0.5,
+    }
+}
+
+impl Default for InertialConfig {
+    fn default() -> Self {
+        Self {
+            rate_source: RateSource::Differential,
+            kinematics: KinematicsConfig::default(),
+            orientation: differential_orientation_defaults(),
+            askf: AugmentedKfConfig::default(),
+            displacement_leak_s: 0.5,
+            max_gap_samples: 2000,
+        }
+    }
+}
+
+impl InertialConfig {
+    pub fn validate_in(&self, s: &str) -> Result<(), ModelError> {
+        self.kinematics.validate_in(&path(s, "kinematics"))?;
+        self.orientation.validate_in(&path(s, "orientation"))?;
+        self.askf.validate_in(&path(s, "askf"))?;
+        positive(&path(s, "displacement_leak_s"), self.displacement_leak_s)?;
+        if self.max_gap_samples == 0 {
+            return Err(ModelError::invalid(
+                path(s, "max_gap_samples"),
+                "must be ≥ 1 (got 0)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One sample for the inertial chain; `None` = that sensor unusable for this sample.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct InertialInput {
+    /// Sample number: its gaps are the time base (`t = seq / rate`), so the result is the same
+    /// whatever the wall clock did.
+    pub seq: u64,
+    /// The six accelerometer channels (order of `RawSample::accel_v`), m/s².
+    pub accel_mps2: Option<[f64; 6]>,
+    /// Gyroscope, body frame, rad/s (used with [`RateSource::Gyro`]).
+    pub gyro_rad_s: Option<[f64; 3]>,
+    /// Magnetic field, body frame, any unit.
+    pub mag: Option<[f64; 3]>,
+}
+
+/// [`InertialOutput::flags`] bits.
+pub mod inertial_flags {
+    /// The attitude is not initialised yet (no valid gravity seen).
+    pub const UNINITIALISED: u32 = 1 << 0;
+    /// The accelerometers (or, with the gyro source, the gyro) were unusable: coasted.
+    pub const COASTED: u32 = 1 << 1;
+    /// Samples were missing before this one: predicted across the gap.
+    pub const GAP: u32 = 1 << 2;
+    /// A gap longer than `max_gap_samples`: the filters restarted.
+    pub const RESTARTED: u32 = 1 << 3;
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InertialOutput {
+    /// World-from-body attitude (North-West-Up, magnetic north).
+    pub q: Quat,
+    /// Body rate, drift-corrected, rad/s.
+    pub rate_rad_s: [f64; 3],
+    /// Body rate before the filter's drift correction (pure integration for the differential
+    /// source), rad/s.
+    pub raw_rate_rad_s: [f64; 3],
+    /// Angular acceleration, body frame, rad/s² (differential source; zeros with the gyro).
+    pub ang_acc_rad_s2: [f64; 3],
+    /// Specific force of the body origin from the array solve, body frame, m/s² (NaN when the
+    /// accelerometers were unusable).
+    pub specific_force_mps2: [f64; 3],
+    /// Gravity-removed acceleration of the body origin, world frame, m/s².
+    pub accel_world_mps2: [f64; 3],
+    /// Origin velocity from the augmented-state KF, world frame, m/s.
+    pub velocity_mps: [f64; 3],
+    /// Estimated accelerometer bias per world axis (the ASKF's b_a), m/s².
+    pub accel_bias_mps2: [f64; 3],
+    /// Tremor-band tip displacement, world frame, m.
+    pub tip_disp_m: [f64; 3],
+    /// [`inertial_flags`] bits.
+    pub flags: u32,
+    /// The orientation filter's own flags ([`orientation_flags`]).
+    pub orientation_flags: u32,
+}
+
+/// The inertial chain; see the module documentation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InertialEstimator {
+    cfg: InertialConfig,
+    /// Tip relative to the body origin, body frame, m.
+    tip_body_m: [f64; 3],
+    rate_hz: f64,
+    kin: DifferentialKinematics,
+    qkf: OrientationKf,
+    qkf0: OrientationKf,
+    askf: [AugmentedKf; 3],
+    askf0: AugmentedKf,
+    bias_rad_s: [f64; 3],
+    last_seq: Option<u64>,
+    last_raw_rate: [f64; 3],
+    disp_m: [f64; 3],
+    leak: f64,
+}
+
+impl InertialEstimator {
+    /// `tip_body_m`: the tip relative to the body origin, body frame, m (must be finite);
+    /// `section` names the config in errors (e.g. `estimation.inertial`).
+    pub fn new(
+        cfg: &InertialConfig,
+        tip_body_m: [f64; 3],
+        rate_hz: f64,
+        section: &str,
+    ) -> Result<Self, ModelError> {
+        cfg.validate_in(section)?;
+        for (i, v) in tip_body_m.iter().enumerate() {
+            crate::error::finite(&format!("tip_body_m[{i}]"), *v)?;
+        }
+        let kin =
+            DifferentialKinematics::new(&cfg.kinematics, rate_hz, &path(section, "kinematics"))?;
+        let qkf = OrientationKf::new(&cfg.orientation)
+            .map_err(|e| ModelError::invalid(path(section, "orientation"), e.to_string()))?;
+        let askf0 = AugmentedKf::new(&cfg.askf, rate_hz, &path(section, "askf"))?;
+        Ok(Self {
+            cfg: cfg.clone(),
+            tip_body_m,
+            rate_hz,
+            kin,
+            qkf0: qkf.clone(),
+            qkf,
+            askf: [askf0.clone(), askf0.clone(), askf0.clone()],
+            askf0,
+            bias_rad_s: [0.0; 3],
+            last_seq: None,
+            last_raw_rate: [0.0; 3],
+            disp_m: [0.0; 3],
+            leak: (-1.0 / (cfg.displacement_leak_s * rate_hz)).exp(),
+        })
+    }
+
+    fn restart(&mut self) {
+        self.kin.reset([0.0; 3]);
+        self.qkf = self.qkf0.clone();
+        self.askf = [self.askf0.clone(), self.askf0.clone(), self.askf0.clone()];
+        self.bias_rad_s = [0.0; 3];
+        self.disp_m = [0.0; 3];
+        self.last_raw_rate = [0.0; 3];
+    }
+
+    pub fn step(&mut self, s: &InertialInput) -> InertialOutput {
+        let mut flags = 0;
+        let gap = self
+            .last_seq
+            .map_or(0, |l| s.seq.saturating_sub(l).saturating_sub(1));
+        if gap > 0 {
+            flags |= inertial_flags::GAP;
+            if gap > u64::from(self.cfg.max_gap_samples) {
+                flags |= inertial_flags::RESTARTED;
+                self.restart();
+            } else {
+                // The missing samples: rate on its last angular acceleration, translation on
+                // the model (the attitude is propagated across the gap by the filter itself).
+                self.kin.coast(gap as u32);
+                for _ in 0..gap {
+                    for kf in &mut self.askf {
+                        kf.step(None);
+                    }
+                    self.leak_step(&[0.0; 3]);
+                }
+            }
+        }
+        self.last_seq = Some(s.seq);
+
+        let accel = s.accel_mps2.filter(|a| a.iter().all(|v| v.is_finite()));
+        // The array's centripetal term must see the true rate: the integrated one minus the
+        // filter's drift estimate, or with a gyro the gyro's corrected rate.
+        let offset = match self.cfg.rate_source {
+            RateSource::Differential => self.bias_rad_s,
+            RateSource::Gyro => {
+                let k = self.kin.rate_rad_s();
+                [0, 1, 2].map(|i| k[i] - (self.last_raw_rate[i] - self.bias_rad_s[i]))
+            }
+        };
+        let kin = match accel {
+            Some(a) => self.kin.step(&a, &offset),
+            None => {
+                self.kin.coast(1);
+                None
+            }
+        };
+        let (raw_rate, ang_acc) = match self.cfg.rate_source {
+            RateSource::Differential => (
+                self.kin.rate_rad_s(),
+                kin.map_or([0.0; 3], |k| k.ang_acc_rad_s2),
+            ),
+            RateSource::Gyro => (
+                s.gyro_rad_s
+                    .filter(|g| g.iter().all(|v| v.is_finite()))
+                    .unwrap_or([f64::NAN; 3]),
+                [0.0; 3],
+            ),
+        };
+        let rate_ok = raw_rate.iter().all(|v| v.is_finite());
+        if kin.is_none() || !rate_ok {
+            flags |= inertial_flags::COASTED;
+        }
+        if rate_ok {
+            self.last_raw_rate = raw_rate;
+        }
+        // The origin's specific force, from the array solve with either rate source.
+        let f = kin.map(|k| k.specific_force_mps2);
+        let imu = ImuSample {
+            t_s: s.seq as f64 / self.rate_hz,
+            gyro_rad_s: raw_rate,
+            accel_mps2: f.unwrap_or([f64::NAN; 3]),
+            mag: s
+                .mag
+                .filter(|m| m.iter().all(|v| v.is_finite()))
+                .unwrap_or([0.0; 3]),
+        };
+        let o = self.qkf.step(&imu);
+        self.bias_rad_s = o.gyro_bias_rad_s;
+        let rate = [0, 1, 2].map(|i| self.last_raw_rate[i] - self.bias_rad_s[i]);
+        if !self.qkf.is_initialised() {
+            flags |= inertial_flags::UNINITIALISED;
+        }
+
+        // Gravity removal: ^W A_E = ^W C_B ^B A − ^W g (specific force +g up at rest).
+        let c = quat_to_dcm(&o.q);
+        let a_w = f.filter(|_| self.qkf.is_initialised()).map(|f| {
+            let mut a = [0.0; 3];
+            for i in 0..3 {
+                a[i] = c[i][0] * f[0] + c[i][1] * f[1] + c[i][2] * f[2];
+            }
+            a[2] -= STANDARD_GRAVITY_MPS2;
+            a
+        });
+        let mut vel = [0.0; 3];
+        let mut bias = [0.0; 3];
+        for i in 0..3 {
+            let st = self.askf[i].step(a_w.map(|a| a[i]));
+            vel[i] = st[0];
+            bias[i] = st[4];
+        }
+        // Tip velocity = origin velocity + ^W C_B (Ω × P_tip).
+        let p = self.tip_body_m;
+        let wxp = [
+            rate[1] * p[2] - rate[2] * p[1],
+            rate[2] * p[0] - rate[0] * p[2],
+            rate[0] * p[1] - rate[1] * p[0],
+        ];
+        let mut tip_vel = vel;
+        for i in 0..3 {
+            tip_vel[i] += c[i][0] * wxp[0] + c[i][1] * wxp[1] + c[i][2] * wxp[2];
+        }
+        if self.qkf.is_initialised() {
+            self.leak_step(&tip_vel);
+        }
+        InertialOutput {
+            q: if self.qkf.is_initialised() {
+                o.q
+            } else {
+                QUAT_IDENTITY
+            },
+            rate_rad_s: rate,
+            raw_rate_rad_s: self.last_raw_rate,
+            ang_acc_rad_s2: ang_acc,
+            specific_force_mps2: imu.accel_mps2,
+            accel_world_mps2: a_w.unwrap_or([0.0; 3]),
+            velocity_mps: vel,
+            accel_bias_mps2: bias,
+            tip_disp_m: self.disp_m,
+            flags,
+            orientation_flags: o.flags & !orientation_flags::TIME_GAP,
+        }
+    }
+
+    /// `d ← λ d + T v`: the integral of velocity, leaking with `displacement_leak_s`.
+    fn leak_step(&mut self, vel_mps: &[f64; 3]) {
+        let t = 1.0 / self.rate_hz;
+        for i in 0..3 {
+            self.disp_m[i] = self.leak * self.disp_m[i] + t * vel_mps[i];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::DEFAULT_ACCEL_POS_BODY_M;
+    use crate::orientation::{propagate, quat_angle_between, quat_conj, quat_mul};
+    use crate::testutil::Noise;
+    use std::f64::consts::PI;
+    use steadytip_contract::ACCEL_AXES;
+
+    const FS: f64 = 2000.0;
+
+    fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    }
+
+    fn rotate_to_body(q: &Quat, v: [f64; 3]) -> [f64; 3] {
+        let p = quat_mul(&quat_mul(&quat_conj(q), &[0.0, v[0], v[1], v[2]]), q);
+        [p[1], p[2], p[3]]
+    }
+
+    /// Body rate of the synthetic hand: 0.4 Hz wrist sway and 8 Hz angular tremor.
+    fn rate(t: f64) -> ([f64; 3], [f64; 3]) {
+        let (a, b) = (2.0 * PI * 0.4, 2.0 * PI * 8.0);
+        let w = [
+            0.3 * (a * t).sin() + 0.02 * (b * t).sin(),
+            0.2 * (a * t).cos() + 0.03 * (b * t).cos(),
+            0.1 * (a * t).sin() + 0.01 * (b * t).sin(),
+        ];
+        let wd = [
+            0.3 * a * (a * t).cos() + 0.02 * b * (b * t).cos(),
+            -0.2 * a * (a * t).sin() - 0.03 * b * (b * t).sin(),
+            0.1 * a * (a * t).cos() + 0.01 * b * (b * t).cos(),
+        ];
+        (w, wd)
+    }
+
+    /// Truth attitudes and the six noisy channels plus the field of a body rotating about its
+    /// origin (no linear acceleration), starting level and facing north.
+    fn world(n: usize, seed: u64) -> Vec<(Quat, [f64; 6], [f64; 3])> {
+        let mut noise = Noise::new(seed);
+        let g_up = [0.0, 0.0, STANDARD_GRAVITY_MPS2];
+        let inc = 60f64.to_radians();
+        let mag_w = [50.0 * inc.cos(), 0.0, -50.0 * inc.sin()];
+        let mut q = QUAT_IDENTITY;
+        let mut out = Vec::with_capacity(n);
+        for k in 0..n {
+            let t = k as f64 / FS;
+            if k > 0 {
+                // Midpoint rate over the step: second-order exact attitude.
+                let (w, _) = rate(t - 0.5 / FS);
+                q = propagate(&q, &w, 1.0 / FS);
+            }
+            let (w, wd) = rate(t);
+            let f0 = rotate_to_body(&q, g_up);
+            let ch = std::array::from_fn(|c| {
+                let p = DEFAULT_ACCEL_POS_BODY_M[c / 2];
+                let tang = cross(wd, p);
+                let cent = cross(w, cross(w, p));
+                let ax = ACCEL_AXES[c];
+                f0[ax] + tang[ax] + cent[ax] + 0.0221 * noise.gauss()
+            });
+            let m = rotate_to_body(&q, mag_w);
+            out.push((q, ch, m.map(|v| v + 0.1 * noise.gauss())));
+        }
+        out
+    }
+
+    fn est() -> InertialEstimator {
+        InertialEstimator::new(&InertialConfig::default(), [0.0, 0.0, 0.18], FS, "inertial")
+            .unwrap()
+    }
+
+    #[test]
+    fn bad_samples_are_flagged_coasted_and_recovered_from() {
+        let n = 40_000;
+        let w = world(n, 3);
+        // Reference: the same samples without faults.
+        let mut clean = est();
+        let clean_err: Vec<f64> = w
+            .iter()
+            .enumerate()
+            .map(|(k, (q, a, m))| {
+                let o = clean.step(&InertialInput {
+                    seq: k as u64,
+                    accel_mps2: Some(*a),
+                    gyro_rad_s: None,
+                    mag: Some(*m),
+                });
+                quat_angle_between(&o.q, q)
+            })
+            .collect();
+        // Faults at 10 s: 20 samples with a NaN channel, at 12 s 40 saturated samples (sensing
+        // clears their valid bits: no accelerometers), at 14 s a 50 ms gap (100 samples never
+        // delivered).
+        let mut e = est();
+        let mut err = vec![f64::NAN; n];
+        for (k, (q, a, m)) in w.iter().enumerate() {
+            if (28_000..28_100).contains(&k) {
+                continue;
+            }
+            let mut accel = Some(*a);
+            if (20_000..20_020).contains(&k) {
+                let mut bad = *a;
+                bad[2] = f64::NAN;
+                accel = Some(bad);
+            }
+            if (24_000..24_040).contains(&k) {
+                accel = None;
+            }
+            let o = e.step(&InertialInput {
+                seq: k as u64,
+                accel_mps2: accel,
+                gyro_rad_s: None,
+                mag: Some(*m),
+            });
+            assert!(
+                o.q.iter()
+                    .chain(&o.rate_rad_s)
+                    .chain(&o.tip_disp_m)
+                    .chain(&o.velocity_mps)
+                    .all(|v| v.is_finite()),
+                "non-finite output at {k}"
+            );
+            if (20_000..20_020).contains(&k) || (24_000..24_040).contains(&k) {
+                assert_ne!(
+                    o.flags & inertial_flags::COASTED,
+                    0,
+                    "sample {k} not flagged"
+                );
+            }
+            if k == 28_100 {
+                assert_ne!(o.flags & inertial_flags::GAP, 0);
+                assert_eq!(o.flags & inertial_flags::RESTARTED, 0);
+            }
+            if k > 4000
+                && ![20_000..20_020, 24_000..24_040, 28_100..28_101]
+                    .iter()
+                    .any(|r| r.contains(&k))
+            {
+                assert_eq!(
+                    o.flags & (inertial_flags::COASTED | inertial_flags::GAP),
+                    0,
+                    "{k}"
+                );
+            }
+            err[k] = quat_angle_between(&o.q, q);
+        }
+        let rms = |v: &[f64]| {
+            let f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+            (f.iter().map(|x| x * x).sum::<f64>() / f.len() as f64).sqrt()
+        };
+        let clean_rms = rms(&clean_err[4000..]);
+        // Coasting 50 ms on the last angular acceleration leaves the integrated rate off by
+        // up to max|Ω̈|·t²/2 = 0.03·(2π·8)²·0.05²/2 ≈ 0.094 rad/s (the 8 Hz tremor's Ω̈), which
+        // the quaternion KF re-anchors over its ~0.3 s time constant: at most ≈ 0.03 rad of
+        // extra attitude error on top of the clean run.
+        let worst = err[19_000..30_000]
+            .iter()
+            .zip(&clean_err[19_000..30_000])
+            .filter(|(e, _)| e.is_finite())
+            .map(|(e, c)| e - c)
+            .fold(0.0f64, f64::max);
+        assert!(worst < 0.03, "coasting added {worst} rad");
+        // Recovered: two seconds after the last fault it is the clean filter again (within
+        // 20 % of its RMS, the filter's own noise being the same samples' noise).
+        let (after, clean_after) = (rms(&err[32_000..]), rms(&clean_err[32_000..]));
+        assert!(
+            (after - clean_after).abs() < 0.2 * clean_after,
+            "after {after} vs clean {clean_after}"
+        );
+        eprintln!(
+            "clean RMS {clean_rms} rad, after faults {after} vs {clean_after}, worst extra {worst}"
+        );
+        // A far too long gap restarts instead of extrapolating.
+        let o = e.step(&InertialInput {
+            seq: 100_000,
+            accel_mps2: Some(w[0].1),
+            gyro_rad_s: None,
+            mag: Some(w[0].2),
+        });
+        assert_ne!(o.flags & inertial_flags::RESTARTED, 0);
+    }
+
+    #[test]
+    fn fused_attitude_does_not_drift_while_integration_does() {
+        // 20 s of the synthetic hand. Fused: the TRIAD tilt of one sample is good to
+        // ~σ_A/g ≈ 1.6e-3 rad and heading to ~0.1 µT/25 µT ≈ 4e-3 rad, averaged down by the
+        // filter; 0.02 rad (1.1°) bounds it with margin. Pure integration of the same rate
+        // carries the rate's random walk and the running-mean offset (it loses the sway's
+        // slow rate), so it must end far (≥ 10×) off.
+        let n = 40_000;
+        let w = world(n, 8);
+        let mut e = est();
+        let mut q_int = QUAT_IDENTITY;
+        let (mut fused_last, mut int_last) = (0.0f64, 0.0f64);
+        for (k, (q, a, m)) in w.iter().enumerate() {
+            let o = e.step(&InertialInput {
+                seq: k as u64,
+                accel_mps2: Some(*a),
+                gyro_rad_s: None,
+                mag: Some(*m),
+            });
+            if k > 0 {
+                q_int = propagate(&q_int, &o.raw_rate_rad_s, 1.0 / FS);
+            }
+            if k >= n - 2000 {
+                fused_last = fused_last.max(quat_angle_between(&o.q, q));
+                int_last = int_last.max(quat_angle_between(&q_int, q));
+            }
+        }
+        eprintln!("last second: fused max {fused_last} rad, integration max {int_last} rad");
+        assert!(fused_last < 0.02, "fused {fused_last}");
+        assert!(
+            int_last > 10.0 * fused_last,
+            "integration {int_last} vs {fused_last}"
+        );
+    }
+
+    #[test]
+    fn gyro_source_uses_the_gyro() {
+        let cfg = InertialConfig {
+            rate_source: RateSource::Gyro,
+            ..Default::default()
+        };
+        let mut e = InertialEstimator::new(&cfg, [0.0; 3], FS, "i").unwrap();
+        let w = world(4000, 2);
+        let mut o = None;
+        for (k, (_, a, m)) in w.iter().enumerate() {
+            let (g, _) = rate(k as f64 / FS);
+            o = Some(e.step(&InertialInput {
+                seq: k as u64,
+                accel_mps2: Some(*a),
+                gyro_rad_s: Some(g),
+                mag: Some(*m),
+            }));
+        }
+        let o = o.unwrap();
+        let (g, _) = rate(3999.0 / FS);
+        assert_eq!(o.raw_rate_rad_s, g);
+        let cfg = InertialConfig {
+            displacement_leak_s: -1.0,
+            ..Default::default()
+        };
+        let err = InertialEstimator::new(&cfg, [0.0; 3], FS, "estimation.inertial").unwrap_err();
+        assert!(err
+            .to_string()
+            .starts_with("estimation.inertial.displacement_leak_s"));
+    }
+}
