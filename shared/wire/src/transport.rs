@@ -1,0 +1,286 @@
+//! The links frames travel on: a UDP socket (one frame per datagram) or a serial-like byte
+//! stream (a UART or USB-CDC tty, or a pseudo-terminal). Non-blocking; the caller sleeps in
+//! [`poll_readable`] on the link's fd together with its other wake-ups.
+
+use crate::WireError;
+use std::fs::File;
+use std::io::{Read, Write};
+use std::net::{SocketAddr, UdpSocket};
+use std::os::fd::{AsRawFd, FromRawFd, RawFd};
+use std::time::Duration;
+
+/// What a send did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sent {
+    All,
+    /// The link's transmit buffer is full (or the peer is absent): the frame was not sent.
+    Dropped,
+}
+
+pub enum Link {
+    /// One frame per datagram, sent to `peer`.
+    Udp { socket: UdpSocket, peer: SocketAddr },
+    /// A byte stream.
+    Stream { file: File },
+}
+
+impl Link {
+    /// Bind `listen` and send to `peer`.
+    pub fn udp(listen: &str, peer: &str) -> Result<Link, WireError> {
+        let peer: SocketAddr = peer
+            .parse()
+            .map_err(|e| WireError::Config(format!("udp peer address {peer:?}: {e}")))?;
+        let socket = UdpSocket::bind(listen)
+            .map_err(|e| WireError::Io(format!("bind udp {listen}: {e}")))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|e| WireError::Io(format!("udp {listen}: non-blocking: {e}")))?;
+        Ok(Link::Udp { socket, peer })
+    }
+
+    /// Open a tty (UART, USB-CDC or a pty slave) raw, 8N1, at `baud`.
+    pub fn serial(path: &str, baud: u32) -> Result<Link, WireError> {
+        let speed = baud_constant(baud).ok_or_else(|| {
+            WireError::Config(format!(
+                "baud {baud}: not a standard rate (9600 … 4000000, e.g. 3000000)"
+            ))
+        })?;
+        let c = std::ffi::CString::new(path)
+            .map_err(|_| WireError::Config(format!("serial device {path:?}: contains NUL")))?;
+        // SAFETY: open on a NUL-terminated path we own; the fd is owned by the File below.
+        let fd = unsafe {
+            libc::open(
+                c.as_ptr(),
+                libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK | libc::O_CLOEXEC,
+            )
+        };
+        if fd < 0 {
+            return Err(WireError::Io(format!(
+                "open serial device {path}: {}",
+                std::io::Error::last_os_error()
+            )));
+        }
+        // SAFETY: fd was just opened and is owned by nobody else.
+        let file = unsafe { File::from_raw_fd(fd) };
+        set_raw(fd, Some(speed))
+            .map_err(|e| WireError::Io(format!("serial device {path}: termios: {e}")))?;
+        Ok(Link::Stream { file })
+    }
+
+    /// The fd to poll.
+    pub fn fd(&self) -> RawFd {
+        match self {
+            Link::Udp { socket, .. } => socket.as_raw_fd(),
+            Link::Stream { file } => file.as_raw_fd(),
+        }
+    }
+
+    pub fn is_stream(&self) -> bool {
+        matches!(self, Link::Stream { .. })
+    }
+
+    /// Send one frame without blocking.
+    pub fn send(&mut self, frame: &[u8]) -> Result<Sent, WireError> {
+        let r = match self {
+            Link::Udp { socket, peer } => socket.send_to(frame, *peer).map(|n| n == frame.len()),
+            Link::Stream { file } => write_all_nonblocking(file, frame),
+        };
+        match r {
+            Ok(true) => Ok(Sent::All),
+            Ok(false) => Ok(Sent::Dropped),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused
+                ) =>
+            {
+                Ok(Sent::Dropped)
+            }
+            Err(e) => Err(WireError::Io(format!("send: {e}"))),
+        }
+    }
+
+    /// Receive what is there without blocking: one datagram (UDP) or the bytes available
+    /// (stream). `Ok(None)`: nothing now.
+    pub fn recv(&mut self, buf: &mut [u8]) -> Result<Option<usize>, WireError> {
+        let r = match self {
+            Link::Udp { socket, .. } => socket.recv_from(buf).map(|(n, _)| n),
+            Link::Stream { file } => file.read(buf),
+        };
+        match r {
+            Ok(n) => Ok(Some(n)),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::Interrupted
+                        | std::io::ErrorKind::ConnectionRefused
+                ) =>
+            {
+                Ok(None)
+            }
+            Err(e) => Err(WireError::Io(format!("receive: {e}"))),
+        }
+    }
+}
+
+/// Write a whole frame to a non-blocking stream, or nothing if its buffer cannot take it
+/// (a frame half-written would be a truncated frame for the receiver).
+fn write_all_nonblocking(file: &mut File, frame: &[u8]) -> std::io::Result<bool> {
+    let mut done = 0;
+    let mut spins = 0;
+    while done < frame.len() {
+        match file.write(&frame[done..]) {
+            Ok(0) => return Ok(false),
+            Ok(n) => done += n,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                if done == 0 {
+                    return Ok(false);
+                }
+                // Part of the frame is out: finish it (the buffer drains at line rate).
+                spins += 1;
+                if spins > 1000 {
+                    return Ok(false);
+                }
+                std::thread::sleep(Duration::from_micros(50));
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(true)
+}
+
+/// Raw mode (no echo, no line discipline, 8N1, reads return what is there) and a speed.
+pub fn set_raw(fd: RawFd, speed: Option<libc::speed_t>) -> std::io::Result<()> {
+    // SAFETY: termios calls on an fd we hold, writing into a struct we own.
+    unsafe {
+        let mut t: libc::termios = std::mem::zeroed();
+        if libc::tcgetattr(fd, &mut t) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        libc::cfmakeraw(&mut t);
+        t.c_cflag |= libc::CLOCAL | libc::CREAD;
+        t.c_cc[libc::VMIN] = 0;
+        t.c_cc[libc::VTIME] = 0;
+        if let Some(s) = speed {
+            libc::cfsetispeed(&mut t, s);
+            libc::cfsetospeed(&mut t, s);
+        }
+        if libc::tcsetattr(fd, libc::TCSANOW, &t) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
+fn baud_constant(baud: u32) -> Option<libc::speed_t> {
+    Some(match baud {
+        9600 => libc::B9600,
+        19200 => libc::B19200,
+        38400 => libc::B38400,
+        57600 => libc::B57600,
+        115200 => libc::B115200,
+        230400 => libc::B230400,
+        460800 => libc::B460800,
+        921600 => libc::B921600,
+        1000000 => libc::B1000000,
+        1500000 => libc::B1500000,
+        2000000 => libc::B2000000,
+        3000000 => libc::B3000000,
+        4000000 => libc::B4000000,
+        _ => return None,
+    })
+}
+
+/// A pseudo-terminal pair: the master end (the emulated device side) and the slave's path
+/// (what the bridge opens as its serial device).
+pub struct Pty {
+    pub master: File,
+    /// Kept open so the pty does not hang up while no host has the slave open (the device
+    /// side then sees EIO on every read).
+    _slave: File,
+    pub slave_path: String,
+}
+
+impl Pty {
+    pub fn open() -> Result<Pty, WireError> {
+        let (mut m, mut s): (libc::c_int, libc::c_int) = (-1, -1);
+        let mut name = [0 as libc::c_char; 256];
+        // SAFETY: openpty writes two fds and a NUL-terminated name into buffers we own (256
+        // bytes is above the kernel's pts name length).
+        let r = unsafe {
+            libc::openpty(
+                &mut m,
+                &mut s,
+                name.as_mut_ptr(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        if r != 0 {
+            return Err(WireError::Io(format!(
+                "openpty: {}",
+                std::io::Error::last_os_error()
+            )));
+        }
+        // SAFETY: both fds were just created for us.
+        let (master, slave) = unsafe { (File::from_raw_fd(m), File::from_raw_fd(s)) };
+        // SAFETY: openpty NUL-terminated the name.
+        let slave_path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
+            .to_string_lossy()
+            .into_owned();
+        set_raw(s, None).map_err(|e| WireError::Io(format!("pty raw mode: {e}")))?;
+        // SAFETY: fcntl on our fd.
+        unsafe {
+            let fl = libc::fcntl(m, libc::F_GETFL);
+            libc::fcntl(m, libc::F_SETFL, fl | libc::O_NONBLOCK);
+            libc::fcntl(m, libc::F_SETFD, libc::FD_CLOEXEC);
+            libc::fcntl(s, libc::F_SETFD, libc::FD_CLOEXEC);
+        }
+        Ok(Pty {
+            master,
+            _slave: slave,
+            slave_path,
+        })
+    }
+
+    /// The master end as a stream link (the device side).
+    pub fn into_link(self) -> (Link, File, String) {
+        (
+            Link::Stream { file: self.master },
+            self._slave,
+            self.slave_path,
+        )
+    }
+}
+
+/// Sleep until one of `fds` is readable or `timeout` passed; returns which are readable.
+/// EINTR (a signal) returns with none readable.
+pub fn poll_readable<const N: usize>(
+    fds: [RawFd; N],
+    timeout: Duration,
+) -> Result<[bool; N], WireError> {
+    let mut p: [libc::pollfd; N] = std::array::from_fn(|i| libc::pollfd {
+        fd: fds[i],
+        events: libc::POLLIN,
+        revents: 0,
+    });
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: ppoll on an array of pollfd we own, with a timespec we own and no sigmask.
+    let r = unsafe { libc::ppoll(p.as_mut_ptr(), N as libc::nfds_t, &ts, std::ptr::null()) };
+    if r < 0 {
+        let e = std::io::Error::last_os_error();
+        if e.kind() == std::io::ErrorKind::Interrupted {
+            return Ok([false; N]);
+        }
+        return Err(WireError::Io(format!("poll: {e}")));
+    }
+    // A hung-up or failed fd counts as readable: the read reports what happened.
+    Ok(std::array::from_fn(|i| {
+        p[i].revents & (libc::POLLIN | libc::POLLHUP | libc::POLLERR) != 0
+    }))
+}
