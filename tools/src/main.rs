@@ -4,6 +4,7 @@ mod allan;
 mod baseline;
 mod bench;
 mod calibrate;
+mod device_emulator;
 mod error;
 mod estimate;
 mod export;
@@ -115,6 +116,11 @@ enum Cmd {
     /// recorded calibration procedure; prints RMSE per model, writes the sensing stage's
     /// calibration file.
     Calibrate(calibrate::CalibrateArgs),
+    /// An instrument front end on the wire protocol (docs/wire-protocol.md) over UDP or a
+    /// pseudo-terminal, from the simulator's physics, with its own clock (offset, drift,
+    /// jitter) and injected faults (loss, corruption, truncation, wrong version, reordering,
+    /// a flood). Point a pipeline with `instrument = "bridge"` at it.
+    DeviceEmulator(steadytip_bridge::emulator::EmulatorArgs),
 }
 
 #[derive(clap::Args)]
@@ -238,6 +244,7 @@ fn main() -> ExitCode {
         Cmd::FitHysteresis(a) => fit_hysteresis::run(a),
         Cmd::Identify(a) => identify::run(a),
         Cmd::Calibrate(a) => calibrate::run(a),
+        Cmd::DeviceEmulator(a) => device_emulator::run(&a),
         Cmd::Bench { cmd } => bench::run(cmd).map(|_| true).map_err(CliError::Input),
         Cmd::Contract { markdown } => {
             if markdown {

@@ -67,6 +67,21 @@ impl Default for ProcessPolicy {
 pub enum InstrumentKind {
     #[default]
     Sim,
+    /// A hardware front end on the wire protocol (`[bridge]`, `steadytip-bridge`).
+    Bridge,
+    /// A recorded raw stream, open loop (`[replay]`, `steadytip-replay`).
+    Replay,
+}
+
+impl InstrumentKind {
+    /// The binary that plays the instrument.
+    pub fn binary(self) -> &'static str {
+        match self {
+            InstrumentKind::Sim => "steadytip-sim",
+            InstrumentKind::Bridge => "steadytip-bridge",
+            InstrumentKind::Replay => "steadytip-replay",
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -124,6 +139,10 @@ pub struct RunConfig {
     pub estimation: EstimatorConfig,
     pub tremor: TremorConfig,
     pub actuation: ControllerConfig,
+    /// The hardware bridge (read only with `run.instrument = "bridge"`).
+    pub bridge: steadytip_bridge::BridgeConfig,
+    /// The replayed recording (read only with `run.instrument = "replay"`).
+    pub replay: steadytip_bridge::ReplayConfig,
     /// Restart policy per process name (see [`PROCESSES`]); missing ones get the default.
     pub processes: BTreeMap<String, ProcessPolicy>,
     /// Faults to inject at given times (`[[faults]]` tables).
@@ -247,6 +266,17 @@ impl RunConfig {
         self.actuation
             .validate()
             .map_err(|e| LaunchError::Config(e.to_string()))?;
+        match r.instrument {
+            InstrumentKind::Sim => {}
+            InstrumentKind::Bridge => self
+                .bridge
+                .validate()
+                .map_err(|e| LaunchError::Config(e.to_string()))?,
+            InstrumentKind::Replay => self
+                .replay
+                .validate()
+                .map_err(|e| LaunchError::Config(e.to_string()))?,
+        }
         Ok(())
     }
 

@@ -14,6 +14,12 @@ use steadytip_sim::Instrument;
 /// Run `cfg.samples()` samples in-process, write every channel to `record`, summarise.
 pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
     cfg.validate()?;
+    if cfg.run.instrument != crate::config::InstrumentKind::Sim {
+        return Err(LaunchError::Config(format!(
+            "run.instrument = {:?}: the in-process runner has only the simulator",
+            cfg.run.instrument
+        )));
+    }
     let n = cfg.samples();
     if n == 0 {
         return Err(LaunchError::Config(

@@ -398,8 +398,12 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
     std::fs::write(&cfg_path, text)
         .map_err(|e| LaunchError::Io(format!("write {}: {e}", cfg_path.display())))?;
 
+    let bin_of = |name: &str| match name {
+        "instrument" => cfg.run.instrument.binary().to_string(),
+        n => binary(n),
+    };
     for name in PROCESSES {
-        let bin = opts.bin_dir.join(binary(name));
+        let bin = opts.bin_dir.join(bin_of(name));
         if !bin.exists() {
             return Err(LaunchError::Process(format!(
                 "{} not found: build the workspace first (cargo build --release) or pass --bin-dir",
@@ -465,7 +469,7 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         .iter()
         .map(|&name| Proc {
             name,
-            bin: opts.bin_dir.join(binary(name)),
+            bin: opts.bin_dir.join(bin_of(name)),
             args: common(name),
             policy: cfg.policy(name),
             pid: None,
@@ -596,7 +600,12 @@ fn start_and_supervise(
             while let Ok(Some(_)) = h.recv() {}
         }
         if let Some(Ok(Some(r))) = raw_in.as_ref().map(|i| i.recv()) {
-            let epoch_ns = r.header.t_sample_ns - r.header.seq * PERIOD_NS;
+            // Wrapping: a bridge's device seq can be anything (its own clock sets the pace and
+            // it ignores the epoch); the subtraction must not overflow.
+            let epoch_ns = r
+                .header
+                .t_sample_ns
+                .wrapping_sub(r.header.seq.wrapping_mul(PERIOD_NS));
             sup.procs[instrument]
                 .args
                 .extend(["--epoch-ns".into(), epoch_ns.to_string()]);

@@ -1,12 +1,14 @@
 //! Mapping a device's free-running clock onto the host's CLOCK_MONOTONIC.
 //!
 //! Every sensor frame carries its device sampling time `d` and arrives at host time `h`:
-//! `h = map(d) + delay`, delay ≥ the link's minimum. The offset `h − d` of the frame with the
-//! least delay in each window of frames is the best view of the clocks (jitter, queuing and
-//! host stalls only ever add delay); a straight line through those window minima over the
-//! last few seconds gives offset and drift, and the window minima more than `reject_ns` above
-//! the line (a window that was all delayed: a host stall, a flushed FIFO) are left out of the
-//! fit. The link's fixed minimum delay (wire time of a UART frame, the receive path) cannot be
+//! `h = map(d) + delay`, delay ≥ the link's minimum. Jitter, queuing and host stalls only ever
+//! add delay, so the truth is the *lower envelope* of the offsets `h − d`. The estimator keeps
+//! the least offset of each window of frames (the frame with the least delay), over the last
+//! few seconds, and fits the line that lies under all of them and is closest to them in sum:
+//! the edge of their lower convex hull above their mean device time (the linear-programming
+//! skew estimator of one-way clock synchronisation). Windows that were all delayed (a host
+//! stall, a flushed FIFO) sit above that line and do not move it, however far above they are.
+//! The link's fixed minimum delay (wire time of a UART frame, the receive path) cannot be
 //! seen from one-way stamps; `link_delay_ns` subtracts it when it is known.
 
 use std::collections::VecDeque;
@@ -53,7 +55,7 @@ impl Line {
 }
 
 /// What the estimator currently believes.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct ClockEstimate {
     /// host CLOCK_MONOTONIC − device time at the newest frame, ns (link delay subtracted).
     pub offset_ns: i64,
@@ -129,26 +131,20 @@ impl ClockSync {
     }
 
     fn refit(&mut self) {
-        let all: Vec<(f64, f64)> = self.points.iter().copied().collect();
-        let Some(first) = fit(&all) else { return };
-        // Points far above the line were windows in which every frame was delayed.
-        let kept: Vec<(f64, f64)> = all
-            .iter()
-            .copied()
-            .filter(|&(x, y)| y - first.at(x) <= self.cfg.reject_ns)
-            .collect();
-        let line = fit(&kept).unwrap_or(first);
-        let n = kept.len().max(1) as f64;
-        let rms = (kept
-            .iter()
-            .map(|&(x, y)| (y - line.at(x)).powi(2))
-            .sum::<f64>()
-            / n)
-            .sqrt();
+        let pts: Vec<(f64, f64)> = self.points.iter().copied().collect();
+        let Some(line) = lower_envelope(&pts) else {
+            return;
+        };
+        let n = pts.len() as f64;
+        // Distance above the envelope: the jitter of the least delay per window.
+        let rms = (pts.iter().map(|&(x, y)| (y - line.at(x)).powi(2)).sum::<f64>() / n).sqrt();
         self.line = Some(line);
         self.estimate.fit_rms_ns = rms;
-        self.estimate.fit_points = kept.len();
-        self.estimate.rejected_points = all.len() - kept.len();
+        self.estimate.fit_points = pts.len();
+        self.estimate.rejected_points = pts
+            .iter()
+            .filter(|&&(x, y)| y - line.at(x) > self.cfg.reject_ns)
+            .count();
     }
 
     /// Offset y (relative to the origin) predicted at device x.
@@ -189,23 +185,49 @@ impl ClockSync {
     }
 }
 
-/// Least-squares line through the points, x centred for conditioning.
-fn fit(p: &[(f64, f64)]) -> Option<Line> {
-    if p.is_empty() {
-        return None;
+/// The line under every point with the least summed distance to them: the edge of the
+/// points' lower convex hull that spans their mean x (for one point, or points at one x,
+/// the flat line through the lowest).
+fn lower_envelope(p: &[(f64, f64)]) -> Option<Line> {
+    let lowest = p.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1))?;
+    let mut s: Vec<(f64, f64)> = p.to_vec();
+    s.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    // Monotone chain, lower hull.
+    let mut hull: Vec<(f64, f64)> = Vec::new();
+    for q in s {
+        while hull.len() >= 2 {
+            let (a, b) = (hull[hull.len() - 2], hull[hull.len() - 1]);
+            let cross = (b.0 - a.0) * (q.1 - a.1) - (b.1 - a.1) * (q.0 - a.0);
+            if cross <= 0.0 {
+                hull.pop();
+            } else {
+                break;
+            }
+        }
+        if hull.last().is_some_and(|h| h.0 == q.0) {
+            // Same x, higher y (sorted): not on the lower hull.
+            continue;
+        }
+        hull.push(q);
     }
-    let n = p.len() as f64;
-    let x0 = p.iter().map(|q| q.0).sum::<f64>() / n;
-    let ym = p.iter().map(|q| q.1).sum::<f64>() / n;
-    let sxx: f64 = p.iter().map(|q| (q.0 - x0).powi(2)).sum();
-    let sxy: f64 = p.iter().map(|q| (q.0 - x0) * (q.1 - ym)).sum();
-    // One point, or all at one device time: no slope to be had.
-    let b = if p.len() >= 2 && sxx > 0.0 {
-        sxy / sxx
-    } else {
-        0.0
-    };
-    Some(Line { a: ym, b, x0 })
+    if hull.len() < 2 {
+        return Some(Line {
+            a: lowest.1,
+            b: 0.0,
+            x0: lowest.0,
+        });
+    }
+    let xm = p.iter().map(|q| q.0).sum::<f64>() / p.len() as f64;
+    let i = hull
+        .windows(2)
+        .position(|w| w[1].0 >= xm)
+        .unwrap_or(hull.len() - 2);
+    let (a, b) = (hull[i], hull[i + 1]);
+    Some(Line {
+        a: a.1,
+        b: (b.1 - a.1) / (b.0 - a.0),
+        x0: a.0,
+    })
 }
 
 #[cfg(test)]

@@ -8,11 +8,11 @@
 //! the decoder resumes at that header and loses nothing after it.
 
 use crate::frame::{self, Frame, FrameError, CRC_LEN, HEADER_LEN, MAGIC};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// What a receiver saw, by kind. Every byte that is not part of a good frame is in exactly
 /// one of these.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RxCounters {
     /// Good frames of this version and a known type.
     pub frames: u64,
@@ -91,6 +91,14 @@ impl StreamDecoder {
     /// Bytes received and not yet consumed.
     pub fn pending(&self) -> usize {
         self.buf.len() - self.pos
+    }
+
+    /// Forget buffered bytes (the link was reopened: they belong to no frame now); the
+    /// counters stay.
+    pub fn discard_pending(&mut self) {
+        self.buf.clear();
+        self.pos = 0;
+        self.garbage_run = 0;
     }
 
     /// Append received bytes.

@@ -1,14 +1,14 @@
 //! Device sequence numbers: unwrapping the 32-bit counter, and counting lost, reordered and
 //! duplicate frames exactly.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Seqs remembered behind the newest (a reordered frame older than this counts as `too_old`).
 pub const WINDOW: u64 = 1024;
 /// A jump back by more than this is a device restart, not reordering.
 pub const RESET_BACK: i64 = 1 << 16;
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SeqCounters {
     /// Seqs between the first and the newest frame that never arrived (a frame counted lost
     /// that arrives late moves to `reordered`).

@@ -1,0 +1,509 @@
+//! steadytip-bridge: the instrument is a hardware front end on the wire protocol
+//! (docs/wire-protocol.md) over UDP or a serial line. Sensor frames in → `raw` at the
+//! device's rate, device time mapped to CLOCK_MONOTONIC; each `command` → a command frame
+//! out; safe (zero-drive) frames when the host side stops answering.
+//!
+//! One thread sleeps in ppoll on the link's fd and on the fd of the `command` listener, so a
+//! frame and a command each wake it at once. Nothing from the wire can make it panic: every
+//! byte goes through the CRC-checked decoder, and rejects are counted and logged.
+
+use clap::Parser;
+use std::time::Duration;
+use steadytip_bridge::{raw_from_frame, BridgeConfig, BridgeError, BridgeReport, Transport};
+use steadytip_contract::{flags, CommandSample, RawSample, Stage, PERIOD_NS};
+use steadytip_runtime::clock::now_ns;
+use steadytip_runtime::hist::Hist;
+use steadytip_runtime::{exit_on_error, signals, Input, Output, Role, ServiceArgs, Shell};
+use steadytip_wire::frame::command_status;
+use steadytip_wire::{
+    poll_readable, receive_datagram, ClockSync, CommandFrame, Frame, FrameError, Link,
+    RxCounters, SeqTracker, SeqVerdict, Sent, StreamDecoder,
+};
+
+/// While no sensor frame arrives, a keep-alive (safe, zero drive) goes out this often: the
+/// device learns the host is there, and holds zero drive.
+const KEEPALIVE_NS: u64 = 100_000_000;
+/// A partial stream frame followed by this much silence was cut short.
+const STREAM_IDLE_NS: u64 = 20_000_000;
+/// Rejected frames are logged one by one up to this many, then summed once a second.
+const LOG_EACH_FIRST: u64 = 10;
+/// A failed tty is reopened this often.
+const REOPEN_NS: u64 = 200_000_000;
+
+/// steadytip-bridge: the hardware instrument (config section `[bridge]`).
+#[derive(Parser)]
+#[command(version)]
+struct Cli {
+    #[command(flatten)]
+    svc: ServiceArgs,
+    /// Publish this many `raw` samples, then exit 0 (0 = until SIGINT/SIGTERM).
+    #[arg(long, default_value_t = 0)]
+    samples: u64,
+    /// Accepted for the launcher's sake and ignored: the device's clock sets the pace.
+    #[arg(long)]
+    epoch_ns: Option<u64>,
+    /// Accepted and ignored (no timer here: the device paces the run).
+    #[arg(long)]
+    spin_us: Option<u64>,
+}
+
+fn open_link(cfg: &BridgeConfig) -> Result<Link, BridgeError> {
+    Ok(match cfg.transport {
+        Transport::Udp => Link::udp(&cfg.udp_listen, &cfg.udp_device)?,
+        Transport::Serial => Link::serial(&cfg.device, cfg.baud)?,
+    })
+}
+
+struct Bridge {
+    cfg: BridgeConfig,
+    link: Option<Link>,
+    decoder: StreamDecoder,
+    dgram: RxCounters,
+    seq: SeqTracker,
+    clock: ClockSync,
+    report: BridgeReport,
+    latency: Hist,
+    /// Recent (seq, mapped time), to judge commands late and measure latency.
+    recent: std::collections::VecDeque<(u64, u64)>,
+    /// Published samples no command has answered yet: (seq, publish time).
+    unanswered: std::collections::VecDeque<(u64, u64)>,
+    last_frame_ns: u64,
+    last_bytes_ns: u64,
+    next_keepalive_ns: u64,
+    command_count: u32,
+    /// Rejects already logged; and the totals at the last summary line.
+    logged: u64,
+    summarised: RxCounters,
+    next_summary_ns: u64,
+    link_failed_ns: Option<u64>,
+    buf: Vec<u8>,
+}
+
+impl Bridge {
+    fn rx(&self) -> RxCounters {
+        let (s, d) = (self.decoder.counters, self.dgram);
+        RxCounters {
+            frames: s.frames + d.frames,
+            crc_errors: s.crc_errors + d.crc_errors,
+            truncated: s.truncated + d.truncated,
+            wrong_version: s.wrong_version + d.wrong_version,
+            unknown_type: s.unknown_type + d.unknown_type,
+            bad_header: s.bad_header + d.bad_header,
+            bad_datagrams: s.bad_datagrams + d.bad_datagrams,
+            garbage_bytes: s.garbage_bytes + d.garbage_bytes,
+        }
+    }
+
+    fn reject(&mut self, e: &FrameError) {
+        if matches!(e, FrameError::Garbage(_)) {
+            return;
+        }
+        self.logged += 1;
+        if self.logged <= LOG_EACH_FIRST {
+            eprintln!(
+                "steadytip-bridge: dropped a frame: {e}{}",
+                if self.logged == LOG_EACH_FIRST {
+                    " (further drops are summed once a second)"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
+
+    fn send_frame(&mut self, f: CommandFrame) -> Result<(), BridgeError> {
+        let Some(link) = self.link.as_mut() else {
+            return Ok(());
+        };
+        match link.send(&f.encode()) {
+            Ok(Sent::All) => {
+                self.report.commands_sent += 1;
+                self.command_count = self.command_count.wrapping_add(1);
+            }
+            Ok(Sent::Dropped) => self.report.commands_dropped += 1,
+            Err(e) => self.link_down(&e.to_string()),
+        }
+        Ok(())
+    }
+
+    fn safe_frame(&mut self, sample_seq: u32, keepalive: bool) -> Result<(), BridgeError> {
+        let mut status = command_status::SAFE;
+        if keepalive {
+            status |= command_status::KEEPALIVE;
+            self.report.keepalives += 1;
+        } else {
+            self.report.safe_commands += 1;
+        }
+        let f = CommandFrame {
+            sample_seq,
+            command_count: self.command_count,
+            status,
+            piezo_v: self.cfg.safe_piezo_v.map(|v| v as f32),
+        };
+        self.send_frame(f)
+    }
+
+    fn link_down(&mut self, why: &str) {
+        if self.link.take().is_some() {
+            self.report.link_down += 1;
+            eprintln!("steadytip-bridge: link failed ({why}); reopening every 200 ms");
+        }
+        self.link_failed_ns = Some(now_ns());
+    }
+
+    /// One sensor frame received at `rx_ns`: publish it if it is new.
+    fn on_sensor(
+        &mut self,
+        f: steadytip_wire::SensorFrame,
+        rx_ns: u64,
+        raw_out: &Output<RawSample>,
+        budget_left: u64,
+    ) -> Result<bool, BridgeError> {
+        self.last_frame_ns = rx_ns;
+        let seq = match self.seq.observe(f.seq) {
+            SeqVerdict::New { seq, gap } => {
+                if gap > 0 && self.report.seq.lost < LOG_EACH_FIRST {
+                    eprintln!(
+                        "steadytip-bridge: {gap} sensor frame(s) lost before device seq {}",
+                        f.seq
+                    );
+                }
+                seq
+            }
+            SeqVerdict::Reset(seq) => {
+                eprintln!(
+                    "steadytip-bridge: device seq jumped back to {} (device restart): clock \
+                     estimate reset",
+                    f.seq
+                );
+                self.clock.reset();
+                self.unanswered.clear();
+                seq
+            }
+            // Stale or repeated: the pipeline has moved on. Counted by the tracker.
+            SeqVerdict::Reordered(_) | SeqVerdict::Duplicate(_) | SeqVerdict::TooOld => {
+                return Ok(false)
+            }
+        };
+        self.clock.observe(f.device_time_ns, rx_ns);
+        let t_sample = self.clock.to_host_ns(f.device_time_ns).unwrap_or(rx_ns);
+        let mut raw = raw_from_frame(&f, seq, t_sample);
+        if rx_ns > t_sample + PERIOD_NS {
+            raw.header.flags |= flags::LATE;
+            self.report.late_samples += 1;
+        }
+        if budget_left == 1 {
+            raw.header.flags |= flags::END_OF_RUN;
+        }
+        raw.header.t_pub_ns[Stage::Instrument as usize] = now_ns();
+        raw_out
+            .send(&raw)
+            .map_err(|e| BridgeError::Io(e.to_string()))?;
+        self.report.published += 1;
+        self.recent.push_back((seq, t_sample));
+        while self.recent.len() > 64 {
+            self.recent.pop_front();
+        }
+        let pub_ns = now_ns();
+        self.unanswered.push_back((seq, pub_ns));
+        while self.unanswered.len() > 4096 {
+            self.unanswered.pop_front();
+        }
+        // The host side has had a sample for longer than its timeout without answering it
+        // (timed from our publish, so a stall of the bridge itself is not taken for one of
+        // the host): the device gets the safe drive for this sample instead of nothing.
+        if let Some(&(_, oldest_ns)) = self.unanswered.front() {
+            if pub_ns.saturating_sub(oldest_ns) as f64 > self.cfg.host_timeout_ms * 1e6 {
+                self.safe_frame(f.seq, false)?;
+            }
+        }
+        Ok(true)
+    }
+
+    /// One `command` from actuation: its frame goes out now.
+    fn on_command(&mut self, c: &CommandSample) -> Result<(), BridgeError> {
+        let now = now_ns();
+        while self
+            .unanswered
+            .front()
+            .is_some_and(|(s, _)| *s <= c.header.seq)
+        {
+            self.unanswered.pop_front();
+        }
+        let mut status = 0;
+        if c.header.flags & (flags::HOLD | flags::RAMP_TO_NEUTRAL) != 0 {
+            status |= command_status::HOST_HOLD;
+        }
+        let t_sample = self
+            .recent
+            .iter()
+            .find(|(s, _)| *s == c.header.seq)
+            .map(|(_, t)| *t)
+            .unwrap_or(c.header.t_sample_ns);
+        if now > t_sample + PERIOD_NS {
+            status |= command_status::LATE;
+            self.report.late_commands += 1;
+        }
+        // Non-finite drive never reaches the device: actuation's safety layer should not
+        // emit one, and if it did the safe drive goes out instead.
+        let v = if c.piezo_v.iter().all(|v| v.is_finite()) {
+            c.piezo_v
+        } else {
+            status |= command_status::SAFE;
+            self.cfg.safe_piezo_v
+        };
+        let f = CommandFrame {
+            sample_seq: c.header.seq as u32,
+            command_count: self.command_count,
+            status,
+            piezo_v: v.map(|x| x as f32),
+        };
+        self.send_frame(f)?;
+        self.latency.record(now_ns().saturating_sub(t_sample));
+        Ok(())
+    }
+
+    /// Read everything the link has; returns how many samples were published.
+    fn read_link(
+        &mut self,
+        raw_out: &Output<RawSample>,
+        budget_left: u64,
+    ) -> Result<u64, BridgeError> {
+        let mut published = 0;
+        loop {
+            let Some(link) = self.link.as_mut() else {
+                return Ok(published);
+            };
+            let is_stream = link.is_stream();
+            let n = match link.recv(&mut self.buf) {
+                Ok(Some(n)) => n,
+                Ok(None) => return Ok(published),
+                Err(e) => {
+                    self.link_down(&e.to_string());
+                    return Ok(published);
+                }
+            };
+            let rx_ns = now_ns();
+            if is_stream && n == 0 {
+                self.link_down("end of file: the device side closed");
+                return Ok(published);
+            }
+            let mut frames = Vec::new();
+            if is_stream {
+                self.last_bytes_ns = rx_ns;
+                self.decoder.push(&self.buf[..n]);
+                while let Some(r) = self.decoder.next_frame() {
+                    frames.push(r);
+                }
+            } else {
+                frames.push(receive_datagram(&self.buf[..n], &mut self.dgram));
+            }
+            for r in frames {
+                match r {
+                    Ok(Frame::Sensor(f)) => {
+                        let left = budget_left.saturating_sub(published);
+                        if left > 0 && self.on_sensor(f, rx_ns, raw_out, left)? {
+                            published += 1;
+                        }
+                    }
+                    Ok(Frame::Command(_)) => {
+                        self.report.unexpected_frames += 1;
+                        self.reject(&FrameError::UnknownType(steadytip_wire::frame::TYPE_COMMAND));
+                    }
+                    Err(e) => self.reject(&e),
+                }
+            }
+        }
+    }
+
+    /// Once a second: a summary line of new rejects, and the report file.
+    fn periodic(&mut self, now: u64) -> Result<(), BridgeError> {
+        if now < self.next_summary_ns {
+            return Ok(());
+        }
+        self.next_summary_ns = now + 1_000_000_000;
+        let rx = self.rx();
+        let new = rx.rejected() - self.summarised.rejected();
+        if new > 0 && self.logged > LOG_EACH_FIRST {
+            eprintln!(
+                "steadytip-bridge: last second: {new} frames dropped (totals: {} CRC, {} \
+                 truncated, {} wrong version, {} unknown type, {} bad header, {} bad \
+                 datagrams; {} garbage bytes; seq: {} lost, {} reordered, {} duplicate)",
+                rx.crc_errors,
+                rx.truncated,
+                rx.wrong_version,
+                rx.unknown_type,
+                rx.bad_header,
+                rx.bad_datagrams,
+                rx.garbage_bytes,
+                self.seq.counters.lost,
+                self.seq.counters.reordered,
+                self.seq.counters.duplicates
+            );
+        }
+        self.summarised = rx;
+        self.write_report()
+    }
+
+    fn snapshot(&mut self) -> BridgeReport {
+        let mut r = self.report.clone();
+        r.rx = self.rx();
+        r.seq = self.seq.counters;
+        (r.first_seq, r.last_seq) = match self.seq.range() {
+            Some((a, b)) => (Some(a), Some(b)),
+            None => (None, None),
+        };
+        r.clock = self.clock.estimate();
+        r.latency_us = self.latency.percentiles_us();
+        r
+    }
+
+    fn write_report(&mut self) -> Result<(), BridgeError> {
+        if self.cfg.report_file.is_empty() {
+            return Ok(());
+        }
+        let r = self.snapshot();
+        let text =
+            serde_json::to_string_pretty(&r).map_err(|e| BridgeError::Io(e.to_string()))?;
+        // Written aside and renamed: a reader never sees half a file.
+        let tmp = format!("{}.tmp", self.cfg.report_file);
+        std::fs::write(&tmp, text)
+            .and_then(|_| std::fs::rename(&tmp, &self.cfg.report_file))
+            .map_err(|e| BridgeError::Io(format!("bridge.report_file {}: {e}", self.cfg.report_file)))
+    }
+}
+
+fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    let cfg: BridgeConfig = cli.svc.section("bridge")?;
+    cfg.validate()?;
+    let mut shell = Shell::start("instrument", &cli.svc)?;
+    let raw_out = shell.bus.output::<RawSample>("raw")?;
+    let commands: Input<CommandSample> = shell.bus.input("command", Role::Stage)?;
+    let listener_fd = {
+        use iceoryx2::prelude::FileDescriptorBased;
+        let l = commands.listener().ok_or("command input has no listener")?;
+        // SAFETY: the fd stays owned by the listener, which outlives every poll below.
+        unsafe { l.file_descriptor().native_handle() }
+    };
+    let link = open_link(&cfg)?;
+    let transport = match cfg.transport {
+        Transport::Udp => format!("udp {} ⇄ {}", cfg.udp_listen, cfg.udp_device),
+        Transport::Serial => format!("serial {} at {} baud", cfg.device, cfg.baud),
+    };
+    eprintln!("steadytip-bridge: {transport}");
+    let mut b = Bridge {
+        clock: ClockSync::new(cfg.clock()),
+        cfg,
+        link: Some(link),
+        decoder: StreamDecoder::new(),
+        dgram: RxCounters::default(),
+        seq: SeqTracker::new(),
+        report: BridgeReport {
+            transport,
+            ..Default::default()
+        },
+        latency: Hist::default(),
+        recent: Default::default(),
+        unanswered: Default::default(),
+        last_frame_ns: 0,
+        last_bytes_ns: 0,
+        next_keepalive_ns: 0,
+        command_count: 0,
+        logged: 0,
+        summarised: RxCounters::default(),
+        next_summary_ns: 0,
+        link_failed_ns: None,
+        buf: vec![0u8; 65536],
+    };
+    shell.ready();
+    let budget = if cli.samples == 0 { u64::MAX } else { cli.samples };
+    let mut published = 0u64;
+    while published < budget && !signals::requested() {
+        let now = now_ns();
+        // Keep-alives while the device is silent (at start: the device waits for one).
+        if now.saturating_sub(b.last_frame_ns) > KEEPALIVE_NS && now >= b.next_keepalive_ns {
+            b.next_keepalive_ns = now + KEEPALIVE_NS;
+            b.safe_frame(0, true)?;
+        }
+        if b.link.is_none() && b.link_failed_ns.is_some_and(|t| now > t + REOPEN_NS) {
+            match open_link(&b.cfg) {
+                Ok(l) => {
+                    eprintln!("steadytip-bridge: link reopened");
+                    b.link = Some(l);
+                    b.link_failed_ns = None;
+                    b.decoder.discard_pending();
+                }
+                Err(_) => b.link_failed_ns = Some(now),
+            }
+        }
+        if b.decoder.pending() > 0 && now.saturating_sub(b.last_bytes_ns) > STREAM_IDLE_NS {
+            if let Some(e) = b.decoder.flush_idle() {
+                b.reject(&e);
+            }
+        }
+        b.periodic(now)?;
+        shell.health_tick();
+        let link_fd = b.link.as_ref().map_or(-1, Link::fd);
+        // A negative fd is ignored by poll: with the link down only commands wake us.
+        let ready = poll_readable([link_fd, listener_fd], Duration::from_millis(10))?;
+        if ready[0] {
+            published += b.read_link(&raw_out, budget - published)?;
+            if published > 0 {
+                shell.handled(&Default::default());
+            }
+        }
+        if ready[1] || ready[0] {
+            commands.clear_events();
+            while let Some(c) = commands.recv()? {
+                b.on_command(&c)?;
+            }
+        }
+        if b.link.is_none() && b.link_failed_ns.is_none() {
+            b.link_failed_ns = Some(now_ns());
+        }
+        if ready[0] && b.link.is_none() {
+            // A hung-up tty polls readable forever: do not spin on it.
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    // The answers to the last samples (and the END_OF_RUN one) are on their way.
+    let end = now_ns() + 20_000_000;
+    while now_ns() < end {
+        poll_readable([listener_fd], Duration::from_millis(2))?;
+        commands.clear_events();
+        while let Some(c) = commands.recv()? {
+            b.on_command(&c)?;
+        }
+    }
+    b.write_report()?;
+    let r = b.snapshot();
+    eprintln!(
+        "steadytip-bridge: published {} samples; frames {} good, {} CRC errors, {} truncated, \
+         {} wrong version, {} bad header/datagram; seq {} lost, {} reordered, {} duplicate; \
+         commands {} sent ({} safe, {} keep-alive, {} late); clock offset {} ns, drift {:.3} \
+         ppm (fit rms {:.0} ns); sample → command out p50 {:.1} µs, p99 {:.1} µs",
+        r.published,
+        r.rx.frames,
+        r.rx.crc_errors,
+        r.rx.truncated,
+        r.rx.wrong_version,
+        r.rx.bad_header + r.rx.bad_datagrams + r.rx.unknown_type,
+        r.seq.lost,
+        r.seq.reordered,
+        r.seq.duplicates,
+        r.commands_sent,
+        r.safe_commands,
+        r.keepalives,
+        r.late_commands,
+        r.clock.offset_ns,
+        r.clock.device_drift_ppm,
+        r.clock.fit_rms_ns,
+        r.latency_us.p50,
+        r.latency_us.p99
+    );
+    Ok(())
+}
+
+fn main() {
+    exit_on_error("bridge", run(Cli::parse()));
+}

@@ -1,0 +1,155 @@
+//! Instruments other than the simulator process, all speaking the `raw` / `command`
+//! contract like it does (ARCHITECTURE.md: nothing downstream knows which one runs):
+//!
+//! - `steadytip-bridge` (`instrument = "bridge"`): a hardware front end over the wire
+//!   protocol (`steadytip-wire`, docs/wire-protocol.md) on UDP or a serial line;
+//! - `steadytip-replay` (`instrument = "replay"`): a recorded `raw` stream, open loop;
+//! - [`emulator`]: a device that speaks the protocol from the simulator's physics, for tests
+//!   and benches without hardware (`steadytip device-emulator`).
+
+pub mod config;
+pub mod emulator;
+pub mod replay;
+
+pub use config::{BridgeConfig, BridgeError, ReplayConfig, Transport};
+
+use serde::{Deserialize, Serialize};
+use steadytip_contract::{Header, RawSample};
+use steadytip_runtime::hist::Percentiles;
+use steadytip_wire::frame::sensor_status;
+use steadytip_wire::{ClockEstimate, RxCounters, SensorFrame, SeqCounters};
+
+/// A sensor frame as the `raw` sample the pipeline expects (header seq and time supplied by
+/// the caller: the unwrapped device seq and the device time mapped to CLOCK_MONOTONIC).
+pub fn raw_from_frame(f: &SensorFrame, seq: u64, t_sample_ns: u64) -> RawSample {
+    let d = |v: &[f32]| -> Vec<f64> { v.iter().map(|&x| f64::from(x)).collect() };
+    let a3 = |v: &[f32; 3]| -> [f64; 3] { v.map(f64::from) };
+    let mut accel_v = [0.0; 6];
+    accel_v.copy_from_slice(&d(&f.accel_v));
+    RawSample {
+        header: Header {
+            seq,
+            t_sample_ns,
+            ..Header::default()
+        },
+        accel_v,
+        mag_v: a3(&f.mag_v),
+        temp_v: f64::from(f.temp_v),
+        tracker_tip_pos_m: a3(&f.tracker_tip_pos_m),
+        tracker_handle_pos_m: a3(&f.tracker_handle_pos_m),
+        tracker_handle_quat: f.tracker_handle_quat.map(f64::from),
+        tracker_valid: u32::from(f.status & sensor_status::TRACKER_VALID != 0),
+        reserved: 0,
+    }
+}
+
+/// What a device sends for a raw sample (binary32: the wire's precision).
+pub fn frame_from_raw(r: &RawSample, seq: u32, device_time_ns: u64) -> SensorFrame {
+    let f = |v: f64| v as f32;
+    SensorFrame {
+        seq,
+        status: if r.tracker_valid != 0 {
+            sensor_status::TRACKER_VALID
+        } else {
+            0
+        },
+        device_time_ns,
+        accel_v: r.accel_v.map(f),
+        mag_v: r.mag_v.map(f),
+        temp_v: f(r.temp_v),
+        tracker_tip_pos_m: r.tracker_tip_pos_m.map(f),
+        tracker_handle_pos_m: r.tracker_handle_pos_m.map(f),
+        tracker_handle_quat: r.tracker_handle_quat.map(f),
+    }
+}
+
+/// The bridge's counters (`[bridge] report_file`, and its last line on stderr).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct BridgeReport {
+    pub transport: String,
+    /// Frames and rejects by kind, as the decoder counted them.
+    pub rx: RxCounters,
+    /// Lost / reordered / duplicate sensor frames, from the device seq.
+    pub seq: SeqCounters,
+    /// First and newest device seq received (unwrapped).
+    pub first_seq: Option<u64>,
+    pub last_seq: Option<u64>,
+    /// `raw` samples published.
+    pub published: u64,
+    /// Sensor frames that arrived later than one period after their (mapped) sample time.
+    pub late_samples: u64,
+    /// Command frames sent: answering a `command`, safe output, keep-alive.
+    pub commands_sent: u64,
+    pub safe_commands: u64,
+    pub keepalives: u64,
+    /// Commands sent after the next sample was due.
+    pub late_commands: u64,
+    /// Command frames the link could not take (transmit buffer full).
+    pub commands_dropped: u64,
+    /// Frames of a type a device does not send (a command frame from the device).
+    pub unexpected_frames: u64,
+    /// The link failed (tty hung up, I/O error) and was reopened.
+    pub link_down: u64,
+    pub clock: ClockEstimate,
+    /// Device sample time (mapped) → its command frame written to the link, µs.
+    pub latency_us: Percentiles,
+}
+
+/// The emulated device's clock: `device_ns = device_start_ns + (mono − mono0_ns)·(1 + drift)`.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq)]
+pub struct DeviceClock {
+    pub mono0_ns: u64,
+    pub device_start_ns: u64,
+    pub drift_ppm: f64,
+}
+
+impl DeviceClock {
+    pub fn device_ns(&self, mono_ns: u64) -> u64 {
+        let dt = mono_ns as f64 - self.mono0_ns as f64;
+        (self.device_start_ns as f64 + dt * (1.0 + self.drift_ppm * 1e-6)).max(0.0) as u64
+    }
+    /// Host time of device sample `k` (device time `device_start + k·period`).
+    pub fn mono_of_sample_ns(&self, k: u64) -> u64 {
+        let dt = (k * steadytip_contract::PERIOD_NS) as f64 / (1.0 + self.drift_ppm * 1e-6);
+        self.mono0_ns + dt.round() as u64
+    }
+}
+
+/// What the device emulator did (`--report FILE`).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct EmulatorReport {
+    pub transport: String,
+    /// Device seq of sample 0 (32-bit, as on the wire).
+    pub first_seq: u32,
+    /// Samples taken.
+    pub samples: u64,
+    /// Frames written to the link (faulty ones and flood included).
+    pub frames_sent: u64,
+    /// Samples not sent on purpose (`--loss`), by sample index k (seq = first_seq + k).
+    pub dropped: Vec<u64>,
+    /// Sent with a payload bit flipped (`--corrupt`), cut after the header (`--truncate`),
+    /// labelled version 2 (`--wrong-version`): the host must drop each of them.
+    pub corrupted: Vec<u64>,
+    pub truncated: Vec<u64>,
+    pub wrong_version: Vec<u64>,
+    /// Sent after the good frame of the sample that followed them (`--reorder`).
+    pub reordered: Vec<u64>,
+    /// Duplicate frames of the flood sent (`--flood-frames` at `--flood-at-s`), and those
+    /// the link could not take.
+    pub flood_frames: u64,
+    pub flood_dropped: u64,
+    /// Samples whose frame the link could not take (transmit buffer full): lost too.
+    pub send_failed: Vec<u64>,
+    pub clock: DeviceClock,
+    /// Command frames received (safe and keep-alives included), by kind.
+    pub commands: u64,
+    pub safe_commands: u64,
+    pub keepalives: u64,
+    pub host_rx: RxCounters,
+    /// Sample instant → its command frame received, on the host clock, µs.
+    pub round_trip_us: Percentiles,
+    /// True tip − true intended position (simulator truth), after the first 0.5 s, µm RMS;
+    /// and the same with the manipulator at neutral.
+    pub tip_error_rms_um: f64,
+    pub hand_error_rms_um: f64,
+}
