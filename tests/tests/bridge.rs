@@ -89,6 +89,14 @@ fn clock_errors(raw: &[RawSample], emu: &EmulatorReport) -> Vec<f64> {
         .collect()
 }
 
+/// The largest clock error of each second, µs (where the mapping was off, if it was).
+fn per_second(errs: &[f64]) -> String {
+    errs.chunks(2000)
+        .map(|c| format!("{:.1}", quantile(c, 1.0) / 1e3))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 fn quantile(v: &[f64], q: f64) -> f64 {
     let mut s: Vec<f64> = v.iter().map(|x| x.abs()).collect();
     s.sort_by(f64::total_cmp);
@@ -180,6 +188,7 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
         quantile(&errs, 0.99),
         quantile(&errs, 1.0),
     );
+    println!("clock: worst per second after the first: {} µs", per_second(&errs));
     println!(
         "clock: |mapped − true sample time| p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; \
          estimated drift {:.2} ppm (true 80); sample → command frame out p50 {:.1} µs p99 {:.1} µs",
@@ -282,7 +291,12 @@ fn pty_bridge_drops_bad_frames_by_kind_and_goes_safe_when_actuation_stops() {
     let raw = raw_of(&rec);
     let errs = clock_errors(&raw, &emu);
     let p99 = quantile(&errs, 0.99);
-    println!("clock over pty: p99 {:.1} µs; drift {:.2} ppm (true −40)", p99 / 1e3, b.clock.device_drift_ppm);
+    println!(
+        "clock over pty: p99 {:.1} µs; worst per second {}; drift {:.2} ppm (true −40)",
+        p99 / 1e3,
+        per_second(&errs),
+        b.clock.device_drift_ppm
+    );
     assert!(p99 < 20_000.0, "p99 {p99} ns");
 }
 

@@ -284,8 +284,9 @@ impl Bridge {
                 }
             };
             let rx_ns = now_ns();
-            if is_stream && n == 0 {
-                self.link_down("end of file: the device side closed");
+            // A raw tty (VMIN = VTIME = 0) reads 0 bytes when it has none; a hang-up is an
+            // error (EIO), handled above.
+            if n == 0 {
                 return Ok(published);
             }
             let mut frames = Vec::new();
