@@ -188,7 +188,10 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
         quantile(&errs, 0.99),
         quantile(&errs, 1.0),
     );
-    println!("clock: worst per second after the first: {} µs", per_second(&errs));
+    println!(
+        "clock: worst per second after the first: {} µs",
+        per_second(&errs)
+    );
     println!(
         "clock: |mapped − true sample time| p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; \
          estimated drift {:.2} ppm (true 80); sample → command frame out p50 {:.1} µs p99 {:.1} µs",
@@ -199,8 +202,15 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
         b.latency_us.p50,
         b.latency_us.p99
     );
-    assert!(p99 < 20_000.0, "clock offset tracked within 20 µs: p99 {p99} ns");
-    assert!((b.clock.device_drift_ppm - 80.0).abs() < 2.0, "{:?}", b.clock);
+    assert!(
+        p99 < 20_000.0,
+        "clock offset tracked within 20 µs: p99 {p99} ns"
+    );
+    assert!(
+        (b.clock.device_drift_ppm - 80.0).abs() < 2.0,
+        "{:?}",
+        b.clock
+    );
     // Closed loop over the link: commands reached the device and cancelled tremor.
     assert!(emu.commands > 11_000, "{}", emu.commands);
     assert!(emu.tip_error_rms_um < emu.hand_error_rms_um, "{emu:?}");
@@ -265,7 +275,10 @@ fn pty_bridge_drops_bad_frames_by_kind_and_goes_safe_when_actuation_stops() {
     println!("bridge: {b:#?}");
     let n = |ks: &Vec<u64>| in_range(ks, &emu, &b);
     let (corrupt, cut, wrong) = (n(&emu.corrupted), n(&emu.truncated), n(&emu.wrong_version));
-    assert!(corrupt > 5 && cut > 5 && wrong > 5, "{corrupt} {cut} {wrong}");
+    assert!(
+        corrupt > 5 && cut > 5 && wrong > 5,
+        "{corrupt} {cut} {wrong}"
+    );
     assert_eq!(b.rx.crc_errors, corrupt);
     assert_eq!(b.rx.truncated, cut);
     assert_eq!(b.rx.wrong_version, wrong);
@@ -274,10 +287,16 @@ fn pty_bridge_drops_bad_frames_by_kind_and_goes_safe_when_actuation_stops() {
     // A dropped frame is a lost sample, whatever damaged it.
     let lost = n(&emu.dropped) + n(&emu.send_failed) + corrupt + cut + wrong;
     assert_eq!(b.seq.lost, lost);
-    assert_eq!(b.seq.duplicates, emu.flood_frames, "the flood: every duplicate dropped");
+    assert_eq!(
+        b.seq.duplicates, emu.flood_frames,
+        "the flood: every duplicate dropped"
+    );
     assert!(emu.flood_frames > 0);
-    for line in ["dropped a frame: CRC mismatch", "dropped a frame: truncated frame",
-                 "dropped a frame: protocol version 2"] {
+    for line in [
+        "dropped a frame: CRC mismatch",
+        "dropped a frame: truncated frame",
+        "dropped a frame: protocol version 2",
+    ] {
         assert!(log.contains(line), "log line {line:?} missing:\n{log}");
     }
     // Actuation stopped 0.3 s = 600 samples: the device got the safe drive meanwhile.
@@ -353,24 +372,54 @@ fn replay_of_a_recorded_run_reproduces_its_raw_stream_bit_for_bit() {
     assert!(out.status.success(), "{}", text(&out));
     let (a, b) = (raw_of(&first), raw_of(&second));
     assert_eq!(a.len(), 4000);
-    assert_eq!(b.len(), a.len(), "every recorded sample replayed and recorded");
+    assert_eq!(
+        b.len(),
+        a.len(),
+        "every recorded sample replayed and recorded"
+    );
     let nan = a.iter().filter(|r| r.tracker_valid == 0).count();
     assert!(nan > 0, "the recording has tracker dropouts (NaN)");
     let delivery = flags::LATE | flags::END_OF_RUN;
     let (ta, tb) = (a[0].header.t_sample_ns, b[0].header.t_sample_ns);
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.header.seq, y.header.seq);
-        assert_eq!(x.header.t_sample_ns - ta, y.header.t_sample_ns - tb, "interval at seq {}", x.header.seq);
+        assert_eq!(
+            x.header.t_sample_ns - ta,
+            y.header.t_sample_ns - tb,
+            "interval at seq {}",
+            x.header.seq
+        );
         assert_eq!(x.header.flags & !delivery, y.header.flags & !delivery);
         let mut x2 = *x;
         x2.header = y.header;
         // Bitwise: NaN == NaN here.
-        let bytes = |r: &RawSample| format!("{:?}", (r.accel_v.map(f64::to_bits), r.mag_v.map(f64::to_bits), r.temp_v.to_bits(), r.tracker_tip_pos_m.map(f64::to_bits), r.tracker_handle_pos_m.map(f64::to_bits), r.tracker_handle_quat.map(f64::to_bits), r.tracker_valid, r.reserved));
+        let bytes = |r: &RawSample| {
+            format!(
+                "{:?}",
+                (
+                    r.accel_v.map(f64::to_bits),
+                    r.mag_v.map(f64::to_bits),
+                    r.temp_v.to_bits(),
+                    r.tracker_tip_pos_m.map(f64::to_bits),
+                    r.tracker_handle_pos_m.map(f64::to_bits),
+                    r.tracker_handle_quat.map(f64::to_bits),
+                    r.tracker_valid,
+                    r.reserved
+                )
+            )
+        };
         assert_eq!(bytes(&x2), bytes(y), "seq {}", x.header.seq);
     }
     // The CSV export of the recording is the same stream.
     let csv = dir.path().join("first.csv");
-    let out = steadytip(&["export", first.to_str().unwrap(), "--channel", "raw", "--csv", csv.to_str().unwrap()]);
+    let out = steadytip(&[
+        "export",
+        first.to_str().unwrap(),
+        "--channel",
+        "raw",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out));
     let c = raw_of(&csv);
     assert_eq!(c.len(), a.len());
@@ -378,6 +427,9 @@ fn replay_of_a_recorded_run_reproduces_its_raw_stream_bit_for_bit() {
         assert_eq!(x.header.seq, y.header.seq);
         assert_eq!(x.header.t_sample_ns, y.header.t_sample_ns);
         assert_eq!(x.accel_v.map(f64::to_bits), y.accel_v.map(f64::to_bits));
-        assert_eq!(x.tracker_tip_pos_m.map(f64::to_bits), y.tracker_tip_pos_m.map(f64::to_bits));
+        assert_eq!(
+            x.tracker_tip_pos_m.map(f64::to_bits),
+            y.tracker_tip_pos_m.map(f64::to_bits)
+        );
     }
 }

@@ -119,7 +119,10 @@ impl BridgeConfig {
             ));
         }
         if let Some(v) = self.safe_piezo_v.iter().find(|v| !v.is_finite()) {
-            return Err(bad("bridge.safe_piezo_v", format!("must be finite; got {v}")));
+            return Err(bad(
+                "bridge.safe_piezo_v",
+                format!("must be finite; got {v}"),
+            ));
         }
         if !(self.host_timeout_ms.is_finite() && self.host_timeout_ms > 0.0) {
             return Err(bad(

@@ -458,8 +458,10 @@ fn apply_command(
     c: &steadytip_wire::CommandFrame,
     arrival_mono_ns: u64,
 ) {
-    let t_s =
-        clock.device_ns(arrival_mono_ns).saturating_sub(clock.device_start_ns) as f64 * 1e-9;
+    let t_s = clock
+        .device_ns(arrival_mono_ns)
+        .saturating_sub(clock.device_start_ns) as f64
+        * 1e-9;
     let cmd = CommandSample {
         piezo_v: c.piezo_v.map(f64::from),
         ..Default::default()

@@ -138,8 +138,8 @@ pub fn load(path: &Path) -> Result<Vec<RawSample>, BridgeError> {
         }
     };
     if is_mcap {
-        let reader = steadytip_record::read_messages(path)
-            .map_err(|e| BridgeError::Input(e.to_string()))?;
+        let reader =
+            steadytip_record::read_messages(path).map_err(|e| BridgeError::Input(e.to_string()))?;
         for (i, m) in reader.enumerate() {
             let m = m.map_err(|e| BridgeError::Input(e.to_string()))?;
             if m.topic != "raw" {

@@ -137,7 +137,12 @@ impl ClockSync {
         };
         let n = pts.len() as f64;
         // Distance above the envelope: the jitter of the least delay per window.
-        let rms = (pts.iter().map(|&(x, y)| (y - line.at(x)).powi(2)).sum::<f64>() / n).sqrt();
+        let rms = (pts
+            .iter()
+            .map(|&(x, y)| (y - line.at(x)).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
         self.line = Some(line);
         self.estimate.fit_rms_ns = rms;
         self.estimate.fit_points = pts.len();

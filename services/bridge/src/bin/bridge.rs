@@ -16,8 +16,8 @@ use steadytip_runtime::hist::Hist;
 use steadytip_runtime::{exit_on_error, signals, Input, Output, Role, ServiceArgs, Shell};
 use steadytip_wire::frame::command_status;
 use steadytip_wire::{
-    poll_readable, receive_datagram, ClockSync, CommandFrame, Frame, FrameError, Link,
-    RxCounters, SeqTracker, SeqVerdict, Sent, StreamDecoder,
+    poll_readable, receive_datagram, ClockSync, CommandFrame, Frame, FrameError, Link, RxCounters,
+    Sent, SeqTracker, SeqVerdict, StreamDecoder,
 };
 
 /// While no sensor frame arrives, a keep-alive (safe, zero drive) goes out this often: the
@@ -309,7 +309,9 @@ impl Bridge {
                     }
                     Ok(Frame::Command(_)) => {
                         self.report.unexpected_frames += 1;
-                        self.reject(&FrameError::UnknownType(steadytip_wire::frame::TYPE_COMMAND));
+                        self.reject(&FrameError::UnknownType(
+                            steadytip_wire::frame::TYPE_COMMAND,
+                        ));
                     }
                     Err(e) => self.reject(&e),
                 }
@@ -364,13 +366,14 @@ impl Bridge {
             return Ok(());
         }
         let r = self.snapshot();
-        let text =
-            serde_json::to_string_pretty(&r).map_err(|e| BridgeError::Io(e.to_string()))?;
+        let text = serde_json::to_string_pretty(&r).map_err(|e| BridgeError::Io(e.to_string()))?;
         // Written aside and renamed: a reader never sees half a file.
         let tmp = format!("{}.tmp", self.cfg.report_file);
         std::fs::write(&tmp, text)
             .and_then(|_| std::fs::rename(&tmp, &self.cfg.report_file))
-            .map_err(|e| BridgeError::Io(format!("bridge.report_file {}: {e}", self.cfg.report_file)))
+            .map_err(|e| {
+                BridgeError::Io(format!("bridge.report_file {}: {e}", self.cfg.report_file))
+            })
     }
 }
 
@@ -417,7 +420,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         buf: vec![0u8; 65536],
     };
     shell.ready();
-    let budget = if cli.samples == 0 { u64::MAX } else { cli.samples };
+    let budget = if cli.samples == 0 {
+        u64::MAX
+    } else {
+        cli.samples
+    };
     let mut published = 0u64;
     while published < budget && !signals::requested() {
         let now = now_ns();
