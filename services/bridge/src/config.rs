@@ -170,3 +170,54 @@ impl ReplayConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_fields_are_named() {
+        assert!(BridgeConfig::default().validate().is_ok());
+        let e = |c: BridgeConfig| c.validate().unwrap_err().to_string();
+        let msg = e(BridgeConfig {
+            udp_listen: "localhost".into(),
+            ..Default::default()
+        });
+        assert!(msg.contains("bridge.udp_listen"), "{msg}");
+        let msg = e(BridgeConfig {
+            transport: Transport::Serial,
+            ..Default::default()
+        });
+        assert!(msg.contains("bridge.device"), "{msg}");
+        let msg = e(BridgeConfig {
+            baud: 12,
+            ..Default::default()
+        });
+        assert!(msg.contains("bridge.baud"), "{msg}");
+        let msg = e(BridgeConfig {
+            safe_piezo_v: [0.0, f64::NAN, 0.0],
+            ..Default::default()
+        });
+        assert!(msg.contains("bridge.safe_piezo_v"), "{msg}");
+        let msg = ReplayConfig::default().validate().unwrap_err().to_string();
+        assert!(msg.contains("replay.file"), "{msg}");
+    }
+
+    #[test]
+    fn a_recording_that_is_no_raw_stream_is_refused_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.csv");
+        std::fs::write(&p, "t,seq\n0,1\n").unwrap();
+        let msg = crate::replay::load(&p).unwrap_err().to_string();
+        assert!(
+            msg.contains("x.csv") && msg.contains("t_sample_ns"),
+            "{msg}"
+        );
+        std::fs::write(&p, "").unwrap();
+        assert!(crate::replay::load(&p).is_err());
+        let msg = crate::replay::load(&dir.path().join("missing.mcap"))
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("missing.mcap"), "{msg}");
+    }
+}
