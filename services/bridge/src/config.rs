@@ -51,8 +51,11 @@ pub struct BridgeConfig {
     pub link_delay_us: f64,
     /// Drive sent while the host side is not commanding (safe output), V per stack.
     pub safe_piezo_v: [f64; 3],
-    /// Safe output once actuation has answered none of the last two samples and sent nothing
-    /// for this long, ms (two sample periods: actuation's own staleness limit).
+    /// Safe output once a published sample has gone unanswered this long, ms. Actuation
+    /// handles stale input itself within two periods; this is the last resort for a host
+    /// side that is gone (stopped, killed, hung), so it sits above the host's stalls: on the
+    /// loaded development VM a 1 ms limit sent a safe frame for ~1 % of samples during
+    /// ordinary scheduling stalls, each a jolt to the safe drive.
     pub host_timeout_ms: f64,
     /// Window of the clock fit: frames per window, windows kept.
     pub clock_window_frames: usize,
@@ -73,7 +76,7 @@ impl Default for BridgeConfig {
             baud: 3_000_000,
             link_delay_us: 0.0,
             safe_piezo_v: [0.0; 3],
-            host_timeout_ms: 1.0,
+            host_timeout_ms: 20.0,
             clock_window_frames: c.window_frames,
             clock_windows: c.windows,
             report_file: String::new(),

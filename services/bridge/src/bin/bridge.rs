@@ -162,7 +162,8 @@ impl Bridge {
         self.last_frame_ns = rx_ns;
         let seq = match self.seq.observe(f.seq) {
             SeqVerdict::New { seq, gap } => {
-                if gap > 0 && self.report.seq.lost < LOG_EACH_FIRST {
+                // Logged one by one only at first: a lossy link must not flood the journal.
+                if gap > 0 && self.seq.counters.lost <= LOG_EACH_FIRST {
                     eprintln!(
                         "steadytip-bridge: {gap} sensor frame(s) lost before device seq {}",
                         f.seq
