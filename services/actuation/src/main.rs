@@ -74,8 +74,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     // Both inputs pass the guard every stage shell applies (the tremor and estimation
     // processes could be the corrupt ones): a refused sample is flagged CORRUPT_INPUT, and
     // the controller goes to its safe state instead of acting on it.
-    let mut intent_guard = InputGuard::new();
-    let mut state_guard = InputGuard::new();
+    let mut intent_guard = InputGuard::new(cli.svc.clock);
+    let mut state_guard = InputGuard::new(cli.svc.clock);
     let mut drain_states = |states: &mut VecDeque<StateSample>| -> Result<bool, RuntimeError> {
         let mut got = false;
         while let Some(mut s) = states_in.recv()? {

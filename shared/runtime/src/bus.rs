@@ -99,6 +99,11 @@ impl Bus {
         self.handoff = on;
     }
 
+    /// The clock mode the bus was opened in.
+    pub fn mode(&self) -> ClockMode {
+        self.mode
+    }
+
     fn service_name(&self, channel: &str) -> Result<ServiceName, RuntimeError> {
         let full = steadytip_contract::service_name(&self.instance, channel);
         ServiceName::new(&full).map_err(|e| RuntimeError::bus(format!("service name {full}"), e))

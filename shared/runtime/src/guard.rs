@@ -9,7 +9,7 @@
 //! samples, a host stall delivers owed samples late) keeps `t_sample = epoch + seq · period`,
 //! so it passes.
 
-use crate::RuntimeError;
+use crate::{ClockMode, RuntimeError};
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use steadytip_contract::{
     flags, CalibratedSample, Header, IntentSample, Payload, RawSample, StateSample, PERIOD_NS,
@@ -138,15 +138,22 @@ pub struct InputGuard {
     /// in a row agreed with it.
     candidate: Option<(u64, u64, u64)>,
     pub refused: u64,
+    /// Realtime: sample k is due at `epoch + k·period`, which the check holds the stream to.
+    /// Lockstep: a sample's time is when the instrument produced it (after the previous
+    /// command), on no grid, so only the order of `seq` and time is checked.
+    on_grid: bool,
 }
 
-fn on_clock(prev: (u64, u64), seq: u64, t_ns: u64) -> Result<(), Refusal> {
+fn on_clock(prev: (u64, u64), seq: u64, t_ns: u64, on_grid: bool) -> Result<(), Refusal> {
     let (pseq, pt) = prev;
     if t_ns < pt {
         return Err(Refusal::TimeBackwards);
     }
     if seq <= pseq {
         return Err(Refusal::SeqJump);
+    }
+    if !on_grid {
+        return Ok(());
     }
     let expected = (seq - pseq).saturating_mul(PERIOD_NS);
     if (t_ns - pt).abs_diff(expected) > CLOCK_TOLERANCE_NS {
@@ -156,8 +163,11 @@ fn on_clock(prev: (u64, u64), seq: u64, t_ns: u64) -> Result<(), Refusal> {
 }
 
 impl InputGuard {
-    pub fn new() -> InputGuard {
-        InputGuard::default()
+    pub fn new(mode: ClockMode) -> InputGuard {
+        InputGuard {
+            on_grid: mode == ClockMode::Realtime,
+            ..InputGuard::default()
+        }
     }
 
     /// Accept or refuse `s`. Only accepted samples move the reference the next one is
@@ -172,7 +182,7 @@ impl InputGuard {
             }
             Err(Refusal::SeqJump | Refusal::TimeBackwards) => {
                 let run = match self.candidate {
-                    Some((cs, ct, n)) if on_clock((cs, ct), seq, t).is_ok() => n + 1,
+                    Some((cs, ct, n)) if on_clock((cs, ct), seq, t, self.on_grid).is_ok() => n + 1,
                     _ => 1,
                 };
                 if run >= RESYNC_SAMPLES {
@@ -200,7 +210,7 @@ impl InputGuard {
         worst?;
         let h = s.header();
         match self.last {
-            Some(prev) => on_clock(prev, h.seq, h.t_sample_ns),
+            Some(prev) => on_clock(prev, h.seq, h.t_sample_ns, self.on_grid),
             None => Ok(()),
         }
     }
@@ -366,7 +376,7 @@ mod tests {
 
     #[test]
     fn good_samples_and_clock_consistent_gaps_pass() {
-        let mut g = InputGuard::new();
+        let mut g = InputGuard::new(ClockMode::Realtime);
         for k in 0..10 {
             assert_eq!(g.check(&raw(k)), Ok(()));
         }
@@ -383,7 +393,7 @@ mod tests {
     #[test]
     fn every_corruption_mode_is_refused_and_the_clean_stream_resumes() {
         for mode in CorruptMode::ALL {
-            let mut g = InputGuard::new();
+            let mut g = InputGuard::new(ClockMode::Realtime);
             for k in 0..5 {
                 g.check(&raw(k)).unwrap();
             }
@@ -409,7 +419,7 @@ mod tests {
 
     #[test]
     fn a_lasting_clock_change_is_taken_after_a_second() {
-        let mut g = InputGuard::new();
+        let mut g = InputGuard::new(ClockMode::Realtime);
         g.check(&raw(0)).unwrap();
         // From here on seq is a million ahead (a guard that took a corrupt sample as its
         // reference sees the clean stream like this).
@@ -430,8 +440,27 @@ mod tests {
     }
 
     #[test]
+    fn lockstep_checks_order_not_the_grid() {
+        // Lockstep stamps a sample when it is produced: any spacing, never backwards.
+        let mut g = InputGuard::new(ClockMode::Lockstep);
+        let mut r = raw(0);
+        assert!(g.check(&r).is_ok());
+        for (seq, dt) in [(1, 37_000), (2, 3 * PERIOD_NS), (3, 1)] {
+            r.header.seq = seq;
+            r.header.t_sample_ns += dt;
+            assert!(g.check(&r).is_ok(), "seq {seq}");
+        }
+        r.header.t_sample_ns -= 1;
+        r.header.seq = 4;
+        assert_eq!(g.check(&r), Err(Refusal::TimeBackwards));
+        r.header.t_sample_ns += 10;
+        r.header.seq = 3;
+        assert_eq!(g.check(&r), Err(Refusal::SeqJump));
+    }
+
+    #[test]
     fn seq_without_time_and_repeats_are_refused() {
-        let mut g = InputGuard::new();
+        let mut g = InputGuard::new(ClockMode::Realtime);
         g.check(&raw(10)).unwrap();
         assert_eq!(g.check(&raw(10)), Err(Refusal::SeqJump));
         let mut r = raw(11);
@@ -447,7 +476,7 @@ mod tests {
         fn refused<T: Checked + Default>(mode: CorruptMode) -> bool {
             let mut s = T::default();
             mode.apply(&mut s);
-            InputGuard::new().check(&s).is_err()
+            InputGuard::new(ClockMode::Realtime).check(&s).is_err()
         }
         for mode in [CorruptMode::Nan, CorruptMode::OutOfRange] {
             assert!(refused::<RawSample>(mode));

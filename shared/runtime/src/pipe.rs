@@ -24,7 +24,7 @@ pub fn run_pipe<I: Checked, O: Checked>(
     let input = shell.bus.input::<I>(I::CHANNEL, Role::Stage)?;
     let output = shell.bus.output::<O>(O::CHANNEL)?;
     shell.ready();
-    let mut guard = InputGuard::new();
+    let mut guard = InputGuard::new(shell.bus.mode());
     let mut last_good = O::default();
     wait_loop(&input, IDLE_WAKE, |wake| {
         while let Some(sample) = input.recv()? {
