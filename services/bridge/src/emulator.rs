@@ -173,18 +173,7 @@ impl HostRx {
     }
 
     fn counters(&self) -> RxCounters {
-        let s = self.decoder.counters;
-        let d = self.counters;
-        RxCounters {
-            frames: s.frames + d.frames,
-            crc_errors: s.crc_errors + d.crc_errors,
-            truncated: s.truncated + d.truncated,
-            wrong_version: s.wrong_version + d.wrong_version,
-            unknown_type: s.unknown_type + d.unknown_type,
-            bad_header: s.bad_header + d.bad_header,
-            bad_datagrams: s.bad_datagrams + d.bad_datagrams,
-            garbage_bytes: s.garbage_bytes + d.garbage_bytes,
-        }
+        self.decoder.counters.plus(&self.counters)
     }
 }
 

@@ -48,6 +48,20 @@ impl RxCounters {
         }
     }
 
+    /// The counts of two receivers of one link (a datagram check and a frame decoder), added.
+    pub fn plus(&self, o: &RxCounters) -> RxCounters {
+        RxCounters {
+            frames: self.frames + o.frames,
+            crc_errors: self.crc_errors + o.crc_errors,
+            truncated: self.truncated + o.truncated,
+            wrong_version: self.wrong_version + o.wrong_version,
+            unknown_type: self.unknown_type + o.unknown_type,
+            bad_header: self.bad_header + o.bad_header,
+            bad_datagrams: self.bad_datagrams + o.bad_datagrams,
+            garbage_bytes: self.garbage_bytes + o.garbage_bytes,
+        }
+    }
+
     /// Everything rejected (garbage bytes not included: they are not frames).
     pub fn rejected(&self) -> u64 {
         self.crc_errors
