@@ -49,6 +49,35 @@ pub struct ServiceArgs {
     pub rt_priority: u8,
 }
 
+/// The arguments the launcher gives every instrument (simulator, replay, bridge), flattened
+/// into each one's command line next to [`ServiceArgs`].
+#[derive(Debug, Clone, Args)]
+pub struct InstrumentArgs {
+    /// Number of samples to produce, then exit 0 (0 = until SIGINT/SIGTERM).
+    #[arg(long, default_value_t = 0)]
+    pub samples: u64,
+    /// CLOCK_MONOTONIC time of sample 0 (ns). A restarted instrument given the same epoch
+    /// resumes at the sample now due instead of starting over. Default: now. An instrument
+    /// that a device paces (the bridge) ignores it.
+    #[arg(long)]
+    pub epoch_ns: Option<u64>,
+    /// Spin this long before each deadline instead of sleeping (the kernel wakes late).
+    /// Ignored where a device paces the run.
+    #[arg(long, default_value_t = crate::clock::DEFAULT_SPIN_NS / 1000)]
+    pub spin_us: u64,
+}
+
+impl InstrumentArgs {
+    /// How many samples to produce: `samples`, or no limit for 0.
+    pub fn budget(&self) -> u64 {
+        if self.samples == 0 {
+            u64::MAX
+        } else {
+            self.samples
+        }
+    }
+}
+
 impl ServiceArgs {
     /// Load this process's config section (defaults when no config file was given).
     pub fn section<T: serde::de::DeserializeOwned + Default>(

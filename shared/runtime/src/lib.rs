@@ -15,7 +15,7 @@ pub mod shell;
 pub mod signals;
 pub mod timer;
 
-pub use args::{ClockMode, ServiceArgs};
+pub use args::{ClockMode, InstrumentArgs, ServiceArgs};
 pub use bus::{wait_loop, Bus, Input, Output, Role, Wake};
 pub use error::RuntimeError;
 pub use shell::{exit_on_error, Shell};

@@ -6,7 +6,8 @@ use steadytip_contract::{flags, CommandSample, RawSample, Stage, TruthSample, PE
 use steadytip_runtime::clock::{now_ns, Ticker};
 use steadytip_runtime::pipe::IDLE_WAKE;
 use steadytip_runtime::{
-    exit_on_error, signals, wait_loop, ClockMode, Input, Output, Role, ServiceArgs, Shell, Wake,
+    exit_on_error, signals, wait_loop, ClockMode, Input, InstrumentArgs, Output, Role, ServiceArgs,
+    Shell, Wake,
 };
 use steadytip_sim::{Instrument, SimConfig};
 
@@ -24,16 +25,8 @@ const LOCKSTEP_WAIT_NS: u64 = 1_000_000_000;
 struct Cli {
     #[command(flatten)]
     svc: ServiceArgs,
-    /// Number of samples to produce, then exit 0 (0 = until SIGINT/SIGTERM).
-    #[arg(long, default_value_t = 0)]
-    samples: u64,
-    /// CLOCK_MONOTONIC time of sample 0 (ns). A restarted instrument given the same epoch
-    /// resumes at the sample now due instead of starting over. Default: now.
-    #[arg(long)]
-    epoch_ns: Option<u64>,
-    /// Spin this long before each deadline instead of sleeping (the kernel wakes late).
-    #[arg(long, default_value_t = steadytip_runtime::clock::DEFAULT_SPIN_NS / 1000)]
-    spin_us: u64,
+    #[command(flatten)]
+    inst: InstrumentArgs,
 }
 
 struct Ports {
@@ -111,19 +104,15 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         commands: shell.bus.input::<CommandSample>("command", Role::Stage)?,
     };
     shell.ready();
-    let budget = if cli.samples == 0 {
-        u64::MAX
-    } else {
-        cli.samples
-    };
+    let budget = cli.inst.budget();
     match cli.svc.clock {
         ClockMode::Realtime => realtime(
             &mut shell,
             &ports,
             &mut inst,
             budget,
-            cli.epoch_ns,
-            cli.spin_us * 1000,
+            cli.inst.epoch_ns,
+            cli.inst.spin_us * 1000,
         ),
         ClockMode::Lockstep => lockstep(&mut shell, &ports, &mut inst, budget),
     }

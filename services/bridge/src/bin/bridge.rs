@@ -13,7 +13,9 @@ use steadytip_bridge::{raw_from_frame, BridgeConfig, BridgeError, BridgeReport, 
 use steadytip_contract::{flags, CommandSample, RawSample, Stage, PERIOD_NS};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::hist::Hist;
-use steadytip_runtime::{exit_on_error, signals, Input, Output, Role, ServiceArgs, Shell};
+use steadytip_runtime::{
+    exit_on_error, signals, Input, InstrumentArgs, Output, Role, ServiceArgs, Shell,
+};
 use steadytip_wire::frame::command_status;
 use steadytip_wire::{
     poll_readable, receive_datagram, ClockSync, CommandFrame, Frame, FrameError, Link, RxCounters,
@@ -36,15 +38,10 @@ const REOPEN_NS: u64 = 200_000_000;
 struct Cli {
     #[command(flatten)]
     svc: ServiceArgs,
-    /// Publish this many `raw` samples, then exit 0 (0 = until SIGINT/SIGTERM).
-    #[arg(long, default_value_t = 0)]
-    samples: u64,
-    /// Accepted for the launcher's sake and ignored: the device's clock sets the pace.
-    #[arg(long)]
-    epoch_ns: Option<u64>,
-    /// Accepted and ignored (no timer here: the device paces the run).
-    #[arg(long)]
-    spin_us: Option<u64>,
+    // `--samples` counts published `raw` samples; the device's clock sets the pace, so
+    // `--epoch-ns` and `--spin-us` are accepted for the launcher's sake and ignored.
+    #[command(flatten)]
+    inst: InstrumentArgs,
 }
 
 fn open_link(cfg: &BridgeConfig) -> Result<Link, BridgeError> {
@@ -81,17 +78,7 @@ struct Bridge {
 
 impl Bridge {
     fn rx(&self) -> RxCounters {
-        let (s, d) = (self.decoder.counters, self.dgram);
-        RxCounters {
-            frames: s.frames + d.frames,
-            crc_errors: s.crc_errors + d.crc_errors,
-            truncated: s.truncated + d.truncated,
-            wrong_version: s.wrong_version + d.wrong_version,
-            unknown_type: s.unknown_type + d.unknown_type,
-            bad_header: s.bad_header + d.bad_header,
-            bad_datagrams: s.bad_datagrams + d.bad_datagrams,
-            garbage_bytes: s.garbage_bytes + d.garbage_bytes,
-        }
+        self.decoder.counters.plus(&self.dgram)
     }
 
     fn reject(&mut self, e: &FrameError) {
@@ -421,11 +408,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         buf: vec![0u8; 65536],
     };
     shell.ready();
-    let budget = if cli.samples == 0 {
-        u64::MAX
-    } else {
-        cli.samples
-    };
+    let budget = cli.inst.budget();
     let mut published = 0u64;
     while published < budget && !signals::requested() {
         let now = now_ns();

@@ -14,7 +14,9 @@ use steadytip_bridge::{replay, ReplayConfig};
 use steadytip_contract::{flags, CommandSample, RawSample, Stage, PERIOD_NS};
 use steadytip_runtime::clock::{now_ns, sleep_until_before, spin_until};
 use steadytip_runtime::pipe::IDLE_WAKE;
-use steadytip_runtime::{exit_on_error, signals, wait_loop, ClockMode, Role, ServiceArgs, Shell};
+use steadytip_runtime::{
+    exit_on_error, signals, wait_loop, ClockMode, InstrumentArgs, Role, ServiceArgs, Shell,
+};
 
 /// In lockstep, how long to wait for command k before playing k+1 anyway.
 const LOCKSTEP_WAIT_NS: u64 = 1_000_000_000;
@@ -25,16 +27,12 @@ const LOCKSTEP_WAIT_NS: u64 = 1_000_000_000;
 struct Cli {
     #[command(flatten)]
     svc: ServiceArgs,
-    /// Play at most this many samples (0 = the whole recording, or forever with `looped`).
-    #[arg(long, default_value_t = 0)]
-    samples: u64,
-    /// CLOCK_MONOTONIC ns such that sample seq s of a nominal-rate recording is due at
-    /// EPOCH + s·500 µs (the launcher passes it to a restarted instrument, which then resumes
-    /// at the sample due). Default: the first sample plays now.
-    #[arg(long)]
-    epoch_ns: Option<u64>,
-    #[arg(long, default_value_t = steadytip_runtime::clock::DEFAULT_SPIN_NS / 1000)]
-    spin_us: u64,
+    // `--samples` plays at most this many (0 = the whole recording, or forever with
+    // `looped`); `--epoch-ns`: sample seq s of a nominal-rate recording is due at
+    // EPOCH + s·500 µs, so a restarted replay resumes at the sample due (default: the first
+    // sample plays now).
+    #[command(flatten)]
+    inst: InstrumentArgs,
 }
 
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
@@ -46,7 +44,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let commands = shell.bus.input::<CommandSample>("command", Role::Stage)?;
     shell.ready();
     let n = rec.len() as u64;
-    let budget = match (cli.samples, cfg.looped) {
+    let budget = match (cli.inst.samples, cfg.looped) {
         (0, false) => n,
         (0, true) => u64::MAX,
         (s, false) => s.min(n),
@@ -78,17 +76,17 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     match cli.svc.clock {
         ClockMode::Realtime => {
             let first_seq = rec[0].header.seq;
-            let start = match cli.epoch_ns {
+            let start = match cli.inst.epoch_ns {
                 Some(e) => e + first_seq * PERIOD_NS,
                 None => now_ns(),
             };
             // A restart resumes at the first sample not yet due.
             let now = now_ns();
             let mut i = 0;
-            while i < budget && start + item(i).1 < now && cli.epoch_ns.is_some() {
+            while i < budget && start + item(i).1 < now && cli.inst.epoch_ns.is_some() {
                 i += 1;
             }
-            let spin_ns = cli.spin_us * 1000;
+            let spin_ns = cli.inst.spin_us * 1000;
             while i < budget && !signals::requested() {
                 let (r, off) = item(i);
                 let due = start + off;
