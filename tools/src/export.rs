@@ -36,30 +36,6 @@ pub struct ExportReport {
     pub duplicates: u64,
 }
 
-pub(crate) fn flatten(prefix: &str, v: &Value, out: &mut Vec<(String, String)>) {
-    match v {
-        Value::Object(m) => {
-            for (k, x) in m {
-                let name = if prefix.is_empty() || prefix == "header" {
-                    k.clone()
-                } else {
-                    format!("{prefix}.{k}")
-                };
-                flatten(&name, x, out);
-            }
-        }
-        Value::Array(a) => {
-            for (i, x) in a.iter().enumerate() {
-                flatten(&format!("{prefix}.{i}"), x, out);
-            }
-        }
-        Value::Null => out.push((prefix.to_string(), "NaN".into())),
-        Value::Bool(b) => out.push((prefix.to_string(), (*b as u8).to_string())),
-        Value::Number(n) => out.push((prefix.to_string(), n.to_string())),
-        Value::String(s) => out.push((prefix.to_string(), s.clone())),
-    }
-}
-
 fn header_u64(v: &Value, field: &str) -> Option<u64> {
     v.get("header")?.get(field)?.as_u64()
 }
@@ -114,7 +90,7 @@ fn write_csv(files: &[PathBuf], channel: &str, out: &Path) -> Result<ExportRepor
             }
             last_seq = Some(seq);
             let mut cells = Vec::new();
-            flatten("", &v, &mut cells);
+            steadytip_record::flatten_columns("", &v, &mut cells);
             let t_ns = header_u64(&v, "t_sample_ns").unwrap_or(m.publish_time_ns);
             let header = names.get_or_insert_with(|| {
                 t0_ns = t_ns;

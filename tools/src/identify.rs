@@ -216,7 +216,7 @@ pub fn read_mcap(path: &Path, prefixes: &[&str]) -> Result<(Vec<String>, Vec<Vec
             .and_then(|s| s.as_u64())
             .unwrap_or(m.publish_time_ns);
         let mut cells = vec![];
-        crate::export::flatten("", &v, &mut cells);
+        steadytip_record::flatten_columns("", &v, &mut cells);
         let (names, vals): (Vec<String>, Vec<f64>) = cells
             .into_iter()
             .filter(|(n, _)| {

@@ -8,42 +8,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use steadytip_contract::{Header, RawSample};
 
-/// Field name (as `steadytip export` names columns: header fields bare, arrays `name.i`) →
+/// Column name (`steadytip_record::flatten_columns`, as `steadytip export` writes them) →
 /// its text, for one sample.
 type Row = BTreeMap<String, String>;
-
-fn flatten(prefix: &str, v: &serde_json::Value, out: &mut Row) {
-    use serde_json::Value;
-    match v {
-        Value::Object(m) => {
-            for (k, x) in m {
-                let name = if prefix.is_empty() || prefix == "header" {
-                    k.clone()
-                } else {
-                    format!("{prefix}.{k}")
-                };
-                flatten(&name, x, out);
-            }
-        }
-        Value::Array(a) => {
-            for (i, x) in a.iter().enumerate() {
-                flatten(&format!("{prefix}.{i}"), x, out);
-            }
-        }
-        Value::Null => {
-            out.insert(prefix.to_string(), "NaN".into());
-        }
-        Value::Number(n) => {
-            out.insert(prefix.to_string(), n.to_string());
-        }
-        Value::Bool(b) => {
-            out.insert(prefix.to_string(), u8::from(*b).to_string());
-        }
-        Value::String(s) => {
-            out.insert(prefix.to_string(), s.clone());
-        }
-    }
-}
 
 struct Fields<'a> {
     row: &'a Row,
@@ -146,8 +113,9 @@ pub fn load(path: &Path) -> Result<Vec<RawSample>, BridgeError> {
                 continue;
             }
             let v = m.json().map_err(|e| BridgeError::Input(e.to_string()))?;
-            let mut row = Row::new();
-            flatten("", &v, &mut row);
+            let mut cells = Vec::new();
+            steadytip_record::flatten_columns("", &v, &mut cells);
+            let row: Row = cells.into_iter().collect();
             push(
                 Fields {
                     row: &row,

@@ -17,12 +17,14 @@
 //!
 //! [`Payload::TYPE_NAME`]: steadytip_contract::Payload::TYPE_NAME
 
+mod columns;
 mod error;
 mod read;
 mod recover;
 mod seq;
 mod write;
 
+pub use columns::flatten_columns;
 pub use error::RecordError;
 pub use read::{
     read_messages, ChannelInfo, LogMessage, LogReader, MetadataRecord, ReadStatus, SchemaInfo,
