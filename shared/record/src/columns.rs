@@ -42,7 +42,7 @@ mod tests {
         let got: Vec<(&str, &str)> = out.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
         assert_eq!(
             got,
-            [("a.0", "1.5"), ("a.1", "NaN"), ("seq", "3"), ("ok", "1")]
+            [("seq", "3"), ("a.0", "1.5"), ("a.1", "NaN"), ("ok", "1")]
         );
     }
 }
