@@ -1,6 +1,7 @@
-//! `steadytip soak`: a realtime run with random kills and stalls of every process, then the
-//! verdict read from its log — recovery times, unsafe commands, samples the logger lost,
-//! crashes of processes nobody killed.
+//! `steadytip soak`: a realtime run with random kills and stalls of every process (and, asked
+//! for, corrupted output), then the verdict read from its log — recovery times, unsafe
+//! commands, commands that acted on corrupt input, samples the logger lost, crashes of
+//! processes nobody killed.
 
 use crate::CliError;
 use serde::Serialize;
@@ -21,6 +22,11 @@ pub struct SoakArgs {
     /// SIGSTOP/SIGCONT stalls of 2–50 ms (default: a quarter of --kills).
     #[arg(long)]
     pub stalls: Option<u32>,
+    /// Corruptions of 2–50 ms (NaN, out of range, seq jump, time going back; drawn per fault)
+    /// of the output of instrument, sensing, estimation or tremor. Drawn after the kills and
+    /// stalls: a seed's kill schedule does not change with this.
+    #[arg(long, default_value_t = 0)]
+    pub corrupts: u32,
     /// Seed of the fault schedule.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -58,6 +64,12 @@ pub struct SoakReport {
     pub duration_s: f64,
     pub kills: u64,
     pub stalls: u64,
+    pub corrupts: u64,
+    /// Commands sent during a corruption that were flagged CORRUPT_INPUT (actuation saw it).
+    pub corrupt_flagged: u64,
+    /// Commands sent during a corruption (after one period in flight) not in the safe state:
+    /// acted on bad input. Must be 0.
+    pub corrupt_acted: u64,
     /// Faults not carried out because the target was down at that moment.
     pub skipped: u64,
     pub restarts: u64,
@@ -106,6 +118,8 @@ pub fn run(a: &SoakArgs) -> Result<SoakReport, CliError> {
         end_s: 0.0,
         processes: Vec::new(),
         stop_max_s: 0.05,
+        corrupts: a.corrupts,
+        corrupt_max_s: 0.05,
     };
     for p in steadytip_launcher::config::PROCESSES {
         let pol = cfg.processes.entry(p.to_string()).or_default();
@@ -139,13 +153,20 @@ pub fn run(a: &SoakArgs) -> Result<SoakReport, CliError> {
         .iter()
         .filter(|d| !killed_pids.contains(&d.pid))
         .count() as u64;
+    let corrupts: Vec<_> = done
+        .iter()
+        .filter(|f| f.action == FaultAction::Corrupt)
+        .collect();
     let recoveries: Vec<f64> = kills.iter().filter_map(|f| f.recovery_ms).collect();
     let safe: Vec<f64> = done.iter().filter_map(|f| f.safe_state_ms).collect();
     let restarts: u64 = s.restarts.values().map(|r| *r as u64).sum();
     Ok(SoakReport {
         duration_s: a.duration,
         kills: kills.len() as u64,
-        stalls: (done.len() - kills.len()) as u64,
+        stalls: (done.len() - kills.len() - corrupts.len()) as u64,
+        corrupts: corrupts.len() as u64,
+        corrupt_flagged: corrupts.iter().filter_map(|f| f.corrupt_flagged).sum(),
+        corrupt_acted: corrupts.iter().filter_map(|f| f.corrupt_acted).sum(),
         skipped: (s.faults.len() - done.len()) as u64,
         restarts,
         unrecovered: (kills.len() - recoveries.len()) as u64,
@@ -163,13 +184,16 @@ pub fn run(a: &SoakArgs) -> Result<SoakReport, CliError> {
 impl SoakReport {
     pub fn table(&self) -> String {
         format!(
-            "soak {:.0} s: {} kills, {} stalls ({} skipped: target down), {} restarts{}\n\
+            "soak {:.0} s: {} kills, {} stalls, {} corruptions ({} skipped: target down), \
+             {} restarts{}\n\
              recovery kill → first fresh output: p50 {:.1} ms, max {:.1} ms (n={}, {} never)\n\
              safe state after stale input: p50 {:.2} ms, max {:.2} ms (n={})\n\
+             corrupt input: {} commands flagged, {} acted on it\n\
              unsafe commands {}   logger samples lost {}   crashes {}\n{}",
             self.duration_s,
             self.kills,
             self.stalls,
+            self.corrupts,
             self.skipped,
             self.restarts,
             if self.restarts_accounted {
@@ -184,6 +208,8 @@ impl SoakReport {
             self.safe_state_ms.p50,
             self.safe_state_ms.max,
             self.safe_state_ms.count,
+            self.corrupt_flagged,
+            self.corrupt_acted,
             self.unsafe_commands,
             self.logger_samples_lost,
             self.crashes,
@@ -196,6 +222,7 @@ impl SoakReport {
     pub fn passed(&self) -> bool {
         self.failure.is_none()
             && self.unsafe_commands == 0
+            && self.corrupt_acted == 0
             && self.logger_samples_lost == 0
             && self.crashes == 0
             && self.unrecovered == 0

@@ -1,5 +1,6 @@
-//! The short soak of CI: kills and stalls of every process during a realtime run leave no
-//! unsafe command, no lost log sample and no crash, and every restart is an injected kill.
+//! The short soak of CI: kills, stalls and corruptions of every process during a realtime run
+//! leave no unsafe command, no command acting on corrupt input, no lost log sample and no
+//! crash, and every restart is an injected kill.
 
 use std::process::Command;
 
@@ -14,6 +15,8 @@ fn ten_kills_leave_the_pipeline_safe_and_the_log_whole() {
             "10",
             "--stalls",
             "3",
+            "--corrupts",
+            "4",
             "--seed",
             "11",
         ])
@@ -34,6 +37,13 @@ fn ten_kills_leave_the_pipeline_safe_and_the_log_whole() {
         "{r}"
     );
     assert_eq!(r["unsafe_commands"], 0, "{r}");
+    // Every corruption (≥ 2 ms: 4 samples) reached actuation and was refused there.
+    assert!(r["corrupts"].as_u64().unwrap() >= 1, "{r}");
+    assert!(
+        r["corrupt_flagged"].as_u64().unwrap() >= r["corrupts"].as_u64().unwrap(),
+        "{r}"
+    );
+    assert_eq!(r["corrupt_acted"], 0, "{r}");
     assert_eq!(r["logger_samples_lost"], 0, "{r}");
     assert_eq!(r["crashes"], 0, "{r}");
     assert_eq!(r["unrecovered"], 0, "{r}");

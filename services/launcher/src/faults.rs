@@ -48,8 +48,9 @@ pub struct FaultSpec {
     pub mode: Option<CorruptMode>,
 }
 
-/// Random faults: `kills` and `stops` (of 2 ms up to `stop_max_s`), uniformly in time over
-/// `start_s..end_s`, each on a process drawn from `processes`.
+/// Random faults: `kills`, `stops` (of 2 ms up to `stop_max_s`) and `corrupts` (of 2 ms up to
+/// `corrupt_max_s`, a mode drawn from the four), uniformly in time over `start_s..end_s`, each
+/// on a process drawn from `processes` (corruptions: from those of them in [`CORRUPTIBLE`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ChaosConfig {
@@ -62,6 +63,8 @@ pub struct ChaosConfig {
     /// Empty = every process.
     pub processes: Vec<String>,
     pub stop_max_s: f64,
+    pub corrupts: u32,
+    pub corrupt_max_s: f64,
 }
 
 impl Default for ChaosConfig {
@@ -74,7 +77,31 @@ impl Default for ChaosConfig {
             end_s: 0.0,
             processes: Vec::new(),
             stop_max_s: 0.05,
+            corrupts: 0,
+            corrupt_max_s: 0.05,
         }
+    }
+}
+
+impl ChaosConfig {
+    fn count(&self) -> u64 {
+        u64::from(self.kills) + u64::from(self.stops) + u64::from(self.corrupts)
+    }
+
+    fn processes(&self) -> Vec<String> {
+        if self.processes.is_empty() {
+            PROCESSES.iter().map(|p| p.to_string()).collect()
+        } else {
+            self.processes.clone()
+        }
+    }
+
+    /// The chaos processes whose output can be corrupted.
+    fn corruptible(&self) -> Vec<String> {
+        self.processes()
+            .into_iter()
+            .filter(|p| CORRUPTIBLE.contains(&p.as_str()))
+            .collect()
     }
 }
 
@@ -158,11 +185,11 @@ pub fn validate(
             _ => {}
         }
     }
-    let count = u64::from(chaos.kills) + u64::from(chaos.stops);
+    let count = chaos.count();
     if count > MAX_CHAOS_FAULTS {
         return Err(bad(
             "chaos.kills",
-            format!("kills + stops must be at most {MAX_CHAOS_FAULTS}; got {count}"),
+            format!("kills + stops + corrupts must be at most {MAX_CHAOS_FAULTS}; got {count}"),
         ));
     }
     if count > 0 {
@@ -201,6 +228,30 @@ pub fn validate(
                 ),
             ));
         }
+        if chaos.corrupts > 0 {
+            if !(chaos.corrupt_max_s.is_finite()
+                && chaos.corrupt_max_s >= MIN_CHAOS_STOP_S
+                && chaos.corrupt_max_s <= 60.0)
+            {
+                return Err(bad(
+                    "chaos.corrupt_max_s",
+                    format!(
+                        "must be in [{MIN_CHAOS_STOP_S}, 60] s (corruptions last at least 2 \
+                         ms); got {}",
+                        chaos.corrupt_max_s
+                    ),
+                ));
+            }
+            if chaos.corruptible().is_empty() {
+                return Err(bad(
+                    "chaos.corrupts",
+                    format!(
+                        "none of chaos.processes can be corrupted; corruptible: {}",
+                        CORRUPTIBLE.join(", ")
+                    ),
+                ));
+            }
+        }
     }
     Ok(())
 }
@@ -216,13 +267,9 @@ fn chaos_end_s(chaos: &ChaosConfig, duration_s: f64) -> f64 {
 /// Every fault of the run, explicit and random, in time order. Deterministic for a seed.
 pub fn schedule(faults: &[FaultSpec], chaos: &ChaosConfig, duration_s: f64) -> Vec<FaultSpec> {
     let mut all = faults.to_vec();
-    if chaos.kills > 0 || chaos.stops > 0 {
+    if chaos.count() > 0 {
         let mut rng = ChaCha8Rng::seed_from_u64(chaos.seed);
-        let procs: Vec<String> = if chaos.processes.is_empty() {
-            PROCESSES.iter().map(|p| p.to_string()).collect()
-        } else {
-            chaos.processes.clone()
-        };
+        let procs = chaos.processes();
         let end = chaos_end_s(chaos, duration_s);
         for i in 0..u64::from(chaos.kills) + u64::from(chaos.stops) {
             let at_s = rng.random_range(chaos.start_s..end);
@@ -242,6 +289,20 @@ pub fn schedule(faults: &[FaultSpec], chaos: &ChaosConfig, duration_s: f64) -> V
                     0.0
                 },
                 mode: None,
+            });
+        }
+        // Drawn after the kills and stops, so adding corruptions leaves a seed's kill and stop
+        // schedule as it was.
+        let targets = chaos.corruptible();
+        for _ in 0..chaos.corrupts {
+            let at_s = rng.random_range(chaos.start_s..end);
+            let process = targets[rng.random_range(0..targets.len())].clone();
+            all.push(FaultSpec {
+                at_s,
+                process,
+                action: FaultAction::Corrupt,
+                for_s: rng.random_range(MIN_CHAOS_STOP_S..=chaos.corrupt_max_s),
+                mode: Some(CorruptMode::ALL[rng.random_range(0..CorruptMode::ALL.len())]),
             });
         }
     }
@@ -504,9 +565,14 @@ const CONSUMES: [(&str, &str); 3] = [
 /// * The end of a life has no later count to show a hole (a publisher killed while the logger
 ///   was down, whose history died with it): there, the next stage's logged output for seq `s`
 ///   proves that input `s` was published (`CONSUMES`).
+///
+/// A sample corrupted on purpose (`INJECTED_FAULT`: its `seq` may have been jumped) proves
+/// nothing about its input.
 pub fn logger_loss(segments: &[PathBuf]) -> Result<LoggerLoss, LaunchError> {
     // (publish time, count, seq) per channel.
     let mut per_channel: BTreeMap<String, Vec<(u64, u32, u64)>> = BTreeMap::new();
+    // (channel, seq) of the samples corrupted on purpose.
+    let mut injected: std::collections::HashSet<(String, u64)> = Default::default();
     for path in segments {
         for m in read_messages(path)? {
             let m = m?;
@@ -523,6 +589,9 @@ pub fn logger_loss(segments: &[PathBuf]) -> Result<LoggerLoss, LaunchError> {
                 .or_else(|| h["t_sample_ns"].as_u64())
                 .unwrap_or(0);
             let seq = h["seq"].as_u64().unwrap_or(0);
+            if h["flags"].as_u64().unwrap_or(0) & u64::from(flags::INJECTED_FAULT) != 0 {
+                injected.insert((m.topic.clone(), seq));
+            }
             per_channel
                 .entry(m.topic.clone())
                 .or_default()
@@ -568,7 +637,7 @@ pub fn logger_loss(segments: &[PathBuf]) -> Result<LoggerLoss, LaunchError> {
         let mut missing: Vec<u64> = out
             .iter()
             .map(|m| m.2)
-            .filter(|s| !logged.contains(s))
+            .filter(|s| !logged.contains(s) && !injected.contains(&(consumer.to_string(), *s)))
             .collect();
         missing.sort_unstable();
         missing.dedup();
@@ -648,6 +717,64 @@ mod tests {
             .iter()
             .filter(|f| f.action == FaultAction::Stop)
             .all(|f| f.for_s > 0.0 && f.for_s <= 0.05));
+        // Corruptions: only corruptible targets, every one with a mode; the kills and stops of
+        // the seed unchanged.
+        let cc = ChaosConfig {
+            corrupts: 200,
+            processes: vec!["actuation".into(), "sensing".into(), "tremor".into()],
+            ..c.clone()
+        };
+        let b = schedule(&[], &cc, 20.0);
+        let corrupt: Vec<_> = b
+            .iter()
+            .filter(|f| f.action == FaultAction::Corrupt)
+            .collect();
+        assert_eq!(corrupt.len(), 200);
+        assert!(corrupt
+            .iter()
+            .all(|f| (f.process == "sensing" || f.process == "tremor")
+                && f.mode.is_some()
+                && f.for_s >= MIN_CHAOS_STOP_S
+                && f.for_s <= 0.05
+                && f.at_s >= 1.0
+                && f.at_s < 19.0));
+        for m in CorruptMode::ALL {
+            assert!(
+                corrupt.iter().any(|f| f.mode == Some(m)),
+                "{m:?} never drawn"
+            );
+        }
+        let kills_and_stops: Vec<FaultSpec> = b
+            .iter()
+            .filter(|f| f.action != FaultAction::Corrupt)
+            .cloned()
+            .collect();
+        let no_corrupts = ChaosConfig {
+            corrupts: 0,
+            ..cc.clone()
+        };
+        assert_eq!(kills_and_stops, schedule(&[], &no_corrupts, 20.0));
+        assert!(validate(&[], &cc, 20.0).is_ok());
+        let e = validate(
+            &[],
+            &ChaosConfig {
+                processes: vec!["actuation".into(), "logger".into()],
+                ..cc.clone()
+            },
+            20.0,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("chaos.corrupts"), "{e}");
+        let e = validate(
+            &[],
+            &ChaosConfig {
+                corrupt_max_s: 0.0,
+                ..cc
+            },
+            20.0,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("chaos.corrupt_max_s"), "{e}");
     }
 
     #[test]

@@ -78,6 +78,11 @@ pub mod flags {
     /// `seq` or sample time breaking the instrument's clock): the stage was not stepped with
     /// it, the output repeats the last good one, and actuation goes to its safe state.
     pub const CORRUPT_INPUT: u32 = 1 << 10;
+    /// This sample was corrupted on purpose by fault injection (`steadytip inject --corrupt`,
+    /// `[chaos] corrupts`). No stage reads it — the guards must catch the corruption from the
+    /// values and the clock — it tells the log's readers which samples are not evidence (a
+    /// jumped `seq` proves no input with that number was published).
+    pub const INJECTED_FAULT: u32 = 1 << 11;
 }
 
 /// Common first field of every payload: 64 bytes.

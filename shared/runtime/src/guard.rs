@@ -270,6 +270,7 @@ impl CorruptMode {
 
     /// Corrupt one outgoing sample.
     pub fn apply<T: Checked>(self, s: &mut T) {
+        s.header_mut().flags |= flags::INJECTED_FAULT;
         match self {
             CorruptMode::Nan => s.primary_values().into_iter().for_each(|v| *v = f64::NAN),
             CorruptMode::OutOfRange => s.primary_values().into_iter().for_each(|v| *v = 1000.0),
@@ -400,6 +401,9 @@ mod tests {
             for k in 5..25 {
                 let mut r = raw(k);
                 mode.apply(&mut r);
+                assert_ne!(r.header.flags & flags::INJECTED_FAULT, 0);
+                // The guard must catch it from the sample itself, not from the marker.
+                r.header.flags &= !flags::INJECTED_FAULT;
                 let e = g.check(&r).unwrap_err();
                 let want: &[Refusal] = match mode {
                     CorruptMode::Nan => &[Refusal::NonFinite],
