@@ -306,6 +306,14 @@ fn pty_bridge_drops_bad_frames_by_kind_and_goes_safe_when_actuation_stops() {
     );
     assert!(b.safe_commands >= 400, "{}", b.safe_commands);
     assert!(emu.safe_commands >= b.safe_commands, "{emu:?}");
+    // From wherever actuation left the stacks (near neutral, 50 V) to zero drive by a ramp:
+    // no safe frame moves a stack more than the default 1000 V/s × 0.5 ms (f32 on the wire).
+    println!("largest step of a safe frame: {:.3} V", emu.max_safe_step_v);
+    assert!(
+        emu.max_safe_step_v > 0.0 && emu.max_safe_step_v <= 0.5 + 1e-4,
+        "{}",
+        emu.max_safe_step_v
+    );
     // Clock tracked over the pty too, through the flood.
     let raw = raw_of(&rec);
     let errs = clock_errors(&raw, &emu);

@@ -51,6 +51,10 @@ pub struct BridgeConfig {
     pub link_delay_us: f64,
     /// Drive sent while the host side is not commanding (safe output), V per stack.
     pub safe_piezo_v: [f64; 3],
+    /// How fast the safe output moves the drive from the last command to `safe_piezo_v`, V/s
+    /// (one step per sample period). Default: neutral (50 V) to zero in 50 ms, actuation's
+    /// own `ramp_s` to neutral.
+    pub safe_slew_v_per_s: f64,
     /// Safe output once a published sample has gone unanswered this long, ms. Actuation
     /// handles stale input itself within two periods; this is the last resort for a host
     /// side that is gone (stopped, killed, hung), so it sits above the host's stalls: on the
@@ -76,6 +80,7 @@ impl Default for BridgeConfig {
             baud: 3_000_000,
             link_delay_us: 0.0,
             safe_piezo_v: [0.0; 3],
+            safe_slew_v_per_s: 1000.0,
             host_timeout_ms: 20.0,
             clock_window_frames: c.window_frames,
             clock_windows: c.windows,
@@ -125,6 +130,12 @@ impl BridgeConfig {
             return Err(bad(
                 "bridge.safe_piezo_v",
                 format!("must be finite; got {v}"),
+            ));
+        }
+        if !(self.safe_slew_v_per_s.is_finite() && self.safe_slew_v_per_s > 0.0) {
+            return Err(bad(
+                "bridge.safe_slew_v_per_s",
+                format!("must be > 0; got {}", self.safe_slew_v_per_s),
             ));
         }
         if !(self.host_timeout_ms.is_finite() && self.host_timeout_ms > 0.0) {

@@ -228,6 +228,8 @@ pub fn run(
         first_seq: args.first_seq,
         ..Default::default()
     };
+    // The device holds zero drive until the first command.
+    let mut last_drive_v = [0.0f32; 3];
 
     // A device streams once the host is there (the host's keep-alive).
     let give_up = now_ns() + (args.wait_host_s * 1e9) as u64;
@@ -245,7 +247,7 @@ pub fn run(
         poll_readable([link.fd()], Duration::from_millis(20))?;
         early = rx.drain(&mut link)?;
     }
-    count_commands(&mut report, &early);
+    count_commands(&mut report, &mut last_drive_v, &early);
 
     let mono0 = now_ns() + 2_000_000;
     let clock = DeviceClock {
@@ -277,7 +279,7 @@ pub fn run(
                 if let Frame::Command(c) = f {
                     apply_command(&mut inst, &clock, &c, now);
                     record_rtt(&mut rtt, &clock, args.first_seq, &c, k, now);
-                    count_commands(&mut report, &[f]);
+                    count_commands(&mut report, &mut last_drive_v, &[f]);
                 }
             }
             let wake = due.saturating_sub(spin_ns);
@@ -371,7 +373,7 @@ pub fn run(
         for f in rx.drain(&mut link)? {
             if let Frame::Command(c) = f {
                 record_rtt(&mut rtt, &clock, args.first_seq, &c, k, now);
-                count_commands(&mut report, &[f]);
+                count_commands(&mut report, &mut last_drive_v, &[f]);
             }
         }
     }
@@ -426,13 +428,21 @@ fn send(
     }
 }
 
-fn count_commands(report: &mut EmulatorReport, frames: &[Frame]) {
+/// Counts command frames by kind, and the largest drive step a safe frame made: from the
+/// previous frame's drive (`last_drive_v`, the device's zero drive before the first).
+fn count_commands(report: &mut EmulatorReport, last_drive_v: &mut [f32; 3], frames: &[Frame]) {
     for f in frames {
         if let Frame::Command(c) = f {
             report.commands += 1;
             if c.status & command_status::SAFE != 0 {
                 report.safe_commands += 1;
+                if c.status & command_status::KEEPALIVE == 0 {
+                    for (a, b) in c.piezo_v.iter().zip(last_drive_v.iter()) {
+                        report.max_safe_step_v = report.max_safe_step_v.max(f64::from(a - b).abs());
+                    }
+                }
             }
+            *last_drive_v = c.piezo_v;
             if c.status & command_status::KEEPALIVE != 0 {
                 report.keepalives += 1;
             }

@@ -19,6 +19,38 @@ use steadytip_runtime::hist::Percentiles;
 use steadytip_wire::frame::sensor_status;
 use steadytip_wire::{ClockEstimate, RxCounters, SensorFrame, SeqCounters};
 
+/// The drive the device was last sent, moved toward a target by at most `max_step_v` per
+/// frame: the safe output ramps from wherever actuation left the stacks instead of stepping
+/// (from neutral, half the stroke, to zero drive at once would jolt the tip by ~60 µm).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveRamp {
+    last_v: [f64; 3],
+    max_step_v: f64,
+}
+
+impl DriveRamp {
+    /// Starts at `start_v` (what the device holds before the first command: the safe drive).
+    pub fn new(start_v: [f64; 3], max_step_v: f64) -> Self {
+        DriveRamp {
+            last_v: start_v,
+            max_step_v,
+        }
+    }
+
+    /// A frame with this drive went out (a command from actuation).
+    pub fn sent(&mut self, v: [f64; 3]) {
+        self.last_v = v;
+    }
+
+    /// The next drive on the way to `target_v`, which is then taken as sent.
+    pub fn toward(&mut self, target_v: [f64; 3]) -> [f64; 3] {
+        for (v, t) in self.last_v.iter_mut().zip(target_v) {
+            *v += (t - *v).clamp(-self.max_step_v, self.max_step_v);
+        }
+        self.last_v
+    }
+}
+
 /// A sensor frame as the `raw` sample the pipeline expects (header seq and time supplied by
 /// the caller: the unwrapped device seq and the device time mapped to CLOCK_MONOTONIC).
 pub fn raw_from_frame(f: &SensorFrame, seq: u64, t_sample_ns: u64) -> RawSample {
@@ -145,6 +177,9 @@ pub struct EmulatorReport {
     pub commands: u64,
     pub safe_commands: u64,
     pub keepalives: u64,
+    /// Largest change of any stack's drive made by a safe frame, V: the host ramps to the
+    /// safe drive, so at most `safe_slew_v_per_s` × one period.
+    pub max_safe_step_v: f64,
     pub host_rx: RxCounters,
     /// Sample instant → its command frame received, on the host clock, µs.
     pub round_trip_us: Percentiles,
@@ -152,4 +187,35 @@ pub struct EmulatorReport {
     /// and the same with the manipulator at neutral.
     pub tip_error_rms_um: f64,
     pub hand_error_rms_um: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_safe_drive_is_reached_by_bounded_steps_and_kept() {
+        let mut r = DriveRamp::new([0.0; 3], 0.5);
+        r.sent([50.0, 80.0, 0.25]);
+        let mut prev = [50.0, 80.0, 0.25];
+        let mut frames = 0;
+        loop {
+            let v = r.toward([0.0; 3]);
+            for i in 0..3 {
+                assert!((v[i] - prev[i]).abs() <= 0.5 + 1e-12, "{prev:?} → {v:?}");
+            }
+            frames += 1;
+            if v == [0.0; 3] {
+                break;
+            }
+            prev = v;
+            assert!(frames < 1000);
+        }
+        // The farthest stack (80 V at 0.5 V per frame) sets the length.
+        assert_eq!(frames, 160);
+        assert_eq!(r.toward([0.0; 3]), [0.0; 3]);
+        // A command in between: the ramp starts from it.
+        r.sent([10.0; 3]);
+        assert_eq!(r.toward([0.0; 3]), [9.5; 3]);
+    }
 }

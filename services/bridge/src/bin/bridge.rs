@@ -9,7 +9,9 @@
 
 use clap::Parser;
 use std::time::Duration;
-use steadytip_bridge::{raw_from_frame, BridgeConfig, BridgeError, BridgeReport, Transport};
+use steadytip_bridge::{
+    raw_from_frame, BridgeConfig, BridgeError, BridgeReport, DriveRamp, Transport,
+};
 use steadytip_contract::{flags, CommandSample, RawSample, Stage, PERIOD_NS};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::hist::Hist;
@@ -68,6 +70,8 @@ struct Bridge {
     last_bytes_ns: u64,
     next_keepalive_ns: u64,
     command_count: u32,
+    /// The drive last sent; safe frames ramp it to the safe drive.
+    drive: DriveRamp,
     /// Rejects already logged; and the totals at the last summary line.
     logged: u64,
     summarised: RxCounters,
@@ -125,7 +129,7 @@ impl Bridge {
             sample_seq,
             command_count: self.command_count,
             status,
-            piezo_v: self.cfg.safe_piezo_v.map(|v| v as f32),
+            piezo_v: self.drive.toward(self.cfg.safe_piezo_v).map(|v| v as f32),
         };
         self.send_frame(f)
     }
@@ -235,10 +239,11 @@ impl Bridge {
         // Non-finite drive never reaches the device: actuation's safety layer should not
         // emit one, and if it did the safe drive goes out instead.
         let v = if c.piezo_v.iter().all(|v| v.is_finite()) {
+            self.drive.sent(c.piezo_v);
             c.piezo_v
         } else {
             status |= command_status::SAFE;
-            self.cfg.safe_piezo_v
+            self.drive.toward(self.cfg.safe_piezo_v)
         };
         let f = CommandFrame {
             sample_seq: c.header.seq as u32,
@@ -383,7 +388,12 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Transport::Serial => format!("serial {} at {} baud", cfg.device, cfg.baud),
     };
     eprintln!("steadytip-bridge: {transport}");
+    let drive = DriveRamp::new(
+        cfg.safe_piezo_v,
+        cfg.safe_slew_v_per_s * PERIOD_NS as f64 * 1e-9,
+    );
     let mut b = Bridge {
+        drive,
         clock: ClockSync::new(cfg.clock()),
         cfg,
         link: Some(link),
