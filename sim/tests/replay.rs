@@ -8,6 +8,8 @@
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
+use rustfft::num_complex::Complex;
+
 use steadytip_datasets::m2s2;
 use steadytip_models::tremor::zerophase::Reference;
 use steadytip_sim::{
@@ -64,41 +66,6 @@ fn replayed_m(inst: &Instrument, n: usize) -> [Vec<f64>; 3] {
     out
 }
 
-/// In-place iterative radix-2 FFT of (re, im).
-fn fft(re: &mut [f64], im: &mut [f64]) {
-    let n = re.len();
-    assert!(n.is_power_of_two());
-    let mut j = 0;
-    for i in 1..n {
-        let mut bit = n >> 1;
-        while j & bit != 0 {
-            j ^= bit;
-            bit >>= 1;
-        }
-        j |= bit;
-        if i < j {
-            re.swap(i, j);
-            im.swap(i, j);
-        }
-    }
-    let mut len = 2;
-    while len <= n {
-        let ang = -2.0 * PI / len as f64;
-        for start in (0..n).step_by(len) {
-            for k in 0..len / 2 {
-                let (s, c) = (ang * k as f64).sin_cos();
-                let (a, b) = (start + k, start + k + len / 2);
-                let (tr, ti) = (re[b] * c - im[b] * s, re[b] * s + im[b] * c);
-                re[b] = re[a] - tr;
-                im[b] = im[a] - ti;
-                re[a] += tr;
-                im[a] += ti;
-            }
-        }
-        len <<= 1;
-    }
-}
-
 /// Welch PSD (one-sided, units²/Hz): `count` Hann segments of `seg` samples, 50 % overlap,
 /// each with its least-squares line removed.
 fn welch(x: &[f64], fs: f64, seg: usize, count: usize) -> Vec<f64> {
@@ -107,6 +74,7 @@ fn welch(x: &[f64], fs: f64, seg: usize, count: usize) -> Vec<f64> {
         .collect();
     let u: f64 = w.iter().map(|v| v * v).sum();
     let mut psd = vec![0.0; seg / 2 + 1];
+    let fft = rustfft::FftPlanner::new().plan_fft_forward(seg);
     for s in 0..count {
         let y = &x[s * seg / 2..s * seg / 2 + seg];
         let tm = (seg - 1) as f64 / 2.0;
@@ -117,14 +85,13 @@ fn welch(x: &[f64], fs: f64, seg: usize, count: usize) -> Vec<f64> {
             sxx += (i as f64 - tm).powi(2);
         }
         let slope = sxy / sxx;
-        let mut re: Vec<f64> = (0..seg)
-            .map(|i| (y[i] - ym - slope * (i as f64 - tm)) * w[i])
+        let mut buf: Vec<Complex<f64>> = (0..seg)
+            .map(|i| Complex::new((y[i] - ym - slope * (i as f64 - tm)) * w[i], 0.0))
             .collect();
-        let mut im = vec![0.0; seg];
-        fft(&mut re, &mut im);
+        fft.process(&mut buf);
         for (k, p) in psd.iter_mut().enumerate() {
             let one_sided = if k == 0 || k == seg / 2 { 1.0 } else { 2.0 };
-            *p += one_sided * (re[k] * re[k] + im[k] * im[k]) / (fs * u * count as f64);
+            *p += one_sided * buf[k].norm_sqr() / (fs * u * count as f64);
         }
     }
     psd

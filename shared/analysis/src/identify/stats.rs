@@ -1,8 +1,9 @@
 //! Numerical helpers of the identification: fast dot products, least squares on a Gram matrix
-//! (solved with faer), the FFT, spectra, correlations and the p-values of the tests.
+//! (solved with faer), spectra (rustfft), correlations and the p-values of the tests.
 
 use faer::linalg::solvers::SolveLstsq;
 use faer::Mat;
+use rustfft::num_complex::Complex;
 
 /// `Σ a_i b_i` with four accumulators (vectorises; the order of summation is fixed, so the
 /// result is deterministic).
@@ -125,46 +126,6 @@ pub fn solve_gram(g: &[Vec<f64>], r: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// In-place radix-2 complex FFT (length a power of two).
-pub fn fft(re: &mut [f64], im: &mut [f64]) {
-    let n = re.len();
-    debug_assert!(n.is_power_of_two());
-    let mut j = 0;
-    for i in 1..n {
-        let mut bit = n >> 1;
-        while j & bit != 0 {
-            j ^= bit;
-            bit >>= 1;
-        }
-        j |= bit;
-        if i < j {
-            re.swap(i, j);
-            im.swap(i, j);
-        }
-    }
-    let mut len = 2;
-    while len <= n {
-        let ang = -2.0 * std::f64::consts::PI / len as f64;
-        let (wr, wi) = (ang.cos(), ang.sin());
-        for start in (0..n).step_by(len) {
-            let (mut cr, mut ci) = (1.0, 0.0);
-            for k in 0..len / 2 {
-                let (a, b) = (start + k, start + k + len / 2);
-                let tr = re[b] * cr - im[b] * ci;
-                let ti = re[b] * ci + im[b] * cr;
-                re[b] = re[a] - tr;
-                im[b] = im[a] - ti;
-                re[a] += tr;
-                im[a] += ti;
-                let nr = cr * wr - ci * wi;
-                ci = cr * wi + ci * wr;
-                cr = nr;
-            }
-        }
-        len <<= 1;
-    }
-}
-
 /// Welch amplitude spectrum: Hann segments of `seg` samples (power of two), half overlap.
 /// Returns (frequency Hz, RMS amplitude per bin) up to Nyquist.
 pub fn spectrum(x: &[f64], rate_hz: f64, seg: usize) -> Vec<(f64, f64)> {
@@ -186,12 +147,15 @@ pub fn spectrum(x: &[f64], rate_hz: f64, seg: usize) -> Vec<(f64, f64)> {
     // At most 64 segments: long records are sampled evenly (speed, same resolution).
     let n_seg = (x.len() - seg) / (seg / 2) + 1;
     let stride = n_seg.div_ceil(64).max(1) * (seg / 2);
+    let fft = rustfft::FftPlanner::new().plan_fft_forward(seg);
+    let mut buf = vec![Complex::default(); seg];
     while start + seg <= x.len() {
-        let mut re: Vec<f64> = (0..seg).map(|i| (x[start + i] - m) * win[i]).collect();
-        let mut im = vec![0.0; seg];
-        fft(&mut re, &mut im);
-        for (k, a) in acc.iter_mut().enumerate() {
-            *a += re[k] * re[k] + im[k] * im[k];
+        for (i, c) in buf.iter_mut().enumerate() {
+            *c = Complex::new((x[start + i] - m) * win[i], 0.0);
+        }
+        fft.process(&mut buf);
+        for (a, c) in acc.iter_mut().zip(&buf) {
+            *a += c.norm_sqr();
         }
         count += 1;
         start += stride;
@@ -478,18 +442,18 @@ mod tests {
         assert!((f_sf(4.35, 1.0, 20.0) - 0.05).abs() < 1e-3);
     }
     #[test]
-    fn fft_matches_dft() {
-        let x: Vec<f64> = (0..8).map(|i| (i as f64 * 0.7).sin() + i as f64).collect();
-        let (mut re, mut im) = (x.clone(), vec![0.0; 8]);
-        fft(&mut re, &mut im);
-        for k in 0..8 {
-            let (mut r, mut i) = (0.0, 0.0);
-            for (n, v) in x.iter().enumerate() {
-                let a = -2.0 * std::f64::consts::PI * (k * n) as f64 / 8.0;
-                r += v * a.cos();
-                i += v * a.sin();
-            }
-            assert!((re[k] - r).abs() < 1e-9 && (im[k] - i).abs() < 1e-9);
-        }
+    fn spectrum_reads_a_sinusoid_at_its_frequency_and_rms() {
+        // 0.3 RMS at 50 Hz, sampled at 1 kHz: the peak is at 50 Hz, and by Parseval the
+        // window-normalised bins of its main lobe (Hann: ±2 bins) sum to seg × RMS².
+        let x: Vec<f64> = (0..8192)
+            .map(|i| 0.3 * 2f64.sqrt() * (2.0 * std::f64::consts::PI * 50.0 * i as f64 / 1e3).sin())
+            .collect();
+        let s = spectrum(&x, 1e3, 1024);
+        let p = peaks(&s, 1.0, 1);
+        assert!((p[0].0 - 50.0).abs() < 0.2, "{p:?}");
+        let k = (50.0 * 1024.0 / 1e3) as usize;
+        let lobe: f64 = s[k - 2..=k + 2].iter().map(|(_, a)| a * a).sum();
+        let rms = (lobe / 1024.0).sqrt();
+        assert!((rms - 0.3).abs() < 0.003, "{rms}");
     }
 }
