@@ -15,6 +15,9 @@ pub enum CliError {
     Input(String),
     #[error("{0}")]
     Io(String),
+    /// The work ran and a check it makes failed (e.g. two figures that must agree do not).
+    #[error("{0}")]
+    Failed(String),
     #[error("{0}")]
     Launch(steadytip_launcher::LaunchError),
     #[error("{0}")]

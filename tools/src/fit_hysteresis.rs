@@ -71,12 +71,6 @@ pub struct Args {
     /// Default: at rest at the first sample's drive.
     #[arg(long)]
     pub pre_drive_v: Option<f64>,
-    /// Also print the seed-000 tracking table in simulation (issue item 6): a 2 kHz plant made
-    /// from the written model with the loop widening with rate, identified from sinusoid
-    /// sweeps, then multi-frequency non-stationary sinusoids tracked with no model, the
-    /// rate-independent (mpi) and the rate-dependent (rdpi) inverse.
-    #[arg(long)]
-    pub sim_table: bool,
     /// Largest pure delay tried, in samples.
     #[arg(long, default_value_t = 3)]
     pub max_delay: usize,
@@ -162,13 +156,6 @@ pub fn run(a: Args) -> Result<bool, CliError> {
     let tracking = match &a.track {
         Some(p) => track(&chosen, p, a.pre_drive_v)?,
         None => vec![],
-    };
-    let tracking = if a.sim_table {
-        let mut t = tracking;
-        t.extend(sim_table(&chosen)?);
-        t
-    } else {
-        tracking
     };
     let report = Report {
         data: a.data.display().to_string(),
@@ -451,116 +438,4 @@ fn print_report(r: &Report, out: Option<&Path>) {
     if let Some(p) = out {
         println!("\nwrote {}", p.display());
     }
-}
-
-/// Issue item 6 / seed 000 "Dynamic Motion Tracking Results" in simulation.
-///
-/// The plant is the written model at 2 kHz with its play weights made rate dependent the way
-/// the seed observed (the loop widens with the actuation rate): `c_i = w_i / 100 V/s` for the
-/// hysteretic operators, i.e. the loop is twice as wide at 100 V/s (a 10 Hz, 3 V p-p drive)
-/// as at rest; no creep, no delay, and 0.01 µm RMS sensor noise on the identification data
-/// (the seed's interferometer). Both inverses are identified from the same sweep; the desired
-/// motion is different from it (non-stationary, several frequencies at once).
-fn sim_table(base: &HysteresisModelFile) -> Result<Vec<TrackLine>, CliError> {
-    let rate = 2000.0;
-    let dt = 1.0 / rate;
-    let mut plant = base.clone();
-    plant.sample_rate_hz = rate;
-    plant.delay_s = 0.0;
-    plant.creep = Default::default();
-    plant.model = ModelKind::Rdpi;
-    plant.play.max_rate_v_per_s = 300.0;
-    plant.play.rate_coeffs_um_s_per_v2 = plant
-        .play
-        .weights_um_per_v
-        .iter()
-        .enumerate()
-        .map(|(i, w)| if i == 0 { 0.0 } else { w / 100.0 })
-        .collect();
-    plant.validate().map_err(cfg_err)?;
-    let two_pi = 2.0 * std::f64::consts::PI;
-    // Identification sweep: 1 s at each of 1…15 Hz, amplitude decaying within each second.
-    let mut sweep = vec![];
-    for f in [1.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0] {
-        for k in 0..(rate as usize) {
-            let t = k as f64 * dt;
-            sweep.push(1.8 + (1.5 - 0.8 * t) * (two_pi * f * t).sin());
-        }
-    }
-    let clean = simulate_from(&plant, None, &sweep).map_err(cfg_err)?;
-    let mut s = 12345u64;
-    let meas: Vec<f64> = clean
-        .iter()
-        .map(|z| {
-            let mut acc = -6.0;
-            for _ in 0..12 {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                acc += (s >> 11) as f64 / (1u64 << 53) as f64;
-            }
-            z + 0.01 * acc
-        })
-        .collect();
-    let fit_kind = |kind: ModelKind| -> Result<HysteresisModelFile, CliError> {
-        let mut o = FitOptions::new(kind);
-        o.operators = Some(15);
-        o.deadzones = Some(4);
-        o.max_delay_samples = 0;
-        o.warmup_s = 0.0;
-        Ok(fit(&sweep, &meas, rate, &o).map_err(cfg_err)?.model)
-    };
-    let lin = fit_kind(ModelKind::Linear)?;
-    let mpi = fit_kind(ModelKind::Mpi)?;
-    let rdpi = fit_kind(ModelKind::Rdpi)?;
-    // Desired: slow voluntary motion plus a tremor-like component whose frequency wanders
-    // 8–12 Hz and whose amplitude swells and fades, 10 s.
-    let z0 = simulate_from(&plant, None, &[1.8]).map_err(cfg_err)?[0];
-    let n = (10.0 * rate) as usize;
-    let mut phase = 0.0;
-    let desired: Vec<f64> = (0..n)
-        .map(|k| {
-            let t = k as f64 * dt;
-            let f = 10.0 + 2.0 * (two_pi * 0.13 * t).sin();
-            phase += two_pi * f * dt;
-            8.0 * (two_pi * 0.7 * t).sin()
-                + (4.0 + 3.0 * (two_pi * 0.21 * t).sin()) * phase.sin()
-                + 2.0 * (two_pi * 3.1 * t).sin()
-        })
-        .collect();
-    let mut out = vec![];
-    let score = |drive: &[f64]| -> Result<Option<ErrorStats>, CliError> {
-        let z = simulate_from(&plant, None, drive).map_err(cfg_err)?;
-        // Skip the first second (start-up of the play states), remove the mean as on the rig.
-        let r = rate as usize..n;
-        let e: Vec<f64> = r.clone().map(|k| z[k]).collect();
-        let d: Vec<f64> = r.map(|k| desired[k]).collect();
-        let (me, md) = (
-            e.iter().sum::<f64>() / e.len() as f64,
-            d.iter().sum::<f64>() / d.len() as f64,
-        );
-        let e: Vec<f64> = e.iter().map(|v| v - me).collect();
-        let d: Vec<f64> = d.iter().map(|v| v - md).collect();
-        Ok(ErrorStats::of(&e, &d))
-    };
-    let w0 = lin.play.weights_um_per_v[0];
-    let lin_drive: Vec<f64> = desired
-        .iter()
-        .map(|d| lin.input_offset_v + (z0 + d - lin.output_offset_um) / w0)
-        .collect();
-    out.extend(line(
-        "sim 2 kHz: no model (linear drive)",
-        score(&lin_drive)?,
-        Some(1.02),
-    ));
-    for (name, m, anchor) in [
-        ("sim 2 kHz: rate-independent (mpi) inverse", &mpi, 0.31),
-        ("sim 2 kHz: rate-dependent (rdpi) inverse", &rdpi, 0.15),
-    ] {
-        let mut inv = InverseHysteresis::new(m).map_err(cfg_err)?;
-        inv.reset(1.8);
-        let drive: Vec<f64> = desired.iter().map(|d| inv.step(z0 + d, dt)).collect();
-        out.extend(line(name, score(&drive)?, Some(anchor)));
-    }
-    Ok(out)
 }

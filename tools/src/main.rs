@@ -245,7 +245,7 @@ fn main() -> ExitCode {
         Cmd::Identify(a) => identify::run(a),
         Cmd::Calibrate(a) => calibrate::run(a),
         Cmd::DeviceEmulator(a) => device_emulator::run(&a),
-        Cmd::Bench { cmd } => bench::run(cmd).map(|_| true).map_err(CliError::Input),
+        Cmd::Bench { cmd } => bench::run(cmd).map(|_| true),
         Cmd::Contract { markdown } => {
             if markdown {
                 print!("{}", steadytip_contract::layout::markdown());

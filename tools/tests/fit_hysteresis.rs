@@ -48,7 +48,6 @@ fn fits_real_data_writes_a_loadable_model_and_tracks() {
         "--out",
         out.to_str().unwrap(),
         "--json",
-        "--sim-table",
     ]);
     assert_eq!(code, Some(0), "{stderr}");
     let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
@@ -74,22 +73,6 @@ fn fits_real_data_writes_a_loadable_model_and_tracks() {
     let unc = get("sim: uncompensated, plant fitted");
     let comp = get("sim: our mpi inverse, plant fitted");
     assert!(comp < 0.25 * unc, "{comp} vs {unc}");
-    // Issue item 6: the rate-dependent inverse on a plant whose loop widens with rate meets
-    // ≤ 1 % of p-p and orders as the seed's table does.
-    let pct = |what: &str| {
-        track
-            .iter()
-            .find(|t| t["what"].as_str().unwrap().starts_with(what))
-            .unwrap()["rmse_pct_pp"]
-            .as_f64()
-            .unwrap()
-    };
-    let (none, ri, rd) = (
-        pct("sim 2 kHz: no model"),
-        pct("sim 2 kHz: rate-independent"),
-        pct("sim 2 kHz: rate-dependent"),
-    );
-    assert!(rd <= 1.0 && rd < ri && ri < none, "{none} {ri} {rd}");
 }
 
 #[test]

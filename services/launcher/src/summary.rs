@@ -11,8 +11,10 @@ use steadytip_contract::{flags, CommandSample, Stage, TruthSample, CHANNELS, PER
 use steadytip_record::{read_messages, LogOptions, LogWriter, SeqTracker};
 use steadytip_runtime::hist::{Hist, Percentiles};
 
-/// Samples before this are left out of the tip-error figure: the filters' start-up.
-pub const WARMUP_SAMPLES: u64 = 1000;
+/// Samples before this are left out of the tip-error figures: the filters' start-up (the
+/// tremor stage's 2 s warm-up and the estimators' convergence). The same 3 s as `steadytip
+/// bench control`'s default `--warmup`, so a run's figure and the bench table's compare.
+pub const WARMUP_SAMPLES: u64 = 6000;
 
 /// A process death seen by the launcher.
 #[derive(Debug, Clone, Serialize)]
@@ -53,11 +55,19 @@ pub struct Summary {
     /// Commands issued by the safe state while the input was stale (hold / ramp to neutral),
     /// each repeating the last input's `seq`.
     pub safe_state_commands: u64,
-    /// RMS of true tip − true intended position, from `truth`, after the first 0.5 s.
-    pub tip_error_rms_um: f64,
-    /// RMS of the uncompensated hand motion at the tip (null tip − intent) over the same span:
-    /// what the tip error would be with the manipulator switched off.
-    pub hand_error_rms_um: f64,
+    /// RMS of true tip − intended position, from `truth`, after the warm-up
+    /// ([`WARMUP_SAMPLES`]); `None` for a run that ends before it. The intended position is
+    /// `null_tip − tremor` (the intent plus the hand's slow drift, which the surgeon corrects by
+    /// eye and a tremor canceller must not fight): `bench control`'s `rms_um`.
+    pub tip_error_rms_um: Option<f64>,
+    /// The uncompensated hand motion the tip error is measured against (null tip − intended
+    /// position, i.e. the tremor and jerks), same span: the tip error with the manipulator off.
+    pub hand_error_rms_um: Option<f64>,
+    /// RMS of true tip − `truth.intent_pos_m` alone, same span: the drift counted as error
+    /// (`bench control`'s `rms_vs_intent_um`).
+    pub tip_error_vs_intent_rms_um: Option<f64>,
+    /// Null tip − intent, same span: the hand's tremor and drift.
+    pub hand_error_vs_intent_rms_um: Option<f64>,
     pub restarts: BTreeMap<String, u32>,
     pub deaths: Vec<Death>,
     /// Commands a safe actuator must never receive (see `faults::unsafe_commands`).
@@ -108,6 +118,8 @@ struct Acc {
     safe_state: u64,
     err_sq: f64,
     hand_sq: f64,
+    err_intent_sq: f64,
+    hand_intent_sq: f64,
     truth_n: u64,
 }
 
@@ -141,8 +153,11 @@ impl Acc {
             return;
         }
         for a in 0..3 {
-            self.err_sq += (t.tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
-            self.hand_sq += (t.null_tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
+            let intended = t.null_tip_pos_m[a] - t.tremor_m[a];
+            self.err_sq += (t.tip_pos_m[a] - intended).powi(2);
+            self.hand_sq += (t.null_tip_pos_m[a] - intended).powi(2);
+            self.err_intent_sq += (t.tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
+            self.hand_intent_sq += (t.null_tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
         }
         self.truth_n += 1;
     }
@@ -219,8 +234,11 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
         instrument_late: acc.instrument_late,
     };
     if acc.truth_n > 0 {
-        s.tip_error_rms_um = (acc.err_sq / acc.truth_n as f64).sqrt() * 1e6;
-        s.hand_error_rms_um = (acc.hand_sq / acc.truth_n as f64).sqrt() * 1e6;
+        let rms_um = |sq: f64| Some((sq / acc.truth_n as f64).sqrt() * 1e6);
+        s.tip_error_rms_um = rms_um(acc.err_sq);
+        s.hand_error_rms_um = rms_um(acc.hand_sq);
+        s.tip_error_vs_intent_rms_um = rms_um(acc.err_intent_sq);
+        s.hand_error_vs_intent_rms_um = rms_um(acc.hand_intent_sq);
     }
     Ok(s)
 }
@@ -324,10 +342,22 @@ impl Summary {
             "deadline misses: {}   late samples: {}   safe-state commands: {}\n",
             self.deadline_misses, self.late_samples, self.safe_state_commands
         ));
-        o.push_str(&format!(
-            "tip error RMS: {:.2} µm (hand motion without compensation: {:.2} µm)\n",
-            self.tip_error_rms_um, self.hand_error_rms_um
-        ));
+        match (
+            self.tip_error_rms_um,
+            self.hand_error_rms_um,
+            self.tip_error_vs_intent_rms_um,
+            self.hand_error_vs_intent_rms_um,
+        ) {
+            (Some(tip), Some(hand), Some(tip_i), Some(hand_i)) => o.push_str(&format!(
+                "tip error RMS after {:.1} s: {tip:.2} µm vs intended position (hand tremor without compensation: {hand:.2} µm); \
+                 vs intent alone, drift counted: {tip_i:.2} µm (hand: {hand_i:.2} µm)\n",
+                WARMUP_SAMPLES as f64 / steadytip_contract::RATE_HZ
+            )),
+            _ => o.push_str(&format!(
+                "tip error RMS: none (no truth after the {:.1} s warm-up)\n",
+                WARMUP_SAMPLES as f64 / steadytip_contract::RATE_HZ
+            )),
+        }
         if !self.deaths.is_empty() {
             o.push_str("deaths:\n");
             for d in &self.deaths {

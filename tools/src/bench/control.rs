@@ -19,12 +19,13 @@
 //! one would on the bench with a new instrument); `--hysteresis none` drives linearly,
 //! `--hysteresis FILE` loads a `HysteresisModelFile` of this instrument's stacks.
 
+use crate::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::PathBuf;
 use steadytip_contract::TruthSample;
-use steadytip_models::hysteresis::{fit, FitOptions, HysteresisModelFile, ModelKind};
+use steadytip_models::hysteresis::{fit, ErrorStats, FitOptions, HysteresisModelFile, ModelKind};
 use steadytip_models::{ControllerKind, Pipeline, PipelineConfig};
 use steadytip_sim::{scenarios, Instrument, SimConfig};
 
@@ -108,33 +109,41 @@ pub struct VsRun {
     /// The command that reproduces the multi-process figure (its config is kept).
     pub run_command: String,
     pub run_tip_error_rms_um: f64,
-    /// The in-process bench's `rms_vs_intent_um` for the same task, seed, duration and
-    /// warm-up (0.5 s, the summary's).
+    /// The in-process bench's `rms_um` (tip vs intended position) for the same task, seed,
+    /// duration and warm-up (the summary's).
     pub bench_tip_error_rms_um: f64,
     /// `100·(run − bench)/bench`.
     pub difference_pct: f64,
+    /// The summary's `tip_error_vs_intent_rms_um` (the drift counted as error).
+    pub run_tip_error_vs_intent_rms_um: f64,
+    /// The bench's `rms_vs_intent_um` over the same span.
+    pub bench_rms_vs_intent_um: f64,
+    /// Both are scored from this time on, s (the run summary's warm-up).
+    pub scored_after_s: f64,
 }
 
 const TASKS: [&str; 5] = ["hold", "pointing", "tracing", "replay", "clamped"];
 const SEG: usize = 2000;
 
-fn sim_config(task: &str, seed: u64) -> Result<SimConfig, String> {
-    let mut t = scenarios::load(task).map_err(|e| e.to_string())?;
+pub(crate) fn sim_config(task: &str, seed: u64) -> Result<SimConfig, CliError> {
+    let mut t = scenarios::load(task).map_err(|e| CliError::Usage(e.to_string()))?;
     t.insert("seed".into(), toml::Value::Integer(seed as i64));
     toml::Value::Table(t)
         .try_into()
-        .map_err(|e| format!("scenario {task}: {e}"))
+        .map_err(|e| CliError::Usage(format!("scenario {task}: {e}")))
 }
 
-fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, String> {
+fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, CliError> {
     let mut cfg = PipelineConfig::default();
     let Some(p) = &args.config else {
         return Ok(cfg);
     };
-    let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-    let t: toml::Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+    let text = std::fs::read_to_string(p)
+        .map_err(|e| CliError::Usage(format!("--config {}: {e}", p.display())))?;
+    let t: toml::Table = toml::from_str(&text)
+        .map_err(|e| CliError::Usage(format!("--config {}: {e}", p.display())))?;
     let sec = |n: &str| t.get(n).cloned();
-    let err = |n: &str, e: toml::de::Error| format!("{}: [{n}]: {e}", p.display());
+    let err = |n: &str, e: toml::de::Error| CliError::Usage(format!("{}: [{n}]: {e}", p.display()));
     if let Some(v) = sec("sensing") {
         cfg.sensing = v.try_into().map_err(|e| err("sensing", e))?;
     }
@@ -150,6 +159,9 @@ fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, String> {
     Ok(cfg)
 }
 
+/// Samples of the open-loop identification record [`identify`] fits (20 s at 2 kHz).
+pub const IDENTIFY_SAMPLES: u64 = 40_000;
+
 /// Open-loop identification of stack 0 of the simulated manipulator: drive V → extension µm,
 /// `kind` with `operators` play operators, fitted on the first 3/4 of 20 s.
 pub fn identify(
@@ -157,14 +169,31 @@ pub fn identify(
     kind: ModelKind,
     operators: usize,
     creep: bool,
-) -> Result<(HysteresisModelFile, f64), String> {
-    let mut cfg = sim_config("actuator-id", seed)?;
+) -> Result<(HysteresisModelFile, f64), CliError> {
+    let (drive, ext) = identification_record("actuator-id", seed, IDENTIFY_SAMPLES)?;
+    fit_stack(&drive, &ext, kind, operators, creep)
+}
+
+/// The record of scenario `scenario` (`actuator-id`: hand clamped, the simulator drives the stacks open
+/// loop with its non-stationary multisine) for stack 0: `(drive_v[k], ext_um[k])` pairs the
+/// drive written at sample k with the extension at sample k + 1 (the drive held over one
+/// period), `samples − 1` of them.
+pub fn identification_record(
+    scenario: &str,
+    seed: u64,
+    samples: u64,
+) -> Result<(Vec<f64>, Vec<f64>), CliError> {
+    let mut cfg = sim_config(scenario, seed)?;
+    if !cfg.drive.enabled {
+        return Err(CliError::Usage(format!(
+            "scenario {scenario}: [sim.drive] is not enabled (no open-loop excitation to identify from)"
+        )));
+    }
     cfg.seed = seed;
-    let mut inst = Instrument::new(&cfg).map_err(|e| e.to_string())?;
-    let n = 40_000u64;
+    let mut inst = Instrument::new(&cfg).map_err(|e| CliError::Usage(e.to_string()))?;
     let (mut drive, mut ext) = (Vec::new(), Vec::new());
     let mut prev = None;
-    for k in 0..n {
+    for k in 0..samples {
         let (_, truth) = inst.sample(k);
         if let Some(v) = prev {
             drive.push(v);
@@ -172,6 +201,19 @@ pub fn identify(
         }
         prev = inst.open_loop_command(k).map(|c| c.piezo_v[0]);
     }
+    Ok((drive, ext))
+}
+
+/// Fits `kind` on the first 3/4 of an identification record; returns the model (its `[fit]`
+/// section filled) and its RMSE on the last quarter, µm (the model run over the whole record,
+/// so its states at the start of the quarter come from the fitted part).
+pub fn fit_stack(
+    drive: &[f64],
+    ext: &[f64],
+    kind: ModelKind,
+    operators: usize,
+    creep: bool,
+) -> Result<(HysteresisModelFile, f64), CliError> {
     let cut = drive.len() * 3 / 4;
     let mut o = FitOptions::new(kind);
     o.operators = Some(operators.max(2));
@@ -179,19 +221,22 @@ pub fn identify(
     o.creep = creep;
     o.max_delay_samples = 2;
     o.warmup_s = 0.5;
-    let model = fit(&drive[..cut], &ext[..cut], 2000.0, &o)
-        .map_err(|e| format!("identification: {e}"))?
+    let mut model = fit(&drive[..cut], &ext[..cut], 2000.0, &o)
+        .map_err(|e| CliError::Failed(format!("identification of the simulated stack: {e}")))?
         .model;
     // Validation: run the fitted model over the whole record, score the last quarter.
-    let z = steadytip_models::hysteresis::simulate(&model, &drive).map_err(|e| e.to_string())?;
+    let z = steadytip_models::hysteresis::simulate(&model, drive)
+        .map_err(|e| CliError::Failed(format!("identification of the simulated stack: {e}")))?;
     let d = (model.delay_s * 2000.0).round() as usize;
-    let mut se = 0.0;
-    let mut m = 0;
-    for k in cut.max(d)..drive.len() {
-        se += (z[k] - ext[k]).powi(2);
-        m += 1;
+    let from = cut.max(d);
+    let val = ErrorStats::of(&z[from..], &ext[from..]);
+    if let (Some(v), Some(f)) = (val, model.fit.as_mut()) {
+        f.validation_samples = drive.len() - from;
+        f.validation_rmse_um = v.rmse_um;
+        f.validation_max_um = v.max_um;
+        f.validation_pp_um = v.pp_um;
     }
-    Ok((model, (se / m.max(1) as f64).sqrt()))
+    Ok((model, val.map_or(f64::NAN, |v| v.rmse_um)))
 }
 
 struct Acc {
@@ -269,13 +314,14 @@ fn run_one(
     base: &PipelineConfig,
     model: Option<&HysteresisModelFile>,
     pb: &ProgressBar,
-) -> Result<Row, String> {
+) -> Result<Row, CliError> {
     let sim = sim_config(task, args.seed)?;
-    let mut inst = Instrument::new(&sim).map_err(|e| e.to_string())?;
+    let mut inst = Instrument::new(&sim).map_err(|e| CliError::Usage(format!("{task}: {e}")))?;
     let mut cfg = base.clone();
     cfg.actuation.controller = kind;
     cfg.actuation.hysteresis_file = None;
-    let mut pipe = Pipeline::with_actuator_model(&cfg, model).map_err(|e| e.to_string())?;
+    let mut pipe =
+        Pipeline::with_actuator_model(&cfg, model).map_err(|e| CliError::Usage(e.to_string()))?;
     let n = (args.duration * 2000.0).round() as u64;
     let warm = (args.warmup * 2000.0).round() as u64;
     let mut acc = Acc::new();
@@ -314,27 +360,35 @@ fn vs_run(
     args: &ControlArgs,
     base: &PipelineConfig,
     model: Option<&HysteresisModelFile>,
-) -> Result<VsRun, String> {
+) -> Result<VsRun, CliError> {
     let rc = &args.run_config;
-    let text = std::fs::read_to_string(rc).map_err(|e| format!("{}: {e}", rc.display()))?;
-    let mut cfg: toml::Table =
-        toml::from_str(&text).map_err(|e| format!("{}: {e}", rc.display()))?;
-    let mut sim = scenarios::load(task).map_err(|e| e.to_string())?;
+    let text = std::fs::read_to_string(rc)
+        .map_err(|e| CliError::Usage(format!("--run-config {}: {e}", rc.display())))?;
+    let mut cfg: toml::Table = toml::from_str(&text)
+        .map_err(|e| CliError::Usage(format!("--run-config {}: {e}", rc.display())))?;
+    let mut sim = scenarios::load(task).map_err(|e| CliError::Usage(e.to_string()))?;
     sim.insert("seed".into(), toml::Value::Integer(args.seed as i64));
     cfg.insert("sim".into(), toml::Value::Table(sim));
     let dir = std::env::temp_dir().join(format!("steadytip-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let io = |p: &std::path::Path, e: std::io::Error| CliError::Io(format!("{}: {e}", p.display()));
+    std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
     let act = cfg
         .entry("actuation")
         .or_insert_with(|| toml::Value::Table(Default::default()));
     let act = act
         .as_table_mut()
-        .ok_or_else(|| format!("{}: [actuation] must be a table", rc.display()))?;
+        .ok_or_else(|| CliError::Usage(format!("{}: [actuation] must be a table", rc.display())))?;
     act.insert("controller".into(), toml::Value::String("ours".into()));
+    // The run must drive the stacks as the bench does: with the bench's model, or linearly
+    // (a model the run config names would otherwise stay, and its relative path would no
+    // longer resolve from the temporary folder the config is written to).
+    act.remove("hysteresis_file");
     if let Some(m) = model {
         let p = dir.join("stack.toml");
-        let t = m.to_toml_string().map_err(|e| e.to_string())?;
-        std::fs::write(&p, t).map_err(|e| format!("{}: {e}", p.display()))?;
+        let t = m
+            .to_toml_string()
+            .map_err(|e| CliError::Input(e.to_string()))?;
+        std::fs::write(&p, t).map_err(|e| io(&p, e))?;
         act.insert(
             "hysteresis_file".into(),
             toml::Value::String(p.display().to_string()),
@@ -342,10 +396,10 @@ fn vs_run(
         act.remove("hysteresis_input_range_v");
     }
     let cfg_path = dir.join("run.toml");
-    let cfg_text = toml::to_string(&cfg).map_err(|e| e.to_string())?;
-    std::fs::write(&cfg_path, cfg_text).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+    let cfg_text = toml::to_string(&cfg).map_err(|e| CliError::Usage(e.to_string()))?;
+    std::fs::write(&cfg_path, cfg_text).map_err(|e| io(&cfg_path, e))?;
     let summary = dir.join("summary.json");
-    let exe = std::env::current_exe().map_err(|e| format!("own executable: {e}"))?;
+    let exe = std::env::current_exe().map_err(|e| CliError::Io(format!("own executable: {e}")))?;
     let instance = format!("bench{}", std::process::id());
     let run_args = [
         "run".to_string(),
@@ -364,24 +418,31 @@ fn vs_run(
     let out = std::process::Command::new(&exe)
         .args(&run_args)
         .output()
-        .map_err(|e| format!("{}: {e}", exe.display()))?;
+        .map_err(|e| CliError::Io(format!("{}: {e}", exe.display())))?;
     if !out.status.success() {
-        return Err(format!(
-            "steadytip run failed ({}): {}",
+        return Err(CliError::Failed(format!(
+            "--vs-run: steadytip run failed ({}): {}",
             out.status,
             String::from_utf8_lossy(&out.stderr)
-        ));
+        )));
     }
-    let js: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&summary).map_err(|e| format!("{}: {e}", summary.display()))?,
-    )
-    .map_err(|e| format!("{}: {e}", summary.display()))?;
-    let run_rms = js["tip_error_rms_um"]
-        .as_f64()
-        .ok_or_else(|| format!("{}: no tip_error_rms_um", summary.display()))?;
-    // The summary scores after its first 1000 samples (0.5 s); score the bench the same way.
+    let js: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).map_err(|e| io(&summary, e))?)
+            .map_err(|e| CliError::Failed(format!("{}: {e}", summary.display())))?;
+    let field = |name: &str| {
+        js[name].as_f64().ok_or_else(|| {
+            CliError::Failed(format!(
+                "{}: no {name} (is the run shorter than the summary's {} s warm-up?)",
+                summary.display(),
+                summary_warmup_s()
+            ))
+        })
+    };
+    let run_rms = field("tip_error_rms_um")?;
+    let run_vs_intent = field("tip_error_vs_intent_rms_um")?;
+    // The summary scores after its warm-up; score the bench the same way.
     let mut a = args.clone();
-    a.warmup = 0.5;
+    a.warmup = summary_warmup_s();
     let row = run_one(
         task,
         ControllerKind::Ours,
@@ -390,22 +451,40 @@ fn vs_run(
         model,
         &ProgressBar::hidden(),
     )?;
-    let bench = row.rms_vs_intent_um;
+    let bench = row.rms_um;
     Ok(VsRun {
         task: task.to_string(),
         run_command: format!("steadytip {}", run_args.join(" ")),
         run_tip_error_rms_um: run_rms,
         bench_tip_error_rms_um: bench,
         difference_pct: 100.0 * (run_rms - bench) / bench,
+        run_tip_error_vs_intent_rms_um: run_vs_intent,
+        bench_rms_vs_intent_um: row.rms_vs_intent_um,
+        scored_after_s: a.warmup,
     })
 }
 
-pub fn report(args: &ControlArgs) -> Result<Report, String> {
+/// The run summary's warm-up (its tip-error figures start there), s.
+fn summary_warmup_s() -> f64 {
+    steadytip_launcher::summary::WARMUP_SAMPLES as f64 / steadytip_contract::RATE_HZ
+}
+
+/// The bound on the multi-process vs in-process disagreement, %.
+pub const VS_RUN_TOLERANCE_PCT: f64 = 10.0;
+
+pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
     if !(args.duration > args.warmup + 1.0 && args.duration.is_finite()) {
-        return Err(format!(
+        return Err(CliError::Usage(format!(
             "--duration must exceed --warmup ({} s) by at least 1 s (got {})",
             args.warmup, args.duration
-        ));
+        )));
+    }
+    if args.vs_run && args.duration <= summary_warmup_s() + 1.0 {
+        return Err(CliError::Usage(format!(
+            "--vs-run: --duration must exceed the run summary's warm-up ({} s) by at least 1 s (got {})",
+            summary_warmup_s(),
+            args.duration
+        )));
     }
     let base = pipeline_config(args)?;
     let tasks: Vec<String> = if args.tasks.is_empty() {
@@ -420,7 +499,11 @@ pub fn report(args: &ControlArgs) -> Result<Report, String> {
             let kind = match args.identify_model.as_str() {
                 "mpi" => ModelKind::Mpi,
                 "rdpi" => ModelKind::Rdpi,
-                other => return Err(format!("--identify-model: mpi or rdpi (got {other})")),
+                other => {
+                    return Err(CliError::Usage(format!(
+                        "--identify-model: mpi or rdpi (got {other})"
+                    )))
+                }
             };
             let (m, r) = identify(
                 args.seed,
@@ -435,9 +518,10 @@ pub fn report(args: &ControlArgs) -> Result<Report, String> {
             (Some(m), Some(r))
         }
         path => {
-            let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
-            let m =
-                HysteresisModelFile::from_toml_str(&text).map_err(|e| format!("{path}: {e}"))?;
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| CliError::Usage(format!("--hysteresis {path}: {e}")))?;
+            let m = HysteresisModelFile::from_toml_str(&text)
+                .map_err(|e| CliError::Usage(format!("--hysteresis {path}: {e}")))?;
             (Some(m), None)
         }
     };
@@ -487,12 +571,27 @@ pub fn report(args: &ControlArgs) -> Result<Report, String> {
     })
 }
 
-pub fn run(args: &ControlArgs) -> Result<(), String> {
+/// Prints the report; a `--vs-run` disagreement beyond [`VS_RUN_TOLERANCE_PCT`] is a failed
+/// check (exit 1), reported after the figures.
+pub fn run(args: &ControlArgs) -> Result<(), CliError> {
     let r = report(args)?;
+    print_report(args, &r)?;
+    match &r.vs_run {
+        Some(v) if !(v.difference_pct.abs() <= VS_RUN_TOLERANCE_PCT) => {
+            Err(CliError::Failed(format!(
+                "--vs-run: the multi-process run ({:.2} µm) and the in-process bench ({:.2} µm) disagree by {:+.1} % (bound ±{VS_RUN_TOLERANCE_PCT} %)",
+                v.run_tip_error_rms_um, v.bench_tip_error_rms_um, v.difference_pct
+            )))
+        }
+        _ => Ok(()),
+    }
+}
+
+fn print_report(args: &ControlArgs, r: &Report) -> Result<(), CliError> {
     if args.json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?
+            serde_json::to_string_pretty(r).map_err(|e| CliError::Io(e.to_string()))?
         );
         return Ok(());
     }
@@ -527,8 +626,9 @@ pub fn run(args: &ControlArgs) -> Result<(), String> {
     }
     if let Some(v) = &r.vs_run {
         println!(
-            "multi-process vs in-process ({}, ours, after 0.5 s): run {:.2} µm, bench {:.2} µm, difference {:+.1} %\n  {}",
-            v.task, v.run_tip_error_rms_um, v.bench_tip_error_rms_um, v.difference_pct, v.run_command
+            "multi-process vs in-process ({}, ours, after {} s): run {:.2} µm, bench {:.2} µm, difference {:+.1} % (vs intent alone, drift counted: run {:.2}, bench {:.2} µm)\n  {}",
+            v.task, v.scored_after_s, v.run_tip_error_rms_um, v.bench_tip_error_rms_um, v.difference_pct,
+            v.run_tip_error_vs_intent_rms_um, v.bench_rms_vs_intent_um, v.run_command
         );
     }
     for n in &r.notes {

@@ -3,8 +3,10 @@
 
 pub mod control;
 pub mod estimation;
+pub mod hysteresis;
 pub mod tremor;
 
+use crate::CliError;
 use clap::Subcommand;
 
 #[derive(Subcommand)]
@@ -21,13 +23,20 @@ pub enum BenchCmd {
     /// (quaternion KF on differential or 3-gyro rate, TRIAD, pure integration, tracker), body
     /// rate per source, the seed's angular-resolution table (6A vs 3G-3A), tip displacement.
     Estimation(estimation::EstimationArgs),
+    /// Seed 000's hysteresis tracking table on the simulator's piezo stack: identify a
+    /// rate-independent (mpi) and a rate-dependent (rdpi) model open loop, then track
+    /// multi-frequency non-stationary sinusoids with no model, each inverse; rmse and max
+    /// error in µm and % of p-p beside the seed's.
+    Hysteresis(hysteresis::HysteresisArgs),
 }
 
-/// Runs a bench; `Err` is a message for the user (bad input, unreadable file).
-pub fn run(cmd: BenchCmd) -> Result<(), String> {
+/// Runs a bench. The tremor and estimation benches report a message for the user (bad input,
+/// unreadable file: exit 2); control and hysteresis tell usage from failed work.
+pub fn run(cmd: BenchCmd) -> Result<(), CliError> {
     match cmd {
-        BenchCmd::Tremor(a) => tremor::run(&a),
+        BenchCmd::Tremor(a) => tremor::run(&a).map_err(CliError::Input),
         BenchCmd::Control(a) => control::run(&a),
-        BenchCmd::Estimation(a) => estimation::run(&a),
+        BenchCmd::Estimation(a) => estimation::run(&a).map_err(CliError::Input),
+        BenchCmd::Hysteresis(a) => hysteresis::run(&a),
     }
 }

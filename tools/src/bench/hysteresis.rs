@@ -1,0 +1,394 @@
+//! `steadytip bench hysteresis`: seed 000's "Dynamic Motion Tracking Results" (issue 6, item
+//! 6) on the simulator's own piezo stack.
+//!
+//! The plant is stack 0 of the simulated manipulator (`steadytip_sim::Manipulator`, the
+//! scenario `actuator-id` config): amplifier lag and slew limit, rate-dependent modified PI
+//! hysteresis, creep, the 120 Hz resonance and the pure delay, integrated at 20 kHz — nothing
+//! of it is known to the models below except through data.
+//!
+//! 1. **Training**: the record the instrument makes open loop (scenario `actuator-id`: the
+//!    hand clamped, a 4-component non-stationary multisine of the drive, 0.5–12 Hz,
+//!    50 ± 45 V), identified with the same code and structure as `bench control`'s inverse
+//!    (`control::identification_record`, `control::fit_stack`): linear, mpi (rate
+//!    independent) and rdpi (rate dependent), fitted on the first 3/4, validated on the last.
+//! 2. **Tracking**: a desired extension that is not the training drive nor shaped like it —
+//!    four sinusoids whose frequencies wander (1, 4, 7 and 10 Hz; the 10 Hz one across the
+//!    seed's 8–12 Hz tremor band) and whose amplitudes swell and fade, centred in the
+//!    extension range the training record covered and spanning 80 % of it (6.8 µm p-p on the
+//!    default stack; the seed's 11.1 µm — its 1.02 µm rmse is 9.2 % of p-p — would run the
+//!    12.5 µm stack into its hard stop), faded in from the rest extension.
+//!    Each model's inverse computes the drive from the target (looking ahead by the model's
+//!    delay), the drive goes through the plant, and the extension is scored against the
+//!    target after a 1 s settle: rmse and max error, µm and % of the target's p-p.
+//!
+//! "No model" is the fitted linear gain's inverse (the seed's "without model").
+
+use crate::bench::control::{fit_stack, identification_record, sim_config};
+use crate::CliError;
+use serde::Serialize;
+use std::f64::consts::TAU;
+use std::path::PathBuf;
+use steadytip_models::hysteresis::{ErrorStats, HysteresisModelFile, InverseHysteresis, ModelKind};
+use steadytip_sim::{period_s, DriveConfig, Manipulator};
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct HysteresisArgs {
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Seconds of the open-loop identification record (2 kHz; fit on the first 3/4).
+    #[arg(long, default_value_t = 20.0)]
+    pub train_s: f64,
+    /// Seconds of the tracking test (the first second is not scored).
+    #[arg(long, default_value_t = 10.0)]
+    pub test_s: f64,
+    /// Seed of the simulator.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The scenario (name or file) whose `[sim.manipulator]` is the plant and whose
+    /// `[sim.drive]` is the training excitation: `actuator-id`, or a copy with effects of the
+    /// stack switched off to see what limits each model.
+    #[arg(long, default_value = "actuator-id")]
+    pub scenario: String,
+    /// Play operators of the identified models (dead zones: a third of it, at least 3), as
+    /// `bench control` identifies.
+    #[arg(long, default_value_t = 16)]
+    pub operators: usize,
+    /// Identify a creep term too (first-order lags of the drive).
+    #[arg(long)]
+    pub creep: bool,
+    /// Write the identified model of `--out-model` here, with its provenance in a header
+    /// comment: the model the default run config loads (`config/sim-actuator.toml`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Which identified model `--out` writes: mpi (what `bench control` identifies by
+    /// default) or rdpi.
+    #[arg(long, default_value = "mpi")]
+    pub out_model: String,
+}
+
+/// One line of the table.
+#[derive(Debug, Clone, Serialize)]
+pub struct Line {
+    /// none | rate-independent | rate-dependent
+    pub what: String,
+    /// The identified model whose inverse drives the stack.
+    pub model: String,
+    /// Its RMSE on the held-back quarter of the training record, µm.
+    pub identification_validation_rmse_um: f64,
+    pub rmse_um: f64,
+    pub rmse_pct_pp: f64,
+    pub max_um: f64,
+    pub max_pct_pp: f64,
+    /// Samples whose drive the amplifier range clipped.
+    pub clipped_samples: usize,
+    pub seed_rmse_um: f64,
+    pub seed_rmse_pct_pp: f64,
+    pub seed_max_um: f64,
+    pub seed_max_pct_pp: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub train_s: f64,
+    pub test_s: f64,
+    pub seed: u64,
+    pub operators: usize,
+    pub creep: bool,
+    /// Peak-to-peak of the desired extension over the scored span, µm.
+    pub target_pp_um: f64,
+    /// The seed's (its no-model rmse over its percentage), µm.
+    pub seed_pp_um: f64,
+    pub lines: Vec<Line>,
+}
+
+/// Seed 000, "Dynamic Motion Tracking Results": (rmse µm, % p-p, max µm, % p-p).
+const SEED: [(&str, f64, f64, f64, f64); 3] = [
+    ("none", 1.02, 9.2, 1.91, 17.3),
+    ("rate-independent", 0.31, 2.8, 0.89, 8.0),
+    ("rate-dependent", 0.15, 1.4, 0.59, 5.3),
+];
+/// The seed's peak-to-peak, from its no-model line: 1.02 µm is 9.2 % of it (11.1 µm).
+pub const SEED_PP_UM: f64 = 1.02 / 0.092;
+/// Fraction of the extension range the identification record covered that the test spans:
+/// the seed's 11.1 µm would run the 12.5 µm stack into its hard stops and beyond what the
+/// training record taught any model; the percentages of p-p are what compares.
+const TEST_SPAN_OF_TRAINED: f64 = 0.8;
+const RATE_HZ: f64 = 2000.0;
+const SETTLE_S: f64 = 1.0;
+const FADE_IN_S: f64 = 0.5;
+
+/// The desired extension relative to the stack's rest extension, µm: from rest (0), a
+/// raised-cosine fade-in over 0.5 s to four wandering, swelling sinusoids about
+/// `centre_um` with peak-to-peak `pp_um` over the span after the settle.
+pub fn test_signal(n: usize, centre_um: f64, pp_um: f64) -> Vec<f64> {
+    // (centre Hz, relative amplitude, frequency wander, its rate Hz, AM depth, AM rate Hz)
+    const C: [(f64, f64, f64, f64, f64, f64); 4] = [
+        (1.0, 1.0, 0.3, 0.11, 0.3, 0.07),
+        (4.0, 0.5, 0.2, 0.17, 0.5, 0.13),
+        (7.0, 0.3, 0.15, 0.29, 0.5, 0.31),
+        (10.0, 0.6, 0.2, 0.23, 0.5, 0.19),
+    ];
+    let dt = 1.0 / RATE_HZ;
+    let mut phase = [0.0, 1.3, 2.1, 0.4];
+    let osc: Vec<f64> = (0..n)
+        .map(|k| {
+            let t = k as f64 * dt;
+            let mut z = 0.0;
+            for (j, &(f, a, wander, wf, am, af)) in C.iter().enumerate() {
+                phase[j] += TAU * f * (1.0 + wander * (TAU * wf * t).sin()) * dt;
+                z += a * (1.0 + am * (TAU * af * t + j as f64).sin()) * phase[j].sin();
+            }
+            z
+        })
+        .collect();
+    let from = ((SETTLE_S * RATE_HZ) as usize).min(n);
+    let (lo, hi) = osc[from..]
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(*v), h.max(*v))
+        });
+    let mid = 0.5 * (lo + hi);
+    let scale = if hi > lo { pp_um / (hi - lo) } else { 0.0 };
+    osc.iter()
+        .enumerate()
+        .map(|(k, v)| {
+            let t = k as f64 * dt;
+            let fade = if t < FADE_IN_S {
+                0.5 - 0.5 * (std::f64::consts::PI * t / FADE_IN_S).cos()
+            } else {
+                1.0
+            };
+            fade * (centre_um + (v - mid) * scale)
+        })
+        .collect()
+}
+
+/// Tracks `desired_um` (about the rest extension) through a fresh plant with `model`'s
+/// inverse: the extension of stack 0 per sample (µm) and how many drives were clipped.
+fn track(
+    plant: &Manipulator,
+    model: &HysteresisModelFile,
+    desired_um: &[f64],
+    range_v: (f64, f64, f64),
+) -> Result<(Vec<f64>, usize), CliError> {
+    let (min_v, max_v, neutral_v) = range_v;
+    let mut plant = plant.clone();
+    let rest_um = plant.rest_extension_m() * 1e6;
+    let dt = 1.0 / RATE_HZ;
+    let mut inv = InverseHysteresis::new(model).map_err(|e| CliError::Failed(e.to_string()))?;
+    inv.reset(neutral_v);
+    // A model delay of d samples is met by asking for the target d samples ahead.
+    let d = (model.delay_s * RATE_HZ).round() as usize;
+    let n = desired_um.len();
+    let (mut ext, mut clipped) = (Vec::with_capacity(n), 0);
+    for k in 0..n {
+        let target = rest_um + desired_um[(k + d).min(n - 1)];
+        let free = inv.clone().step(target, dt);
+        let v = inv.step_clamped(target, dt, min_v, max_v);
+        clipped += usize::from(free != v);
+        if !v.is_finite() {
+            return Err(CliError::Failed(format!(
+                "{} inverse: non-finite drive at sample {k}",
+                model.model.name()
+            )));
+        }
+        // The drive of sample k is written at its sample time, as in the training record.
+        plant.command_at(&[v; 3], k as f64 * period_s());
+        plant.advance_to(k as u64 + 1);
+        ext.push(plant.extension_m()[0] * 1e6 - rest_um);
+    }
+    Ok((ext, clipped))
+}
+
+pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
+    let bad = |what: &str| CliError::Usage(what.to_string());
+    if !(a.train_s.is_finite() && (4.0..=600.0).contains(&a.train_s)) {
+        return Err(bad(&format!("--train-s: 4..600 s (got {})", a.train_s)));
+    }
+    if !(a.test_s.is_finite() && (SETTLE_S + 1.0..=600.0).contains(&a.test_s)) {
+        return Err(bad(&format!(
+            "--test-s: {}..600 s (the first {SETTLE_S} s settles; got {})",
+            SETTLE_S + 1.0,
+            a.test_s
+        )));
+    }
+    if !(3..=40).contains(&a.operators) {
+        return Err(bad(&format!("--operators: 3..40 (got {})", a.operators)));
+    }
+    let out_kind = match a.out_model.as_str() {
+        "mpi" => ModelKind::Mpi,
+        "rdpi" => ModelKind::Rdpi,
+        o => return Err(bad(&format!("--out-model: mpi or rdpi (got {o})"))),
+    };
+    let (drive, ext) =
+        identification_record(&a.scenario, a.seed, (a.train_s * RATE_HZ).round() as u64)?;
+    let mut models = vec![];
+    for (what, kind) in [
+        ("none", ModelKind::Linear),
+        ("rate-independent", ModelKind::Mpi),
+        ("rate-dependent", ModelKind::Rdpi),
+    ] {
+        let (mut m, val) = fit_stack(&drive, &ext, kind, a.operators, a.creep)?;
+        if let Some(f) = m.fit.as_mut() {
+            f.data = format!(
+                "steadytip-sim scenario {}, seed {}, stack 0, {} s at 2 kHz (steadytip bench hysteresis)",
+                a.scenario, a.seed, a.train_s
+            );
+        }
+        models.push((what, m, val));
+    }
+    // The plant: the same simulated stack, driven by the inverse instead of the multisine.
+    let cfg = sim_config(&a.scenario, a.seed)?;
+    let off = DriveConfig {
+        enabled: false,
+        ..cfg.drive.clone()
+    };
+    let plant = Manipulator::new(&cfg.manipulator, &off, period_s())
+        .map_err(|e| CliError::Usage(e.to_string()))?;
+    let amp = &cfg.manipulator.amplifier;
+    let range = (amp.min_v, amp.max_v, amp.neutral_v);
+    let n = (a.test_s * RATE_HZ).round() as usize;
+    // Centred in the range the identification record covered, 80 % of its span.
+    let (lo, hi) = ext[ext.len() / 20..]
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(*v), h.max(*v))
+        });
+    let rest_um = plant.rest_extension_m() * 1e6;
+    let desired = test_signal(
+        n,
+        0.5 * (lo + hi) - rest_um,
+        TEST_SPAN_OF_TRAINED * (hi - lo),
+    );
+    let from = (SETTLE_S * RATE_HZ) as usize;
+    let mut lines = vec![];
+    let mut target_pp_um = 0.0;
+    for (what, m, val) in &models {
+        let (z, clipped) = track(&plant, m, &desired, range)?;
+        let s = ErrorStats::of(&z[from..], &desired[from..])
+            .ok_or_else(|| CliError::Failed("nothing scored".into()))?;
+        target_pp_um = s.pp_um;
+        let seed = SEED
+            .iter()
+            .find(|r| r.0 == *what)
+            .copied()
+            .unwrap_or_default();
+        lines.push(Line {
+            what: what.to_string(),
+            model: m.model.name().to_string(),
+            identification_validation_rmse_um: *val,
+            rmse_um: s.rmse_um,
+            rmse_pct_pp: s.rmse_pct(),
+            max_um: s.max_um,
+            max_pct_pp: s.max_pct(),
+            clipped_samples: clipped,
+            seed_rmse_um: seed.1,
+            seed_rmse_pct_pp: seed.2,
+            seed_max_um: seed.3,
+            seed_max_pct_pp: seed.4,
+        });
+    }
+    if let Some(p) = &a.out {
+        let m = &models
+            .iter()
+            .find(|(_, m, _)| m.model == out_kind)
+            .ok_or_else(|| CliError::Failed("the --out model was not identified".into()))?
+            .1;
+        let body = m
+            .to_toml_string()
+            .map_err(|e| CliError::Failed(e.to_string()))?;
+        let line = lines.iter().find(|l| l.model == m.model.name());
+        let header = format!(
+            "# Hysteresis model of the simulated piezo stack (steadytip-sim defaults, stack 0),\n\
+             # identified open loop from the simulator, as on a bench with a new instrument:\n\
+             #   steadytip bench hysteresis --scenario {} --seed {} --train-s {} --operators {}{} --out-model {} --out {}\n\
+             # (actuator-id: hand clamped, non-stationary multisine drive 50 ± 45 V, every effect on),\n\
+             # fitted on the first 3/4 of the record, validated on the last: {:.4} µm RMSE.\n\
+             # Tracking the bench's multi-sine test with its inverse: {}.\n\
+             # The same fit as `steadytip bench control`'s default `--hysteresis identify`.\n",
+            a.scenario,
+            a.seed,
+            a.train_s,
+            a.operators,
+            if a.creep { " --creep" } else { "" },
+            a.out_model,
+            p.display(),
+            m.fit.as_ref().map_or(f64::NAN, |f| f.validation_rmse_um),
+            line.map_or("-".into(), |l| format!(
+                "{:.3} µm RMS ({:.2} % of p-p), max {:.3} µm",
+                l.rmse_um, l.rmse_pct_pp, l.max_um
+            )),
+        );
+        std::fs::write(p, header + &body)
+            .map_err(|e| CliError::Io(format!("write {}: {e}", p.display())))?;
+    }
+    Ok(Report {
+        train_s: a.train_s,
+        test_s: a.test_s,
+        seed: a.seed,
+        operators: a.operators,
+        creep: a.creep,
+        target_pp_um,
+        seed_pp_um: SEED_PP_UM,
+        lines,
+    })
+}
+
+pub fn run(a: &HysteresisArgs) -> Result<(), CliError> {
+    let r = report(a)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| CliError::Io(e.to_string()))?
+        );
+        return Ok(());
+    }
+    println!(
+        "hysteresis tracking on the simulated stack (seed {}): identified on {} s open loop ({} operators{}), \
+         tracking {} s of multi-frequency non-stationary sinusoids, p-p {:.2} µm (seed: {:.1} µm), scored after {SETTLE_S} s",
+        r.seed,
+        r.train_s,
+        r.operators,
+        if r.creep { ", creep" } else { "" },
+        r.test_s,
+        r.target_pp_um,
+        r.seed_pp_um
+    );
+    println!(
+        "{:<17} {:<6} {:>8} {:>8} {:>7} {:>8} {:>7} {:>8} | {:>7} {:>5} {:>7} {:>5}",
+        "",
+        "model",
+        "ident_um",
+        "rmse_um",
+        "%pp",
+        "max_um",
+        "%pp",
+        "clipped",
+        "seed_um",
+        "%pp",
+        "max_um",
+        "%pp"
+    );
+    for l in &r.lines {
+        println!(
+            "{:<17} {:<6} {:>8.4} {:>8.3} {:>7.2} {:>8.3} {:>7.2} {:>8} | {:>7.2} {:>5.1} {:>7.2} {:>5.1}",
+            l.what,
+            l.model,
+            l.identification_validation_rmse_um,
+            l.rmse_um,
+            l.rmse_pct_pp,
+            l.max_um,
+            l.max_pct_pp,
+            l.clipped_samples,
+            l.seed_rmse_um,
+            l.seed_rmse_pct_pp,
+            l.seed_max_um,
+            l.seed_max_pct_pp
+        );
+    }
+    if let Some(p) = &a.out {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
