@@ -162,12 +162,21 @@ fn bad(field: &str, reason: String) -> LaunchError {
 
 impl RunConfig {
     /// Load and validate a run config; `None` is the built-in default.
+    ///
+    /// The files a config names (`actuation.hysteresis_file`, `sensing.calibration_file`) are
+    /// relative to the config file's folder, as an `include` would be: `steadytip run --config
+    /// config/default.toml` from the repository root and a test starting in a crate folder
+    /// load the same model. They are made absolute here, because every process reads the copy
+    /// of the config the launcher writes into the run folder.
     pub fn load(path: Option<&str>) -> Result<RunConfig, LaunchError> {
-        let cfg: RunConfig = match path {
+        let mut cfg: RunConfig = match path {
             None => RunConfig::default(),
             Some(p) => steadytip_runtime::config::load(p)
                 .map_err(|e| LaunchError::Config(e.to_string()))?,
         };
+        if let Some(p) = path {
+            cfg.resolve_files(std::path::Path::new(p).parent().unwrap_or(".".as_ref()))?;
+        }
         cfg.validate().map_err(|e| {
             LaunchError::Config(format!("config {}: {e}", path.unwrap_or("(default)")))
         })?;
@@ -295,6 +304,27 @@ impl RunConfig {
         Ok(())
     }
 
+    /// Makes the relative file names of the config absolute against `dir` (see [`Self::load`]).
+    pub fn resolve_files(&mut self, dir: &std::path::Path) -> Result<(), LaunchError> {
+        for (field, file) in [
+            (
+                "actuation.hysteresis_file",
+                &mut self.actuation.hysteresis_file,
+            ),
+            (
+                "sensing.calibration_file",
+                &mut self.sensing.calibration_file,
+            ),
+        ] {
+            let Some(f) = file.as_mut() else { continue };
+            let joined = dir.join(&*f);
+            let abs = std::path::absolute(&joined)
+                .map_err(|e| bad(field, format!("{}: {e}", joined.display())))?;
+            *f = abs.display().to_string();
+        }
+        Ok(())
+    }
+
     pub fn policy(&self, process: &str) -> ProcessPolicy {
         self.processes.get(process).cloned().unwrap_or_default()
     }
@@ -322,6 +352,27 @@ mod tests {
         let c = RunConfig::load(Some(path)).unwrap();
         assert_eq!(c.run.instance, "steadytip");
         assert_eq!(c.run.instrument, InstrumentKind::Sim);
+    }
+
+    #[test]
+    fn relative_files_resolve_against_the_config_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("cfg")).unwrap();
+        let path = dir.path().join("cfg/run.toml");
+        let load = |text: &str| {
+            std::fs::write(&path, text).unwrap();
+            RunConfig::load(Some(path.to_str().unwrap())).unwrap()
+        };
+        let c = load("[actuation]\nhysteresis_file = \"models/stack.toml\"\n");
+        assert_eq!(
+            c.actuation.hysteresis_file.as_deref(),
+            Some(dir.path().join("cfg/models/stack.toml").to_str().unwrap())
+        );
+        // An absolute name is kept as it is.
+        let c = load("[actuation]\nhysteresis_file = \"/abs/stack.toml\"\n");
+        assert_eq!(c.actuation.hysteresis_file.as_deref(), Some("/abs/stack.toml"));
+        // A config with no file names nothing.
+        assert!(parse("").unwrap().actuation.hysteresis_file.is_none());
     }
 
     #[test]
