@@ -352,6 +352,13 @@ mod tests {
         let c = RunConfig::load(Some(path)).unwrap();
         assert_eq!(c.run.instance, "steadytip");
         assert_eq!(c.run.instrument, InstrumentKind::Sim);
+        // The default run drives the stacks through the inverse of the simulated stack's
+        // model, found beside the config whatever the working directory (tests run in the
+        // crate's folder, the README's commands in the repository root).
+        let f = c.actuation.hysteresis_file.as_deref().expect("a hysteresis model");
+        assert!(std::path::Path::new(f).is_absolute(), "{f}");
+        let text = std::fs::read_to_string(f).unwrap();
+        steadytip_models::hysteresis::HysteresisModelFile::from_toml_str(&text).unwrap();
     }
 
     #[test]
