@@ -81,7 +81,7 @@ fn multi_process_run_agrees_with_the_bench() {
             "control",
             "--json",
             "--duration",
-            "4",
+            "5",
             "--warmup",
             "2",
             "--tasks",
@@ -106,6 +106,51 @@ fn multi_process_run_agrees_with_the_bench() {
         .as_str()
         .unwrap()
         .contains("--clock lockstep"));
+    // Both are scored after the summary's 3 s warm-up (not the table's --warmup 2), and the
+    // figure vs intent alone (drift counted) agrees as well.
+    assert_eq!(r["scored_after_s"].as_f64(), Some(3.0));
+    let (run_i, bench_i) = (
+        r["run_tip_error_vs_intent_rms_um"].as_f64().unwrap(),
+        r["bench_rms_vs_intent_um"].as_f64().unwrap(),
+    );
+    assert!(
+        (run_i - bench_i).abs() <= 0.01 * bench_i,
+        "{run_i} vs {bench_i}"
+    );
+}
+
+/// A run that does not do what the bench does (here its slew limit keeps the tip from
+/// following) disagrees: a failed check, exit 1, after the figures, with both numbers named.
+#[test]
+fn a_vs_run_disagreement_is_a_failed_check() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("slow.toml");
+    std::fs::write(&cfg, "[actuation]\nmax_slew_m_per_s = 0.0001\n").unwrap();
+    let o = Command::new(BIN)
+        .args([
+            "bench",
+            "control",
+            "--json",
+            "--duration",
+            "5",
+            "--tasks",
+            "hold",
+            "--hysteresis",
+            "none",
+            "--vs-run",
+            "--run-config",
+        ])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--vs-run") && e.contains("disagree"), "{e}");
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        v["vs_run"]["difference_pct"].as_f64().unwrap() > 10.0,
+        "{v}"
+    );
 }
 
 #[test]
@@ -128,4 +173,19 @@ fn bad_arguments_fail_cleanly() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--identify-model"));
+    // --vs-run needs a run longer than the summary's warm-up.
+    let o = Command::new(BIN)
+        .args([
+            "bench",
+            "control",
+            "--duration",
+            "4",
+            "--warmup",
+            "1",
+            "--vs-run",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("warm-up"));
 }

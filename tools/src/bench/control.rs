@@ -577,7 +577,8 @@ pub fn run(args: &ControlArgs) -> Result<(), CliError> {
     let r = report(args)?;
     print_report(args, &r)?;
     match &r.vs_run {
-        Some(v) if !(v.difference_pct.abs() <= VS_RUN_TOLERANCE_PCT) => {
+        // A NaN difference (a zero bench figure) is a disagreement too.
+        Some(v) if v.difference_pct.abs() > VS_RUN_TOLERANCE_PCT || v.difference_pct.is_nan() => {
             Err(CliError::Failed(format!(
                 "--vs-run: the multi-process run ({:.2} µm) and the in-process bench ({:.2} µm) disagree by {:+.1} % (bound ±{VS_RUN_TOLERANCE_PCT} %)",
                 v.run_tip_error_rms_um, v.bench_tip_error_rms_um, v.difference_pct
