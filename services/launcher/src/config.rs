@@ -355,7 +355,11 @@ mod tests {
         // The default run drives the stacks through the inverse of the simulated stack's
         // model, found beside the config whatever the working directory (tests run in the
         // crate's folder, the README's commands in the repository root).
-        let f = c.actuation.hysteresis_file.as_deref().expect("a hysteresis model");
+        let f = c
+            .actuation
+            .hysteresis_file
+            .as_deref()
+            .expect("a hysteresis model");
         assert!(std::path::Path::new(f).is_absolute(), "{f}");
         let text = std::fs::read_to_string(f).unwrap();
         steadytip_models::hysteresis::HysteresisModelFile::from_toml_str(&text).unwrap();
@@ -377,7 +381,10 @@ mod tests {
         );
         // An absolute name is kept as it is.
         let c = load("[actuation]\nhysteresis_file = \"/abs/stack.toml\"\n");
-        assert_eq!(c.actuation.hysteresis_file.as_deref(), Some("/abs/stack.toml"));
+        assert_eq!(
+            c.actuation.hysteresis_file.as_deref(),
+            Some("/abs/stack.toml")
+        );
         // A config with no file names nothing.
         assert!(parse("").unwrap().actuation.hysteresis_file.is_none());
     }
