@@ -9,8 +9,9 @@
 //! Errors are from truth after the warm-up, 3-D norms: `rms_um`/`max_um` against the intended
 //! position `null_tip − tremor` (the intent plus the slow drift, which the surgeon corrects by
 //! eye and no tremor canceller should fight — `truth.tremor_m` is the tremor plus the jerks,
-//! what the pipeline must cancel); `rms_vs_intent_um` against `truth.intent_pos_m` alone, the
-//! figure `steadytip run`'s summary (`tip_error_rms_um`) reports. The attenuation at 10 Hz is
+//! what the pipeline must cancel) — the run summary's `tip_error_rms_um`; `rms_vs_intent_um`
+//! against `truth.intent_pos_m` alone (the drift counted), the summary's
+//! `tip_error_vs_intent_rms_um`. The attenuation at 10 Hz is
 //! `10·log10(P_err/P_hand)` at the 10 Hz bin of Hann-windowed 1 s spectra (averaged, summed
 //! over axes) of the tip error and of the hand's involuntary motion (`truth.tremor_m`).
 //!
@@ -63,7 +64,8 @@ pub struct ControlArgs {
     pub config: Option<PathBuf>,
     /// Also run the same scenario through the multi-process pipeline (`steadytip run --clock
     /// lockstep`, controller `ours`, this bench's hysteresis model) and compare its summary's
-    /// `tip_error_rms_um` with the in-process figure over the same span (after 0.5 s). Takes
+    /// `tip_error_rms_um` with the in-process `rms` over the same span (after the summary's 3 s
+    /// warm-up); beyond ±10 % apart is a failed check (exit 1). Takes
     /// the first task; the run config is this file with `[sim]` set to the task's preset.
     #[arg(long)]
     pub vs_run: bool,
