@@ -8,11 +8,17 @@ use std::process::Command;
 #[test]
 fn every_corruption_mode_is_flagged_and_actuation_stays_safe() {
     let d = tempfile::tempdir().unwrap();
-    let base = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../config/default.toml"
-    ))
-    .unwrap();
+    let config_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+    let mut base: toml::Table =
+        toml::from_str(&std::fs::read_to_string(config_dir.join("default.toml")).unwrap()).unwrap();
+    // The config moves to a temporary folder: the files it names relative to its own folder
+    // are named absolutely.
+    if let Some(toml::Value::Table(act)) = base.get_mut("actuation") {
+        if let Some(toml::Value::String(f)) = act.get_mut("hysteresis_file") {
+            *f = config_dir.join(&*f).display().to_string();
+        }
+    }
+    let base = toml::to_string(&base).unwrap();
     // One corruption every second, 0.3 s each, on the four processes upstream of actuation.
     let faults = [
         ("instrument", "nan"),

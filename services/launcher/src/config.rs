@@ -290,6 +290,14 @@ impl RunConfig {
         self.actuation
             .validate()
             .map_err(|e| LaunchError::Config(e.to_string()))?;
+        // The model the actuation process will load: refused here, before anything starts,
+        // rather than by that process after the others are up.
+        if let Some(f) = &self.actuation.hysteresis_file {
+            let field = "actuation.hysteresis_file";
+            let text = std::fs::read_to_string(f).map_err(|e| bad(field, format!("{f}: {e}")))?;
+            steadytip_models::hysteresis::HysteresisModelFile::from_toml_str(&text)
+                .map_err(|e| bad(field, format!("{f}: {e}")))?;
+        }
         match r.instrument {
             InstrumentKind::Sim => {}
             InstrumentKind::Bridge => self
@@ -368,23 +376,39 @@ mod tests {
     #[test]
     fn relative_files_resolve_against_the_config_folder() {
         let dir = tempfile::tempdir().unwrap();
-        std::fs::create_dir(dir.path().join("cfg")).unwrap();
+        std::fs::create_dir_all(dir.path().join("cfg/models")).unwrap();
+        let model = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/sim-actuator.toml"
+        );
+        std::fs::copy(model, dir.path().join("cfg/models/stack.toml")).unwrap();
         let path = dir.path().join("cfg/run.toml");
         let load = |text: &str| {
             std::fs::write(&path, text).unwrap();
-            RunConfig::load(Some(path.to_str().unwrap())).unwrap()
+            RunConfig::load(Some(path.to_str().unwrap()))
         };
-        let c = load("[actuation]\nhysteresis_file = \"models/stack.toml\"\n");
+        let c = load("[actuation]\nhysteresis_file = \"models/stack.toml\"\n").unwrap();
         assert_eq!(
             c.actuation.hysteresis_file.as_deref(),
             Some(dir.path().join("cfg/models/stack.toml").to_str().unwrap())
         );
         // An absolute name is kept as it is.
-        let c = load("[actuation]\nhysteresis_file = \"/abs/stack.toml\"\n");
-        assert_eq!(
-            c.actuation.hysteresis_file.as_deref(),
-            Some("/abs/stack.toml")
+        let abs = std::path::absolute(model).unwrap().display().to_string();
+        let c = load(&format!("[actuation]\nhysteresis_file = {abs:?}\n")).unwrap();
+        assert_eq!(c.actuation.hysteresis_file.as_deref(), Some(abs.as_str()));
+        // A missing or invalid model is refused at load, the field and file named.
+        let e = load("[actuation]\nhysteresis_file = \"nothing.toml\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("actuation.hysteresis_file") && e.contains("nothing.toml"),
+            "{e}"
         );
+        std::fs::write(dir.path().join("cfg/bad.toml"), "format = 1\n").unwrap();
+        let e = load("[actuation]\nhysteresis_file = \"bad.toml\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("actuation.hysteresis_file"), "{e}");
         // A config with no file names nothing.
         assert!(parse("").unwrap().actuation.hysteresis_file.is_none());
     }
