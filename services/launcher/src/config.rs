@@ -162,12 +162,21 @@ fn bad(field: &str, reason: String) -> LaunchError {
 
 impl RunConfig {
     /// Load and validate a run config; `None` is the built-in default.
+    ///
+    /// The files a config names (`actuation.hysteresis_file`, `sensing.calibration_file`) are
+    /// relative to the config file's folder, as an `include` would be: `steadytip run --config
+    /// config/default.toml` from the repository root and a test starting in a crate folder
+    /// load the same model. They are made absolute here, because every process reads the copy
+    /// of the config the launcher writes into the run folder.
     pub fn load(path: Option<&str>) -> Result<RunConfig, LaunchError> {
-        let cfg: RunConfig = match path {
+        let mut cfg: RunConfig = match path {
             None => RunConfig::default(),
             Some(p) => steadytip_runtime::config::load(p)
                 .map_err(|e| LaunchError::Config(e.to_string()))?,
         };
+        if let Some(p) = path {
+            cfg.resolve_files(std::path::Path::new(p).parent().unwrap_or(".".as_ref()))?;
+        }
         cfg.validate().map_err(|e| {
             LaunchError::Config(format!("config {}: {e}", path.unwrap_or("(default)")))
         })?;
@@ -281,6 +290,14 @@ impl RunConfig {
         self.actuation
             .validate()
             .map_err(|e| LaunchError::Config(e.to_string()))?;
+        // The model the actuation process will load: refused here, before anything starts,
+        // rather than by that process after the others are up.
+        if let Some(f) = &self.actuation.hysteresis_file {
+            let field = "actuation.hysteresis_file";
+            let text = std::fs::read_to_string(f).map_err(|e| bad(field, format!("{f}: {e}")))?;
+            steadytip_models::hysteresis::HysteresisModelFile::from_toml_str(&text)
+                .map_err(|e| bad(field, format!("{f}: {e}")))?;
+        }
         match r.instrument {
             InstrumentKind::Sim => {}
             InstrumentKind::Bridge => self
@@ -291,6 +308,27 @@ impl RunConfig {
                 .replay
                 .validate()
                 .map_err(|e| LaunchError::Config(e.to_string()))?,
+        }
+        Ok(())
+    }
+
+    /// Makes the relative file names of the config absolute against `dir` (see [`Self::load`]).
+    pub fn resolve_files(&mut self, dir: &std::path::Path) -> Result<(), LaunchError> {
+        for (field, file) in [
+            (
+                "actuation.hysteresis_file",
+                &mut self.actuation.hysteresis_file,
+            ),
+            (
+                "sensing.calibration_file",
+                &mut self.sensing.calibration_file,
+            ),
+        ] {
+            let Some(f) = file.as_mut() else { continue };
+            let joined = dir.join(&*f);
+            let abs = std::path::absolute(&joined)
+                .map_err(|e| bad(field, format!("{}: {e}", joined.display())))?;
+            *f = abs.display().to_string();
         }
         Ok(())
     }
@@ -322,6 +360,57 @@ mod tests {
         let c = RunConfig::load(Some(path)).unwrap();
         assert_eq!(c.run.instance, "steadytip");
         assert_eq!(c.run.instrument, InstrumentKind::Sim);
+        // The default run drives the stacks through the inverse of the simulated stack's
+        // model, found beside the config whatever the working directory (tests run in the
+        // crate's folder, the README's commands in the repository root).
+        let f = c
+            .actuation
+            .hysteresis_file
+            .as_deref()
+            .expect("a hysteresis model");
+        assert!(std::path::Path::new(f).is_absolute(), "{f}");
+        let text = std::fs::read_to_string(f).unwrap();
+        steadytip_models::hysteresis::HysteresisModelFile::from_toml_str(&text).unwrap();
+    }
+
+    #[test]
+    fn relative_files_resolve_against_the_config_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("cfg/models")).unwrap();
+        let model = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../config/sim-actuator.toml"
+        );
+        std::fs::copy(model, dir.path().join("cfg/models/stack.toml")).unwrap();
+        let path = dir.path().join("cfg/run.toml");
+        let load = |text: &str| {
+            std::fs::write(&path, text).unwrap();
+            RunConfig::load(Some(path.to_str().unwrap()))
+        };
+        let c = load("[actuation]\nhysteresis_file = \"models/stack.toml\"\n").unwrap();
+        assert_eq!(
+            c.actuation.hysteresis_file.as_deref(),
+            Some(dir.path().join("cfg/models/stack.toml").to_str().unwrap())
+        );
+        // An absolute name is kept as it is.
+        let abs = std::path::absolute(model).unwrap().display().to_string();
+        let c = load(&format!("[actuation]\nhysteresis_file = {abs:?}\n")).unwrap();
+        assert_eq!(c.actuation.hysteresis_file.as_deref(), Some(abs.as_str()));
+        // A missing or invalid model is refused at load, the field and file named.
+        let e = load("[actuation]\nhysteresis_file = \"nothing.toml\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("actuation.hysteresis_file") && e.contains("nothing.toml"),
+            "{e}"
+        );
+        std::fs::write(dir.path().join("cfg/bad.toml"), "format = 1\n").unwrap();
+        let e = load("[actuation]\nhysteresis_file = \"bad.toml\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("actuation.hysteresis_file"), "{e}");
+        // A config with no file names nothing.
+        assert!(parse("").unwrap().actuation.hysteresis_file.is_none());
     }
 
     #[test]
