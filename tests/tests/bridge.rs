@@ -173,7 +173,15 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
         emu.hand_error_rms_um
     );
     assert!(lost > 50, "1 % of 12 000 samples: {lost}");
-    assert_eq!(b.seq.lost, lost, "bridge-counted loss = injected loss");
+    // Frames this host's socket buffer dropped while the bridge was stalled (a loaded CI
+    // machine) are lost too, and counted apart by the kernel: the rest is exactly the
+    // injected loss.
+    println!("host drops: {}", b.host_drops);
+    assert_eq!(
+        b.seq.lost,
+        lost + b.host_drops,
+        "bridge-counted loss = injected loss + host drops"
+    );
     assert_eq!(b.seq.reordered, reordered);
     assert_eq!(b.seq.duplicates, 0);
     assert_eq!(b.rx.rejected(), 0, "{:?}", b.rx);

@@ -56,7 +56,7 @@ for i, r in enumerate(csv.DictReader(open(f"{d}/raw.csv"))):
     errs.append(abs(int(r["t_sample_ns"]) - (c["mono0_ns"] + round(k * 500000 / f))))
 errs.sort(); q = lambda p: errs[min(len(errs) - 1, int(p * len(errs)))] / 1e3
 rx = b["rx"]
-print(f"published {b['published']} samples; injected loss {inj} (drop {inr(e['dropped'])}, send-failed {inr(e['send_failed'])}, corrupt {inr(e['corrupted'])}, truncated {inr(e['truncated'])}, wrong version {inr(e['wrong_version'])}) vs bridge lost {b['seq']['lost']}: {'EQUAL' if inj == b['seq']['lost'] else 'DIFFERENT'}")
+print(f"published {b['published']} samples; injected loss {inj} (drop {inr(e['dropped'])}, send-failed {inr(e['send_failed'])}, corrupt {inr(e['corrupted'])}, truncated {inr(e['truncated'])}, wrong version {inr(e['wrong_version'])}) + host drops {b['host_drops']} vs bridge lost {b['seq']['lost']}: {'EQUAL' if inj + b['host_drops'] == b['seq']['lost'] else 'DIFFERENT'}")
 print(f"bridge rx: {rx['crc_errors']} CRC, {rx['truncated']} truncated, {rx['wrong_version']} wrong version, {rx['garbage_bytes']} garbage bytes; reordered {b['seq']['reordered']} (injected {inr(e['reordered'])}); undetected bad frames 0 by construction (every accepted frame passed CRC-32C)")
 print(f"clock: |mapped - true sample time| p50 {q(0.5):.1f} µs p99 {q(0.99):.1f} µs max {q(1.0):.1f} µs; drift estimated {b['clock']['device_drift_ppm']:.2f} ppm (true {c['drift_ppm']})")
 l = b["latency_us"]; r = e["round_trip_us"]

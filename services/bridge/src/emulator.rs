@@ -8,7 +8,7 @@ use crate::{frame_from_raw, BridgeError, DeviceClock, EmulatorReport};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Duration;
-use steadytip_contract::{CommandSample, PERIOD_NS};
+use steadytip_contract::{CommandSample, PERIOD_NS, TIP_ERROR_WARMUP_SAMPLES};
 use steadytip_runtime::clock::{now_ns, spin_until};
 use steadytip_runtime::hist::Hist;
 use steadytip_sim::{Instrument, SimConfig};
@@ -289,10 +289,10 @@ pub fn run(
             poll_readable([link.fd()], Duration::from_nanos(wake - now))?;
         }
         let (raw, truth) = inst.sample(k);
-        if k >= 1000 {
+        if k >= TIP_ERROR_WARMUP_SAMPLES {
             let e = |a: [f64; 3], b: [f64; 3]| (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>();
-            err_sq += e(truth.tip_pos_m, truth.intent_pos_m);
-            hand_sq += e(truth.null_tip_pos_m, truth.intent_pos_m);
+            err_sq += e(truth.tip_pos_m, truth.intended_pos_m());
+            hand_sq += e(truth.null_tip_pos_m, truth.intended_pos_m());
             n_err += 1;
         }
         let seq = args.first_seq.wrapping_add(k as u32);

@@ -103,6 +103,10 @@ pub struct BridgeReport {
     pub rx: RxCounters,
     /// Lost / reordered / duplicate sensor frames, from the device seq.
     pub seq: SeqCounters,
+    /// Of the lost frames, those this host dropped itself: a UDP receive buffer that filled
+    /// while the bridge was stalled (kernel count, SO_RXQ_OVFL). `seq.lost − host_drops` were
+    /// lost on the link or by the device.
+    pub host_drops: u64,
     /// First and newest device seq received (unwrapped).
     pub first_seq: Option<u64>,
     pub last_seq: Option<u64>,
@@ -183,8 +187,9 @@ pub struct EmulatorReport {
     pub host_rx: RxCounters,
     /// Sample instant → its command frame received, on the host clock, µs.
     pub round_trip_us: Percentiles,
-    /// True tip − true intended position (simulator truth), after the first 0.5 s, µm RMS;
-    /// and the same with the manipulator at neutral.
+    /// True tip − intended position (`TruthSample::intended_pos_m`, simulator truth), after
+    /// the run summary's warm-up, µm RMS; and the same with the manipulator at neutral (the
+    /// hand's tremor). 0 for a run shorter than the warm-up.
     pub tip_error_rms_um: f64,
     pub hand_error_rms_um: f64,
 }

@@ -11,10 +11,9 @@ use steadytip_contract::{flags, CommandSample, Stage, TruthSample, CHANNELS, PER
 use steadytip_record::{read_messages, LogOptions, LogWriter, SeqTracker};
 use steadytip_runtime::hist::{Hist, Percentiles};
 
-/// Samples before this are left out of the tip-error figures: the filters' start-up (the
-/// tremor stage's 2 s warm-up and the estimators' convergence). The same 3 s as `steadytip
-/// bench control`'s default `--warmup`, so a run's figure and the bench table's compare.
-pub const WARMUP_SAMPLES: u64 = 6000;
+/// Samples before this are left out of the tip-error figures; `steadytip bench control`'s
+/// default `--warmup` is the same 3 s, so a run's figure and the bench table's compare.
+pub use steadytip_contract::TIP_ERROR_WARMUP_SAMPLES as WARMUP_SAMPLES;
 
 /// A process death seen by the launcher.
 #[derive(Debug, Clone, Serialize)]
@@ -152,10 +151,10 @@ impl Acc {
         if t.header.seq < WARMUP_SAMPLES || !self.truth_seen.insert(t.header.seq) {
             return;
         }
+        let intended = t.intended_pos_m();
         for a in 0..3 {
-            let intended = t.null_tip_pos_m[a] - t.tremor_m[a];
-            self.err_sq += (t.tip_pos_m[a] - intended).powi(2);
-            self.hand_sq += (t.null_tip_pos_m[a] - intended).powi(2);
+            self.err_sq += (t.tip_pos_m[a] - intended[a]).powi(2);
+            self.hand_sq += (t.null_tip_pos_m[a] - intended[a]).powi(2);
             self.err_intent_sq += (t.tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
             self.hand_intent_sq += (t.null_tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
         }

@@ -291,6 +291,20 @@ pub struct TruthSample {
 }
 payload!(TruthSample, "truth", "steadytip.TruthSample");
 
+/// Samples left out at the start of every tip-error figure (run summary, `bench control`,
+/// device emulator): the filters' start-up (the tremor stage's 2 s warm-up and the
+/// estimators' convergence), so that the figures compare.
+pub const TIP_ERROR_WARMUP_SAMPLES: u64 = 6000;
+
+impl TruthSample {
+    /// Where the tip should be: the null tip without its tremor — the intent plus the hand's
+    /// slow drift, which the surgeon corrects by eye and a tremor canceller must not fight.
+    /// Every tip-error figure is measured against it.
+    pub fn intended_pos_m(&self) -> [f64; 3] {
+        std::array::from_fn(|a| self.null_tip_pos_m[a] - self.tremor_m[a])
+    }
+}
+
 /// Each process → `health/<process>`: liveness and counters, 10 Hz.
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,

@@ -17,9 +17,19 @@ pub enum Sent {
     Dropped,
 }
 
+/// Receive buffer asked for a UDP link: 2 s of sensor frames at 2 kHz (each datagram costs
+/// ~1 KiB of buffer in the kernel), so a host stall does not drop frames. The default
+/// (~208 KiB) held ~0.1 s, and a loaded VM stalls longer than that.
+const UDP_RCVBUF_BYTES: libc::c_int = 4 << 20;
+
 pub enum Link {
-    /// One frame per datagram, sent to `peer`.
-    Udp { socket: UdpSocket, peer: SocketAddr },
+    /// One frame per datagram, sent to `peer`. `host_drops`: datagrams the kernel dropped
+    /// because this socket's receive buffer was full (SO_RXQ_OVFL), as last reported.
+    Udp {
+        socket: UdpSocket,
+        peer: SocketAddr,
+        host_drops: u32,
+    },
     /// A byte stream.
     Stream { file: File },
 }
@@ -35,7 +45,29 @@ impl Link {
         socket
             .set_nonblocking(true)
             .map_err(|e| WireError::Io(format!("udp {listen}: non-blocking: {e}")))?;
-        Ok(Link::Udp { socket, peer })
+        let fd = socket.as_raw_fd();
+        // FORCE passes net.core.rmem_max where we may (CAP_NET_ADMIN); else the capped size.
+        if setsockopt_int(fd, libc::SO_RCVBUFFORCE, UDP_RCVBUF_BYTES).is_err() {
+            setsockopt_int(fd, libc::SO_RCVBUF, UDP_RCVBUF_BYTES)
+                .map_err(|e| WireError::Io(format!("udp {listen}: SO_RCVBUF: {e}")))?;
+        }
+        setsockopt_int(fd, libc::SO_RXQ_OVFL, 1)
+            .map_err(|e| WireError::Io(format!("udp {listen}: SO_RXQ_OVFL: {e}")))?;
+        Ok(Link::Udp {
+            socket,
+            peer,
+            host_drops: 0,
+        })
+    }
+
+    /// Frames this host dropped before reading them (a UDP receive buffer that overflowed
+    /// while the reader was stalled): lost on the host, not on the link. 0 for a stream (a
+    /// tty's buffer holds the writer back instead).
+    pub fn host_drops(&self) -> u64 {
+        match self {
+            Link::Udp { host_drops, .. } => u64::from(*host_drops),
+            Link::Stream { .. } => 0,
+        }
     }
 
     /// Open a tty (UART, USB-CDC or a pty slave) raw, 8N1, at `baud`.
@@ -82,7 +114,9 @@ impl Link {
     /// Send one frame without blocking.
     pub fn send(&mut self, frame: &[u8]) -> Result<Sent, WireError> {
         let r = match self {
-            Link::Udp { socket, peer } => socket.send_to(frame, *peer).map(|n| n == frame.len()),
+            Link::Udp { socket, peer, .. } => {
+                socket.send_to(frame, *peer).map(|n| n == frame.len())
+            }
             Link::Stream { file } => write_all_nonblocking(file, frame),
         };
         match r {
@@ -104,7 +138,9 @@ impl Link {
     /// (stream). `Ok(None)`: nothing now.
     pub fn recv(&mut self, buf: &mut [u8]) -> Result<Option<usize>, WireError> {
         let r = match self {
-            Link::Udp { socket, .. } => socket.recv_from(buf).map(|(n, _)| n),
+            Link::Udp {
+                socket, host_drops, ..
+            } => recv_counting_drops(socket.as_raw_fd(), buf, host_drops),
             Link::Stream { file } => file.read(buf),
         };
         match r {
@@ -121,6 +157,56 @@ impl Link {
             }
             Err(e) => Err(WireError::Io(format!("receive: {e}"))),
         }
+    }
+}
+
+fn setsockopt_int(fd: RawFd, opt: libc::c_int, v: libc::c_int) -> std::io::Result<()> {
+    // SAFETY: setsockopt on our socket with a c_int that lives across the call.
+    let r = unsafe {
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            opt,
+            (&v as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// One datagram into `buf`; the kernel's running count of datagrams this socket dropped
+/// (SO_RXQ_OVFL, sent with each datagram once enabled) goes to `drops`.
+fn recv_counting_drops(fd: RawFd, buf: &mut [u8], drops: &mut u32) -> std::io::Result<usize> {
+    // Room for one u32 control message, aligned as cmsghdr requires.
+    let mut control = [0u64; 8];
+    let mut iov = libc::iovec {
+        iov_base: buf.as_mut_ptr().cast(),
+        iov_len: buf.len(),
+    };
+    // SAFETY: msghdr zeroed, then pointed at the iovec and control buffer above, which outlive
+    // the call; the CMSG_* walk stays inside msg_controllen as the kernel filled it.
+    unsafe {
+        let mut msg: libc::msghdr = std::mem::zeroed();
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = control.as_mut_ptr().cast();
+        msg.msg_controllen = std::mem::size_of_val(&control) as _;
+        let n = libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT);
+        if n < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SO_RXQ_OVFL {
+                *drops = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<u32>());
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+        Ok(n as usize)
     }
 }
 

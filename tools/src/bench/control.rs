@@ -272,9 +272,9 @@ impl Acc {
 
     fn add(&mut self, t: &TruthSample, saturated: bool) {
         let mut e2 = 0.0;
+        let intended = t.intended_pos_m();
         for a in 0..3 {
-            let intended = t.null_tip_pos_m[a] - t.tremor_m[a];
-            let e = t.tip_pos_m[a] - intended;
+            let e = t.tip_pos_m[a] - intended[a];
             e2 += e * e;
             self.err_int2 += (t.tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
             self.err_seg[a].push(e);

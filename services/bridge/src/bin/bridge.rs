@@ -72,6 +72,8 @@ struct Bridge {
     command_count: u32,
     /// The drive last sent; safe frames ramp it to the safe drive.
     drive: DriveRamp,
+    /// Host drops counted by links that failed and were replaced.
+    host_drops_closed: u64,
     /// Rejects already logged; and the totals at the last summary line.
     logged: u64,
     summarised: RxCounters,
@@ -135,7 +137,8 @@ impl Bridge {
     }
 
     fn link_down(&mut self, why: &str) {
-        if self.link.take().is_some() {
+        if let Some(l) = self.link.take() {
+            self.host_drops_closed += l.host_drops();
             self.report.link_down += 1;
             eprintln!("steadytip-bridge: link failed ({why}); reopening every 200 ms");
         }
@@ -351,6 +354,7 @@ impl Bridge {
         };
         r.clock = self.clock.estimate();
         r.latency_us = self.latency.percentiles_us();
+        r.host_drops = self.host_drops_closed + self.link.as_ref().map_or(0, Link::host_drops);
         r
     }
 
@@ -394,6 +398,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     );
     let mut b = Bridge {
         drive,
+        host_drops_closed: 0,
         clock: ClockSync::new(cfg.clock()),
         cfg,
         link: Some(link),
@@ -481,7 +486,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let r = b.snapshot();
     eprintln!(
         "steadytip-bridge: published {} samples; frames {} good, {} CRC errors, {} truncated, \
-         {} wrong version, {} bad header/datagram; seq {} lost, {} reordered, {} duplicate; \
+         {} wrong version, {} bad header/datagram; seq {} lost ({} dropped by this host), {} reordered, {} duplicate; \
          commands {} sent ({} safe, {} keep-alive, {} late); clock offset {} ns, drift {:.3} \
          ppm (fit rms {:.0} ns); sample → command out p50 {:.1} µs, p99 {:.1} µs",
         r.published,
@@ -491,6 +496,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         r.rx.wrong_version,
         r.rx.bad_header + r.rx.bad_datagrams + r.rx.unknown_type,
         r.seq.lost,
+        r.host_drops,
         r.seq.reordered,
         r.seq.duplicates,
         r.commands_sent,
