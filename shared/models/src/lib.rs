@@ -22,6 +22,7 @@ pub mod kalman;
 pub mod kinematics;
 pub mod manipulator;
 pub mod orientation;
+pub mod posekf;
 pub mod sensing;
 pub mod tremor;
 
