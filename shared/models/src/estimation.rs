@@ -9,9 +9,26 @@ use crate::inertial::{
     inertial_flags, InertialConfig, InertialEstimator, InertialInput, RateSource,
 };
 use crate::kalman::CaKalman1;
+use crate::posekf::{measurement as pose_measurement, PoseKf, PoseKfConfig};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use steadytip_contract::{flags, CalibratedSample, StateSample, VALID_MAG, VALID_TRACKER};
+
+/// Which filter turns the tracker poses into tip, null-tip and handle motion
+/// (`estimation.tracker_filter`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackerFilter {
+    /// One white-jerk constant-acceleration filter per axis on the tip and on the measured
+    /// null tip; the handle pose is passed through and its body rate is the low-passed
+    /// quaternion difference.
+    Ca,
+    /// Seed 001, section III-A: the 15-state pose filters ([`crate::posekf`]), one on the tip
+    /// and one on the handle; the null tip is the handle estimate carried along
+    /// `tip_offset_body_m`. The stage receives no actuator command, so the tip filter runs
+    /// with u = 0 here (eq. 13's input is available to callers of [`PoseKf`]).
+    Seed15State,
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -29,6 +46,11 @@ pub struct EstimatorConfig {
     /// Corner of the low-pass on the quaternion-difference body rate, Hz: the difference of two
     /// noisy poses 0.5 ms apart is mostly noise without it.
     pub rate_lowpass_hz: f64,
+    /// The tracker-pose filter: `"ca"` or `"seed15_state"`.
+    pub tracker_filter: TrackerFilter,
+    /// Noise model of the seed-001 15-state filters (`[estimation.pose_kf]`), used with
+    /// `tracker_filter = "seed15_state"`.
+    pub pose_kf: PoseKfConfig,
     /// The inertial chain (`[estimation.inertial]`): rate source, accelerometer geometry and
     /// solver, quaternion KF, augmented-state KF.
     pub inertial: InertialConfig,
@@ -42,6 +64,8 @@ impl Default for EstimatorConfig {
             pos_meas_std_m: 10e-6,
             jerk_psd: 1.0,
             rate_lowpass_hz: 50.0,
+            tracker_filter: TrackerFilter::Ca,
+            pose_kf: PoseKfConfig::default(),
             inertial: InertialConfig::default(),
         }
     }
@@ -65,6 +89,7 @@ impl EstimatorConfig {
             self.rate_lowpass_hz,
             self.rate_hz,
         )?;
+        self.pose_kf.validate_in(&path(s, "pose_kf"))?;
         let inertial = path(s, "inertial");
         self.inertial.validate_in(&inertial)?;
         if self.inertial.rate_source == RateSource::Gyro {
@@ -91,6 +116,8 @@ pub struct Estimator {
     /// Periods since `prev_quat` was measured: after a tracker gap the rate is the rotation
     /// over the whole gap.
     periods_since_quat: u32,
+    /// `(tip, handle)` 15-state filters with `TrackerFilter::Seed15State`.
+    pose: Option<(PoseKf, PoseKf)>,
     inertial: InertialEstimator,
     last: StateSample,
 }
@@ -113,8 +140,16 @@ impl Estimator {
             cfg.rate_hz,
             "estimation.inertial",
         )?;
+        let pose = match cfg.tracker_filter {
+            TrackerFilter::Ca => None,
+            TrackerFilter::Seed15State => {
+                let f = PoseKf::new(dt_s, &cfg.pose_kf, "estimation.pose_kf")?;
+                Some((f.clone(), f))
+            }
+        };
         Ok(Self {
             dt_s,
+            pose,
             tip_offset_body_m: Vector3::from(cfg.tip_offset_body_m),
             tip: [kf.clone(), kf.clone(), kf.clone()],
             null_tip: [kf.clone(), kf.clone(), kf],
@@ -131,44 +166,10 @@ impl Estimator {
         out.header = cal.header;
         let mut flag_bits = 0;
 
-        match self.measurement(cal) {
-            Some((q, null_meas)) => {
-                for i in 0..3 {
-                    let t = self.tip[i].update(cal.tip_pos_m[i]);
-                    let n = self.null_tip[i].update(null_meas[i]);
-                    (out.tip_pos_m[i], out.tip_vel_mps[i], out.tip_acc_mps2[i]) =
-                        (t[0], t[1], t[2]);
-                    (
-                        out.null_tip_pos_m[i],
-                        out.null_tip_vel_mps[i],
-                        out.null_tip_acc_mps2[i],
-                    ) = (n[0], n[1], n[2]);
-                }
-                out.handle_pos_m = cal.handle_pos_m;
-                let qc = q.quaternion();
-                out.handle_quat = [qc.w, qc.i, qc.j, qc.k];
-                out.handle_rate_rad_s = self.body_rate(&q);
-                self.prev_quat = Some(q);
-                self.periods_since_quat = 1;
-            }
-            None => {
-                flag_bits |= flags::INVALID_INPUT;
-                for i in 0..3 {
-                    let t = self.tip[i].predict_only();
-                    let n = self.null_tip[i].predict_only();
-                    (out.tip_pos_m[i], out.tip_vel_mps[i], out.tip_acc_mps2[i]) =
-                        (t[0], t[1], t[2]);
-                    (
-                        out.null_tip_pos_m[i],
-                        out.null_tip_vel_mps[i],
-                        out.null_tip_acc_mps2[i],
-                    ) = (n[0], n[1], n[2]);
-                }
-                self.periods_since_quat = self.periods_since_quat.saturating_add(1);
-            }
-        }
-        if !self.tip[0].is_initialized() {
-            flag_bits |= flags::WARMING_UP;
+        if self.pose.is_some() {
+            self.step_pose(cal, &mut out, &mut flag_bits);
+        } else {
+            self.step_ca(cal, &mut out, &mut flag_bits);
         }
 
         let input = InertialInput {
@@ -194,6 +195,98 @@ impl Estimator {
         }
         self.last = out;
         out
+    }
+
+    /// The `TrackerFilter::Ca` path: per-axis CA filters on tip and measured null tip.
+    fn step_ca(&mut self, cal: &CalibratedSample, out: &mut StateSample, flag_bits: &mut u32) {
+        match self.measurement(cal) {
+            Some((q, null_meas)) => {
+                for i in 0..3 {
+                    let t = self.tip[i].update(cal.tip_pos_m[i]);
+                    let n = self.null_tip[i].update(null_meas[i]);
+                    (out.tip_pos_m[i], out.tip_vel_mps[i], out.tip_acc_mps2[i]) =
+                        (t[0], t[1], t[2]);
+                    (
+                        out.null_tip_pos_m[i],
+                        out.null_tip_vel_mps[i],
+                        out.null_tip_acc_mps2[i],
+                    ) = (n[0], n[1], n[2]);
+                }
+                out.handle_pos_m = cal.handle_pos_m;
+                let qc = q.quaternion();
+                out.handle_quat = [qc.w, qc.i, qc.j, qc.k];
+                out.handle_rate_rad_s = self.body_rate(&q);
+                self.prev_quat = Some(q);
+                self.periods_since_quat = 1;
+            }
+            None => {
+                *flag_bits |= flags::INVALID_INPUT;
+                for i in 0..3 {
+                    let t = self.tip[i].predict_only();
+                    let n = self.null_tip[i].predict_only();
+                    (out.tip_pos_m[i], out.tip_vel_mps[i], out.tip_acc_mps2[i]) =
+                        (t[0], t[1], t[2]);
+                    (
+                        out.null_tip_pos_m[i],
+                        out.null_tip_vel_mps[i],
+                        out.null_tip_acc_mps2[i],
+                    ) = (n[0], n[1], n[2]);
+                }
+                self.periods_since_quat = self.periods_since_quat.saturating_add(1);
+            }
+        }
+        if !self.tip[0].is_initialized() {
+            *flag_bits |= flags::WARMING_UP;
+        }
+    }
+
+    /// The `TrackerFilter::Seed15State` path: the 15-state filters on tip and handle.
+    fn step_pose(&mut self, cal: &CalibratedSample, out: &mut StateSample, flag_bits: &mut u32) {
+        let meas = self.measurement(cal);
+        let Some((tip, handle)) = &mut self.pose else {
+            return;
+        };
+        tip.predict(&[0.0; 3]);
+        handle.predict(&[0.0; 3]);
+        match meas {
+            Some((q, _)) => {
+                let zh = pose_measurement(&cal.handle_pos_m, &q);
+                // The tracker has one tip marker, so no tip orientation of its own. The tip
+                // turns with the handle (the manipulator tilts it < 1°): the handle's angles
+                // keep the tip filter's orientation block measured and bounded.
+                let zt = pose_measurement(&cal.tip_pos_m, &q);
+                tip.update(&zt, true);
+                handle.update(&zh, true);
+            }
+            None => *flag_bits |= flags::INVALID_INPUT,
+        }
+        (out.tip_pos_m, out.tip_vel_mps, out.tip_acc_mps2) = (
+            tip.position_m(),
+            tip.velocity_mps(),
+            tip.acceleration_mps2(),
+        );
+        let q = handle.orientation();
+        let w_body = Vector3::from(handle.body_rate_rad_s());
+        let w = q * w_body;
+        let r = q * self.tip_offset_body_m;
+        let (p, v, a) = (
+            Vector3::from(handle.position_m()),
+            Vector3::from(handle.velocity_mps()),
+            Vector3::from(handle.acceleration_mps2()),
+        );
+        // Rigid body: v + ω×r, a + ω×(ω×r); the constant-angular-velocity model has no
+        // angular acceleration, so no α×r term.
+        let (np, nv, na) = (p + r, v + w.cross(&r), a + w.cross(&w.cross(&r)));
+        out.null_tip_pos_m = [np.x, np.y, np.z];
+        out.null_tip_vel_mps = [nv.x, nv.y, nv.z];
+        out.null_tip_acc_mps2 = [na.x, na.y, na.z];
+        out.handle_pos_m = handle.position_m();
+        let qc = q.quaternion();
+        out.handle_quat = [qc.w, qc.i, qc.j, qc.k];
+        out.handle_rate_rad_s = [w_body.x, w_body.y, w_body.z];
+        if !handle.is_initialized() || !tip.is_initialized() {
+            *flag_bits |= flags::WARMING_UP;
+        }
     }
 
     /// The handle orientation and the measured null tip, or `None` if this sample's pose is
@@ -382,6 +475,107 @@ mod tests {
         assert_ne!(s.header.flags & flags::INVALID_INPUT, 0);
         assert!(state_is_finite(&s));
         assert_eq!(s.header.seq, 2000);
+    }
+
+    fn seed15() -> EstimatorConfig {
+        EstimatorConfig {
+            tracker_filter: TrackerFilter::Seed15State,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn seed15_null_tip_follows_handle_pose_and_rate() {
+        let mut est = Estimator::new(&seed15()).unwrap();
+        // 0.2 rad/s about body y from a 30° tilt about x, handle moving at 1 mm/s along x.
+        let q0 = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI / 6.0);
+        let (w, v) = (0.2, 1e-3);
+        let mut s = StateSample::default();
+        let (mut q, mut h) = (q0, [0.0; 3]);
+        for k in 0..4000 {
+            let t = k as f64 / FS;
+            q = q0 * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), w * t);
+            h = [0.1 + v * t, 0.2, 0.3];
+            s = est.step(&sample(k, h, q, [0.1, 0.11, 0.46]));
+        }
+        assert_eq!(
+            s.header.flags & (flags::WARMING_UP | flags::INVALID_INPUT),
+            0
+        );
+        // Noise-free input. The position is inside the CA model (constant velocity); the
+        // Euler rates of a constant body rate are not constant: they change at ~w² = 0.04
+        // rad/s², which the constant-angular-velocity filter follows with a lag of a few
+        // samples (its memory at these gains, ≲ 2.5 ms): rate error ≲ 0.04 · 2.5e-3 = 1e-4
+        // rad/s, and 0.18 m times that at the null tip. Angles lag by ~w²·τ²: ≲ 1e-7 rad.
+        let r = q * Vector3::new(0.0, 0.0, 0.18);
+        let want = Vector3::from(h) + r;
+        let wv = Vector3::new(v, 0.0, 0.0) + (q * Vector3::new(0.0, w, 0.0)).cross(&r);
+        for i in 0..3 {
+            assert!(
+                (s.null_tip_pos_m[i] - want[i]).abs() < 0.18 * 1e-7,
+                "{:?}",
+                s.null_tip_pos_m
+            );
+            assert!(
+                (s.null_tip_vel_mps[i] - wv[i]).abs() < 0.18 * 1e-4,
+                "{:?} vs {wv:?}",
+                s.null_tip_vel_mps
+            );
+            assert!((s.handle_pos_m[i] - h[i]).abs() < 1e-9);
+        }
+        assert!(
+            (s.handle_rate_rad_s[1] - w).abs() < 1e-4,
+            "{:?}",
+            s.handle_rate_rad_s
+        );
+        assert!(s.handle_rate_rad_s[0].abs() < 1e-4 && s.handle_rate_rad_s[2].abs() < 1e-4);
+        let sq = UnitQuaternion::from_quaternion(Quaternion::new(
+            s.handle_quat[0],
+            s.handle_quat[1],
+            s.handle_quat[2],
+            s.handle_quat[3],
+        ));
+        assert!(sq.angle_to(&q) < 1e-7);
+        assert!((s.tip_pos_m[1] - 0.11).abs() < 1e-12);
+    }
+
+    #[test]
+    fn seed15_coasts_on_tracker_loss_and_is_selected_by_name() {
+        let cfg: EstimatorConfig = toml::from_str("tracker_filter = \"seed15_state\"").unwrap();
+        assert_eq!(cfg.tracker_filter, TrackerFilter::Seed15State);
+        assert!(toml::from_str::<EstimatorConfig>("tracker_filter = \"kalman\"").is_err());
+        let mut est = Estimator::new(&cfg).unwrap();
+        let first = est.step(&CalibratedSample::default());
+        assert_ne!(first.header.flags & flags::WARMING_UP, 0);
+        let v = 1e-3;
+        for k in 0..2000 {
+            let p = [v * k as f64 / FS, 0.0, 0.0];
+            est.step(&sample(k, p, UnitQuaternion::identity(), p));
+        }
+        let mut lost = sample(2000, [f64::NAN; 3], UnitQuaternion::identity(), [0.0; 3]);
+        for k in 2000..2100 {
+            lost.header.seq = k;
+            let s = est.step(&lost);
+            assert_ne!(s.header.flags & flags::INVALID_INPUT, 0);
+            assert!(state_is_finite(&s));
+            // Constant velocity, no noise: the extrapolation is exact to rounding.
+            let want = v * k as f64 / FS;
+            assert!(
+                (s.tip_pos_m[0] - want).abs() < 1e-9,
+                "{} vs {want}",
+                s.tip_pos_m[0]
+            );
+            assert!((s.handle_pos_m[0] - want).abs() < 1e-9);
+        }
+        let bad = EstimatorConfig {
+            pose_kf: PoseKfConfig {
+                pos_meas_var_m2: -1.0,
+                ..Default::default()
+            },
+            ..seed15()
+        };
+        let e = Estimator::new(&bad).unwrap_err().to_string();
+        assert!(e.starts_with("estimation.pose_kf.pos_meas_var_m2:"), "{e}");
     }
 
     #[test]
