@@ -265,25 +265,16 @@ impl Estimator {
             tip.velocity_mps(),
             tip.acceleration_mps2(),
         );
+        [
+            out.null_tip_pos_m,
+            out.null_tip_vel_mps,
+            out.null_tip_acc_mps2,
+        ] = handle.point_motion(&self.tip_offset_body_m);
         let q = handle.orientation();
-        let w_body = Vector3::from(handle.body_rate_rad_s());
-        let w = q * w_body;
-        let r = q * self.tip_offset_body_m;
-        let (p, v, a) = (
-            Vector3::from(handle.position_m()),
-            Vector3::from(handle.velocity_mps()),
-            Vector3::from(handle.acceleration_mps2()),
-        );
-        // Rigid body: v + ω×r, a + ω×(ω×r); the constant-angular-velocity model has no
-        // angular acceleration, so no α×r term.
-        let (np, nv, na) = (p + r, v + w.cross(&r), a + w.cross(&w.cross(&r)));
-        out.null_tip_pos_m = [np.x, np.y, np.z];
-        out.null_tip_vel_mps = [nv.x, nv.y, nv.z];
-        out.null_tip_acc_mps2 = [na.x, na.y, na.z];
         out.handle_pos_m = handle.position_m();
         let qc = q.quaternion();
         out.handle_quat = [qc.w, qc.i, qc.j, qc.k];
-        out.handle_rate_rad_s = [w_body.x, w_body.y, w_body.z];
+        out.handle_rate_rad_s = handle.body_rate_rad_s();
         if !handle.is_initialized() || !tip.is_initialized() {
             *flag_bits |= flags::WARMING_UP;
         }

@@ -54,7 +54,8 @@ pub struct PoseKfConfig {
     /// the existing tracker filter's tuning.
     pub pos_process_var: [f64; 3],
     /// Diagonal of Q for `[θ, θ̇]` per step: rad², (rad/s)². Default: the diagonal of the
-    /// white-angular-acceleration Q (`S·dt³/3, S·dt`) with S = 1 rad²/s³ at 2 kHz.
+    /// white-angular-acceleration Q (`S·dt³/3, S·dt`) with S = 10⁻² rad²/s³ at 2 kHz (the
+    /// best of a decade sweep 10⁻⁴…1 on the simulator's hold scenario, README).
     pub rot_process_var: [f64; 2],
 }
 
@@ -63,7 +64,7 @@ const DT_DEFAULT_S: f64 = 1.0 / 2000.0;
 impl Default for PoseKfConfig {
     fn default() -> Self {
         let dt = DT_DEFAULT_S;
-        let (s_jerk, s_alpha) = (1.0, 1.0);
+        let (s_jerk, s_alpha) = (1.0, 1e-2);
         Self {
             pos_meas_var_m2: 10e-6 * 10e-6,
             rot_meas_var_rad2: 1e-5 * 1e-5,
@@ -373,6 +374,19 @@ impl PoseKf {
             -dtheta * sp + dpsi * cp * ct,
         ]
     }
+    /// Position, velocity and acceleration of the body point at `offset_body_m` from the
+    /// filtered position (world frame): `p + R·r`, `v + ω×(R·r)`, `a + ω×(ω×(R·r))`. The
+    /// constant-angular-velocity model has no angular acceleration, hence no `α×r` term.
+    pub fn point_motion(&self, offset_body_m: &Vector3<f64>) -> [[f64; 3]; 3] {
+        let q = self.orientation();
+        let w = q * Vector3::from(self.body_rate_rad_s());
+        let r = q * offset_body_m;
+        let p = Vector3::from(self.position_m()) + r;
+        let v = Vector3::from(self.velocity_mps()) + w.cross(&r);
+        let a = Vector3::from(self.acceleration_mps2()) + w.cross(&w.cross(&r));
+        [p.into(), v.into(), a.into()]
+    }
+
     /// Steady-state posterior covariance of the position block `[p, ṗ, p̈]` of one axis.
     pub fn steady_pos_covariance(&self) -> Matrix3<f64> {
         self.pos[0].p0

@@ -22,8 +22,10 @@
 //! is on and the sensing stage loads the file (`steadytip calibrate`).
 
 use serde::Serialize;
+use std::collections::VecDeque;
 use std::path::PathBuf;
-use steadytip_contract::{VALID_MAG, VALID_TRACKER};
+use steadytip_contract::{StateSample, VALID_MAG, VALID_TRACKER};
+use steadytip_models::estimation::TrackerFilter;
 use steadytip_models::inertial::{
     differential_orientation_defaults, InertialConfig, InertialEstimator, InertialInput, RateSource,
 };
@@ -31,7 +33,10 @@ use steadytip_models::kinematics::{DifferentialKinematics, KinematicsSolver};
 use steadytip_models::orientation::{
     dcm_to_quat, propagate, quat_angle_between, quat_to_rotvec, triad, OrientationKfConfig, Quat,
 };
-use steadytip_models::{Estimator, PipelineConfig, Sensing};
+use steadytip_models::posekf::{
+    actuator_input_world, input_matrix, measurement, PoseKf, PoseKfConfig,
+};
+use steadytip_models::{Estimator, Manipulator, Pipeline, PipelineConfig, Sensing};
 use steadytip_sim::{scenarios, Instrument, SimConfig};
 
 #[derive(clap::Args)]
@@ -63,6 +68,29 @@ pub struct EstimationArgs {
     /// the defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Seconds of the closed-loop tracker-pose comparison (CA vs seed-001 15-state filters),
+    /// warm-up included; 0 skips it.
+    #[arg(long, default_value_t = 20.0)]
+    pub pose_duration: f64,
+    /// Simulate an ideal piezo drive (no amplifier lag, hysteresis, creep, resonance or
+    /// delay): the actuator then is what eq. 13's static B says it is.
+    #[arg(long)]
+    pub ideal_piezo: bool,
+}
+
+/// Tracker-pose filters against truth, closed loop (seed 001, section III-A). Errors are 3-D
+/// RMS; `None` where the filter does not estimate the quantity.
+#[derive(Debug, Clone, Serialize)]
+pub struct PoseRow {
+    pub filter: String,
+    pub tip_pos_rms_um: f64,
+    pub tip_vel_rms_mm_s: Option<f64>,
+    pub handle_pos_rms_um: f64,
+    pub handle_vel_rms_mm_s: Option<f64>,
+    pub handle_rot_rms_urad: f64,
+    pub handle_rate_rms_deg_s: Option<f64>,
+    pub null_tip_pos_rms_um: f64,
+    pub null_tip_vel_rms_mm_s: Option<f64>,
 }
 
 /// Orientation error of one filter against truth, after the warm-up.
@@ -131,6 +159,14 @@ pub struct Report {
     pub resolution: Vec<ResolutionRow>,
     pub tip: Vec<TipRow>,
     pub tip_band_signal_rms_um: f64,
+    /// Closed-loop run of `pose_duration_s` (same scenario and seed, first `warmup_s` not
+    /// scored): tip and handle from the tracker, each filter on the same samples.
+    pub pose_duration_s: f64,
+    pub tracker_pose: Vec<PoseRow>,
+    /// RMS of the true tip speed and of the handle's true rotation rate over the scored run:
+    /// the scale the velocity errors are to be read against.
+    pub pose_tip_speed_rms_mm_s: f64,
+    pub pose_handle_rate_rms_deg_s: f64,
 }
 
 fn sim_config(args: &EstimationArgs) -> Result<SimConfig, String> {
@@ -139,6 +175,14 @@ fn sim_config(args: &EstimationArgs) -> Result<SimConfig, String> {
     let mut cfg: SimConfig = toml::Value::Table(t)
         .try_into()
         .map_err(|e| format!("scenario {}: {e}", args.scenario))?;
+    if args.ideal_piezo {
+        let m = &mut cfg.manipulator;
+        m.amplifier.enabled = false;
+        m.hysteresis.enabled = false;
+        m.creep.enabled = false;
+        m.dynamics.enabled = false;
+        m.delay.enabled = false;
+    }
     if args.calibration.is_none() {
         let imu = &mut cfg.imu;
         imu.bias_scale.enabled = false;
@@ -288,6 +332,14 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
             args.gyro_noise_deg_s
         ));
     }
+    if !(args.pose_duration == 0.0
+        || (args.pose_duration.is_finite() && args.pose_duration > args.warmup + 1.0))
+    {
+        return Err(format!(
+            "--pose-duration must be 0 or exceed --warmup + 1 s (got {} and {})",
+            args.pose_duration, args.warmup
+        ));
+    }
     let sim = sim_config(args)?;
     let mut inst = Instrument::new(&sim).map_err(|e| e.to_string())?;
     let mut pcfg = PipelineConfig::default();
@@ -304,6 +356,15 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         .calibration
         .as_ref()
         .map(|p| p.to_string_lossy().into_owned());
+    let pose = if args.pose_duration > 0.0 {
+        pose_figures(args, &sim, &pcfg)?
+    } else {
+        PoseFigures {
+            rows: Vec::new(),
+            tip_speed_rms_mm_s: 0.0,
+            handle_rate_rms_deg_s: 0.0,
+        }
+    };
     let mut sensing = Sensing::new(&pcfg.sensing).map_err(|e| e.to_string())?;
     let mut stage = Estimator::new(&pcfg.estimation).map_err(|e| e.to_string())?;
     let rate_hz = pcfg.estimation.rate_hz;
@@ -528,6 +589,302 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
             tip_acc[2].row("naive double integration, same band"),
         ],
         tip_band_signal_rms_um: signal.row("").rms_um,
+        pose_duration_s: args.pose_duration,
+        tracker_pose: pose.rows,
+        pose_tip_speed_rms_mm_s: pose.tip_speed_rms_mm_s,
+        pose_handle_rate_rms_deg_s: pose.handle_rate_rms_deg_s,
+    })
+}
+
+/// One filter's estimate of the tracker-pose quantities at one sample.
+#[derive(Clone, Copy)]
+struct PoseEst {
+    tip_p: [f64; 3],
+    tip_v: Option<[f64; 3]>,
+    h_p: [f64; 3],
+    h_v: Option<[f64; 3]>,
+    h_q: Quat,
+    h_w: Option<[f64; 3]>,
+    n_p: [f64; 3],
+    n_v: Option<[f64; 3]>,
+}
+
+impl PoseEst {
+    fn from_state(s: &StateSample) -> Self {
+        Self {
+            tip_p: s.tip_pos_m,
+            tip_v: Some(s.tip_vel_mps),
+            h_p: s.handle_pos_m,
+            // The state carries no handle velocity.
+            h_v: None,
+            h_q: s.handle_quat,
+            h_w: Some(s.handle_rate_rad_s),
+            n_p: s.null_tip_pos_m,
+            n_v: Some(s.null_tip_vel_mps),
+        }
+    }
+
+    fn from_kf(tip: &PoseKf, handle: &PoseKf, offset_body_m: &nalgebra::Vector3<f64>) -> Self {
+        let [n_p, n_v, _] = handle.point_motion(offset_body_m);
+        Self {
+            tip_p: tip.position_m(),
+            tip_v: Some(tip.velocity_mps()),
+            h_p: handle.position_m(),
+            h_v: Some(handle.velocity_mps()),
+            h_q: quat_of(&handle.orientation()),
+            h_w: Some(handle.body_rate_rad_s()),
+            n_p,
+            n_v: Some(n_v),
+        }
+    }
+}
+
+/// True pose quantities at one sample.
+struct PoseTruth {
+    tip_p: [f64; 3],
+    tip_v: [f64; 3],
+    h_p: [f64; 3],
+    h_v: [f64; 3],
+    h_q: Quat,
+    h_w: [f64; 3],
+    n_p: [f64; 3],
+    n_v: [f64; 3],
+}
+
+#[derive(Default)]
+struct PoseAcc {
+    tip_p: TipAcc,
+    tip_v: TipAcc,
+    h_p: TipAcc,
+    h_v: TipAcc,
+    h_rot_sq: f64,
+    h_w: TipAcc,
+    n_p: TipAcc,
+    n_v: TipAcc,
+    n: u64,
+}
+
+impl PoseAcc {
+    fn add(&mut self, e: &PoseEst, t: &PoseTruth) {
+        // The raw tracker has nothing while it is lost; the filters always answer.
+        if !e
+            .tip_p
+            .iter()
+            .chain(&e.h_p)
+            .chain(&e.h_q)
+            .all(|v| v.is_finite())
+        {
+            return;
+        }
+        self.tip_p.add(&e.tip_p, &t.tip_p);
+        self.h_p.add(&e.h_p, &t.h_p);
+        self.n_p.add(&e.n_p, &t.n_p);
+        for (acc, est, truth) in [
+            (&mut self.tip_v, e.tip_v, t.tip_v),
+            (&mut self.h_v, e.h_v, t.h_v),
+            (&mut self.h_w, e.h_w, t.h_w),
+            (&mut self.n_v, e.n_v, t.n_v),
+        ] {
+            if let Some(v) = est {
+                acc.add(&v, &truth);
+            }
+        }
+        self.h_rot_sq += quat_angle_between(&e.h_q, &t.h_q).powi(2);
+        self.n += 1;
+    }
+
+    fn row(&self, name: &str) -> PoseRow {
+        // TipAcc reports µm for m; velocities are m/s → mm/s is 1e-3 of that; rad/s → °/s.
+        let opt = |a: &TipAcc, k: f64| (a.n > 0).then(|| a.row("").rms_um * k);
+        PoseRow {
+            filter: name.to_string(),
+            tip_pos_rms_um: self.tip_p.row("").rms_um,
+            tip_vel_rms_mm_s: opt(&self.tip_v, 1e-3),
+            handle_pos_rms_um: self.h_p.row("").rms_um,
+            handle_vel_rms_mm_s: opt(&self.h_v, 1e-3),
+            handle_rot_rms_urad: (self.h_rot_sq / self.n.max(1) as f64).sqrt() * 1e6,
+            handle_rate_rms_deg_s: opt(&self.h_w, 1e-6 * 180.0 / std::f64::consts::PI),
+            null_tip_pos_rms_um: self.n_p.row("").rms_um,
+            null_tip_vel_rms_mm_s: opt(&self.n_v, 1e-3),
+        }
+    }
+}
+
+struct PoseFigures {
+    rows: Vec<PoseRow>,
+    tip_speed_rms_mm_s: f64,
+    handle_rate_rms_deg_s: f64,
+}
+
+/// The closed-loop tracker-pose comparison: the pipeline (its configured stage drives the
+/// controller) on the simulator, and beside it, on the same calibrated samples, the CA stage,
+/// the seed-15-state stage (u = 0), the seed filters with eq. 13's actuator input, and the
+/// seed's literal Q and R.
+///
+/// Truth is that of the sample the tracker saw (`sim.tracker.latency_samples` back), so the
+/// figures are the filters' own errors, not the tracker's age. Velocities: central
+/// differences of the hand pose (±0.1 ms, error ~1e-8 of the signal) and, for the tip (the
+/// manipulator moves it), of the true tip one sample either side; each estimate is scored a
+/// sample late so that the later true tip exists.
+///
+/// The actuator input: the command k acts on the physics between samples k and k+1, so the
+/// tracker sample that first sees it is k + 1 + latency. `u` at that step is the commanded
+/// stack-extension increment (`Manipulator::ext_from_volts` of the drive, the controller's
+/// own linear model) through B, rotated by the handle estimate. The simulated piezo's
+/// hysteresis, creep and resonance are not in B; the CA model absorbs what differs.
+fn pose_figures(
+    args: &EstimationArgs,
+    sim: &SimConfig,
+    pcfg: &PipelineConfig,
+) -> Result<PoseFigures, String> {
+    let rate_hz = pcfg.estimation.rate_hz;
+    let dt = 1.0 / rate_hz;
+    let n = (args.pose_duration * rate_hz).round() as u64;
+    let warm = (args.warmup * rate_hz).round() as u64;
+    let mut inst = Instrument::new(sim).map_err(|e| e.to_string())?;
+    let mut pipe = Pipeline::new(pcfg).map_err(|e| e.to_string())?;
+    let with = |f: TrackerFilter| {
+        let mut c = pcfg.estimation.clone();
+        c.tracker_filter = f;
+        Estimator::new(&c).map_err(|e| e.to_string())
+    };
+    let mut ca = with(TrackerFilter::Ca)?;
+    let mut seed_stage = with(TrackerFilter::Seed15State)?;
+    let kf = |c: &PoseKfConfig| PoseKf::new(dt, c, "bench.pose_kf").map_err(|e| e.to_string());
+    let literal = PoseKfConfig::seed_literal();
+    // (tip, handle) pairs driven with the actuator input: the stage's tuning, the seed's.
+    let mut with_u = [
+        (kf(&pcfg.estimation.pose_kf)?, kf(&pcfg.estimation.pose_kf)?),
+        (kf(&literal)?, kf(&literal)?),
+    ];
+    let manip = Manipulator::new(&pcfg.actuation.manipulator).map_err(|e| e.to_string())?;
+    let b = input_matrix(&manip);
+    let offset = nalgebra::Vector3::from(pcfg.estimation.tip_offset_body_m);
+    let latency = u64::from(sim.tracker.latency_samples);
+    // Extensions commanded for samples …, k−1 (neutral before the first command).
+    let mut ext_hist: VecDeque<[f64; 3]> = VecDeque::from(vec![[0.0; 3]; latency as usize + 3]);
+    let mut truth_tip: VecDeque<(u64, [f64; 3])> = VecDeque::new();
+    let mut pending: Option<(u64, Vec<PoseEst>)> = None;
+    let names = [
+        "raw tracker (no filter)",
+        "CA per axis: tracker_filter = ca",
+        "seed 15-state, u = 0: tracker_filter = seed15_state",
+        "seed 15-state, u = B·R·Δe from the command",
+        "seed 15-state, u = B·R·Δe, seed's literal Q = 0.1·I, R = 1e-3 (mm, rad)",
+    ];
+    let mut accs: Vec<PoseAcc> = (0..names.len()).map(|_| PoseAcc::default()).collect();
+    let (mut speed_sq, mut rate_sq, mut scored) = (0.0, 0.0, 0u64);
+    for k in 0..n {
+        let (raw, truth) = inst.sample(k);
+        let (cal, _, _, cmd) = pipe.step(&raw);
+        inst.apply(&cmd);
+        let s_ca = ca.step(&cal);
+        let s_seed = seed_stage.step(&cal);
+        // This step's reading saw sample k − latency, which command k − 1 − latency moved
+        // to (`ext_hist[i]` is command k − 1 − i): its increment over the one before.
+        let d_ext: [f64; 3] = {
+            let (new, old) = (ext_hist[latency as usize], ext_hist[latency as usize + 1]);
+            std::array::from_fn(|i| new[i] - old[i])
+        };
+        let q_meas = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            cal.handle_quat[0],
+            cal.handle_quat[1],
+            cal.handle_quat[2],
+            cal.handle_quat[3],
+        ));
+        let valid = cal.valid_mask & VALID_TRACKER != 0;
+        let mut u_world = [[0.0; 3]; 2];
+        for ((tip, handle), uw) in with_u.iter_mut().zip(&mut u_world) {
+            let u = actuator_input_world(&b, &handle.orientation(), &d_ext);
+            *uw = u;
+            tip.predict(&u);
+            handle.predict(&[0.0; 3]);
+            let zh = measurement(&cal.handle_pos_m, &q_meas);
+            let zt = measurement(&cal.tip_pos_m, &q_meas);
+            tip.update(&zt, valid);
+            handle.update(&zh, valid);
+        }
+        ext_hist.pop_back();
+        ext_hist.push_front(manip.ext_from_volts(&cmd.piezo_v));
+        let raw_est = PoseEst {
+            tip_p: cal.tip_pos_m,
+            tip_v: None,
+            h_p: cal.handle_pos_m,
+            h_v: None,
+            h_q: cal.handle_quat,
+            h_w: None,
+            n_p: {
+                let v = nalgebra::Vector3::from(cal.handle_pos_m) + q_meas * offset;
+                [v.x, v.y, v.z]
+            },
+            n_v: None,
+        };
+        // With the input, the velocity state is the motion the model does not know (the
+        // hand's); the tip's velocity adds the actuators' over this step (eq. 15).
+        let with_input = |i: usize| {
+            let mut e = PoseEst::from_kf(&with_u[i].0, &with_u[i].1, &offset);
+            e.tip_v = e
+                .tip_v
+                .map(|v| std::array::from_fn(|j| v[j] + u_world[i][j] / dt));
+            e
+        };
+        let ests = vec![
+            raw_est,
+            PoseEst::from_state(&s_ca),
+            PoseEst::from_state(&s_seed),
+            with_input(0),
+            with_input(1),
+        ];
+        truth_tip.push_back((k, truth.tip_pos_m));
+        if truth_tip.len() > latency as usize + 4 {
+            truth_tip.pop_front();
+        }
+        // Score the previous step's estimates against the sample its tracker reading saw.
+        if let Some((kp, prev)) = pending.take() {
+            if kp >= warm + latency + 1 {
+                let seen = kp - latency;
+                let tip_at = |s: u64| truth_tip.iter().find(|(q, _)| *q == s).map(|(_, p)| *p);
+                if let (Some(a), Some(p), Some(c)) =
+                    (tip_at(seen - 1), tip_at(seen), tip_at(seen + 1))
+                {
+                    let t = seen as f64 * dt;
+                    let h = 1e-4;
+                    let (pa, pc, pm) = (
+                        inst.hand_pose(t - h),
+                        inst.hand_pose(t + h),
+                        inst.hand_pose(t),
+                    );
+                    let d = |x: nalgebra::Vector3<f64>, y: nalgebra::Vector3<f64>| {
+                        let v = (y - x) / (2.0 * h);
+                        [v.x, v.y, v.z]
+                    };
+                    let rv = quat_to_rotvec(&quat_of(&(pa.orientation.inverse() * pc.orientation)));
+                    let tr = PoseTruth {
+                        tip_p: p,
+                        tip_v: std::array::from_fn(|i| (c[i] - a[i]) / (2.0 * dt)),
+                        h_p: pm.handle_pos_m.into(),
+                        h_v: d(pa.handle_pos_m, pc.handle_pos_m),
+                        h_q: quat_of(&pm.orientation),
+                        h_w: rv.map(|v| v / (2.0 * h)),
+                        n_p: pm.null_tip_pos_m.into(),
+                        n_v: d(pa.null_tip_pos_m, pc.null_tip_pos_m),
+                    };
+                    for (acc, e) in accs.iter_mut().zip(&prev) {
+                        acc.add(e, &tr);
+                    }
+                    speed_sq += tr.tip_v.iter().map(|v| v * v).sum::<f64>();
+                    rate_sq += tr.h_w.iter().map(|v| v * v).sum::<f64>();
+                    scored += 1;
+                }
+            }
+        }
+        pending = Some((k, ests));
+    }
+    let m = scored.max(1) as f64;
+    Ok(PoseFigures {
+        rows: names.iter().zip(&accs).map(|(nm, a)| a.row(nm)).collect(),
+        tip_speed_rms_mm_s: (speed_sq / m).sqrt() * 1e3,
+        handle_rate_rms_deg_s: (rate_sq / m).sqrt().to_degrees(),
     })
 }
 
@@ -612,6 +969,39 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
     );
     for x in &r.tip {
         println!("{:<50} {:>10.2} {:>10.2}", x.estimate, x.rms_um, x.max_um);
+    }
+    if !r.tracker_pose.is_empty() {
+        println!(
+            "\ntracker pose, closed loop, {} s (first {} s not scored), 3-D RMS error vs truth of the sample the tracker saw; true tip speed RMS {:.2} mm/s, handle rate RMS {:.2} °/s",
+            r.pose_duration_s, r.warmup_s, r.pose_tip_speed_rms_mm_s, r.pose_handle_rate_rms_deg_s
+        );
+        println!(
+            "{:<72} {:>7} {:>8} {:>7} {:>8} {:>8} {:>8} {:>7} {:>9}",
+            "filter",
+            "tip µm",
+            "tip mm/s",
+            "hdl µm",
+            "hdl mm/s",
+            "hdl µrad",
+            "hdl °/s",
+            "null µm",
+            "null mm/s"
+        );
+        let o = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.4}"));
+        for x in &r.tracker_pose {
+            println!(
+                "{:<72} {:>7.3} {:>8} {:>7.3} {:>8} {:>8.3} {:>8} {:>7.3} {:>9}",
+                x.filter,
+                x.tip_pos_rms_um,
+                o(x.tip_vel_rms_mm_s),
+                x.handle_pos_rms_um,
+                o(x.handle_vel_rms_mm_s),
+                x.handle_rot_rms_urad,
+                o(x.handle_rate_rms_deg_s),
+                x.null_tip_pos_rms_um,
+                o(x.null_tip_vel_rms_mm_s)
+            );
+        }
     }
     Ok(())
 }
