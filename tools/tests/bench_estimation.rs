@@ -79,3 +79,86 @@ fn bad_arguments_are_refused() {
         );
     }
 }
+
+#[test]
+fn tracker_pose_filters_are_compared_on_the_same_run() {
+    let o = Command::new(BIN)
+        .args([
+            "bench",
+            "estimation",
+            "--json",
+            "--duration",
+            "4.5",
+            "--pose-duration",
+            "8",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let f = |r: &serde_json::Value, k: &str| {
+        r[k].as_f64()
+            .unwrap_or_else(|| panic!("{k} missing in {r}"))
+    };
+    let noise = f(&v["noise"], "tracker_pos_m") * 1e6;
+    let rot = f(&v["noise"], "tracker_rot_rad") * 1e6;
+    let raw = row(&v, "tracker_pose", "raw tracker");
+    let ca = row(&v, "tracker_pose", "CA per axis");
+    let seed = row(&v, "tracker_pose", "seed 15-state, u = 0");
+    let literal = row(
+        &v,
+        "tracker_pose",
+        "seed 15-state, u = B·R·Δe, seed's literal",
+    );
+    // Scored against the sample the tracker saw, the raw reading is the tracker's white
+    // noise alone: 3-D RMS √3·σ, to the sampling spread of 10 000 samples (< 1 %; 5 % margin).
+    let sqrt3 = 3f64.sqrt();
+    for (k, sigma) in [
+        ("tip_pos_rms_um", noise),
+        ("handle_pos_rms_um", noise),
+        ("handle_rot_rms_urad", rot),
+    ] {
+        let r = f(raw, k) / (sqrt3 * sigma);
+        assert!((0.95..1.05).contains(&r), "{k}: {raw}");
+    }
+    // Both tunings average over ≳ 10 samples: well below the raw noise. The seed filter
+    // filters the handle pose, which the CA stage passes through.
+    assert!(
+        f(ca, "tip_pos_rms_um") < 0.5 * f(raw, "tip_pos_rms_um"),
+        "{ca}"
+    );
+    assert!(
+        f(seed, "handle_pos_rms_um") < 0.5 * f(raw, "handle_pos_rms_um"),
+        "{seed}"
+    );
+    assert!(
+        f(seed, "handle_rot_rms_urad") < 0.75 * f(raw, "handle_rot_rms_urad"),
+        "{seed}"
+    );
+    assert_eq!(f(ca, "handle_pos_rms_um"), f(raw, "handle_pos_rms_um"));
+    // Same position tuning (the seed's diagonal Q is the white-jerk Q's diagonal): the tip
+    // errors agree to a few per cent (the off-diagonal terms are ~dt-small).
+    let tr = f(seed, "tip_pos_rms_um") / f(ca, "tip_pos_rms_um");
+    assert!((0.95..1.05).contains(&tr), "{seed} vs {ca}");
+    // The seed's literal Q/R ratio of 100 leaves the position gain ≈ 1: no smoothing.
+    assert!(
+        f(literal, "tip_pos_rms_um") > 0.9 * f(raw, "tip_pos_rms_um"),
+        "{literal}"
+    );
+    assert!(ca["handle_vel_rms_mm_s"].is_null() && !seed["tip_vel_rms_mm_s"].is_null());
+}
+
+#[test]
+fn bad_pose_duration_is_refused() {
+    let o = Command::new(BIN)
+        .args(["bench", "estimation", "--pose-duration", "2"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--pose-duration"));
+}
