@@ -6,6 +6,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use std::f64::consts::PI;
 use std::hint::black_box;
 use steadytip_contract::{CalibratedSample, Header, ACCEL_AXES, VALID_ALL};
+use steadytip_models::estimation::TrackerFilter;
 use steadytip_models::kinematics::KinematicsSolver;
 use steadytip_models::{Estimator, EstimatorConfig};
 
@@ -59,13 +60,16 @@ fn sample(k: u64) -> CalibratedSample {
 }
 
 fn stage(c: &mut Criterion) {
-    for (name, solver) in [
-        ("gauss_newton", KinematicsSolver::GaussNewton),
-        ("analytic", KinematicsSolver::Analytic),
-        ("levenberg_marquardt", KinematicsSolver::LevenbergMarquardt),
+    for (name, solver, tracker) in [
+        ("gauss_newton", KinematicsSolver::GaussNewton, TrackerFilter::Ca),
+        ("analytic", KinematicsSolver::Analytic, TrackerFilter::Ca),
+        ("levenberg_marquardt", KinematicsSolver::LevenbergMarquardt, TrackerFilter::Ca),
+        // The seed-001 15-state tip and handle filters in place of the CA ones.
+        ("gauss_newton_seed15", KinematicsSolver::GaussNewton, TrackerFilter::Seed15State),
     ] {
         let mut cfg = EstimatorConfig::default();
         cfg.inertial.kinematics.solver = solver;
+        cfg.tracker_filter = tracker;
         let mut est = Estimator::new(&cfg).unwrap();
         let samples: Vec<CalibratedSample> = (0..4000).map(sample).collect();
         // Past the start-up (filters initialised).
