@@ -61,11 +61,23 @@ fn sample(k: u64) -> CalibratedSample {
 
 fn stage(c: &mut Criterion) {
     for (name, solver, tracker) in [
-        ("gauss_newton", KinematicsSolver::GaussNewton, TrackerFilter::Ca),
+        (
+            "gauss_newton",
+            KinematicsSolver::GaussNewton,
+            TrackerFilter::Ca,
+        ),
         ("analytic", KinematicsSolver::Analytic, TrackerFilter::Ca),
-        ("levenberg_marquardt", KinematicsSolver::LevenbergMarquardt, TrackerFilter::Ca),
+        (
+            "levenberg_marquardt",
+            KinematicsSolver::LevenbergMarquardt,
+            TrackerFilter::Ca,
+        ),
         // The seed-001 15-state tip and handle filters in place of the CA ones.
-        ("gauss_newton_seed15", KinematicsSolver::GaussNewton, TrackerFilter::Seed15State),
+        (
+            "gauss_newton_seed15",
+            KinematicsSolver::GaussNewton,
+            TrackerFilter::Seed15State,
+        ),
     ] {
         let mut cfg = EstimatorConfig::default();
         cfg.inertial.kinematics.solver = solver;

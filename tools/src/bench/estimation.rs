@@ -841,7 +841,7 @@ fn pose_figures(
         }
         // Score the previous step's estimates against the sample its tracker reading saw.
         if let Some((kp, prev)) = pending.take() {
-            if kp >= warm + latency + 1 {
+            if kp > warm + latency {
                 let seen = kp - latency;
                 let tip_at = |s: u64| truth_tip.iter().find(|(q, _)| *q == s).map(|(_, p)| *p);
                 if let (Some(a), Some(p), Some(c)) =
