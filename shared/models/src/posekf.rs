@@ -59,21 +59,16 @@ pub struct PoseKfConfig {
     pub rot_process_var: [f64; 2],
 }
 
-const DT_DEFAULT_S: f64 = 1.0 / 2000.0;
-
 impl Default for PoseKfConfig {
     fn default() -> Self {
-        let dt = DT_DEFAULT_S;
-        let (s_jerk, s_alpha) = (1.0, 1e-2);
+        // S_jerk = 1 m²/s⁵ and S_α = 10⁻² rad²/s³ at dt = 0.5 ms: `S·dt⁵/20 = 1.5625e-18`,
+        // `S·dt³/3 = 4.1667e-11`, `S·dt = 5e-4`; angles `4.1667e-13`, `5e-6`. Written to
+        // three digits (≤ 0.1 % off) so that the config survives a text round trip exactly.
         Self {
-            pos_meas_var_m2: 10e-6 * 10e-6,
-            rot_meas_var_rad2: 1e-5 * 1e-5,
-            pos_process_var: [
-                s_jerk * dt.powi(5) / 20.0,
-                s_jerk * dt.powi(3) / 3.0,
-                s_jerk * dt,
-            ],
-            rot_process_var: [s_alpha * dt.powi(3) / 3.0, s_alpha * dt],
+            pos_meas_var_m2: 1e-10,
+            rot_meas_var_rad2: 1e-10,
+            pos_process_var: [1.56e-18, 4.17e-11, 5e-4],
+            rot_process_var: [4.17e-13, 5e-6],
         }
     }
 }
