@@ -151,10 +151,9 @@ impl Acc {
         if t.header.seq < WARMUP_SAMPLES || !self.truth_seen.insert(t.header.seq) {
             return;
         }
-        let intended = t.intended_pos_m();
-        for a in 0..3 {
-            self.err_sq += (t.tip_pos_m[a] - intended[a]).powi(2);
-            self.hand_sq += (t.null_tip_pos_m[a] - intended[a]).powi(2);
+        for (a, intended) in t.intended_pos_m().into_iter().enumerate() {
+            self.err_sq += (t.tip_pos_m[a] - intended).powi(2);
+            self.hand_sq += (t.null_tip_pos_m[a] - intended).powi(2);
             self.err_intent_sq += (t.tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
             self.hand_intent_sq += (t.null_tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
         }

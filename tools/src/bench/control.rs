@@ -272,9 +272,8 @@ impl Acc {
 
     fn add(&mut self, t: &TruthSample, saturated: bool) {
         let mut e2 = 0.0;
-        let intended = t.intended_pos_m();
-        for a in 0..3 {
-            let e = t.tip_pos_m[a] - intended[a];
+        for (a, intended) in t.intended_pos_m().into_iter().enumerate() {
+            let e = t.tip_pos_m[a] - intended;
             e2 += e * e;
             self.err_int2 += (t.tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
             self.err_seg[a].push(e);
