@@ -110,7 +110,35 @@ impl KinematicsConfig {
             &path(s, "centripetal_max_rate_rad_s"),
             self.centripetal_max_rate_rad_s,
         )?;
-        Ok(())
+        differential_matrix(&self.accel_pos_body_m, s).map(|_| ())
+    }
+}
+
+/// The rows `[e_cᵀ, (P×e_c)ᵀ]` of the six channels and their inverse. Refused where the
+/// chips' lever arms span fewer than three rotation axes (e.g. all chips on the instrument
+/// axis): Ω̇ is then unobservable. Conditioning is judged relative to the lever arms.
+fn differential_matrix(
+    accel_pos_body_m: &[[f64; 3]; 3],
+    section: &str,
+) -> Result<(Matrix6<f64>, Matrix6<f64>), ModelError> {
+    let mut h = Matrix6::zeros();
+    for c in 0..6 {
+        let axis = unit(ACCEL_AXES[c]);
+        let lever = Vector3::from(accel_pos_body_m[c / 2]).cross(&axis);
+        for j in 0..3 {
+            h[(c, j)] = axis[j];
+            h[(c, 3 + j)] = lever[j];
+        }
+    }
+    let sv = h.singular_values();
+    let (smax, smin) = (sv.max(), sv.min());
+    match h.try_inverse().filter(|_| smin > 1e-9 * smax.max(1.0)) {
+        Some(h_inv) if h_inv.iter().all(|v| v.is_finite()) => Ok((h, h_inv)),
+        _ => Err(ModelError::invalid(
+            path(section, "accel_pos_body_m"),
+            "the chips' lever arms do not span all three rotation axes: the angular \
+             acceleration is unobservable (singular differential matrix)",
+        )),
     }
 }
 
@@ -159,26 +187,7 @@ impl DifferentialKinematics {
         let axis: [Vector3<f64>; 6] = std::array::from_fn(|c| unit(ACCEL_AXES[c]));
         let pos: [Vector3<f64>; 6] =
             std::array::from_fn(|c| Vector3::from(cfg.accel_pos_body_m[c / 2]));
-        let mut h = Matrix6::zeros();
-        for c in 0..6 {
-            let lever = pos[c].cross(&axis[c]);
-            for j in 0..3 {
-                h[(c, j)] = axis[c][j];
-                h[(c, 3 + j)] = lever[j];
-            }
-        }
-        // Conditioning relative to the lever arms: a geometry whose levers span fewer than
-        // three axes leaves some Ω̇ unobservable (e.g. all chips on the instrument axis).
-        let sv = h.singular_values();
-        let (smax, smin) = (sv.max(), sv.min());
-        let h_inv = h.try_inverse().filter(|_| smin > 1e-9 * smax.max(1.0));
-        let Some(h_inv) = h_inv else {
-            return Err(ModelError::invalid(
-                path(section, "accel_pos_body_m"),
-                "the chips' lever arms do not span all three rotation axes: the angular \
-                 acceleration is unobservable (singular differential matrix)",
-            ));
-        };
+        let (h, h_inv) = differential_matrix(&cfg.accel_pos_body_m, section)?;
         Ok(Self {
             cfg: cfg.clone(),
             dt_s: 1.0 / rate_hz,
