@@ -334,9 +334,9 @@ pub struct FaultEvent {
     /// CORRUPT_INPUT (actuation saw the corruption and went safe).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub corrupt_flagged: Option<u64>,
-    /// Corrupt faults: commands published while the corruption lasted (after one period for
-    /// samples already in flight) that were *not* in the safe state: acted on bad input.
-    /// Must be 0.
+    /// Corrupt faults: commands answering a sample this fault corrupted (by `seq`: the
+    /// process's output marked INJECTED_FAULT, published from the fault on) that were *not* in
+    /// the safe state: acted on bad input. Must be 0.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub corrupt_acted: Option<u64>,
 }
@@ -373,8 +373,12 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
     // Publish times per channel, and of the safe-state commands.
     let mut pubs: BTreeMap<&'static str, Vec<u64>> = BTreeMap::new();
     let mut safe_cmds = Vec::new();
-    // (publish time, flags) of every command.
+    // (publish time, flags) of every command; the seqs commands tracked (not safe state).
     let mut cmd_flags: Vec<(u64, u32)> = Vec::new();
+    let safe = flags::HOLD | flags::RAMP_TO_NEUTRAL;
+    let mut tracked_seqs = std::collections::HashSet::new();
+    // (publish time, seq) of the samples corrupted on purpose, per channel.
+    let mut injected: BTreeMap<&'static str, Vec<(u64, u64)>> = BTreeMap::new();
     let wanted: Vec<(&str, usize)> = PROCESSES.iter().filter_map(|p| output_of(p)).collect();
     for path in segments {
         for m in read_messages(path)? {
@@ -394,8 +398,15 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
                 continue;
             }
             let fl = h["flags"].as_u64().unwrap_or(0) as u32;
+            let seq = h["seq"].as_u64().unwrap_or(0);
+            if fl & flags::INJECTED_FAULT != 0 {
+                injected.entry(ch).or_default().push((t, seq));
+            }
             if ch == "command" {
                 cmd_flags.push((t, fl));
+                if fl & safe == 0 {
+                    tracked_seqs.insert(seq);
+                }
                 if fl & flags::STALE_INPUT != 0 {
                     safe_cmds.push(t);
                 }
@@ -431,11 +442,16 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
                     .filter(|c| c.1 & flags::CORRUPT_INPUT != 0)
                     .count() as u64,
             );
-            let safe = flags::HOLD | flags::RAMP_TO_NEUTRAL;
+            // The process corrupts for whole milliseconds from when it takes the request: its
+            // marked outputs from the fault on, up to a period past the end, are this fault's.
+            let last = end + 1_000_000 + PERIOD_NS;
             e.corrupt_acted = Some(
-                during
+                injected
+                    .get(ch)
+                    .map_or(&[][..], Vec::as_slice)
                     .iter()
-                    .filter(|c| c.0 > e.t_ns + PERIOD_NS && c.1 & safe == 0)
+                    .filter(|(t, _)| *t >= e.t_ns && *t <= last)
+                    .filter(|(_, seq)| tracked_seqs.contains(seq))
                     .count() as u64,
             );
             continue;
