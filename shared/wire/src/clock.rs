@@ -31,8 +31,11 @@ impl Default for ClockSyncConfig {
             // 50 ms windows at 2 kHz: ≥ 1 undelayed frame per window even under load, and a
             // point every 50 ms follows 100 ppm of drift (5 µs per window) without lag.
             window_frames: 100,
-            // 5 s of history: the slope of 100 points with µs noise is known to ~0.1 ppm.
-            windows: 100,
+            // 20 s of history. With 5 s the slope was off by 0.2–2.4 ppm when the least delay
+            // wandered (a shared 2-core host), and the line's ends by that × 2.5 s; paired 60 s
+            // UDP runs (tools/scripts/bridge-soak.sh): clock p99 21.7 → 14.4 and 9.2 → 7.7 µs,
+            // drift error 2.44 → 0.04 and 0.21 → 0.07 ppm. A crystal's drift changes far slower.
+            windows: 400,
             reject_ns: 50_000.0,
             link_delay_ns: 0,
         }
