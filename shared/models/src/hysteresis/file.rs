@@ -1,5 +1,5 @@
-//! The fitted model as a TOML file, written by `steadytip fit-hysteresis` and loaded by the
-//! actuation stage.
+//! The fitted model as a TOML file, written by `steadytip fit-hysteresis` (real data) or
+//! `steadytip bench hysteresis --out` (the simulated stack) and loaded by the actuation stage.
 //!
 //! ```toml
 //! format = 1                      # bump on any incompatible change
@@ -242,7 +242,7 @@ impl HysteresisModelFile {
 }
 
 const HEADER: &str = "\
-# steadytip piezo hysteresis model (written by `steadytip fit-hysteresis`).
+# steadytip piezo hysteresis model (written by `steadytip fit-hysteresis` or `steadytip bench hysteresis --out`).
 # u = drive_v - input_offset_v; play operators H_r[u](k) = max(u - r, min(u + r, H_r(k-1)));
 # y = sum_i (w_i + c_i * rho) * H_{r_i}[u]; c_i only for model = \"rdpi\"; rho = |du/dt| (V/s)
 #     up to the previous sample, filtered: rho += dt/(tau+dt) (|du|/dt - rho), tau =
