@@ -942,4 +942,127 @@ mod tests {
         );
         assert_eq!(logger_losses(&[log]).unwrap(), 2);
     }
+
+    /// `(t_ns, seq, flags)` samples of one payload type into a log.
+    fn log_of<T: steadytip_contract::Payload + Default>(
+        path: &std::path::Path,
+        stage: Stage,
+        samples: &[(u64, u64, u32)],
+    ) -> PathBuf {
+        let mut w =
+            steadytip_record::LogWriter::create(path, steadytip_record::LogOptions::default())
+                .unwrap();
+        for (i, &(t, seq, fl)) in samples.iter().enumerate() {
+            let mut s = T::default();
+            let h = s.header_mut();
+            h.seq = seq;
+            h.flags = fl;
+            h.pub_count = i as u32;
+            h.t_pub_ns[stage as usize] = t;
+            w.write(T::CHANNEL, &s, t).unwrap();
+        }
+        w.finish().unwrap();
+        path.to_path_buf()
+    }
+
+    #[test]
+    fn a_command_answering_a_marked_sample_outside_the_safe_state_acted_on_it() {
+        use steadytip_contract::{CommandSample, StateSample};
+        let d = tempfile::tempdir().unwrap();
+        let t = |k: u64| 1_000_000 + k * PERIOD_NS;
+        // Estimation's output 5..=9 corrupted on purpose; actuation refused 5..=8 (hold) but
+        // tracked on 9: one command acted on corrupt input.
+        let state: Vec<_> = (0..20)
+            .map(|k| {
+                (
+                    t(k),
+                    k,
+                    if (5..10).contains(&k) {
+                        flags::INJECTED_FAULT
+                    } else {
+                        0
+                    },
+                )
+            })
+            .collect();
+        let run = |acted_on_9: bool| {
+            let cmds: Vec<_> = (0..20)
+                .map(|k| {
+                    let safe = (5..9).contains(&k) || (k == 9 && !acted_on_9);
+                    let fl = if safe {
+                        flags::HOLD | flags::CORRUPT_INPUT
+                    } else {
+                        0
+                    };
+                    (t(k) + 20_000, k, fl)
+                })
+                .collect();
+            let segs = [
+                log_of::<StateSample>(
+                    &d.path().join(format!("s{acted_on_9}.mcap")),
+                    Stage::Estimation,
+                    &state,
+                ),
+                log_of::<CommandSample>(
+                    &d.path().join(format!("c{acted_on_9}.mcap")),
+                    Stage::Actuation,
+                    &cmds,
+                ),
+            ];
+            let mut ev = [FaultEvent {
+                process: "estimation".into(),
+                action: FaultAction::Corrupt,
+                at_s: 0.0,
+                t_ns: t(5) - 1_000,
+                pid: 1,
+                for_s: 0.0025,
+                skipped: false,
+                recovery_ms: None,
+                safe_state_ms: None,
+                mode: Some(CorruptMode::Nan),
+                corrupt_flagged: None,
+                corrupt_acted: None,
+            }];
+            outcomes(&segs, &mut ev).unwrap();
+            (ev[0].corrupt_flagged.unwrap(), ev[0].corrupt_acted.unwrap())
+        };
+        assert_eq!(run(true), (4, 1));
+        assert_eq!(run(false), (5, 0));
+    }
+
+    #[test]
+    fn a_jumped_seq_marked_as_injected_is_no_proof_of_a_lost_input() {
+        use steadytip_contract::{IntentSample, StateSample};
+        let d = tempfile::tempdir().unwrap();
+        let t = |k: u64| 1_000_000 + k * PERIOD_NS;
+        let state: Vec<_> = (0..10).map(|k| (t(k), k, 0)).collect();
+        let loss = |fl: u32| {
+            // Tremor's output 5 went out with its seq jumped by a million.
+            let intent: Vec<_> = (0..10)
+                .map(|k| {
+                    (
+                        t(k) + 10_000,
+                        if k == 5 { k + 1_000_000 } else { k },
+                        if k == 5 { fl } else { 0 },
+                    )
+                })
+                .collect();
+            logger_losses(&[
+                log_of::<StateSample>(
+                    &d.path().join(format!("s{fl}.mcap")),
+                    Stage::Estimation,
+                    &state,
+                ),
+                log_of::<IntentSample>(
+                    &d.path().join(format!("i{fl}.mcap")),
+                    Stage::Tremor,
+                    &intent,
+                ),
+            ])
+            .unwrap()
+        };
+        assert_eq!(loss(flags::INJECTED_FAULT), 0);
+        // Unmarked, the same seq would prove a state sample the log does not have.
+        assert_eq!(loss(0), 1);
+    }
 }
