@@ -1,32 +1,14 @@
 //! `steadytip allan`: agreement with Python allantools, sim recordings, bursty stamps, and bad
 //! input refused with a message and a non-zero exit, never a panic.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{data_dir, root, run, BIN};
+use std::path::PathBuf;
 use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// The shared recordings beside the project root (see `steadytip_datasets::find_data_dir`).
-fn data_dir() -> PathBuf {
-    steadytip_datasets::find_data_dir(Path::new(env!("CARGO_MANIFEST_DIR")), "")
-        .expect("../shared/data beside the project root (or set STEADYTIP_DATA)")
-}
-
 fn mpu6050() -> PathBuf {
-    data_dir().join("imu-static-mpu6050/unmoved-with-x-pointing-forward-10min_mpu6050.csv.gz")
-}
-
-fn run(args: &[&str]) -> (Option<i32>, String, String) {
-    let o = Command::new(BIN).args(args).output().unwrap();
-    (
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
+    data_dir("").join("imu-static-mpu6050/unmoved-with-x-pointing-forward-10min_mpu6050.csv.gz")
 }
 
 fn json(args: &[&str]) -> serde_json::Value {

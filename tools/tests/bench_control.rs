@@ -2,9 +2,10 @@
 //! controller on every task, sane figures (ours and the feedback controllers beat the
 //! uncompensated tip on hold-still), and bad arguments fail cleanly.
 
-use std::process::Command;
+mod common;
 
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
+use common::BIN;
+use std::process::Command;
 
 #[test]
 fn short_run_has_the_issue_shape() {

@@ -2,9 +2,10 @@
 //! run while pure integration of the same differential rate does; the figures have the issue's
 //! shape; bad arguments are refused (exit 2).
 
-use std::process::Command;
+mod common;
 
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
+use common::BIN;
+use std::process::Command;
 
 fn row<'a>(v: &'a serde_json::Value, key: &str, name_prefix: &str) -> &'a serde_json::Value {
     v[key]

@@ -7,10 +7,11 @@
 //! identified loop removes: ≥ 3× less error is asserted (measured ≈ 10×); the rate-dependent
 //! model adds the loop's widening with rate, a smaller gain on top.
 
+mod common;
+
+use common::BIN;
 use std::process::Command;
 use steadytip_models::hysteresis::{HysteresisModelFile, ModelKind};
-
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
 
 fn bench(args: &[&str]) -> std::process::Output {
     Command::new(BIN)

@@ -1,10 +1,11 @@
 //! `steadytip bench tremor`: the JSON shape on a CSV it has never seen, and clear
 //! errors (exit code 2, the file named, no panic) for bad input.
 
+mod common;
+
+use common::BIN;
 use std::f64::consts::PI;
 use std::process::Command;
-
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
 
 /// A synthetic recording in the M2S2 layout: 250 Hz, mm, 10 Hz tremor of 10 µm on slow motion.
 fn write_recording(path: &std::path::Path, seconds: f64) {

@@ -3,24 +3,16 @@
 //! gravity directions it finds in the data) and here against the simulator's truth; the fitted
 //! file in the sensing stage beats the nominal numbers on a hold recording; bad input exits 2.
 
+mod common;
+
+use common::{st, stderr};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use steadytip_contract::{RawSample, ACCEL_AXES};
 use steadytip_models::calibration::Calibration;
 use steadytip_models::{Sensing, SensingConfig};
 use steadytip_sim::{
     calibration_schedule, sample_time_s, CalMotion, Instrument, Scenario, SimConfig,
 };
-
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
-
-fn st(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn sim(dir: &Path, name: &str, scenario: &str, duration: &str, seed: &str) -> PathBuf {
     let rec = dir.join(format!("{name}.mcap"));

@@ -1,9 +1,10 @@
 //! The `steadytip` command line refuses bad configuration with the field named, exit code 2,
 //! and no panic — before any process starts.
 
-use std::process::Command;
+mod common;
 
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
+use common::BIN;
+use std::process::Command;
 
 fn run_with(config_text: Option<&str>, extra: &[&str]) -> (Option<i32>, String) {
     let dir = tempfile::tempdir().unwrap();

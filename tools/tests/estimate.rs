@@ -2,23 +2,14 @@
 //! Python `ahrs` (must beat Mahony's RMS in the same run), static MPU6050 without drift, bad
 //! rows coasted, bad files refused.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{data_dir, root, BIN};
+use std::path::PathBuf;
 use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// The shared recordings beside the project root (see `steadytip_datasets::find_data_dir`).
-fn data_dir() -> PathBuf {
-    steadytip_datasets::find_data_dir(Path::new(env!("CARGO_MANIFEST_DIR")), "")
-        .expect("../shared/data beside the project root (or set STEADYTIP_DATA)")
-}
-
 fn repoimu() -> PathBuf {
-    data_dir().join("imu-repoimu-vicon/repoIMU.csv")
+    data_dir("").join("imu-repoimu-vicon/repoIMU.csv")
 }
 
 fn estimate(args: &[&str]) -> (Option<i32>, String, String) {
@@ -87,8 +78,8 @@ fn beats_ahrs_on_repoimu_in_the_same_run() {
 /// (gyro bias ~0.08 rad/s on x would integrate to > 3000°).
 #[test]
 fn static_mpu6050_does_not_drift() {
-    let f =
-        data_dir().join("imu-static-mpu6050/unmoved-with-x-pointing-forward-10min_mpu6050.csv.gz");
+    let f = data_dir("")
+        .join("imu-static-mpu6050/unmoved-with-x-pointing-forward-10min_mpu6050.csv.gz");
     let (code, out, err) = estimate(&["--imu-csv", f.to_str().unwrap(), "--format", "mpu6050"]);
     assert_eq!(code, Some(0), "{err}");
     let q = quats(&out);

@@ -4,11 +4,12 @@
 //! ≤ 0.2 µm goal, and every hysteresis model must beat the linear one by the margin hysteresis
 //! (~15 % of the stroke, seed 000) leaves to gain.
 
+mod common;
+
+use common::BIN;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use steadytip_models::hysteresis::HysteresisModelFile;
-
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
 
 /// The PICMA records beside the project root (see `steadytip_datasets::find_data_dir`).
 fn data_dir() -> PathBuf {

@@ -1,10 +1,11 @@
 //! `steadytip identify` on simulator data with an undeclared effect (the tool sees only the
 //! recording), on CSV files with unseen column names, and on bad input.
 
+mod common;
+
+use common::BIN;
 use std::path::Path;
 use std::process::Command;
-
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
 
 /// Switches off every actuator effect but the ones under test.
 const QUIET_ACTUATOR: [&str; 4] = [

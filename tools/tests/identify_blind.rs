@@ -23,6 +23,9 @@
 //! - **Periodic disturbance** (the simulator has none): the clean accelerometer data plus
 //!   50 Hz mains pick-up of 1 mV on the output (phase and exact frequency drawn per seed).
 
+mod common;
+
+use common::BIN;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -33,7 +36,6 @@ use steadytip_sim::{
     DriveConfig, ImuConfig, ImuModel, Manipulator, ManipulatorConfig, Waveform, G_MPS2,
 };
 
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
 const RATE_HZ: f64 = 2000.0;
 const DURATION_S: f64 = 20.0;
 /// White noise of the displacement measurement, µm (0.016 % of the 12.5 µm stroke).

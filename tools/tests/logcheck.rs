@@ -1,11 +1,12 @@
 //! `steadytip logcheck` counts an overlap between segments once and names every gap.
 
+mod common;
+
+use common::BIN;
 use std::path::Path;
 use std::process::Command;
 use steadytip_contract::{Payload, RawSample};
 use steadytip_record::{LogOptions, LogWriter};
-
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
 
 fn segment(path: &Path, seqs: impl Iterator<Item = u64>) {
     let mut w = LogWriter::create(path, LogOptions::default()).unwrap();

@@ -1,18 +1,10 @@
 //! `steadytip sim` makes open-loop datasets and `steadytip export` turns a channel into CSV;
 //! both refuse bad input with exit code 2 and a message that names the problem.
 
+mod common;
+
+use common::{st, stderr};
 use std::path::Path;
-use std::process::{Command, Output};
-
-const BIN: &str = env!("CARGO_BIN_EXE_steadytip");
-
-fn st(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn sim(dir: &Path, name: &str, extra: &[&str]) -> std::path::PathBuf {
     let rec = dir.join(format!("{name}.mcap"));
