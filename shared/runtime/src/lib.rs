@@ -18,5 +18,5 @@ pub mod timer;
 pub use args::{ClockMode, InstrumentArgs, ServiceArgs};
 pub use bus::{wait_loop, Bus, Input, Output, Role, Wake};
 pub use error::RuntimeError;
-pub use shell::{exit_on_error, Shell};
+pub use shell::{exit_on_error, stderr_line, Shell};
 pub use timer::{wait_loop_with_timer, DeadlineTimer};

@@ -30,7 +30,7 @@ impl Shell {
             .into_iter()
             .chain(rt::set_fifo(args.rt_priority))
         {
-            eprintln!("steadytip-{name}: warning: {w}");
+            stderr_line(&format!("steadytip-{name}: warning: {w}"));
         }
         let mut bus = Bus::open(&args.instance, name, args.clock)?;
         bus.set_handoff(args.handoff);
@@ -95,7 +95,19 @@ impl Shell {
 /// The one way a service reports a fatal error: one line on stderr naming the process, exit 1.
 pub fn exit_on_error<E: std::fmt::Display>(name: &str, r: Result<(), E>) {
     if let Err(e) = r {
-        eprintln!("steadytip-{name}: error: {e}");
+        stderr_line(&format!("steadytip-{name}: error: {e}"));
         std::process::exit(1);
     }
+}
+
+/// One line on stderr in one write: every process of a run shares the launcher's stderr, and
+/// `eprintln!` writes its pieces separately, so lines of processes starting together came out
+/// spliced into each other (`steadytip-steadytip-estimation: …`). A write of at most PIPE_BUF
+/// (4096) bytes to a pipe is atomic.
+pub fn stderr_line(line: &str) {
+    use std::io::Write;
+    let mut s = String::with_capacity(line.len() + 1);
+    s.push_str(line);
+    s.push('\n');
+    let _ = std::io::stderr().lock().write_all(s.as_bytes());
 }
