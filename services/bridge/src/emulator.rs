@@ -11,6 +11,7 @@ use std::time::Duration;
 use steadytip_contract::{CommandSample, PERIOD_NS, TIP_ERROR_WARMUP_SAMPLES};
 use steadytip_runtime::clock::{now_ns, spin_until};
 use steadytip_runtime::hist::Hist;
+use steadytip_runtime::stderr_line;
 use steadytip_sim::{Instrument, SimConfig};
 use steadytip_wire::frame::{command_status, HEADER_LEN};
 use steadytip_wire::{
@@ -203,7 +204,7 @@ pub fn run(
     let mut inst = Instrument::new(&sim).map_err(|e| BridgeError::Config(e.to_string()))?;
     steadytip_runtime::signals::install();
     for w in steadytip_runtime::rt::setup(args.cpu, false) {
-        eprintln!("steadytip device-emulator: warning: {w}");
+        stderr_line(&format!("steadytip device-emulator: warning: {w}"));
     }
     // The pty must stay open for the whole run: the slave end is held here too.
     let (mut link, _slave, transport) = match &args.udp {

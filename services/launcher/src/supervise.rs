@@ -14,7 +14,7 @@ use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use steadytip_contract::{health_channel, HealthSample, RawSample, PERIOD_NS};
-use steadytip_runtime::{bus, signals, Bus, Input, Role};
+use steadytip_runtime::{bus, signals, stderr_line, Bus, Input, Role};
 
 /// How long a process asked to stop may take before it is killed.
 const STOP_GRACE: Duration = Duration::from_secs(3);
@@ -128,10 +128,10 @@ pub struct Supervisor {
 impl Supervisor {
     fn log(&self, msg: &str) {
         if self.verbose {
-            eprintln!(
+            stderr_line(&format!(
                 "steadytip run [{:7.3} s]: {msg}",
                 self.t0.elapsed().as_secs_f64()
-            );
+            ));
         }
     }
 
@@ -453,7 +453,7 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
     signals::install();
     // The launcher keeps off the chain's CPU too.
     for w in steadytip_runtime::rt::setup(cfg.run.logger_cpu, false) {
-        eprintln!("steadytip run: warning: {w}");
+        stderr_line(&format!("steadytip run: warning: {w}"));
     }
     let bus = Bus::open(&cfg.run.instance, "launcher", cfg.run.clock)?;
     let health: Vec<(usize, Input<HealthSample>)> = PROCESSES

@@ -15,6 +15,7 @@ use steadytip_bridge::{
 use steadytip_contract::{flags, CommandSample, RawSample, Stage, PERIOD_NS};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::hist::Hist;
+use steadytip_runtime::stderr_line;
 use steadytip_runtime::{
     exit_on_error, signals, Input, InstrumentArgs, Output, Role, ServiceArgs, Shell,
 };
@@ -93,14 +94,14 @@ impl Bridge {
         }
         self.logged += 1;
         if self.logged <= LOG_EACH_FIRST {
-            eprintln!(
+            stderr_line(&format!(
                 "steadytip-bridge: dropped a frame: {e}{}",
                 if self.logged == LOG_EACH_FIRST {
                     " (further drops are summed once a second)"
                 } else {
                     ""
                 }
-            );
+            ));
         }
     }
 
@@ -140,7 +141,9 @@ impl Bridge {
         if let Some(l) = self.link.take() {
             self.host_drops_closed += l.host_drops();
             self.report.link_down += 1;
-            eprintln!("steadytip-bridge: link failed ({why}); reopening every 200 ms");
+            stderr_line(&format!(
+                "steadytip-bridge: link failed ({why}); reopening every 200 ms"
+            ));
         }
         self.link_failed_ns = Some(now_ns());
     }
@@ -158,19 +161,19 @@ impl Bridge {
             SeqVerdict::New { seq, gap } => {
                 // Logged one by one only at first: a lossy link must not flood the journal.
                 if gap > 0 && self.seq.counters.lost <= LOG_EACH_FIRST {
-                    eprintln!(
+                    stderr_line(&format!(
                         "steadytip-bridge: {gap} sensor frame(s) lost before device seq {}",
                         f.seq
-                    );
+                    ));
                 }
                 seq
             }
             SeqVerdict::Reset(seq) => {
-                eprintln!(
+                stderr_line(&format!(
                     "steadytip-bridge: device seq jumped back to {} (device restart): clock \
                      estimate reset",
                     f.seq
-                );
+                ));
                 self.clock.reset();
                 self.unanswered.clear();
                 seq
@@ -324,7 +327,7 @@ impl Bridge {
         let rx = self.rx();
         let new = rx.rejected() - self.summarised.rejected();
         if new > 0 && self.logged > LOG_EACH_FIRST {
-            eprintln!(
+            stderr_line(&format!(
                 "steadytip-bridge: last second: {new} frames dropped (totals: {} CRC, {} \
                  truncated, {} wrong version, {} unknown type, {} bad header, {} bad \
                  datagrams; {} garbage bytes; seq: {} lost, {} reordered, {} duplicate)",
@@ -338,7 +341,7 @@ impl Bridge {
                 self.seq.counters.lost,
                 self.seq.counters.reordered,
                 self.seq.counters.duplicates
-            );
+            ));
         }
         self.summarised = rx;
         self.write_report()
@@ -391,7 +394,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Transport::Udp => format!("udp {} ⇄ {}", cfg.udp_listen, cfg.udp_device),
         Transport::Serial => format!("serial {} at {} baud", cfg.device, cfg.baud),
     };
-    eprintln!("steadytip-bridge: {transport}");
+    stderr_line(&format!("steadytip-bridge: {transport}"));
     let drive = DriveRamp::new(
         cfg.safe_piezo_v,
         cfg.safe_slew_v_per_s * PERIOD_NS as f64 * 1e-9,
@@ -435,7 +438,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         if b.link.is_none() && b.link_failed_ns.is_some_and(|t| now > t + REOPEN_NS) {
             match open_link(&b.cfg) {
                 Ok(l) => {
-                    eprintln!("steadytip-bridge: link reopened");
+                    stderr_line("steadytip-bridge: link reopened");
                     b.link = Some(l);
                     b.link_failed_ns = None;
                     b.decoder.discard_pending();
@@ -484,7 +487,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     }
     b.write_report()?;
     let r = b.snapshot();
-    eprintln!(
+    stderr_line(&format!(
         "steadytip-bridge: published {} samples; frames {} good, {} CRC errors, {} truncated, \
          {} wrong version, {} bad header/datagram; seq {} lost ({} dropped by this host), {} reordered, {} duplicate; \
          commands {} sent ({} safe, {} keep-alive, {} late); clock offset {} ns, drift {:.3} \
@@ -508,7 +511,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         r.clock.fit_rms_ns,
         r.latency_us.p50,
         r.latency_us.p99
-    );
+    ));
     Ok(())
 }
 
