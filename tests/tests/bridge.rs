@@ -288,12 +288,13 @@ fn pty_bridge_drops_bad_frames_by_kind_and_goes_safe_when_actuation_stops() {
         "{corrupt} {cut} {wrong}"
     );
     assert_eq!(b.rx.crc_errors, corrupt);
-    assert_eq!(b.rx.truncated, cut);
+    // A frame the pty took only in part (its buffer full during the flood) is cut by the link.
+    assert_eq!(b.rx.truncated, cut + n(&emu.send_cut) + emu.flood_cut);
     assert_eq!(b.rx.wrong_version, wrong);
     assert_eq!(b.rx.garbage_bytes, 0);
     assert_eq!(b.rx.bad_header, 0);
     // A dropped frame is a lost sample, whatever damaged it.
-    let lost = n(&emu.dropped) + n(&emu.send_failed) + corrupt + cut + wrong;
+    let lost = n(&emu.dropped) + n(&emu.send_failed) + n(&emu.send_cut) + corrupt + cut + wrong;
     assert_eq!(b.seq.lost, lost);
     assert_eq!(
         b.seq.duplicates, emu.flood_frames,

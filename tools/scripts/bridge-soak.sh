@@ -47,7 +47,7 @@ d = sys.argv[1]
 b = json.load(open(f"{d}/bridge.json")); e = json.load(open(f"{d}/emu.json"))
 lo, hi = b["first_seq"], b["last_seq"]
 inr = lambda ks: sum(1 for k in ks if lo < e["first_seq"] + k < hi)
-inj = inr(e["dropped"]) + inr(e["send_failed"]) + inr(e["corrupted"]) + inr(e["truncated"]) + inr(e["wrong_version"])
+inj = inr(e["dropped"]) + inr(e["send_failed"]) + inr(e["send_cut"]) + inr(e["corrupted"]) + inr(e["truncated"]) + inr(e["wrong_version"])
 c = e["clock"]; f = 1 + c["drift_ppm"] * 1e-6
 errs = []
 for i, r in enumerate(csv.DictReader(open(f"{d}/raw.csv"))):

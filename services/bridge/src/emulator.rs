@@ -357,6 +357,7 @@ pub fn run(
                 match link.send(&dup)? {
                     Sent::All => report.flood_frames += 1,
                     Sent::Dropped => report.flood_dropped += 1,
+                    Sent::Cut => report.flood_cut += 1,
                 }
             }
         }
@@ -424,6 +425,10 @@ fn send(
         }
         Sent::Dropped => {
             report.send_failed.push(k);
+            Ok(false)
+        }
+        Sent::Cut => {
+            report.send_cut.push(k);
             Ok(false)
         }
     }

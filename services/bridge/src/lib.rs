@@ -176,6 +176,10 @@ pub struct EmulatorReport {
     pub flood_dropped: u64,
     /// Samples whose frame the link could not take (transmit buffer full): lost too.
     pub send_failed: Vec<u64>,
+    /// Samples whose frame a stream took only in part (its buffer stayed full 50 ms): lost,
+    /// and a truncated frame for the host; `flood_cut` the same for flood duplicates.
+    pub send_cut: Vec<u64>,
+    pub flood_cut: u64,
     pub clock: DeviceClock,
     /// Command frames received (safe and keep-alives included), by kind.
     pub commands: u64,

@@ -15,6 +15,9 @@ pub enum Sent {
     All,
     /// The link's transmit buffer is full (or the peer is absent): the frame was not sent.
     Dropped,
+    /// A stream took part of the frame and then nothing for 50 ms: the receiver gets a
+    /// truncated frame (and finds the next one by its magic).
+    Cut,
 }
 
 /// Receive buffer asked for a UDP link: 2 s of sensor frames at 2 kHz (each datagram costs
@@ -122,6 +125,7 @@ impl Link {
         match r {
             Ok(true) => Ok(Sent::All),
             Ok(false) => Ok(Sent::Dropped),
+            Err(e) if e.kind() == std::io::ErrorKind::WriteZero => Ok(Sent::Cut),
             Err(e)
                 if matches!(
                     e.kind(),
@@ -211,7 +215,8 @@ fn recv_counting_drops(fd: RawFd, buf: &mut [u8], drops: &mut u32) -> std::io::R
 }
 
 /// Write a whole frame to a non-blocking stream, or nothing if its buffer cannot take it
-/// (a frame half-written would be a truncated frame for the receiver).
+/// (a frame half-written would be a truncated frame for the receiver). A frame begun but not
+/// finished within 50 ms is `WriteZero`: cut.
 fn write_all_nonblocking(file: &mut File, frame: &[u8]) -> std::io::Result<bool> {
     let mut done = 0;
     let mut spins = 0;
@@ -226,7 +231,7 @@ fn write_all_nonblocking(file: &mut File, frame: &[u8]) -> std::io::Result<bool>
                 // Part of the frame is out: finish it (the buffer drains at line rate).
                 spins += 1;
                 if spins > 1000 {
-                    return Ok(false);
+                    return Err(std::io::ErrorKind::WriteZero.into());
                 }
                 std::thread::sleep(Duration::from_micros(50));
             }

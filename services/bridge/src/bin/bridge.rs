@@ -114,7 +114,8 @@ impl Bridge {
                 self.report.commands_sent += 1;
                 self.command_count = self.command_count.wrapping_add(1);
             }
-            Ok(Sent::Dropped) => self.report.commands_dropped += 1,
+            // A cut command frame is as lost to the device as one never sent.
+            Ok(Sent::Dropped | Sent::Cut) => self.report.commands_dropped += 1,
             Err(e) => self.link_down(&e.to_string()),
         }
         Ok(())
