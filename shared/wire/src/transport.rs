@@ -117,15 +117,17 @@ impl Link {
     /// Send one frame without blocking.
     pub fn send(&mut self, frame: &[u8]) -> Result<Sent, WireError> {
         let r = match self {
-            Link::Udp { socket, peer, .. } => {
-                socket.send_to(frame, *peer).map(|n| n == frame.len())
-            }
+            Link::Udp { socket, peer, .. } => socket.send_to(frame, *peer).map(|n| {
+                if n == frame.len() {
+                    Sent::All
+                } else {
+                    Sent::Dropped
+                }
+            }),
             Link::Stream { file } => write_all_nonblocking(file, frame),
         };
         match r {
-            Ok(true) => Ok(Sent::All),
-            Ok(false) => Ok(Sent::Dropped),
-            Err(e) if e.kind() == std::io::ErrorKind::WriteZero => Ok(Sent::Cut),
+            Ok(sent) => Ok(sent),
             Err(e)
                 if matches!(
                     e.kind(),
@@ -215,23 +217,24 @@ fn recv_counting_drops(fd: RawFd, buf: &mut [u8], drops: &mut u32) -> std::io::R
 }
 
 /// Write a whole frame to a non-blocking stream, or nothing if its buffer cannot take it
-/// (a frame half-written would be a truncated frame for the receiver). A frame begun but not
-/// finished within 50 ms is `WriteZero`: cut.
-fn write_all_nonblocking(file: &mut File, frame: &[u8]) -> std::io::Result<bool> {
+/// (a frame half-written would be a truncated frame for the receiver); a frame begun but not
+/// finished within 50 ms is cut.
+fn write_all_nonblocking(file: &mut File, frame: &[u8]) -> std::io::Result<Sent> {
     let mut done = 0;
     let mut spins = 0;
     while done < frame.len() {
         match file.write(&frame[done..]) {
-            Ok(0) => return Ok(false),
+            Ok(0) if done == 0 => return Ok(Sent::Dropped),
+            Ok(0) => return Ok(Sent::Cut),
             Ok(n) => done += n,
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
                 if done == 0 {
-                    return Ok(false);
+                    return Ok(Sent::Dropped);
                 }
                 // Part of the frame is out: finish it (the buffer drains at line rate).
                 spins += 1;
                 if spins > 1000 {
-                    return Err(std::io::ErrorKind::WriteZero.into());
+                    return Ok(Sent::Cut);
                 }
                 std::thread::sleep(Duration::from_micros(50));
             }
@@ -239,7 +242,7 @@ fn write_all_nonblocking(file: &mut File, frame: &[u8]) -> std::io::Result<bool>
             Err(e) => return Err(e),
         }
     }
-    Ok(true)
+    Ok(Sent::All)
 }
 
 /// Raw mode (no echo, no line discipline, 8N1, reads return what is there) and a speed.
