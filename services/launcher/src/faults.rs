@@ -216,32 +216,9 @@ pub fn validate(
                 ),
             ));
         }
-        if !(chaos.stop_max_s.is_finite()
-            && chaos.stop_max_s >= MIN_CHAOS_STOP_S
-            && chaos.stop_max_s <= 60.0)
-        {
-            return Err(bad(
-                "chaos.stop_max_s",
-                format!(
-                    "must be in [{MIN_CHAOS_STOP_S}, 60] s (stops last at least 2 ms); got {}",
-                    chaos.stop_max_s
-                ),
-            ));
-        }
+        longest_fault("chaos.stop_max_s", "stops", chaos.stop_max_s)?;
         if chaos.corrupts > 0 {
-            if !(chaos.corrupt_max_s.is_finite()
-                && chaos.corrupt_max_s >= MIN_CHAOS_STOP_S
-                && chaos.corrupt_max_s <= 60.0)
-            {
-                return Err(bad(
-                    "chaos.corrupt_max_s",
-                    format!(
-                        "must be in [{MIN_CHAOS_STOP_S}, 60] s (corruptions last at least 2 \
-                         ms); got {}",
-                        chaos.corrupt_max_s
-                    ),
-                ));
-            }
+            longest_fault("chaos.corrupt_max_s", "corruptions", chaos.corrupt_max_s)?;
             if chaos.corruptible().is_empty() {
                 return Err(bad(
                     "chaos.corrupts",
@@ -254,6 +231,20 @@ pub fn validate(
         }
     }
     Ok(())
+}
+
+/// The longest random stop or corruption: drawn from `MIN_CHAOS_STOP_S..=max_s`.
+fn longest_fault(field: &str, what: &str, max_s: f64) -> Result<(), LaunchError> {
+    if max_s.is_finite() && (MIN_CHAOS_STOP_S..=60.0).contains(&max_s) {
+        Ok(())
+    } else {
+        Err(bad(
+            field,
+            format!(
+                "must be in [{MIN_CHAOS_STOP_S}, 60] s ({what} last at least 2 ms); got {max_s}"
+            ),
+        ))
+    }
 }
 
 fn chaos_end_s(chaos: &ChaosConfig, duration_s: f64) -> f64 {
