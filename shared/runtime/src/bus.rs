@@ -310,6 +310,21 @@ impl<T: Payload> Input<T> {
             let _ = l.try_wait(|_| {});
         }
     }
+
+    /// Whether a sample is queued (a look at shared memory, no system call).
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
+    /// After a wake's callback: consume the wake-ups, and tell whether a sample came in since
+    /// the callback's last receive (its wake-up may just have been consumed with the others,
+    /// so the caller must run the callback again instead of waiting). Consuming after the
+    /// callback, not before it, keeps the listener's receive off the critical path: on these
+    /// VMs each system call between a wake and the next publish costs the hop microseconds.
+    pub fn settle(&self) -> bool {
+        self.clear_events();
+        self.has_samples()
+    }
 }
 
 /// Why the callback of [`wait_loop`] was called.
@@ -341,25 +356,70 @@ pub fn wait_loop<T: Payload>(
     let guard = waitset
         .attach_notification(listener)
         .map_err(|e| RuntimeError::bus("attach listener", e))?;
+    let mut again = false;
     loop {
-        let mut wake = Wake::Timeout;
-        waitset
-            .wait_and_process_once_with_timeout(
-                |id| {
-                    if id.has_event_from(&guard) {
-                        wake = Wake::Data;
-                    }
-                    CallbackProgression::Continue
-                },
-                timeout,
-            )
-            .map_err(|e| RuntimeError::bus("wait", e))?;
-        input.clear_events();
+        let mut wake = Wake::Data;
+        if !again {
+            wake = Wake::Timeout;
+            waitset
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        if id.has_event_from(&guard) {
+                            wake = Wake::Data;
+                        }
+                        CallbackProgression::Continue
+                    },
+                    timeout,
+                )
+                .map_err(|e| RuntimeError::bus("wait", e))?;
+        }
         if crate::signals::requested() {
             wake = Wake::Signal;
         }
         if !on_wake(wake)? {
             return Ok(());
         }
+        again = input.settle();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Instant;
+    use steadytip_contract::HealthSample;
+
+    /// The wake-ups are consumed after the callback. A sample that comes after the callback's
+    /// last receive has its wake-up consumed with the others, so the loop must call back at
+    /// once instead of sleeping until the timeout (or the next sample) — nothing waits.
+    #[test]
+    fn a_sample_whose_wake_up_was_consumed_is_still_handled_at_once() {
+        let inst = format!("bus-settle-{}", std::process::id());
+        let bus = Bus::open(&inst, "test", ClockMode::Realtime).unwrap();
+        let out = bus.output::<HealthSample>("health/x").unwrap();
+        let input = bus.input::<HealthSample>("health/x", Role::Stage).unwrap();
+        let timeout = Duration::from_secs(5);
+        let mut seen = Vec::new();
+        let start = Instant::now();
+        out.send(&HealthSample::default()).unwrap();
+        wait_loop(&input, timeout, |wake| {
+            assert_eq!(wake, Wake::Data, "no timeout: each call follows a sample");
+            while let Some(s) = input.recv().unwrap() {
+                seen.push(s.processed);
+            }
+            // The race: the next sample is published after the drain, before the wake-ups
+            // are consumed.
+            if seen.len() < 3 {
+                let next = HealthSample {
+                    processed: seen.len() as u64,
+                    ..Default::default()
+                };
+                out.send(&next).unwrap();
+            }
+            Ok(seen.len() < 3)
+        })
+        .unwrap();
+        assert_eq!(seen, vec![0, 1, 2]);
+        assert!(start.elapsed() < timeout, "waited for a timeout");
     }
 }

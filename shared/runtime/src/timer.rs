@@ -153,32 +153,33 @@ pub fn wait_loop_with_timer<T: Payload>(
     let deadline = waitset
         .attach_notification(timer)
         .map_err(|e| RuntimeError::bus("attach timer", e))?;
+    // As in `wait_loop`: the wake-ups are consumed after the callback (`Input::settle`).
+    let mut again = false;
     loop {
-        let mut wake = Wake::Timeout;
-        let mut got_data = false;
-        waitset
-            .wait_and_process_once_with_timeout(
-                |id| {
-                    if id.has_event_from(&data) {
-                        got_data = true;
-                    } else if id.has_event_from(&deadline) {
-                        timer.clear();
-                    }
-                    CallbackProgression::Continue
-                },
-                timeout,
-            )
-            .map_err(|e| RuntimeError::bus("wait", e))?;
-        if got_data {
-            wake = Wake::Data;
+        let mut got_data = again;
+        if !again {
+            waitset
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        if id.has_event_from(&data) {
+                            got_data = true;
+                        } else if id.has_event_from(&deadline) {
+                            timer.clear();
+                        }
+                        CallbackProgression::Continue
+                    },
+                    timeout,
+                )
+                .map_err(|e| RuntimeError::bus("wait", e))?;
         }
-        input.clear_events();
+        let mut wake = if got_data { Wake::Data } else { Wake::Timeout };
         if signals::requested() {
             wake = Wake::Signal;
         }
         if !on_wake(wake)? {
             return Ok(());
         }
+        again = input.settle();
     }
 }
 
