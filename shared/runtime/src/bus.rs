@@ -340,47 +340,14 @@ pub enum Wake {
 
 /// The one way a consumer sleeps: a WaitSet on the input's event (never polling), waking at the
 /// latest after `timeout` so that staleness and shutdown are noticed. Calls `on_wake` after each
-/// wake until it returns `Ok(false)`.
+/// wake until it returns `Ok(false)`. The wake-ups are consumed after the callback
+/// ([`Input::settle`]), so the listener's receive is not between a wake and the publish.
 pub fn wait_loop<T: Payload>(
     input: &Input<T>,
     timeout: Duration,
-    mut on_wake: impl FnMut(Wake) -> Result<bool, RuntimeError>,
+    on_wake: impl FnMut(Wake) -> Result<bool, RuntimeError>,
 ) -> Result<(), RuntimeError> {
-    let listener = input
-        .listener()
-        .ok_or_else(|| RuntimeError::Bus(format!("{}: not a stage input", input.channel)))?;
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| RuntimeError::bus("create waitset", e))?;
-    let guard = waitset
-        .attach_notification(listener)
-        .map_err(|e| RuntimeError::bus("attach listener", e))?;
-    let mut again = false;
-    loop {
-        let mut wake = Wake::Data;
-        if !again {
-            wake = Wake::Timeout;
-            waitset
-                .wait_and_process_once_with_timeout(
-                    |id| {
-                        if id.has_event_from(&guard) {
-                            wake = Wake::Data;
-                        }
-                        CallbackProgression::Continue
-                    },
-                    timeout,
-                )
-                .map_err(|e| RuntimeError::bus("wait", e))?;
-        }
-        if crate::signals::requested() {
-            wake = Wake::Signal;
-        }
-        if !on_wake(wake)? {
-            return Ok(());
-        }
-        again = input.settle();
-    }
+    crate::timer::wait_on(input, None, timeout, on_wake)
 }
 
 #[cfg(test)]

@@ -138,6 +138,16 @@ pub fn wait_loop_with_timer<T: Payload>(
     input: &Input<T>,
     timer: &DeadlineTimer,
     timeout: Duration,
+    on_wake: impl FnMut(Wake) -> Result<bool, RuntimeError>,
+) -> Result<(), RuntimeError> {
+    wait_on(input, Some(timer), timeout, on_wake)
+}
+
+/// The loop behind [`crate::wait_loop`] and [`wait_loop_with_timer`].
+pub(crate) fn wait_on<T: Payload>(
+    input: &Input<T>,
+    timer: Option<&DeadlineTimer>,
+    timeout: Duration,
     mut on_wake: impl FnMut(Wake) -> Result<bool, RuntimeError>,
 ) -> Result<(), RuntimeError> {
     let listener = input
@@ -150,10 +160,11 @@ pub fn wait_loop_with_timer<T: Payload>(
     let data = waitset
         .attach_notification(listener)
         .map_err(|e| RuntimeError::bus("attach listener", e))?;
-    let deadline = waitset
-        .attach_notification(timer)
+    let deadline = timer
+        .map(|t| waitset.attach_notification(t))
+        .transpose()
         .map_err(|e| RuntimeError::bus("attach timer", e))?;
-    // As in `wait_loop`: the wake-ups are consumed after the callback (`Input::settle`).
+    // A sample whose wake-up the last `settle` consumed is handled without waiting.
     let mut again = false;
     loop {
         let mut got_data = again;
@@ -163,8 +174,10 @@ pub fn wait_loop_with_timer<T: Payload>(
                     |id| {
                         if id.has_event_from(&data) {
                             got_data = true;
-                        } else if id.has_event_from(&deadline) {
-                            timer.clear();
+                        } else if let (Some(d), Some(t)) = (&deadline, timer) {
+                            if id.has_event_from(d) {
+                                t.clear();
+                            }
                         }
                         CallbackProgression::Continue
                     },
