@@ -4,9 +4,12 @@
 //! proves them by the CRC ("magic resync", chosen over COBS because a firmware engineer can
 //! send the frame bytes as they are, and a logic-analyser trace shows the fields in place).
 //! After garbage or a damaged frame it slides forward to the next magic whose header checks;
-//! a damaged frame that holds a whole frame proving itself by its own CRC is a frame cut short
-//! (truncated), the decoder resumes there and loses nothing after it. A header-like pattern in
-//! the damaged bytes proves nothing: random payload bytes hold one now and then.
+//! a damaged frame that holds the start of a valid header is a frame cut short (truncated),
+//! the decoder resumes at that header and loses nothing after it. Damaged payload bytes that
+//! happen to form such a header (magic, and a version, type and length that check: about 2⁻²⁴
+//! per byte position) are taken for a cut too: the frame counts as truncated, not a CRC error,
+//! and nothing good is lost. Proving the candidate by its own CRC instead was tried and
+//! miscounted what is common on a real link: two frames cut in a row (a flooded pty).
 
 use crate::frame::{self, Frame, FrameError, CRC_LEN, HEADER_LEN, MAGIC};
 use serde::{Deserialize, Serialize};
@@ -92,20 +95,7 @@ pub struct StreamDecoder {
     pos: usize,
     /// Garbage skipped since the last frame start (reported once, when the run ends).
     garbage_run: usize,
-    /// Set by [`Self::flush_idle`] until the next byte: what is buffered is all there will
-    /// be, so nothing waits for more.
-    idle: bool,
     pub counters: RxCounters,
-}
-
-/// Where a frame whose CRC failed is resumed.
-enum Resync {
-    /// A frame starts this many bytes in and proves itself: the damaged one was cut short.
-    At(usize),
-    /// A header starts inside but its bytes have not all arrived.
-    Wait,
-    /// Nothing inside is a frame: the whole frame was damaged.
-    None,
 }
 
 /// Compact the buffer once this much has been consumed.
@@ -127,12 +117,10 @@ impl StreamDecoder {
         self.buf.clear();
         self.pos = 0;
         self.garbage_run = 0;
-        self.idle = false;
     }
 
     /// Append received bytes.
     pub fn push(&mut self, bytes: &[u8]) {
-        self.idle = false;
         if self.pos >= COMPACT_AT {
             self.buf.drain(..self.pos);
             self.pos = 0;
@@ -173,112 +161,78 @@ impl StreamDecoder {
                 let n = std::mem::take(&mut self.garbage_run);
                 return Some(Err(FrameError::Garbage(n)));
             }
-            let header = if avail.len() < HEADER_LEN {
-                None
-            } else {
-                match frame::parse_header(avail) {
-                    Ok(h) => Some((h, HEADER_LEN + h.length as usize + CRC_LEN)),
-                    Err(e) => {
-                        // Not a frame start after all: slide past this magic.
-                        self.counters.count(&e);
-                        self.pos += 1;
-                        return Some(Err(e));
-                    }
+            if avail.len() < HEADER_LEN {
+                return None;
+            }
+            let h = match frame::parse_header(avail) {
+                Ok(h) => h,
+                Err(e) => {
+                    // Not a frame start after all: slide past this magic.
+                    self.counters.count(&e);
+                    self.pos += 1;
+                    return Some(Err(e));
                 }
             };
-            let Some((h, len)) = header.filter(|(_, len)| avail.len() >= *len) else {
-                if !self.idle {
-                    return None;
-                }
-                // Silence after part of a frame: it was cut short. A whole frame after the
-                // cut is still taken.
-                let skip = match self.resync(avail.len()) {
-                    Resync::At(i) => i,
-                    Resync::Wait | Resync::None => avail.len(),
-                };
-                self.pos += skip;
-                self.counters.truncated += 1;
-                return Some(Err(FrameError::Truncated));
-            };
-            return match frame::decode_checked(h, &avail[..len]) {
+            let len = HEADER_LEN + h.length as usize + CRC_LEN;
+            if avail.len() < len {
+                return None;
+            }
+            return Some(match frame::decode_checked(h, &avail[..len]) {
                 Ok(f) => {
                     self.pos += len;
                     self.counters.frames += 1;
-                    Some(Ok(f))
+                    Ok(f)
                 }
-                Err(FrameError::Crc) => match self.resync(len) {
-                    Resync::At(i) => {
-                        self.pos += i;
-                        self.counters.truncated += 1;
-                        Some(Err(FrameError::Truncated))
+                Err(FrameError::Crc) => {
+                    // A header that starts inside this frame's bytes means this frame was cut
+                    // short and the next one began: resume there.
+                    match (1..len).find(|&i| header_starts_at(&avail[i..])) {
+                        Some(i) => {
+                            self.pos += i;
+                            self.counters.truncated += 1;
+                            Err(FrameError::Truncated)
+                        }
+                        None => {
+                            self.pos += len;
+                            self.counters.crc_errors += 1;
+                            Err(FrameError::Crc)
+                        }
                     }
-                    Resync::Wait => None,
-                    Resync::None => {
-                        self.pos += len;
-                        self.counters.crc_errors += 1;
-                        Some(Err(FrameError::Crc))
-                    }
-                },
+                }
                 Err(e) => {
                     // A valid frame of another version or type: skip it whole.
                     self.pos += len;
                     self.counters.count(&e);
-                    Some(Err(e))
+                    Err(e)
                 }
-            };
+            });
         }
     }
 
-    /// For the damaged frame at the read position, spanning `span` bytes: the first offset
-    /// inside it where a whole frame passes its CRC (of any version or type). A header whose
-    /// bytes are still to come is waited for (it may be the frame that follows a cut), unless
-    /// the link is idle.
-    fn resync(&self, span: usize) -> Resync {
+    /// The link went quiet: a partial frame still buffered was cut short (counted as
+    /// truncated), anything else buffered is garbage. Returns what was dropped.
+    pub fn flush_idle(&mut self) -> Option<FrameError> {
         let avail = &self.buf[self.pos..];
-        let mut incomplete = false;
-        for i in 1..span.min(avail.len()) {
-            let b = &avail[i..];
-            if !b.starts_with(&MAGIC) {
-                continue;
-            }
-            if b.len() < HEADER_LEN {
-                incomplete = true;
-                continue;
-            }
-            let Ok(h) = frame::parse_header(b) else {
-                continue;
-            };
-            let len = HEADER_LEN + h.length as usize + CRC_LEN;
-            if b.len() < len {
-                incomplete = true;
-            } else if !matches!(frame::decode_checked(h, &b[..len]), Err(FrameError::Crc)) {
-                return Resync::At(i);
-            }
+        if avail.is_empty() {
+            return None;
         }
-        if incomplete && !self.idle {
-            Resync::Wait
+        let e = if avail.starts_with(&MAGIC) {
+            self.counters.truncated += 1;
+            FrameError::Truncated
         } else {
-            Resync::None
-        }
-    }
-
-    /// The link went quiet: decode what is buffered as all there will be. A partial frame
-    /// still buffered was cut short (truncated), bytes before any frame start are garbage,
-    /// and whole frames behind them are still returned. Everything decoded, in order.
-    pub fn flush_idle(&mut self) -> Vec<Result<Frame, FrameError>> {
-        self.idle = true;
-        let mut out = Vec::new();
-        while let Some(r) = self.next_frame() {
-            out.push(r);
-        }
-        // Left: at most one byte that could have started a magic.
-        let left = self.pending();
+            self.counters.garbage_bytes += avail.len() as u64;
+            FrameError::Garbage(avail.len() + std::mem::take(&mut self.garbage_run))
+        };
         self.pos = self.buf.len();
-        self.counters.garbage_bytes += left as u64;
-        let run = left + std::mem::take(&mut self.garbage_run);
-        if run > 0 {
-            out.push(Err(FrameError::Garbage(run)));
-        }
-        out
+        Some(e)
     }
+}
+
+/// Whether `b` starts with a magic and a header that passes the checks possible without a
+/// CRC (with fewer than 8 bytes, the magic alone counts).
+fn header_starts_at(b: &[u8]) -> bool {
+    if !b.starts_with(&MAGIC) {
+        return false;
+    }
+    b.len() < HEADER_LEN || frame::parse_header(b).is_ok()
 }

@@ -299,38 +299,24 @@ impl Bridge {
             } else {
                 frames.push(receive_datagram(&self.buf[..n], &mut self.dgram));
             }
-            published += self.take_frames(frames, rx_ns, raw_out, budget_left - published)?;
-        }
-    }
-
-    /// Publish the sensor frames of `frames` (at most `budget_left`), count the rejects.
-    /// Returns how many were published.
-    fn take_frames(
-        &mut self,
-        frames: Vec<Result<Frame, FrameError>>,
-        rx_ns: u64,
-        raw_out: &Output<RawSample>,
-        budget_left: u64,
-    ) -> Result<u64, BridgeError> {
-        let mut published = 0;
-        for r in frames {
-            match r {
-                Ok(Frame::Sensor(f)) => {
-                    let left = budget_left.saturating_sub(published);
-                    if left > 0 && self.on_sensor(f, rx_ns, raw_out, left)? {
-                        published += 1;
+            for r in frames {
+                match r {
+                    Ok(Frame::Sensor(f)) => {
+                        let left = budget_left.saturating_sub(published);
+                        if left > 0 && self.on_sensor(f, rx_ns, raw_out, left)? {
+                            published += 1;
+                        }
                     }
+                    Ok(Frame::Command(_)) => {
+                        self.report.unexpected_frames += 1;
+                        self.reject(&FrameError::UnknownType(
+                            steadytip_wire::frame::TYPE_COMMAND,
+                        ));
+                    }
+                    Err(e) => self.reject(&e),
                 }
-                Ok(Frame::Command(_)) => {
-                    self.report.unexpected_frames += 1;
-                    self.reject(&FrameError::UnknownType(
-                        steadytip_wire::frame::TYPE_COMMAND,
-                    ));
-                }
-                Err(e) => self.reject(&e),
             }
         }
-        Ok(published)
     }
 
     /// Once a second: a summary line of new rejects, and the report file.
@@ -462,9 +448,9 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         if b.decoder.pending() > 0 && now.saturating_sub(b.last_bytes_ns) > STREAM_IDLE_NS {
-            let frames = b.decoder.flush_idle();
-            // The bytes arrived at the last read: a frame found now is as late as it is.
-            published += b.take_frames(frames, b.last_bytes_ns, &raw_out, budget - published)?;
+            if let Some(e) = b.decoder.flush_idle() {
+                b.reject(&e);
+            }
         }
         b.periodic(now)?;
         shell.health_tick();
