@@ -63,6 +63,34 @@ fn run_config(dir: &Path, label: &str, duration_s: f64, extra: &str) -> String {
     p.display().to_string()
 }
 
+/// `steadytip run` on a bridge config, recorded to `<label>.mcap`, then the emulator stopped:
+/// what the run printed, its recording, and both reports.
+fn run_bridged(
+    dir: &Path,
+    label: &str,
+    cfg: &str,
+    emu: Emulator,
+    emu_report: &Path,
+    bridge_report: &Path,
+) -> (String, std::path::PathBuf, EmulatorReport, BridgeReport) {
+    let rec = dir.join(format!("{label}.mcap"));
+    let out = steadytip(&[
+        "run",
+        "--config",
+        cfg,
+        "--record",
+        rec.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let emu = stop_emulator(emu, emu_report);
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    let b: BridgeReport =
+        serde_json::from_str(&std::fs::read_to_string(bridge_report).unwrap()).unwrap();
+    println!("bridge: {b:#?}");
+    (log, rec, emu, b)
+}
+
 fn raw_of(path: &Path) -> Vec<RawSample> {
     steadytip_bridge::replay::load(path).expect("recorded raw stream")
 }
@@ -145,22 +173,9 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
             bridge_report.display()
         ),
     );
-    let rec = dir.path().join("udp.mcap");
-    let out = steadytip(&[
-        "run",
-        "--config",
-        &cfg,
-        "--record",
-        rec.to_str().unwrap(),
-        "--quiet",
-    ]);
-    let emu = stop_emulator(emu, &emu_report);
-    assert!(out.status.success(), "{}", text(&out));
-    let b: BridgeReport =
-        serde_json::from_str(&std::fs::read_to_string(&bridge_report).unwrap()).unwrap();
+    let (_, rec, emu, b) = run_bridged(dir.path(), "udp", &cfg, emu, &emu_report, &bridge_report);
     let lost = in_range(&emu.dropped, &emu, &b) + in_range(&emu.send_failed, &emu, &b);
     let reordered = in_range(&emu.reordered, &emu, &b);
-    println!("bridge: {b:#?}");
     println!(
         "emulator: {} samples, {} dropped, {} reordered; round trip p50 {:.1} µs p99 {:.1} µs; \
          tip error {:.2} µm (hand {:.2} µm)",
@@ -266,21 +281,7 @@ fn pty_bridge_drops_bad_frames_by_kind_and_goes_safe_when_actuation_stops() {
             bridge_report.display()
         ),
     );
-    let rec = dir.path().join("pty.mcap");
-    let out = steadytip(&[
-        "run",
-        "--config",
-        &cfg,
-        "--record",
-        rec.to_str().unwrap(),
-        "--quiet",
-    ]);
-    let emu = stop_emulator(emu, &emu_report);
-    let log = text(&out);
-    assert!(out.status.success(), "{log}");
-    let b: BridgeReport =
-        serde_json::from_str(&std::fs::read_to_string(&bridge_report).unwrap()).unwrap();
-    println!("bridge: {b:#?}");
+    let (log, rec, emu, b) = run_bridged(dir.path(), "pty", &cfg, emu, &emu_report, &bridge_report);
     let n = |ks: &Vec<u64>| in_range(ks, &emu, &b);
     let (corrupt, cut, wrong) = (n(&emu.corrupted), n(&emu.truncated), n(&emu.wrong_version));
     assert!(
