@@ -488,6 +488,12 @@ impl Controller {
         self.kind
     }
 
+    /// The integral term of the law (world frame, m): for evaluation tools that split the
+    /// command into its parts.
+    pub fn integral_m(&self) -> [f64; 3] {
+        self.law.integral_m
+    }
+
     /// Whether drive voltages go through the inverse hysteresis model.
     pub fn has_actuator_model(&self) -> bool {
         self.actuator.is_some()
