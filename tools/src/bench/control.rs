@@ -53,7 +53,7 @@ pub struct ControlArgs {
     #[arg(long, default_value = "mpi")]
     pub identify_model: String,
     /// Play operators of the identified model (dead zones: a third of it, at least 3).
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = IDENTIFY_OPERATORS)]
     pub identify_operators: usize,
     /// Identify a creep term too.
     #[arg(long)]
@@ -314,6 +314,14 @@ fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, CliError> {
     }
     Ok(cfg)
 }
+
+/// Play operators `bench control` (and `bench hysteresis`, which writes the run config's
+/// model) identify by default. The tremor drives the stacks in small loops (~±17 V around
+/// the 50 V neutral), and the model's thresholds are spread over the whole ±45 V excitation,
+/// so only the operators below the loop's amplitude shape those loops: with 16 the
+/// inverse left ~0.05 µm per stack (the tilt lever makes it ~2.4 µm at the tip, measured by
+/// `--breakdown`), with 32 ~1.5 µm; beyond 32 the gain is within 10 %.
+pub const IDENTIFY_OPERATORS: usize = 32;
 
 /// Samples of the open-loop identification record [`identify`] fits (20 s at 2 kHz).
 pub const IDENTIFY_SAMPLES: u64 = 40_000;

@@ -52,7 +52,7 @@ pub struct HysteresisArgs {
     pub scenario: String,
     /// Play operators of the identified models (dead zones: a third of it, at least 3), as
     /// `bench control` identifies.
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = crate::bench::control::IDENTIFY_OPERATORS)]
     pub operators: usize,
     /// Identify a creep term too (first-order lags of the drive).
     #[arg(long)]
