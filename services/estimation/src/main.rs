@@ -1,11 +1,12 @@
 //! Estimation process: calibrated measurements → estimated tip, null-tip and handle motion.
 
 use clap::Parser;
-use steadytip_contract::{CalibratedSample, Stage, StateSample};
+use steadytip_contract::{CalibratedSample, CommandSample, Stage, StateSample};
 use steadytip_models::Estimator;
-use steadytip_runtime::{exit_on_error, pipe::serve, ServiceArgs};
+use steadytip_runtime::{exit_on_error, pipe::serve_with_side, ServiceArgs};
 
-/// steadytip estimation: subscribes `calibrated`, publishes `state` (config section `[estimation]`).
+/// steadytip estimation: subscribes `calibrated` (wakes on it) and `command` (the commanded
+/// displacement, for the tip fusion), publishes `state` (config section `[estimation]`).
 #[derive(Parser)]
 #[command(version)]
 struct Cli {
@@ -17,11 +18,12 @@ fn main() {
     let cli = Cli::parse();
     exit_on_error(
         "estimation",
-        serve::<CalibratedSample, StateSample, _, _, _>(
+        serve_with_side::<CalibratedSample, CommandSample, StateSample, _, _, _>(
             &cli.svc,
             Stage::Estimation,
             Estimator::new,
             Estimator::step,
+            Estimator::observe_command,
         ),
     );
 }

@@ -96,6 +96,7 @@ pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
         timed(3, t0);
         let t0 = now_ns();
         let cmd = pipe.controller.step(&intent, &state);
+        pipe.estimator.observe_command(&cmd);
         timed(4, t0);
         inst.apply(&cmd);
         put(&mut w, &raw, t)?;

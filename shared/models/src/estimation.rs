@@ -12,7 +12,9 @@ use crate::kalman::CaKalman1;
 use crate::posekf::{measurement as pose_measurement, PoseKf, PoseKfConfig};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
-use steadytip_contract::{flags, CalibratedSample, StateSample, VALID_MAG, VALID_TRACKER};
+use steadytip_contract::{
+    flags, CalibratedSample, CommandSample, StateSample, VALID_MAG, VALID_TRACKER,
+};
 
 /// Which filter turns the tracker poses into tip, null-tip and handle motion
 /// (`estimation.tracker_filter`).
@@ -54,7 +56,61 @@ pub struct EstimatorConfig {
     /// The inertial chain (`[estimation.inertial]`): rate source, accelerometer geometry and
     /// solver, quaternion KF, augmented-state KF.
     pub inertial: InertialConfig,
+    /// The tip marker as a second look at the null tip (`[estimation.tip_fusion]`, CA path).
+    pub tip_fusion: TipFusionConfig,
 }
+
+/// The tracker measures the tip marker and the handle with independent noise, and the tip is
+/// the null tip plus the manipulator's displacement, which the controller commanded: so
+/// `tip − R·d` is a second measurement of the null tip, as noisy as the handle's. Averaged
+/// with it, the null tip's noise variance halves (the tremor stage, whose residual is mostly
+/// that noise, sees √2 less). What the actuator did not do of its command (hysteresis the
+/// inverse left, gain and lag errors) enters the null tip with `weight`, so the tremor stage
+/// sees it as motion and the feed-forward corrects it in the next cycles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TipFusionConfig {
+    /// Weight of the tip-derived null tip, 0..1 (0 = off: the handle pose alone). Equal noise
+    /// on both markers makes 0.5 the least-variance average.
+    pub weight: f64,
+    /// Age of the commanded displacement the tracker's tip reading shows, s: the tracker's
+    /// own latency (one sample), the period the command is held, and the stacks' lag beyond it
+    /// (amplifier, resonance phase, drive delay; `steadytip bench control --breakdown` prints
+    /// it as `act_lag`). Fractional periods are interpolated.
+    pub command_delay_s: f64,
+}
+
+impl Default for TipFusionConfig {
+    fn default() -> Self {
+        Self {
+            weight: 0.5,
+            // 0.5 ms tracker latency + 0.5 ms hold + ~0.7 ms stack lag (breakdown, hold, seed 1).
+            command_delay_s: 0.0017,
+        }
+    }
+}
+
+impl TipFusionConfig {
+    fn validate_in(&self, s: &str, rate_hz: f64) -> Result<(), ModelError> {
+        if !(0.0..=1.0).contains(&self.weight) {
+            return Err(ModelError::invalid(
+                path(s, "weight"),
+                format!("must be in 0..=1 (got {})", self.weight),
+            ));
+        }
+        let max_s = (COMMAND_RING - 2) as f64 / rate_hz;
+        if !(self.command_delay_s >= 0.0 && self.command_delay_s <= max_s) {
+            return Err(ModelError::invalid(
+                path(s, "command_delay_s"),
+                format!("must be in 0..={max_s} s (got {})", self.command_delay_s),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Commanded displacements the estimator remembers (by seq).
+const COMMAND_RING: usize = 64;
 
 impl Default for EstimatorConfig {
     fn default() -> Self {
@@ -67,6 +123,7 @@ impl Default for EstimatorConfig {
             tracker_filter: TrackerFilter::Ca,
             pose_kf: PoseKfConfig::default(),
             inertial: InertialConfig::default(),
+            tip_fusion: TipFusionConfig::default(),
         }
     }
 }
@@ -90,6 +147,8 @@ impl EstimatorConfig {
             self.rate_hz,
         )?;
         self.pose_kf.validate_in(&path(s, "pose_kf"))?;
+        self.tip_fusion
+            .validate_in(&path(s, "tip_fusion"), self.rate_hz)?;
         let inertial = path(s, "inertial");
         self.inertial.validate_in(&inertial)?;
         if self.inertial.rate_source == RateSource::Gyro {
@@ -120,6 +179,11 @@ pub struct Estimator {
     pose: Option<(PoseKf, PoseKf)>,
     inertial: InertialEstimator,
     last: StateSample,
+    tip_weight: f64,
+    /// Command delay in periods.
+    command_delay: f64,
+    /// `(seq, body-frame displacement)` of the commands seen, at `seq % COMMAND_RING`.
+    commands: Box<[(u64, [f64; 3]); COMMAND_RING]>,
 }
 
 impl Estimator {
@@ -127,6 +191,11 @@ impl Estimator {
         cfg.validate()?;
         let dt_s = 1.0 / cfg.rate_hz;
         let kf = CaKalman1::new(dt_s, cfg.jerk_psd, cfg.pos_meas_std_m.powi(2))
+            .map_err(|e| ModelError::invalid("estimation.jerk_psd", e.to_string()))?;
+        // The fused null tip: two independent readings of equal noise, weighted.
+        let w = cfg.tip_fusion.weight;
+        let null_var = cfg.pos_meas_std_m.powi(2) * ((1.0 - w).powi(2) + w * w);
+        let null_kf = CaKalman1::new(dt_s, cfg.jerk_psd, null_var)
             .map_err(|e| ModelError::invalid("estimation.jerk_psd", e.to_string()))?;
         let lp = Butterworth2::new(cfg.rate_lowpass_hz, cfg.rate_hz)?;
         let last = StateSample {
@@ -151,14 +220,55 @@ impl Estimator {
             dt_s,
             pose,
             tip_offset_body_m: Vector3::from(cfg.tip_offset_body_m),
-            tip: [kf.clone(), kf.clone(), kf.clone()],
-            null_tip: [kf.clone(), kf.clone(), kf],
+            null_tip: [null_kf.clone(), null_kf.clone(), null_kf],
+            tip: [kf.clone(), kf.clone(), kf],
             rate_lp: [lp.clone(), lp.clone(), lp],
             prev_quat: None,
             periods_since_quat: 0,
             inertial,
             last,
+            tip_weight: if cfg.tracker_filter == TrackerFilter::Ca {
+                w
+            } else {
+                0.0
+            },
+            command_delay: cfg.tip_fusion.command_delay_s * cfg.rate_hz,
+            commands: Box::new([(u64::MAX, [0.0; 3]); COMMAND_RING]),
         })
+    }
+
+    /// The command the actuation stage sent for sample `cmd.header.seq` (its `tip_offset_m`,
+    /// the body-frame displacement asked of the manipulator), for the tip fusion. A shell
+    /// passes every command it receives; one that never arrives counts as the last one before
+    /// it. A non-finite displacement is ignored.
+    pub fn observe_command(&mut self, cmd: &CommandSample) {
+        if cmd.tip_offset_m.iter().all(|v| v.is_finite()) {
+            let seq = cmd.header.seq;
+            self.commands[(seq % COMMAND_RING as u64) as usize] = (seq, cmd.tip_offset_m);
+        }
+    }
+
+    /// The commanded displacement for (fractional) sample `at`: the newest remembered command
+    /// at or before each of the two neighbouring seqs, linearly interpolated; neutral before any.
+    fn command_at(&self, at: f64) -> Vector3<f64> {
+        let find = |seq: i64| -> [f64; 3] {
+            if seq < 0 {
+                return [0.0; 3];
+            }
+            let seq = seq as u64;
+            (0..COMMAND_RING as u64)
+                .take_while(|b| *b <= seq)
+                .map(|b| seq - b)
+                .find_map(|s| {
+                    let (got, d) = self.commands[(s % COMMAND_RING as u64) as usize];
+                    (got == s).then_some(d)
+                })
+                .unwrap_or([0.0; 3])
+        };
+        let lo = at.floor();
+        let frac = at - lo;
+        let (a, b) = (find(lo as i64), find(lo as i64 + 1));
+        Vector3::from_fn(|i, _| a[i] + frac * (b[i] - a[i]))
     }
 
     pub fn step(&mut self, cal: &CalibratedSample) -> StateSample {
@@ -201,6 +311,14 @@ impl Estimator {
     fn step_ca(&mut self, cal: &CalibratedSample, out: &mut StateSample, flag_bits: &mut u32) {
         match self.measurement(cal) {
             Some((q, null_meas)) => {
+                let null_meas = if self.tip_weight > 0.0 {
+                    let at = cal.header.seq as f64 - self.command_delay;
+                    let via_tip = Vector3::from(cal.tip_pos_m) - q * self.command_at(at);
+                    let w = self.tip_weight;
+                    std::array::from_fn(|i| (1.0 - w) * null_meas[i] + w * via_tip[i])
+                } else {
+                    null_meas
+                };
                 for i in 0..3 {
                     let t = self.tip[i].update(cal.tip_pos_m[i]);
                     let n = self.null_tip[i].update(null_meas[i]);
@@ -363,9 +481,125 @@ mod tests {
         }
     }
 
+    /// Handle pose alone for the null tip (tests whose tip reading is not null tip + command).
+    fn handle_only() -> EstimatorConfig {
+        EstimatorConfig {
+            tip_fusion: TipFusionConfig {
+                weight: 0.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        }
+    }
+
+    fn command(k: u64, d: [f64; 3]) -> CommandSample {
+        CommandSample {
+            header: Header {
+                seq: k,
+                ..Default::default()
+            },
+            tip_offset_m: d,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn tip_fusion_removes_the_commanded_displacement() {
+        // Noise-free tracker; the tip reading shows the displacement commanded D = 3.4
+        // periods earlier (a ramp, so linear interpolation between commands is exact), rotated
+        // by the handle. With the configured delay equal to D the fused null tip is the true
+        // one; a delay one period short subtracts one period more of the ramp: −w·R·slope.
+        let q = UnitQuaternion::from_euler_angles(0.2, -0.1, 0.4);
+        let slope = Vector3::new(2e-9, -1e-9, 3e-9); // m per period
+        let d_at = |s: f64| slope * s.max(0.0);
+        let null = Vector3::new(0.01, 0.02, 0.3);
+        let offset = Vector3::new(0.0, 0.0, 0.18);
+        let handle = null - q * offset;
+        let run = |delay_periods: f64| {
+            let mut cfg = EstimatorConfig::default();
+            cfg.tip_fusion.command_delay_s = delay_periods / FS;
+            let mut est = Estimator::new(&cfg).unwrap();
+            let mut s = StateSample::default();
+            for k in 0..4000u64 {
+                let tip = null + q * d_at(k as f64 - 3.4);
+                s = est.step(&sample(k, handle.into(), q, tip.into()));
+                let d = d_at(k as f64);
+                est.observe_command(&command(k, d.into()));
+            }
+            Vector3::from(s.null_tip_pos_m) - null
+        };
+        let exact = run(3.4);
+        assert!(exact.norm() < 1e-12, "{exact:?}");
+        let w = TipFusionConfig::default().weight;
+        let off = run(2.4);
+        let want = -(q * slope * w);
+        assert!(
+            (off - want).norm() < 1e-3 * want.norm(),
+            "{off:?} vs {want:?}"
+        );
+        // A command that never arrived counts as the last one before it: drop every other.
+        let mut est = Estimator::new(&EstimatorConfig::default()).unwrap();
+        for k in 0..8u64 {
+            if k % 2 == 0 {
+                est.observe_command(&command(k, [k as f64; 3]));
+            }
+        }
+        assert_eq!(est.command_at(5.0), Vector3::from([4.0; 3]));
+        assert_eq!(est.command_at(4.5), Vector3::from([4.0; 3]));
+        assert_eq!(est.command_at(-1.0), Vector3::zeros());
+    }
+
+    #[test]
+    fn tip_fusion_lowers_the_null_tip_noise_as_a_halved_measurement_variance() {
+        // Independent white noise of the same σ on the handle and tip markers: the fused
+        // reading has half the variance. The CA filter's steady-state position error variance
+        // goes as r^(5/6) (triple integrator driven by white jerk, r the measurement variance,
+        // bandwidth ≪ the sample rate), so the null tip's error variance falls to 2^(−5/6) =
+        // 0.561 of the handle-only one (±10 %: ~3000 independent samples each).
+        let sigma = 10e-6;
+        let var = |cfg: &EstimatorConfig| {
+            let mut est = Estimator::new(cfg).unwrap();
+            let mut n = Noise::new(7);
+            let (mut e2, mut count) = (0.0, 0);
+            for k in 0..42_000u64 {
+                let h = [sigma * n.gauss(), sigma * n.gauss(), sigma * n.gauss()];
+                let t = [
+                    sigma * n.gauss(),
+                    sigma * n.gauss(),
+                    0.18 + sigma * n.gauss(),
+                ];
+                let s = est.step(&sample(k, h, UnitQuaternion::identity(), t));
+                if k >= 2000 {
+                    e2 += s.null_tip_pos_m[0].powi(2) + s.null_tip_pos_m[1].powi(2);
+                    count += 2;
+                }
+            }
+            e2 / count as f64
+        };
+        let ratio = var(&EstimatorConfig::default()) / var(&handle_only());
+        let want = 2f64.powf(-5.0 / 6.0);
+        assert!((ratio - want).abs() < 0.1 * want, "{ratio} vs {want}");
+    }
+
+    #[test]
+    fn tip_fusion_config_is_checked() {
+        let mut cfg = EstimatorConfig::default();
+        cfg.tip_fusion.weight = 1.5;
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.starts_with("estimation.tip_fusion.weight:"), "{e}");
+        let mut cfg = EstimatorConfig::default();
+        cfg.tip_fusion.command_delay_s = 1.0;
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(
+            e.starts_with("estimation.tip_fusion.command_delay_s:"),
+            "{e}"
+        );
+        assert!(toml::from_str::<EstimatorConfig>("[tip_fusion]\nweigth = 0.5\n").is_err());
+    }
+
     #[test]
     fn null_tip_follows_handle_pose() {
-        let mut est = Estimator::new(&EstimatorConfig::default()).unwrap();
+        let mut est = Estimator::new(&handle_only()).unwrap();
         // Handle tilted 30° about x: the 0.18 m offset along body z lands at
         // (0, −0.18 sin30°, 0.18 cos30°) from the marker.
         let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI / 6.0);

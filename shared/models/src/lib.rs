@@ -120,6 +120,7 @@ impl Pipeline {
         let state = self.estimator.step(&cal);
         let intent = self.tremor.step(&state);
         let cmd = self.controller.step(&intent, &state);
+        self.estimator.observe_command(&cmd);
         (cal, state, intent, cmd)
     }
 }

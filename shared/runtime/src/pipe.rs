@@ -19,15 +19,51 @@ pub const IDLE_WAKE: Duration = Duration::from_millis(50);
 pub fn run_pipe<I: Checked, O: Checked>(
     shell: &mut Shell,
     stage: Stage,
-    mut step: impl FnMut(&I) -> O,
+    step: impl FnMut(&I) -> O,
 ) -> Result<(), RuntimeError> {
     let input = shell.bus.input::<I>(I::CHANNEL, Role::Stage)?;
     let output = shell.bus.output::<O>(O::CHANNEL)?;
     shell.ready();
+    pipe_loop(shell, stage, &input, &output, || Ok(()), step)
+}
+
+/// As [`run_pipe`], with a secondary input `P` (read, never woken on, `Role::Polled`): before
+/// each main sample every queued `P` is handed to `side` in order, so a stage sees what its
+/// side input published before the main sample was made — in lockstep exactly the samples up
+/// to the previous period (the estimation stage's commands: the instrument waits for command
+/// k − 1 before making sample k).
+pub fn run_pipe_with_side<I: Checked, P: steadytip_contract::Payload, O: Checked>(
+    shell: &mut Shell,
+    stage: Stage,
+    mut side: impl FnMut(&P),
+    step: impl FnMut(&I) -> O,
+) -> Result<(), RuntimeError> {
+    let input = shell.bus.input::<I>(I::CHANNEL, Role::Stage)?;
+    let side_in = shell.bus.input::<P>(P::CHANNEL, Role::Polled)?;
+    let output = shell.bus.output::<O>(O::CHANNEL)?;
+    shell.ready();
+    let drain = || {
+        while let Some(p) = side_in.recv()? {
+            side(&p);
+        }
+        Ok(())
+    };
+    pipe_loop(shell, stage, &input, &output, drain, step)
+}
+
+fn pipe_loop<I: Checked, O: Checked>(
+    shell: &mut Shell,
+    stage: Stage,
+    input: &crate::bus::Input<I>,
+    output: &crate::bus::Output<O>,
+    mut before: impl FnMut() -> Result<(), RuntimeError>,
+    mut step: impl FnMut(&I) -> O,
+) -> Result<(), RuntimeError> {
     let mut guard = InputGuard::new(shell.bus.mode());
     let mut last_good = O::default();
-    wait_loop(&input, IDLE_WAKE, |wake| {
+    wait_loop(input, IDLE_WAKE, |wake| {
         while let Some(sample) = input.recv()? {
+            before()?;
             let mut out = if guard.check(&sample).is_ok() {
                 last_good = step(&sample);
                 last_good
@@ -66,5 +102,30 @@ where
     let mut s = build(&cfg)?;
     let mut shell = Shell::start(stage.name(), args)?;
     run_pipe::<I, O>(&mut shell, stage, |input| step(&mut s, input))?;
+    Ok(())
+}
+
+/// As [`serve`], with a secondary input `P` handed to `side` (see [`run_pipe_with_side`]).
+pub fn serve_with_side<I: Checked, P: steadytip_contract::Payload, O: Checked, C, S, E>(
+    args: &ServiceArgs,
+    stage: Stage,
+    build: impl FnOnce(&C) -> Result<S, E>,
+    step: impl FnMut(&mut S, &I) -> O,
+    side: impl FnMut(&mut S, &P),
+) -> Result<(), Box<dyn std::error::Error>>
+where
+    C: serde::de::DeserializeOwned + Default,
+    E: std::error::Error + 'static,
+{
+    let cfg: C = args.section(stage.name())?;
+    let s = std::cell::RefCell::new(build(&cfg)?);
+    let mut shell = Shell::start(stage.name(), args)?;
+    let (mut step, mut side) = (step, side);
+    run_pipe_with_side::<I, P, O>(
+        &mut shell,
+        stage,
+        |p| side(&mut s.borrow_mut(), p),
+        |input| step(&mut s.borrow_mut(), input),
+    )?;
     Ok(())
 }

@@ -779,6 +779,8 @@ fn pose_figures(
         let (cal, _, _, cmd) = pipe.step(&raw);
         inst.apply(&cmd);
         let s_ca = ca.step(&cal);
+        // As the pipeline's own stage: it has seen the commands up to this one (tip fusion).
+        ca.observe_command(&cmd);
         let s_seed = seed_stage.step(&cal);
         // This step's reading saw sample k − latency, which command k − 1 − latency moved
         // to (`ext_hist[i]` is command k − 1 − i): its increment over the one before.
