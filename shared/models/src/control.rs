@@ -154,10 +154,12 @@ pub struct OursConfig {
 impl Default for OursConfig {
     fn default() -> Self {
         Self {
-            // Chosen on `steadytip bench control` (hold, seed 1): the tremor stage's current
-            // estimate already leads the true tremor by about the loop latency, so only the
-            // actuator's phase lag (≈ 0.6 ms at 10 Hz) is added.
-            latency_s: 0.0,
+            // The tracker's reading is one sample old, which neither the estimation nor the
+            // tremor stage knows; the rest of the loop (the command held over a period, the
+            // stacks' lag) is the actuator's phase lag added in `null_advance`. Checked with
+            // `bench control --breakdown` (hold, replay): the tip's lag behind the tremor is
+            // within ±0.1 ms, and 0.3–0.7 ms move ours by < 1 %.
+            latency_s: 0.0005,
             natural_freq_hz: 120.0,
             damping_ratio: 0.2,
             amplifier_lag_s: 1e-4,
@@ -586,7 +588,10 @@ impl Controller {
     /// With a tremor prediction (`tremor_pred_m` at `H = prediction_horizon_ns`) the tremor
     /// is taken as a sinusoid at the estimated frequency `f` through the current estimate
     /// `x₀` and the prediction `x_H`, and evaluated at `h` = latency + the actuator's phase
-    /// lag at `f` (as time) + the hysteresis model's delay:
+    /// lag at `f` (as time). (Not plus the hysteresis model's fitted delay: the fit picks a
+    /// whole number of samples for the same amplifier and resonance lag that
+    /// [`OursConfig::response`] models, so adding both led the tremor by the rounding — with
+    /// the 32-operator fit's 1 ms, 0.37 ms too early by `bench control --breakdown`.)
     /// `x_h = x₀ cos ωh + (x_H − x₀ cos ωH)·sin ωh / sin ωH`, divided by the actuator's gain
     /// at `f`. (Linear in `h` when `f` is unknown.) The voluntary part needs no prediction:
     /// the hand carries the tip along it. Without a prediction: the velocity over `lead_s`.
@@ -595,18 +600,17 @@ impl Controller {
             return Vector3::from(state.null_tip_vel_mps) * self.lead_s;
         }
         let big_h = intent.prediction_horizon_ns as f64 * 1e-9;
-        let delay = self.actuator.as_ref().map_or(0.0, |a| a.delay_s);
         Vector3::from_fn(|i, _| {
             let (x0, xh) = (intent.tremor_m[i], intent.tremor_pred_m[i]);
             let f = intent.freq_hz[i];
             let (x, g) = if f.is_finite() && f > 0.5 && f < 0.25 / big_h {
                 let w = 2.0 * PI * f;
                 let (g, lag) = self.ours.response(f);
-                let h = self.ours.latency_s + delay + lag / w;
+                let h = self.ours.latency_s + lag / w;
                 let a_cos = (xh - x0 * (w * big_h).cos()) / (w * big_h).sin();
                 (x0 * (w * h).cos() + a_cos * (w * h).sin(), g)
             } else {
-                let h = self.ours.latency_s + delay;
+                let h = self.ours.latency_s;
                 (x0 + (xh - x0) * h / big_h, 1.0)
             };
             let x = x / g.max(0.1);
