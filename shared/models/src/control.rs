@@ -243,7 +243,13 @@ impl Default for ControllerConfig {
             controller: ControllerKind::default(),
             manipulator: ManipulatorConfig::default(),
             lead_s: 0.0005,
-            ki_per_s: 20.0,
+            // The integral integrates the tip tracker's noise too: what it passes grows as
+            // √ki (a first-order loop's noise bandwidth is ki/4 Hz), and at 20/s it was most of
+            // the clamped floor (bench control --breakdown: 1.9 µm of 2.1). 5/s (τ = 0.2 s)
+            // still removes offsets and the creep's 1 s and 10 s modes; measured seed 1, ours:
+            // hold 3.34 → 3.20 µm, clamped 1.15 → 0.85, replay 9.98 → 9.92, seed 2 hold
+            // 8.23 → 8.18.
+            ki_per_s: 5.0,
             max_slew_m_per_s: 0.05,
             hold_periods: 2,
             ramp_s: 0.05,
@@ -817,7 +823,9 @@ mod tests {
         let bias = [5e-6, -3e-6, 2e-6];
         let mut ext = [0.0; 3];
         let mut e = [0.0; 3];
-        for k in 0..4000 {
+        let cfg = ControllerConfig::default();
+        let n = 8000;
+        for k in 0..n {
             let d = manip.forward(&ext);
             let tip = [0, 1, 2].map(|i| bias[i] + d[i]);
             e = tip;
@@ -829,8 +837,11 @@ mod tests {
             let cmd = c.step(&intent(k, [0.0; 3]), &state);
             ext = manip.ext_from_volts(&cmd.piezo_v);
         }
-        // Integral loop with gain ki: error decays as exp(−ki·t) = e^−40 after 2 s.
-        assert!(e.iter().all(|v| v.abs() < 1e-12), "{e:?}");
+        // Integral loop with gain ki: the error decays as exp(−ki·t) (ki·T ≪ 1).
+        let decay = (-cfg.ki_per_s * n as f64 / FS).exp();
+        for (got, b) in e.iter().zip(bias) {
+            assert!(got.abs() <= 2.0 * b.abs() * decay + 1e-15, "{e:?} vs {decay}");
+        }
     }
 
     fn tracking_state() -> StateSample {
