@@ -840,7 +840,10 @@ mod tests {
         // Integral loop with gain ki: the error decays as exp(−ki·t) (ki·T ≪ 1).
         let decay = (-cfg.ki_per_s * n as f64 / FS).exp();
         for (got, b) in e.iter().zip(bias) {
-            assert!(got.abs() <= 2.0 * b.abs() * decay + 1e-15, "{e:?} vs {decay}");
+            assert!(
+                got.abs() <= 2.0 * b.abs() * decay + 1e-15,
+                "{e:?} vs {decay}"
+            );
         }
     }
 
