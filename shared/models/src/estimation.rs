@@ -240,9 +240,11 @@ impl Estimator {
     /// The command the actuation stage sent for sample `cmd.header.seq` (its `tip_offset_m`,
     /// the body-frame displacement asked of the manipulator), for the tip fusion. A shell
     /// passes every command it receives; one that never arrives counts as the last one before
-    /// it. A non-finite displacement is ignored.
+    /// it. A non-finite or impossible (beyond 1 m) displacement is ignored.
     pub fn observe_command(&mut self, cmd: &CommandSample) {
-        if cmd.tip_offset_m.iter().all(|v| v.is_finite()) {
+        // A corrupt command (non-finite, or beyond the metre no tip offset can reach) would
+        // move the fused null tip by its size: keep the last good one.
+        if cmd.tip_offset_m.iter().all(|v| v.abs() <= 1.0) {
             let seq = cmd.header.seq;
             self.commands[(seq % COMMAND_RING as u64) as usize] = (seq, cmd.tip_offset_m);
         }
@@ -541,12 +543,16 @@ mod tests {
         let mut est = Estimator::new(&EstimatorConfig::default()).unwrap();
         for k in 0..8u64 {
             if k % 2 == 0 {
-                est.observe_command(&command(k, [k as f64; 3]));
+                est.observe_command(&command(k, [k as f64 * 1e-3; 3]));
             }
         }
-        assert_eq!(est.command_at(5.0), Vector3::from([4.0; 3]));
-        assert_eq!(est.command_at(4.5), Vector3::from([4.0; 3]));
+        assert_eq!(est.command_at(5.0), Vector3::from([4.0 * 1e-3; 3]));
+        assert_eq!(est.command_at(4.5), Vector3::from([4.0 * 1e-3; 3]));
         assert_eq!(est.command_at(-1.0), Vector3::zeros());
+        // A corrupt command is as good as one that never came.
+        est.observe_command(&command(8, [f64::NAN, 0.0, 0.0]));
+        est.observe_command(&command(9, [0.0, 1e300, 0.0]));
+        assert_eq!(est.command_at(9.0), Vector3::from([6.0 * 1e-3; 3]));
     }
 
     #[test]
