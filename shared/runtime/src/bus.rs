@@ -311,19 +311,16 @@ impl<T: Payload> Input<T> {
         }
     }
 
-    /// Whether a sample is queued (a look at shared memory, no system call).
-    pub fn has_samples(&self) -> bool {
-        self.subscriber.has_samples().unwrap_or(false)
-    }
-
     /// After a wake's callback: consume the wake-ups, and tell whether a sample came in since
     /// the callback's last receive (its wake-up may just have been consumed with the others,
-    /// so the caller must run the callback again instead of waiting). Consuming after the
-    /// callback, not before it, keeps the listener's receive off the critical path: on these
-    /// VMs each system call between a wake and the next publish costs the hop microseconds.
+    /// so the caller must run the callback again instead of waiting; the look at the queue is
+    /// shared memory, no system call). Consuming after the callback, not before it, keeps the
+    /// listener's receive off the critical path: right after the wake-up's context switch it
+    /// cost each hop 2.5–3.3 µs here (README, "Latency"), though a system call itself is
+    /// 0.1 µs.
     pub fn settle(&self) -> bool {
         self.clear_events();
-        self.has_samples()
+        self.subscriber.has_samples().unwrap_or(false)
     }
 }
 

@@ -19,12 +19,20 @@ pub const IDLE_WAKE: Duration = Duration::from_millis(50);
 pub fn run_pipe<I: Checked, O: Checked>(
     shell: &mut Shell,
     stage: Stage,
-    step: impl FnMut(&I) -> O,
+    mut step: impl FnMut(&I) -> O,
 ) -> Result<(), RuntimeError> {
     let input = shell.bus.input::<I>(I::CHANNEL, Role::Stage)?;
     let output = shell.bus.output::<O>(O::CHANNEL)?;
     shell.ready();
-    pipe_loop(shell, stage, &input, &output, || Ok(()), step)
+    pipe_loop(
+        shell,
+        stage,
+        &input,
+        &output,
+        &mut (),
+        |_| Ok(()),
+        |_, i| step(i),
+    )
 }
 
 /// As [`run_pipe`], with a secondary input `P` (read, never woken on, `Role::Polled`): before
@@ -32,40 +40,42 @@ pub fn run_pipe<I: Checked, O: Checked>(
 /// side input published before the main sample was made — in lockstep exactly the samples up
 /// to the previous period (the estimation stage's commands: the instrument waits for command
 /// k − 1 before making sample k).
-pub fn run_pipe_with_side<I: Checked, P: steadytip_contract::Payload, O: Checked>(
+pub fn run_pipe_with_side<I: Checked, P: steadytip_contract::Payload, O: Checked, S>(
     shell: &mut Shell,
     stage: Stage,
-    mut side: impl FnMut(&P),
-    step: impl FnMut(&I) -> O,
+    s: &mut S,
+    mut side: impl FnMut(&mut S, &P),
+    step: impl FnMut(&mut S, &I) -> O,
 ) -> Result<(), RuntimeError> {
     let input = shell.bus.input::<I>(I::CHANNEL, Role::Stage)?;
     let side_in = shell.bus.input::<P>(P::CHANNEL, Role::Polled)?;
     let output = shell.bus.output::<O>(O::CHANNEL)?;
     shell.ready();
-    let drain = || {
+    let drain = |s: &mut S| {
         while let Some(p) = side_in.recv()? {
-            side(&p);
+            side(s, &p);
         }
         Ok(())
     };
-    pipe_loop(shell, stage, &input, &output, drain, step)
+    pipe_loop(shell, stage, &input, &output, s, drain, step)
 }
 
-fn pipe_loop<I: Checked, O: Checked>(
+fn pipe_loop<I: Checked, O: Checked, S>(
     shell: &mut Shell,
     stage: Stage,
     input: &crate::bus::Input<I>,
     output: &crate::bus::Output<O>,
-    mut before: impl FnMut() -> Result<(), RuntimeError>,
-    mut step: impl FnMut(&I) -> O,
+    s: &mut S,
+    mut before: impl FnMut(&mut S) -> Result<(), RuntimeError>,
+    mut step: impl FnMut(&mut S, &I) -> O,
 ) -> Result<(), RuntimeError> {
     let mut guard = InputGuard::new(shell.bus.mode());
     let mut last_good = O::default();
     wait_loop(input, IDLE_WAKE, |wake| {
         while let Some(sample) = input.recv()? {
-            before()?;
+            before(s)?;
             let mut out = if guard.check(&sample).is_ok() {
-                last_good = step(&sample);
+                last_good = step(s, &sample);
                 last_good
             } else {
                 let mut o = last_good;
@@ -86,8 +96,24 @@ fn pipe_loop<I: Checked, O: Checked>(
     })
 }
 
-/// The whole body of a one-input, one-output service: read the config section named after the
-/// stage, build the stage (bad config is refused before the bus is touched), run it.
+/// Read the config section named after the stage and build the stage (bad config is refused
+/// before the bus is touched), then start the shell.
+fn start<C, S, E>(
+    args: &ServiceArgs,
+    stage: Stage,
+    build: impl FnOnce(&C) -> Result<S, E>,
+) -> Result<(S, Shell), Box<dyn std::error::Error>>
+where
+    C: serde::de::DeserializeOwned + Default,
+    E: std::error::Error + 'static,
+{
+    let cfg: C = args.section(stage.name())?;
+    let s = build(&cfg)?;
+    Ok((s, Shell::start(stage.name(), args)?))
+}
+
+/// The whole body of a one-input, one-output service: build the stage from its config section
+/// ([`start`]), run it.
 pub fn serve<I: Checked, O: Checked, C, S, E>(
     args: &ServiceArgs,
     stage: Stage,
@@ -98,9 +124,7 @@ where
     C: serde::de::DeserializeOwned + Default,
     E: std::error::Error + 'static,
 {
-    let cfg: C = args.section(stage.name())?;
-    let mut s = build(&cfg)?;
-    let mut shell = Shell::start(stage.name(), args)?;
+    let (mut s, mut shell) = start(args, stage, build)?;
     run_pipe::<I, O>(&mut shell, stage, |input| step(&mut s, input))?;
     Ok(())
 }
@@ -117,15 +141,7 @@ where
     C: serde::de::DeserializeOwned + Default,
     E: std::error::Error + 'static,
 {
-    let cfg: C = args.section(stage.name())?;
-    let s = std::cell::RefCell::new(build(&cfg)?);
-    let mut shell = Shell::start(stage.name(), args)?;
-    let (mut step, mut side) = (step, side);
-    run_pipe_with_side::<I, P, O>(
-        &mut shell,
-        stage,
-        |p| side(&mut s.borrow_mut(), p),
-        |input| step(&mut s.borrow_mut(), input),
-    )?;
+    let (mut s, mut shell) = start(args, stage, build)?;
+    run_pipe_with_side::<I, P, O, S>(&mut shell, stage, &mut s, side, step)?;
     Ok(())
 }
