@@ -325,6 +325,35 @@ impl Default for MagIronConfig {
     }
 }
 
+/// A three-axis rate gyroscope beside the accelerometers (the conventional 3G-3A IMU the seed
+/// compares against: Tokin CG-L43D). Its reading is `ω_body + bias + white`, clipped at the
+/// range; the seed's all-accelerometer instrument does not read it unless
+/// `estimation.inertial.rate_source = "gyro"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct GyroConfig {
+    /// The instrument has the gyroscope (else `raw.gyro_valid` = 0).
+    pub enabled: bool,
+    /// White rate noise (angle random walk), °/s/√Hz: per-sample σ is this times √(2 kHz).
+    /// Default: 1.41 °/s per 2 kHz sample, the seed's figure for the CG-L43D.
+    pub white_deg_s_per_sqrt_hz: f64,
+    /// Constant bias per axis, °/s (the orientation filter estimates it).
+    pub bias_deg_s: [f64; 3],
+    /// Measuring range ±, °/s: the reading clips there.
+    pub range_deg_s: f64,
+}
+
+impl Default for GyroConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            white_deg_s_per_sqrt_hz: 1.41 / 2000f64.sqrt(),
+            bias_deg_s: [0.3, -0.2, 0.25],
+            range_deg_s: 300.0,
+        }
+    }
+}
+
 /// The IMU: where the sensors are, their nominal read-out (the numbers the pipeline's sensing
 /// stage uses) and one sub-table per error effect.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -366,6 +395,8 @@ pub struct ImuConfig {
     pub saturation: SaturationConfig,
     /// Magnetometer hard and soft iron.
     pub mag_iron: MagIronConfig,
+    /// The rate gyroscope.
+    pub gyro: GyroConfig,
 }
 
 impl Default for ImuConfig {
@@ -390,6 +421,7 @@ impl Default for ImuConfig {
             quantisation: QuantisationConfig::default(),
             saturation: SaturationConfig::default(),
             mag_iron: MagIronConfig::default(),
+            gyro: GyroConfig::default(),
         }
     }
 }
@@ -545,6 +577,15 @@ impl ImuConfig {
         for (i, row) in m.soft_iron.iter().enumerate() {
             vec_in_range(&format!("imu.mag_iron.soft_iron[{i}]"), row, -10.0, 10.0)?;
         }
+        let g = &self.gyro;
+        in_range(
+            "imu.gyro.white_deg_s_per_sqrt_hz",
+            g.white_deg_s_per_sqrt_hz,
+            0.0,
+            1e3,
+        )?;
+        vec_in_range("imu.gyro.bias_deg_s", &g.bias_deg_s, -1e3, 1e3)?;
+        positive("imu.gyro.range_deg_s", g.range_deg_s, 1e5)?;
         let s = Matrix3::from_fn(|r, c| m.soft_iron[r][c]);
         let det = s.determinant();
         // The rows are finite (checked above), so `det` is finite too.
@@ -752,6 +793,8 @@ pub struct ImuModel {
     /// Earth field, world frame, µT.
     mag_world_ut: Vector3<f64>,
     white_sd_v: f64,
+    /// Gyroscope white noise per sample, rad/s.
+    gyro_sd_rad_s: f64,
     drift: Option<DriftNoise>,
 }
 
@@ -805,6 +848,7 @@ impl ImuModel {
             hard_iron_ut,
             mag_world_ut,
             white_sd_v,
+            gyro_sd_rad_s: cfg.gyro.white_deg_s_per_sqrt_hz.to_radians() / period_s.sqrt(),
             drift,
         }
     }
@@ -931,6 +975,24 @@ impl ImuModel {
             let w = gauss();
             let v = c.mag_bias_v + c.mag_scale_v_per_ut * (b[j] + sd * w);
             self.quantise(self.rail(v, c.saturation.mag_rail_v))
+        })
+    }
+
+    /// Gyroscope reading for the true body rate `rate_body_rad_s`, rad/s, or `None` when the
+    /// instrument has none. Three white-noise draws are always taken.
+    pub fn gyro_rad_s(
+        &self,
+        rate_body_rad_s: &Vector3<f64>,
+        gauss: &mut impl FnMut() -> f64,
+    ) -> Option<[f64; 3]> {
+        let g = &self.cfg.gyro;
+        let range = g.range_deg_s.to_radians();
+        let w: [f64; 3] = std::array::from_fn(|_| gauss());
+        g.enabled.then(|| {
+            std::array::from_fn(|j| {
+                (rate_body_rad_s[j] + g.bias_deg_s[j].to_radians() + self.gyro_sd_rad_s * w[j])
+                    .clamp(-range, range)
+            })
         })
     }
 

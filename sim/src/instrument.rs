@@ -117,16 +117,26 @@ impl Instrument {
     }
 
     fn specific_force_at(&self, t_s: f64, pose: &HandPose) -> [Vector3<f64>; 3] {
-        // The second derivative of the sensors' world positions, which are pure functions of
-        // time.
         let h = ACCEL_FD_STEP_S;
         let (before, after) = (self.motion.pose(t_s - h), self.motion.pose(t_s + h));
+        self.specific_force_between(pose, &before, &after)
+    }
+
+    /// Specific force at `pose` from the poses `ACCEL_FD_STEP_S` before and after: the second
+    /// derivative of the sensors' world positions, which are pure functions of time.
+    fn specific_force_between(
+        &self,
+        pose: &HandPose,
+        before: &HandPose,
+        after: &HandPose,
+    ) -> [Vector3<f64>; 3] {
+        let h = ACCEL_FD_STEP_S;
         let pos =
             |p: &HandPose, i: usize| p.handle_pos_m + p.orientation * self.accel_pos_body_m[i];
         let gravity_w = Vector3::new(0.0, 0.0, -G_MPS2);
         let r_inv = pose.orientation.inverse();
         std::array::from_fn(|i| {
-            let acc_w = second_difference_of(pos(&before, i), pos(pose, i), pos(&after, i), h);
+            let acc_w = second_difference_of(pos(before, i), pos(pose, i), pos(after, i), h);
             r_inv * (acc_w - gravity_w)
         })
     }
@@ -181,8 +191,14 @@ impl Instrument {
         let mut gauss = || noise.sample::<f64, _>(StandardNormal);
 
         // Fixed draw order: 6 accelerometer, 3 magnetometer, 1 temperature, 3 tip, 3 handle,
-        // 3 rotation — always drawn, so the stream position never depends on the config.
-        let specific_force_body = self.specific_force_at(t_s, &pose);
+        // 3 rotation, 3 gyro — always drawn, so the stream position never depends on the
+        // config (the gyro came last, so the draws before it are those of gyro-less runs).
+        let h = ACCEL_FD_STEP_S;
+        let (before, after) = (self.motion.pose(t_s - h), self.motion.pose(t_s + h));
+        let specific_force_body = self.specific_force_between(&pose, &before, &after);
+        // Body rate: q(t+h) = q(t−h)·exp(ω_body·2h).
+        let rate_body =
+            (before.orientation.inverse() * after.orientation).scaled_axis() / (2.0 * h);
         let accel_v = self.imu.accel_v(seq, t_s, &specific_force_body, &mut gauss);
         let mag_v = self.imu.mag_v(&r_inv, &mut gauss);
         let temp_v = self.imu.temp_v(t_s, &mut gauss);
@@ -215,6 +231,7 @@ impl Instrument {
             // Occluded: there is no measurement to report.
             ([f64::NAN; 3], [f64::NAN; 3], [f64::NAN; 4])
         };
+        let gyro = self.imu.gyro_rad_s(&rate_body, &mut gauss);
 
         let header = Header {
             seq,
@@ -229,7 +246,8 @@ impl Instrument {
             tracker_handle_pos_m: tracker_handle,
             tracker_handle_quat: tracker_quat,
             tracker_valid: u32::from(tracker_valid),
-            reserved: 0,
+            gyro_valid: u32::from(gyro.is_some()),
+            gyro_rad_s: gyro.unwrap_or([0.0; 3]),
         };
         let truth = TruthSample {
             header,

@@ -18,6 +18,7 @@ fn all_off(mut cfg: SimConfig) -> SimConfig {
     i.quantisation.enabled = false;
     i.saturation.enabled = false;
     i.mag_iron.enabled = false;
+    i.gyro.enabled = false;
     cfg.tracker.noise.enabled = false;
     cfg.tracker.dropout.enabled = false;
     cfg
@@ -338,6 +339,95 @@ fn misalignment_tilts_the_sensing_axes() {
 type Edit = fn(&mut SimConfig);
 
 /// Each effect: how to switch it on, and parameters that make it unmistakable.
+/// Body rate from the truth quaternions, central difference over ±1 sample (O(T²)).
+fn truth_rates(out: &[(RawSample, TruthSample)]) -> Vec<Vector3<f64>> {
+    let q: Vec<UnitQuaternion<f64>> = out
+        .iter()
+        .map(|(_, t)| {
+            let h = t.handle_quat;
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(h[0], h[1], h[2], h[3]))
+        })
+        .collect();
+    (1..q.len() - 1)
+        .map(|k| (q[k - 1].inverse() * q[k + 1]).scaled_axis() / (2.0 * period_s()))
+        .collect()
+}
+
+#[test]
+fn gyro_reads_the_body_rate_with_its_bias_and_noise_and_clips_at_its_range() {
+    // Noise- and bias-free through the calibration fixture's fast turns (up to ~2.9 rad/s):
+    // the reading is the body rate. The simulator differentiates the pose over ±1 ms, the
+    // reference over ±0.5 ms: both O(h²), ≲ 10⁻³ of the rate here.
+    let mut cfg = all_off(SimConfig {
+        scenario: Scenario::Calibration,
+        ..SimConfig::default()
+    });
+    cfg.imu.gyro = steadytip_sim::imu::GyroConfig {
+        enabled: true,
+        white_deg_s_per_sqrt_hz: 0.0,
+        bias_deg_s: [0.0; 3],
+        range_deg_s: 1e4,
+    };
+    let out = run(&cfg, 30_000);
+    let w = truth_rates(&out);
+    let (mut worst, mut peak): (f64, f64) = (0.0, 0.0);
+    for (k, wt) in w.iter().enumerate() {
+        let (raw, _) = &out[k + 1];
+        assert_eq!(raw.gyro_valid, 1);
+        worst = worst.max((Vector3::from(raw.gyro_rad_s) - wt).norm());
+        peak = peak.max(wt.norm());
+    }
+    assert!(peak > 2.0, "turns too slow to test: {peak} rad/s");
+    assert!(worst < 2e-3 * peak, "worst {worst} of {peak} rad/s");
+
+    // Clipped at the range: a reading never leaves ±range, and sits on it during the turns.
+    cfg.imu.gyro.range_deg_s = 30.0;
+    let r = 30f64.to_radians();
+    let out = run(&cfg, 30_000);
+    let at_rail = out
+        .iter()
+        .filter(|(raw, _)| raw.gyro_rad_s.iter().any(|v| v.abs() == r))
+        .count();
+    assert!(out
+        .iter()
+        .all(|(raw, _)| raw.gyro_rad_s.iter().all(|v| v.abs() <= r)));
+    assert!(at_rail > 100, "{at_rail} samples at the rail");
+
+    // Bias and white noise, on a still hand: mean error = bias within 5σ/√n, error std =
+    // σ = density·√(2 kHz) within 3 % (the std of a std estimate is σ/√(2n): 0.5 % here).
+    let mut cfg = all_off(SimConfig {
+        scenario: Scenario::Clamped,
+        ..SimConfig::default()
+    });
+    cfg.imu.gyro = steadytip_sim::imu::GyroConfig::default();
+    let g = cfg.imu.gyro.clone();
+    let n = 20_000;
+    let out = run(&cfg, n);
+    let w = truth_rates(&out);
+    let sigma = (g.white_deg_s_per_sqrt_hz / period_s().sqrt()).to_radians();
+    assert!(
+        (sigma.to_degrees() - 1.41).abs() < 1e-3,
+        "default σ {sigma}"
+    );
+    for axis in 0..3 {
+        let e: Vec<f64> = (0..w.len())
+            .map(|k| out[k + 1].0.gyro_rad_s[axis] - w[k][axis])
+            .collect();
+        let m = e.iter().sum::<f64>() / e.len() as f64;
+        let sd = (e.iter().map(|x| (x - m).powi(2)).sum::<f64>() / e.len() as f64).sqrt();
+        let bias = g.bias_deg_s[axis].to_radians();
+        assert!(
+            (m - bias).abs() < 5.0 * sigma / (e.len() as f64).sqrt(),
+            "{axis}: mean {m} vs {bias}"
+        );
+        assert!((sd / sigma - 1.0).abs() < 0.03, "{axis}: σ {sd} vs {sigma}");
+    }
+
+    // No gyroscope: nothing claimed.
+    cfg.imu.gyro.enabled = false;
+    assert!(run(&cfg, 10).iter().all(|(raw, _)| raw.gyro_valid == 0));
+}
+
 fn effects() -> Vec<(&'static str, Edit, Edit)> {
     vec![
         (
@@ -384,6 +474,11 @@ fn effects() -> Vec<(&'static str, Edit, Edit)> {
             "mag_iron",
             |c| c.imu.mag_iron.enabled = true,
             |c| c.imu.mag_iron.hard_iron_ut = [10.0; 3],
+        ),
+        (
+            "gyro",
+            |c| c.imu.gyro.enabled = true,
+            |c| c.imu.gyro.bias_deg_s = [1.0; 3],
         ),
         (
             "tracker.noise",

@@ -60,12 +60,88 @@ fn quaternion_kf_does_not_drift_over_ten_minutes() {
     assert!(f(tracker, "rms_um") < 10.0, "{tracker}");
 }
 
+fn bench(args: &[&str]) -> serde_json::Value {
+    let o = Command::new(BIN)
+        .args(["bench", "estimation", "--json", "--pose-duration", "0"])
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+fn num(r: &serde_json::Value, k: &str) -> f64 {
+    r[k].as_f64()
+        .unwrap_or_else(|| panic!("{k} missing in {r}"))
+}
+
+#[test]
+fn one_sample_resolution_follows_the_levers_and_reproduces_the_seed_table() {
+    // Measured in the simulator, the one-sample rate resolution of the accelerometer array
+    // is σ_Ω̇·T with σ_Ω̇ = √2·σ_A/lever from the geometry (a std estimate over 28 000 samples
+    // has a 0.4 % spread: 3 %), and the gyro reads its white noise (1.41 °/s).
+    for (levers, seed_axes) in [(None, &[][..]), (Some(["82.9", "20.3"]), &[1usize, 2][..])] {
+        let mut args = vec!["--duration", "15"];
+        if let Some(l) = &levers {
+            args.extend(["--levers-mm", l[0], l[1]]);
+        }
+        let v = bench(&args);
+        let rows = v["resolution"].as_array().unwrap();
+        for r in rows {
+            let (got, want) = (num(r, "accel_6a_deg_s"), num(r, "accel_6a_predicted_deg_s"));
+            assert!((got / want - 1.0).abs() < 0.03, "{r}");
+            assert!((num(r, "gyro_3g3a_deg_s") / 1.41 - 1.0).abs() < 0.03, "{r}");
+        }
+        // With the levers the seed's figures imply, the axes that have them reproduce its
+        // improvements (131× about y with the axial lever, 32× about z with the radial one)
+        // to the 3 % above; x keeps the radial lever, which no placement of the seed's three
+        // dual-axis chips avoids (`kinematics::slender_geometry`).
+        for &i in seed_axes {
+            let r = &rows[i];
+            assert!(
+                (num(r, "improvement") / num(r, "seed_improvement") - 1.0).abs() < 0.05,
+                "{r}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_gyro_rate_source_runs_the_stage_on_the_instruments_gyroscope() {
+    let cfg = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sim-gyro.toml");
+    let v = bench(&["--duration", "15", "--config", cfg.to_str().unwrap()]);
+    let stage = row(&v, "orientation", "quaternion KF (gyro + TRIAD): the stage");
+    let diff = row(&v, "orientation", "quaternion KF, analytic solver");
+    // The gyro's 1.41 °/s white noise integrates to a far smaller attitude walk than the
+    // differential rate's (0.07 rad/s/√s about x and z): well under the differential chain's
+    // error, and the stage reads the gyro itself (its rate error is the gyro's noise).
+    assert!(
+        num(stage, "rms_deg") < 0.5 * num(diff, "rms_deg"),
+        "{stage} vs {diff}"
+    );
+    let rate = row(&v, "rate", "gyro + QKF: the stage");
+    let raw = row(&v, "rate", "3-gyro raw");
+    assert_eq!(
+        rate["std_deg_s"],
+        row(&v, "rate", "3-gyro + QKF")["std_deg_s"]
+    );
+    for i in 0..3 {
+        let (a, b) = (
+            rate["std_deg_s"][i].as_f64().unwrap(),
+            raw["std_deg_s"][i].as_f64().unwrap(),
+        );
+        assert!((a / b - 1.0).abs() < 0.05, "{rate} vs {raw}");
+    }
+}
+
 #[test]
 fn bad_arguments_are_refused() {
     for args in [
         vec!["--duration", "1"],
         vec!["--gyro-noise-deg-s", "0"],
         vec!["--scenario", "no-such-scenario"],
+        vec!["--levers-mm", "0", "10"],
+        vec!["--levers-mm", "50", "nan"],
     ] {
         let o = Command::new(BIN)
             .args(["bench", "estimation"])

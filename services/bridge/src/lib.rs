@@ -71,7 +71,9 @@ pub fn raw_from_frame(f: &SensorFrame, seq: u64, t_sample_ns: u64) -> RawSample 
         tracker_handle_pos_m: a3(&f.tracker_handle_pos_m),
         tracker_handle_quat: f.tracker_handle_quat.map(f64::from),
         tracker_valid: u32::from(f.status & sensor_status::TRACKER_VALID != 0),
-        reserved: 0,
+        // Wire protocol v1 has no gyroscope field (docs/wire-protocol.md).
+        gyro_valid: 0,
+        gyro_rad_s: [0.0; 3],
     }
 }
 

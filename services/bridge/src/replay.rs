@@ -84,7 +84,9 @@ impl Fields<'_> {
             tracker_handle_pos_m: self.arr("tracker_handle_pos_m")?,
             tracker_handle_quat: self.arr("tracker_handle_quat")?,
             tracker_valid: u32_of("tracker_valid")?,
-            reserved: u32_of("reserved").unwrap_or(0),
+            // Logs from before the gyroscope field have neither: no gyroscope.
+            gyro_valid: u32_of("gyro_valid").unwrap_or(0),
+            gyro_rad_s: self.arr("gyro_rad_s").unwrap_or([0.0; 3]),
         })
     }
 }

@@ -426,7 +426,8 @@ fn replay_of_a_recorded_run_reproduces_its_raw_stream_bit_for_bit() {
                     r.tracker_handle_pos_m.map(f64::to_bits),
                     r.tracker_handle_quat.map(f64::to_bits),
                     r.tracker_valid,
-                    r.reserved
+                    r.gyro_valid,
+                    r.gyro_rad_s.map(f64::to_bits)
                 )
             )
         };

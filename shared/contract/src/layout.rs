@@ -59,11 +59,12 @@ pub fn all() -> Vec<Layout> {
         layout::<RawSample>(fields!(RawSample;
             header: "Header", accel_v: "f64[6]", mag_v: "f64[3]", temp_v: "f64",
             tracker_tip_pos_m: "f64[3]", tracker_handle_pos_m: "f64[3]",
-            tracker_handle_quat: "f64[4]", tracker_valid: "u32", reserved: "u32")),
+            tracker_handle_quat: "f64[4]", tracker_valid: "u32", gyro_valid: "u32",
+            gyro_rad_s: "f64[3]")),
         layout::<CalibratedSample>(fields!(CalibratedSample;
             header: "Header", accel_mps2: "f64[6]", mag_ut: "f64[3]", temp_c: "f64",
             tip_pos_m: "f64[3]", handle_pos_m: "f64[3]", handle_quat: "f64[4]",
-            valid_mask: "u32", reserved: "u32")),
+            valid_mask: "u32", reserved: "u32", gyro_rad_s: "f64[3]")),
         layout::<StateSample>(fields!(StateSample;
             header: "Header", tip_pos_m: "f64[3]", tip_vel_mps: "f64[3]", tip_acc_mps2: "f64[3]",
             null_tip_pos_m: "f64[3]", null_tip_vel_mps: "f64[3]", null_tip_acc_mps2: "f64[3]",

@@ -163,7 +163,12 @@ pub struct RawSample {
     pub tracker_handle_quat: [f64; 4],
     /// 1 when the tracker saw all markers for this sample, else 0.
     pub tracker_valid: u32,
-    pub reserved: u32,
+    /// 1 when the instrument has a rate gyroscope and `gyro_rad_s` holds its reading for this
+    /// sample, else 0 (the seed's all-accelerometer instrument has none).
+    pub gyro_valid: u32,
+    /// Three-axis rate gyroscope, body x, y, z, rad/s (appended last: the fields before it keep
+    /// their offsets from the gyro-less layout).
+    pub gyro_rad_s: [f64; 3],
 }
 payload!(RawSample, "raw", "steadytip.RawSample");
 
@@ -188,15 +193,21 @@ pub struct CalibratedSample {
     pub handle_pos_m: [f64; 3],
     pub handle_quat: [f64; 4],
     /// Bit i set: `accel_mps2[i]` is valid. Bit 8: magnetometer valid. Bit 9: tracker valid.
+    /// Bit 10: gyroscope valid.
     pub valid_mask: u32,
     pub reserved: u32,
+    /// Body angular rate from the instrument's gyroscope, rad/s (valid with [`VALID_GYRO`]).
+    pub gyro_rad_s: [f64; 3],
 }
 payload!(CalibratedSample, "calibrated", "steadytip.CalibratedSample");
 
 /// [`CalibratedSample::valid_mask`] bits beyond the six accelerometer axes.
 pub const VALID_MAG: u32 = 1 << 8;
 pub const VALID_TRACKER: u32 = 1 << 9;
+/// Every channel of the seed's instrument (which has no gyroscope).
 pub const VALID_ALL: u32 = 0x3f | VALID_MAG | VALID_TRACKER;
+/// The gyroscope's reading is valid (instruments that have one).
+pub const VALID_GYRO: u32 = 1 << 10;
 
 /// Estimation → tremor and actuation: the estimated motion of tip and handle.
 #[derive(

@@ -56,6 +56,7 @@ fn sample(k: u64) -> CalibratedSample {
         handle_quat: [1.0, 0.0, 0.0, 0.0],
         valid_mask: VALID_ALL,
         reserved: 0,
+        gyro_rad_s: [0.0; 3],
     }
 }
 

@@ -5,15 +5,13 @@
 
 use crate::error::{below_nyquist, finite, path, positive, ModelError};
 use crate::filters::Butterworth2;
-use crate::inertial::{
-    inertial_flags, InertialConfig, InertialEstimator, InertialInput, RateSource,
-};
+use crate::inertial::{inertial_flags, InertialConfig, InertialEstimator, InertialInput};
 use crate::kalman::CaKalman1;
 use crate::posekf::{measurement as pose_measurement, PoseKf, PoseKfConfig};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use steadytip_contract::{
-    flags, CalibratedSample, CommandSample, StateSample, VALID_MAG, VALID_TRACKER,
+    flags, CalibratedSample, CommandSample, StateSample, VALID_GYRO, VALID_MAG, VALID_TRACKER,
 };
 
 /// Which filter turns the tracker poses into tip, null-tip and handle motion
@@ -151,13 +149,6 @@ impl EstimatorConfig {
             .validate_in(&path(s, "tip_fusion"), self.rate_hz)?;
         let inertial = path(s, "inertial");
         self.inertial.validate_in(&inertial)?;
-        if self.inertial.rate_source == RateSource::Gyro {
-            return Err(ModelError::invalid(
-                path(&inertial, "rate_source"),
-                "\"gyro\" needs a gyroscope, and the calibrated channel of this instrument \
-                 carries none (three dual-axis accelerometers): use \"differential\"",
-            ));
-        }
         Ok(())
     }
 }
@@ -287,7 +278,9 @@ impl Estimator {
         let input = InertialInput {
             seq: cal.header.seq,
             accel_mps2: (cal.valid_mask & 0x3f == 0x3f).then_some(cal.accel_mps2),
-            gyro_rad_s: None,
+            // With `rate_source = "gyro"` on an instrument without one, the chain coasts and
+            // says so (INVALID_INPUT) on every sample.
+            gyro_rad_s: (cal.valid_mask & VALID_GYRO != 0).then_some(cal.gyro_rad_s),
             mag: (cal.valid_mask & VALID_MAG != 0).then_some(cal.mag_ut),
         };
         let o = self.inertial.step(&input);
@@ -678,6 +671,48 @@ mod tests {
             rms(ev2),
             rms(v2)
         );
+    }
+
+    #[test]
+    fn gyro_rate_source_reads_the_gyro_and_coasts_flagged_without_one() {
+        let mut cfg = EstimatorConfig::default();
+        cfg.inertial.rate_source = crate::inertial::RateSource::Gyro;
+        let mut est = Estimator::new(&cfg).unwrap();
+        // A still, level instrument: the z channels read +1 g, the field dips north.
+        let g = crate::orientation::STANDARD_GRAVITY_MPS2;
+        let still = |k: u64, gyro: Option<[f64; 3]>| {
+            let mut c = sample(k, [0.0; 3], UnitQuaternion::identity(), [0.0, 0.0, 0.18]);
+            c.accel_mps2 = [0.0, g, 0.0, g, 0.0, 0.0];
+            c.mag_ut = [25.0, 0.0, -43.3];
+            if let Some(w) = gyro {
+                c.gyro_rad_s = w;
+                c.valid_mask |= VALID_GYRO;
+            }
+            c
+        };
+        let mut s = est.step(&still(0, Some([0.0; 3])));
+        for k in 1..4000 {
+            s = est.step(&still(k, Some([0.0; 3])));
+        }
+        assert_eq!(
+            s.header.flags & flags::INVALID_INPUT,
+            0,
+            "{:#x}",
+            s.header.flags
+        );
+        assert!(s.imu_rate_rad_s.iter().all(|w| w.abs() < 1e-3), "{s:?}");
+        // The gyro's reading is the rate the chain reports (less its estimated bias).
+        let w = [0.2, -0.1, 0.05];
+        let s = est.step(&still(4000, Some(w)));
+        for i in 0..3 {
+            assert!((s.imu_rate_rad_s[i] - w[i]).abs() < 0.02, "{s:?}");
+        }
+        // No gyroscope reading: the chain coasts and says so, with finite output.
+        for k in 4001..4100 {
+            let s = est.step(&still(k, None));
+            assert_ne!(s.header.flags & flags::INVALID_INPUT, 0);
+            assert!(state_is_finite(&s));
+        }
     }
 
     #[test]

@@ -72,6 +72,20 @@ pub fn differential_orientation_defaults() -> OrientationKfConfig {
     }
 }
 
+/// Quaternion-KF tuning for a rate gyroscope with white noise `sigma_rad_s` per sample at
+/// `rate_hz` (ARW = σ/√rate) and a constant bias of up to ~0.6 °/s (the filter's initial bias
+/// σ), which walks slowly. The rest as for the differential source: the same accelerometers and
+/// magnetometer correct it. `config/sim-gyro.toml` holds these numbers for the simulator's
+/// gyroscope.
+pub fn gyro_orientation_defaults(sigma_rad_s: f64, rate_hz: f64) -> OrientationKfConfig {
+    OrientationKfConfig {
+        gyro_arw_rad_s_sqrt_hz: sigma_rad_s / rate_hz.sqrt(),
+        gyro_bias_rw_rad_s_sqrt_s: 1e-4,
+        gyro_bias_init_rad_s: 0.01,
+        ..differential_orientation_defaults()
+    }
+}
+
 impl Default for InertialConfig {
     fn default() -> Self {
         Self {

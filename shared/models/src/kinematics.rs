@@ -75,8 +75,23 @@ pub struct KinematicsConfig {
 /// along the instrument axis and 10 mm off it — the slender-instrument constraint of the seed
 /// ("maximized P_ij"): the differential matrix is `diag(r, L, r)`, so the rate about body y has
 /// the 50 mm lever and those about x and z the 10 mm one.
-pub const DEFAULT_ACCEL_POS_BODY_M: [[f64; 3]; 3] =
-    [[0.0, 0.0, 0.0], [0.0, 0.01, 0.05], [0.01, 0.0, 0.05]];
+pub const DEFAULT_ACCEL_POS_BODY_M: [[f64; 3]; 3] = slender_geometry(0.05, 0.01);
+
+/// The default layout with other levers: chip 0 at the origin, chips 1 and 2 `axial_m` along
+/// the instrument axis and `radial_m` off it (on y and on x). The differential matrix is
+/// `diag(r, L, r)`: the rate about body y gets the axial lever, those about x and z the radial
+/// one. With the seed's channel layout (chips sensing x,z / y,z / x,y) no placement gives
+/// both transverse axes the axial lever: eliminating the specific force leaves
+/// `Δx = a·Ω̇y − b·Ω̇z`, `Δy = −c·Ω̇x + d·Ω̇z`, `Δz = e·Ω̇x − f·Ω̇y` (a, c axial; b, d, e, f
+/// radial), whose inverse has `a·d/det` in the Ω̇x row and `b·c/det` in the Ω̇y row with
+/// `det = a·d·e − b·c·f`, so one of the two always divides by a radial lever.
+pub const fn slender_geometry(axial_m: f64, radial_m: f64) -> [[f64; 3]; 3] {
+    [
+        [0.0, 0.0, 0.0],
+        [0.0, radial_m, axial_m],
+        [radial_m, 0.0, axial_m],
+    ]
+}
 
 impl Default for KinematicsConfig {
     fn default() -> Self {

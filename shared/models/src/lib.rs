@@ -147,7 +147,8 @@ mod tests {
             tracker_handle_pos_m: [tremor, 0.0, 0.0],
             tracker_handle_quat: [1.0, 0.0, 0.0, 0.0],
             tracker_valid: u32::from(k % 500 != 250),
-            reserved: 0,
+            gyro_valid: 0,
+            gyro_rad_s: [0.0; 3],
         }
     }
 

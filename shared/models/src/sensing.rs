@@ -3,7 +3,9 @@
 use crate::calibration::Calibration;
 use crate::error::{finite, non_zero, path, positive, ModelError};
 use serde::{Deserialize, Serialize};
-use steadytip_contract::{flags, CalibratedSample, RawSample, VALID_MAG, VALID_TRACKER};
+use steadytip_contract::{
+    flags, CalibratedSample, RawSample, VALID_GYRO, VALID_MAG, VALID_TRACKER,
+};
 
 /// Linear calibration of the IMU channels and the limits that mark a reading as bad.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -30,6 +32,9 @@ pub struct SensingConfig {
     /// A calibrated |specific force| above this on a channel is out of range (not a real
     /// reading of the instrument), m/s²: flagged, the last good value held.
     pub accel_range_mps2: f64,
+    /// Measuring range of the gyroscope (instruments that have one), rad/s: a reading at or
+    /// beyond it is clipped by the sensor, so it is flagged and the last good value held.
+    pub gyro_range_rad_s: f64,
     /// Calibration file made by `steadytip calibrate` (format: [`crate::calibration`]). When
     /// set, its accelerometer model (linear or phenomenological, with temperature
     /// compensation if it has it) and magnetometer hard/soft-iron correction replace
@@ -52,6 +57,8 @@ impl Default for SensingConfig {
             temp_offset_v: 0.5,
             temp_scale_v_per_c: 0.01,
             accel_range_mps2: 50.0,
+            // The simulated gyroscope's ±300 °/s.
+            gyro_range_rad_s: 300f64.to_radians(),
             calibration_file: None,
         }
     }
@@ -87,6 +94,7 @@ impl SensingConfig {
         finite(&path(s, "temp_offset_v"), self.temp_offset_v)?;
         non_zero(&path(s, "temp_scale_v_per_c"), self.temp_scale_v_per_c)?;
         positive(&path(s, "accel_range_mps2"), self.accel_range_mps2)?;
+        positive(&path(s, "gyro_range_rad_s"), self.gyro_range_rad_s)?;
         if self.calibration_file.is_some() {
             self.load_calibration_in(s)?;
         }
@@ -215,6 +223,20 @@ impl Sensing {
             flag_bits |= flags::INVALID_INPUT;
         }
 
+        // An instrument without a gyroscope leaves the field at its last good value (zero)
+        // and the bit clear, with no flag: nothing is wrong.
+        if raw.gyro_valid != 0 {
+            let w = raw.gyro_rad_s;
+            if w.iter()
+                .all(|v| v.is_finite() && v.abs() < c.gyro_range_rad_s)
+            {
+                out.gyro_rad_s = w;
+                out.valid_mask |= VALID_GYRO;
+            } else {
+                flag_bits |= flags::INVALID_INPUT;
+            }
+        }
+
         match tracker_pose(raw) {
             Some((tip, handle, quat)) => {
                 out.tip_pos_m = tip;
@@ -269,7 +291,7 @@ fn tracker_pose(raw: &RawSample) -> Option<([f64; 3], [f64; 3], [f64; 4])> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use steadytip_contract::{Header, VALID_ALL};
+    use steadytip_contract::{Header, VALID_ALL, VALID_GYRO};
 
     fn good_raw(seq: u64) -> RawSample {
         RawSample {
@@ -287,7 +309,8 @@ mod tests {
             tracker_handle_pos_m: [0.01, 0.02, 0.02],
             tracker_handle_quat: [2.0, 0.0, 0.0, 0.0],
             tracker_valid: 1,
-            reserved: 0,
+            gyro_valid: 0,
+            gyro_rad_s: [0.0; 3],
         }
     }
 
@@ -346,6 +369,34 @@ mod tests {
         assert_eq!(c.temp_c, first.temp_c);
         assert_ne!(c.header.flags & flags::INVALID_INPUT, 0);
         assert_eq!(c.header.flags & flags::ACCEL_SATURATED, 0);
+    }
+
+    #[test]
+    fn gyro_is_passed_when_present_and_held_when_clipped_or_non_finite() {
+        let mut s = Sensing::new(&SensingConfig::default()).unwrap();
+        // No gyroscope: bit clear, no flag, the field zero.
+        let c = s.step(&good_raw(0));
+        assert_eq!(c.valid_mask & VALID_GYRO, 0);
+        assert_eq!(c.header.flags & flags::INVALID_INPUT, 0);
+        assert_eq!(c.gyro_rad_s, [0.0; 3]);
+        let mut raw = good_raw(1);
+        raw.gyro_valid = 1;
+        raw.gyro_rad_s = [0.1, -0.2, 0.3];
+        let c = s.step(&raw);
+        assert_eq!(c.valid_mask, VALID_ALL | VALID_GYRO);
+        assert_eq!(c.gyro_rad_s, raw.gyro_rad_s);
+        for bad in [f64::NAN, 300f64.to_radians(), -1e9] {
+            let mut r = good_raw(2);
+            r.gyro_valid = 1;
+            r.gyro_rad_s = [0.5, bad, 0.0];
+            let c = s.step(&r);
+            assert_eq!(c.valid_mask & VALID_GYRO, 0, "{bad}");
+            assert_ne!(c.header.flags & flags::INVALID_INPUT, 0, "{bad}");
+            assert_eq!(
+                c.gyro_rad_s, raw.gyro_rad_s,
+                "{bad}: the last good value is held"
+            );
+        }
     }
 
     #[test]

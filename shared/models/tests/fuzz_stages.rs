@@ -57,10 +57,13 @@ fn raw() -> impl Strategy<Value = RawSample> {
         num(),
         (arr::<3>(), arr::<3>(), arr::<4>()),
         prop_oneof![Just(0u32), Just(1u32), any::<u32>()],
-        any::<u32>(),
+        (
+            prop_oneof![Just(0u32), Just(1u32), any::<u32>()],
+            arr::<3>(),
+        ),
     )
         .prop_map(
-            |(header, accel_v, mag_v, temp_v, (tip, handle, quat), tv, reserved)| RawSample {
+            |(header, accel_v, mag_v, temp_v, (tip, handle, quat), tv, (gv, gyro))| RawSample {
                 header,
                 accel_v,
                 mag_v,
@@ -69,7 +72,8 @@ fn raw() -> impl Strategy<Value = RawSample> {
                 tracker_handle_pos_m: handle,
                 tracker_handle_quat: quat,
                 tracker_valid: tv,
-                reserved,
+                gyro_valid: gv,
+                gyro_rad_s: gyro,
             },
         )
 }
@@ -81,10 +85,10 @@ fn calibrated() -> impl Strategy<Value = CalibratedSample> {
         arr::<3>(),
         num(),
         (arr::<3>(), arr::<3>(), arr::<4>()),
-        any::<u32>(),
+        (any::<u32>(), arr::<3>()),
     )
         .prop_map(
-            |(header, accel_mps2, mag_ut, temp_c, (tip, handle, quat), valid_mask)| {
+            |(header, accel_mps2, mag_ut, temp_c, (tip, handle, quat), (valid_mask, gyro))| {
                 CalibratedSample {
                     header,
                     accel_mps2,
@@ -95,6 +99,7 @@ fn calibrated() -> impl Strategy<Value = CalibratedSample> {
                     handle_quat: quat,
                     valid_mask,
                     reserved: 0,
+                    gyro_rad_s: gyro,
                 }
             },
         )
@@ -223,7 +228,8 @@ fn good_raw(k: u64) -> RawSample {
         tracker_handle_pos_m: [0.0; 3],
         tracker_handle_quat: [1.0, 0.0, 0.0, 0.0],
         tracker_valid: 1,
-        reserved: 0,
+        gyro_valid: 0,
+        gyro_rad_s: [0.0; 3],
     }
 }
 

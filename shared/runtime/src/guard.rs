@@ -27,6 +27,8 @@ pub const MAX_RAW_V: f64 = 50.0;
 pub const MAX_QUAT: f64 = 2.0;
 /// Largest calibrated acceleration, m/s² (100 g: far beyond the sensor's range).
 pub const MAX_ACCEL_MPS2: f64 = 1000.0;
+/// Largest body angular rate, rad/s (≈ 16 turns a second: no hand turns an instrument so fast).
+pub const MAX_RATE_RAD_S: f64 = 100.0;
 /// How far the sample time may be from `seq · period` after the last accepted sample, ns:
 /// half a period, so an instrument with jittery hardware timestamps still passes.
 pub const CLOCK_TOLERANCE_NS: u64 = PERIOD_NS / 2;
@@ -57,6 +59,10 @@ impl Checked for RawSample {
             each(f, &self.tracker_handle_pos_m, MAX_POS_M);
             each(f, &self.tracker_handle_quat, MAX_QUAT);
         }
+        // An instrument without a gyroscope may leave its field at anything.
+        if self.gyro_valid != 0 {
+            each(f, &self.gyro_rad_s, MAX_RATE_RAD_S);
+        }
     }
     fn primary_values(&mut self) -> Vec<&mut f64> {
         self.accel_v
@@ -72,6 +78,7 @@ impl Checked for CalibratedSample {
         each(f, &self.tip_pos_m, MAX_POS_M);
         each(f, &self.handle_pos_m, MAX_POS_M);
         each(f, &self.handle_quat, MAX_QUAT);
+        each(f, &self.gyro_rad_s, MAX_RATE_RAD_S);
     }
     fn primary_values(&mut self) -> Vec<&mut f64> {
         self.tip_pos_m

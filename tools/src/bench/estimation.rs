@@ -4,8 +4,9 @@
 //! (open loop: the manipulator stays at neutral, which does not change the handle's motion),
 //! one seed, so every filter sees the same samples. Beside the stage, the same samples feed
 //! the inertial chain with each differential solver (analytic Ω² ≈ 0, Gauss–Newton,
-//! Levenberg–Marquardt) and with a simulated conventional 3-gyro IMU (the seed's 3G-3A: the
-//! true body rate plus white noise of `--gyro-noise-deg-s`), and the plain alternatives:
+//! Levenberg–Marquardt) and with the simulator's rate gyroscope (the seed's conventional 3G-3A
+//! IMU: `sim.imu.gyro`, its white noise set by `--gyro-noise-deg-s`, read through the sensing
+//! stage like every other channel), and the plain alternatives:
 //! TRIAD alone, pure integration of the differential rate from the true initial attitude, the
 //! raw tracker quaternion, naive double integration of the gravity-removed acceleration.
 //!
@@ -24,14 +25,15 @@
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::path::PathBuf;
-use steadytip_contract::{StateSample, VALID_MAG, VALID_TRACKER};
+use steadytip_contract::{StateSample, RATE_HZ, VALID_GYRO, VALID_MAG, VALID_TRACKER};
 use steadytip_models::estimation::TrackerFilter;
 use steadytip_models::inertial::{
-    differential_orientation_defaults, InertialConfig, InertialEstimator, InertialInput, RateSource,
+    differential_orientation_defaults, gyro_orientation_defaults, InertialConfig,
+    InertialEstimator, InertialInput, RateSource,
 };
-use steadytip_models::kinematics::{DifferentialKinematics, KinematicsSolver};
+use steadytip_models::kinematics::{slender_geometry, DifferentialKinematics, KinematicsSolver};
 use steadytip_models::orientation::{
-    dcm_to_quat, propagate, quat_angle_between, quat_to_rotvec, triad, OrientationKfConfig, Quat,
+    dcm_to_quat, propagate, quat_angle_between, quat_to_rotvec, triad, Quat,
 };
 use steadytip_models::posekf::{
     actuator_input_world, input_matrix, measurement, PoseKf, PoseKfConfig,
@@ -76,6 +78,12 @@ pub struct EstimationArgs {
     /// delay): the actuator then is what eq. 13's static B says it is.
     #[arg(long)]
     pub ideal_piezo: bool,
+    /// Accelerometer levers in mm, for the simulator and the stage alike (chips at the origin
+    /// and AXIAL along the instrument axis, RADIAL off it; default 50 10): the geometry of the
+    /// resolution table. `82.9 20.3` are the levers the seed's table implies (its "seed
+    /// lever" column).
+    #[arg(long, num_args = 2, value_names = ["AXIAL", "RADIAL"])]
+    pub levers_mm: Option<Vec<f64>>,
 }
 
 /// Tracker-pose filters against truth, closed loop (seed 001, section III-A). Errors are 3-D
@@ -123,13 +131,22 @@ pub struct TipRow {
 #[derive(Debug, Clone, Serialize)]
 pub struct ResolutionRow {
     pub axis: String,
+    /// The simulated gyro's per-sample error std, °/s.
     pub gyro_3g3a_deg_s: f64,
+    /// Measured one-sample resolution of the all-accelerometer IMU: std of the error of each
+    /// sample-to-sample change of its integrated rate, °/s.
     pub accel_6a_deg_s: f64,
+    /// The same predicted from the geometry and the white noise: σ_Ω̇·T, °/s.
+    pub accel_6a_predicted_deg_s: f64,
+    /// The lever this axis effectively has: √2·σ_A/σ_Ω̇, m.
+    pub lever_m: f64,
     pub reduction_pct: f64,
     pub improvement: f64,
     pub seed_3g3a_deg_s: f64,
     pub seed_6a_deg_s: f64,
     pub seed_improvement: f64,
+    /// The lever that gives the seed's 6A figure with this noise and rate (√2·σ_A·T/σ), m.
+    pub seed_lever_m: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -175,6 +192,9 @@ fn sim_config(args: &EstimationArgs) -> Result<SimConfig, String> {
     let mut cfg: SimConfig = toml::Value::Table(t)
         .try_into()
         .map_err(|e| format!("scenario {}: {e}", args.scenario))?;
+    if let Some(p) = levers_m(args)? {
+        cfg.imu.accel_pos_body_m = p;
+    }
     if args.ideal_piezo {
         let m = &mut cfg.manipulator;
         m.amplifier.enabled = false;
@@ -183,6 +203,8 @@ fn sim_config(args: &EstimationArgs) -> Result<SimConfig, String> {
         m.dynamics.enabled = false;
         m.delay.enabled = false;
     }
+    cfg.imu.gyro.enabled = true;
+    cfg.imu.gyro.white_deg_s_per_sqrt_hz = args.gyro_noise_deg_s / RATE_HZ.sqrt();
     if args.calibration.is_none() {
         let imu = &mut cfg.imu;
         imu.bias_scale.enabled = false;
@@ -192,6 +214,42 @@ fn sim_config(args: &EstimationArgs) -> Result<SimConfig, String> {
         imu.mag_iron.enabled = false;
     }
     Ok(cfg)
+}
+
+/// The chip positions `--levers-mm` asks for (`None`: the defaults).
+fn levers_m(args: &EstimationArgs) -> Result<Option<[[f64; 3]; 3]>, String> {
+    let Some(l) = &args.levers_mm else {
+        return Ok(None);
+    };
+    match l[..] {
+        [axial, radial]
+            if [axial, radial]
+                .iter()
+                .all(|v| v.is_finite() && *v > 0.0 && *v <= 500.0) =>
+        {
+            Ok(Some(slender_geometry(axial * 1e-3, radial * 1e-3)))
+        }
+        _ => Err(format!(
+            "--levers-mm must be two levers in (0, 500] mm, AXIAL RADIAL (got {l:?})"
+        )),
+    }
+}
+
+/// One-sample rate resolution: std of the error of each sample-to-sample rate change.
+#[derive(Default)]
+struct StepAcc {
+    prev: Option<([f64; 3], [f64; 3])>,
+    rate: RateAcc,
+}
+
+impl StepAcc {
+    fn add(&mut self, est: &[f64; 3], truth: &[f64; 3]) {
+        if let Some((pe, pt)) = self.prev {
+            let d = |a: &[f64; 3], b: &[f64; 3]| std::array::from_fn(|i| a[i] - b[i]);
+            self.rate.add(&d(est, &pe), &d(truth, &pt));
+        }
+        self.prev = Some((*est, *truth));
+    }
 }
 
 /// Running orientation error statistics.
@@ -281,42 +339,8 @@ impl TipAcc {
     }
 }
 
-/// Deterministic standard normal draws (xorshift64* + Box–Muller) for the simulated gyro.
-struct Gauss(u64, Option<f64>);
-
-impl Gauss {
-    fn uniform(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        let r = self.0.wrapping_mul(0x2545_F491_4F6C_DD1D);
-        ((r >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn next(&mut self) -> f64 {
-        if let Some(v) = self.1.take() {
-            return v;
-        }
-        let (u1, u2) = (self.uniform(), self.uniform());
-        let r = (-2.0 * u1.ln()).sqrt();
-        let a = 2.0 * std::f64::consts::PI * u2;
-        self.1 = Some(r * a.sin());
-        r * a.cos()
-    }
-}
-
 fn quat_of(q: &nalgebra::UnitQuaternion<f64>) -> Quat {
     [q.w, q.i, q.j, q.k]
-}
-
-/// Quaternion-KF tuning for a gyro with white noise `sigma_rad_s` per sample at `rate_hz`:
-/// ARW = σ/√rate; the simulated gyro has no bias, so a small bias walk.
-fn gyro_orientation(sigma_rad_s: f64, rate_hz: f64) -> OrientationKfConfig {
-    OrientationKfConfig {
-        gyro_arw_rad_s_sqrt_hz: sigma_rad_s / rate_hz.sqrt(),
-        gyro_bias_rw_rad_s_sqrt_s: 1e-4,
-        gyro_bias_init_rad_s: 0.01,
-        ..differential_orientation_defaults()
-    }
 }
 
 pub fn report(args: &EstimationArgs) -> Result<Report, String> {
@@ -352,6 +376,9 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
                 .map_err(|e| format!("{}: [estimation]: {e}", p.display()))?;
         }
     }
+    if let Some(p) = levers_m(args)? {
+        pcfg.estimation.inertial.kinematics.accel_pos_body_m = p;
+    }
     pcfg.sensing.calibration_file = args
         .calibration
         .as_ref()
@@ -369,7 +396,17 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     let mut stage = Estimator::new(&pcfg.estimation).map_err(|e| e.to_string())?;
     let rate_hz = pcfg.estimation.rate_hz;
     let tip_body = pcfg.estimation.tip_offset_body_m;
-    let base = pcfg.estimation.inertial.clone();
+    let stage_cfg = pcfg.estimation.inertial.clone();
+    // The comparison chains: differential with each solver, and the gyro. Each takes the
+    // stage's configuration where the stage has its rate source, else that source's defaults.
+    let base = match stage_cfg.rate_source {
+        RateSource::Differential => stage_cfg.clone(),
+        RateSource::Gyro => InertialConfig {
+            rate_source: RateSource::Differential,
+            orientation: differential_orientation_defaults(),
+            ..stage_cfg.clone()
+        },
+    };
     let with_solver = |s: KinematicsSolver| {
         let mut c = base.clone();
         c.kinematics.solver = s;
@@ -385,18 +422,20 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         .map(|(_, s)| InertialEstimator::new(&with_solver(*s), tip_body, rate_hz, "bench"))
         .collect::<Result<_, _>>()
         .map_err(|e| e.to_string())?;
-    let gyro_sigma = args.gyro_noise_deg_s.to_radians();
-    let gyro_cfg = InertialConfig {
-        rate_source: RateSource::Gyro,
-        orientation: gyro_orientation(gyro_sigma, rate_hz),
-        ..base.clone()
+    let gyro_cfg = match stage_cfg.rate_source {
+        RateSource::Gyro => stage_cfg.clone(),
+        RateSource::Differential => InertialConfig {
+            rate_source: RateSource::Gyro,
+            orientation: gyro_orientation_defaults(args.gyro_noise_deg_s.to_radians(), rate_hz),
+            ..base.clone()
+        },
+    };
+    let stage_source = match stage_cfg.rate_source {
+        RateSource::Differential => "differential",
+        RateSource::Gyro => "gyro",
     };
     let mut gyro_est =
         InertialEstimator::new(&gyro_cfg, tip_body, rate_hz, "bench").map_err(|e| e.to_string())?;
-    let mut gauss = Gauss(
-        0x9E37_79B9_7F4A_7C15 ^ args.seed.wrapping_mul(0xD1B5_4A32_D192_ED03),
-        None,
-    );
 
     let n = (args.duration * rate_hz).round() as u64;
     let warm = (args.warmup * rate_hz).round() as u64;
@@ -404,8 +443,9 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     // "First" / "last" windows: one minute, or a sixth of the scored run if shorter.
     let window = ((60.0 * rate_hz) as u64).min(scored / 6).max(1);
 
+    let stage_q = format!("quaternion KF ({stage_source} + TRIAD): the stage");
     let names_q = [
-        "quaternion KF (differential + TRIAD): the stage",
+        stage_q.as_str(),
         "quaternion KF, analytic solver",
         "quaternion KF, levenberg-marquardt",
         "quaternion KF (3-gyro IMU + TRIAD)",
@@ -415,6 +455,7 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     ];
     let mut q_acc: Vec<AngleAcc> = (0..names_q.len()).map(|_| AngleAcc::default()).collect();
     let mut r_acc: Vec<RateAcc> = (0..5).map(|_| RateAcc::default()).collect();
+    let mut step_6a = StepAcc::default();
     let mut tip_acc: Vec<TipAcc> = (0..3).map(|_| TipAcc::default()).collect();
     let mut signal = TipAcc::default();
 
@@ -449,9 +490,9 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
             mag: (cal.valid_mask & VALID_MAG != 0).then_some(cal.mag_ut),
         };
         let outs: Vec<_> = inertial.iter_mut().map(|e| e.step(&input)).collect();
-        let gyro = w_true.map(|w| w + gyro_sigma * gauss.next());
+        let gyro = (cal.valid_mask & VALID_GYRO != 0).then_some(cal.gyro_rad_s);
         let go = gyro_est.step(&InertialInput {
-            gyro_rad_s: Some(gyro),
+            gyro_rad_s: gyro,
             ..input
         });
         let gn = &outs[1];
@@ -506,7 +547,10 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         r_acc[1].add(&outs[0].rate_rad_s, &w_true);
         r_acc[2].add(&outs[2].rate_rad_s, &w_true);
         r_acc[3].add(&go.rate_rad_s, &w_true);
-        r_acc[4].add(&gyro, &w_true);
+        if let Some(g) = &gyro {
+            r_acc[4].add(g, &w_true);
+        }
+        step_6a.add(&gn.raw_rate_rad_s, &w_true);
         tip_acc[0].add(&state.imu_tip_disp_m, &d_truth);
         tip_acc[1].add(&d_tracker, &d_truth);
         tip_acc[2].add(&d_naive, &d_truth);
@@ -519,8 +563,9 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         .zip(&q_acc)
         .map(|(name, a)| a.row(name, last_n))
         .collect();
+    let stage_rate = format!("{stage_source} + QKF: the stage");
     let rate: Vec<RateRow> = [
-        "differential + QKF (gauss-newton): the stage",
+        stage_rate.as_str(),
         "differential + QKF (analytic)",
         "differential + QKF (levenberg-marquardt)",
         "3-gyro + QKF",
@@ -530,28 +575,6 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     .zip(&r_acc)
     .map(|(name, a)| a.row(name))
     .collect();
-
-    // The seed's table compares the rate error std of the two IMUs: 3G-3A as its gyros read
-    // (raw), 6A as the fused differential estimate.
-    let seed = [(1.41, 1.08e-2), (1.41, 1.08e-2), (1.41, 4.42e-2)];
-    let resolution = ["x", "y", "z"]
-        .iter()
-        .enumerate()
-        .map(|(i, axis)| {
-            let g = rate[4].std_deg_s[i];
-            let a = rate[0].std_deg_s[i];
-            ResolutionRow {
-                axis: axis.to_string(),
-                gyro_3g3a_deg_s: g,
-                accel_6a_deg_s: a,
-                reduction_pct: 100.0 * (1.0 - a / g),
-                improvement: g / a,
-                seed_3g3a_deg_s: seed[i].0,
-                seed_6a_deg_s: seed[i].1,
-                seed_improvement: seed[i].0 / seed[i].1,
-            }
-        })
-        .collect();
 
     let kin =
         DifferentialKinematics::new(&base.kinematics, rate_hz, "estimation.inertial.kinematics")
@@ -563,6 +586,37 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         0.0
     };
     let (_, ang_sigma, _) = kin.resolution(white, 1.0);
+
+    // The seed's table compares the two IMUs' angular sensing resolution: what one sample
+    // resolves. A gyro reads the rate itself, to its white noise; the all-accelerometer IMU
+    // reads Ω̇, whose integration resolves a rate change over one sample to σ_Ω̇·T (it then
+    // walks: the fused rate error is the body-rate table above). Measured: the std of each
+    // sample-to-sample rate change's error, of the raw integrated differential rate
+    // (Gauss–Newton), against truth.
+    let seed = [(1.41, 1.08e-2), (1.41, 1.08e-2), (1.41, 4.42e-2)];
+    let step = step_6a.rate.row("");
+    let resolution = ["x", "y", "z"]
+        .iter()
+        .enumerate()
+        .map(|(i, axis)| {
+            let g = rate[4].std_deg_s[i];
+            let a = step.std_deg_s[i];
+            ResolutionRow {
+                axis: axis.to_string(),
+                gyro_3g3a_deg_s: g,
+                accel_6a_deg_s: a,
+                accel_6a_predicted_deg_s: (ang_sigma[i] / rate_hz).to_degrees(),
+                lever_m: std::f64::consts::SQRT_2 * white / ang_sigma[i],
+                reduction_pct: 100.0 * (1.0 - a / g),
+                improvement: g / a,
+                seed_3g3a_deg_s: seed[i].0,
+                seed_6a_deg_s: seed[i].1,
+                seed_improvement: seed[i].0 / seed[i].1,
+                seed_lever_m: std::f64::consts::SQRT_2 * white / (seed[i].1.to_radians() * rate_hz),
+            }
+        })
+        .collect();
+
     Ok(Report {
         scenario: args.scenario.clone(),
         seed: args.seed,
@@ -945,23 +999,34 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
         );
     }
     println!(
-        "\nangular resolution, all-accelerometer (6A) vs conventional (3G-3A) IMU (seed 000 table)"
+        "\nangular resolution per sample, all-accelerometer (6A) vs conventional (3G-3A) IMU (seed 000 table)"
     );
     println!(
-        "{:<5} {:>12} {:>12} {:>10} {:>9} | {:>10} {:>10} {:>8}",
-        "axis", "3G-3A °/s", "6A °/s", "reduction", "improv.", "seed 3G3A", "seed 6A", "seed ×"
+        "{:<5} {:>10} {:>10} {:>10} {:>8} {:>9} | {:>9} {:>9} {:>7} {:>10}",
+        "axis",
+        "3G-3A °/s",
+        "6A °/s",
+        "6A pred.",
+        "lever",
+        "improv.",
+        "seed 3G3A",
+        "seed 6A",
+        "seed ×",
+        "seed lever"
     );
     for x in &r.resolution {
         println!(
-            "{:<5} {:>12.4} {:>12.5} {:>9.1}% {:>8.1}× | {:>10.2} {:>10.2e} {:>7.0}×",
+            "{:<5} {:>10.4} {:>10.5} {:>10.5} {:>5.1} mm {:>8.1}× | {:>9.2} {:>9.2e} {:>6.0}× {:>7.1} mm",
             x.axis,
             x.gyro_3g3a_deg_s,
             x.accel_6a_deg_s,
-            x.reduction_pct,
+            x.accel_6a_predicted_deg_s,
+            x.lever_m * 1e3,
             x.improvement,
             x.seed_3g3a_deg_s,
             x.seed_6a_deg_s,
-            x.seed_improvement
+            x.seed_improvement,
+            x.seed_lever_m * 1e3
         );
     }
     println!(
