@@ -195,6 +195,70 @@ fn lockstep_run_is_faster_than_realtime_and_equals_the_in_process_run() {
     );
 }
 
+/// RMS angle between the inertial attitude (`state.imu_quat`) and the true handle attitude
+/// of a log, after the filters' warm-up, degrees.
+fn inertial_attitude_rms_deg(log: &std::path::Path) -> f64 {
+    use std::collections::HashMap;
+    use steadytip_contract::{StateSample, TruthSample, TIP_ERROR_WARMUP_SAMPLES};
+    let (mut est, mut truth) = (HashMap::new(), HashMap::new());
+    for m in steadytip_record::read_messages(log).unwrap() {
+        let m = m.unwrap();
+        match m.topic.as_str() {
+            "state" => {
+                let s: StateSample = m.decode().unwrap();
+                est.insert(s.header.seq, s.imu_quat);
+            }
+            "truth" => {
+                let t: TruthSample = m.decode().unwrap();
+                truth.insert(t.header.seq, t.handle_quat);
+            }
+            _ => {}
+        }
+    }
+    let (mut sq, mut n) = (0.0, 0);
+    for (seq, q) in &est {
+        if let (true, Some(t)) = (*seq >= TIP_ERROR_WARMUP_SAMPLES, truth.get(seq)) {
+            let dot: f64 = q.iter().zip(t).map(|(a, b)| a * b).sum::<f64>().abs();
+            sq += (2.0 * dot.min(1.0).acos()).to_degrees().powi(2);
+            n += 1;
+        }
+    }
+    assert!(n > 10_000, "{n} scored samples");
+    (sq / n as f64).sqrt()
+}
+
+#[test]
+fn the_shipped_configs_run_a_calibrated_inertial_chain_on_either_rate_source() {
+    let _one_at_a_time = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let mut rms = Vec::new();
+    for cfg in ["default", "sim-gyro"] {
+        let log = dir.path().join(format!("{cfg}.mcap"));
+        let path = repo_root().join(format!("config/{cfg}.toml"));
+        let o = steadytip(&[
+            "run",
+            "--config",
+            path.to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--duration",
+            "10",
+            "--instance",
+            &instance(cfg),
+            "-q",
+            "--record",
+            log.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{cfg}: {}", text(&o));
+        rms.push(inertial_attitude_rms_deg(&log));
+    }
+    // With the shipped calibration the fused attitude beats TRIAD alone (2.8° RMS in `bench
+    // estimation`); uncalibrated it was lost (113°: the hard iron turns north). The gyro's
+    // rate walks far less than the differential one, so its attitude is better still.
+    assert!(rms[0] < 2.5, "differential: {rms:?}");
+    assert!(rms[1] < 0.6 * rms[0], "gyro vs differential: {rms:?}");
+}
+
 #[test]
 fn sigkill_of_every_process_is_survived() {
     let _one_at_a_time = exclusive();
