@@ -182,15 +182,9 @@ fn rotation_induced_differential_accelerations_match_truth_pose() {
     });
     let n = 30_000; // 15 s: +z hold, turn, +x hold, turn, −z hold, turn.
     let out = run(&cfg, n);
-    let q: Vec<UnitQuaternion<f64>> = out
-        .iter()
-        .map(|(_, t)| {
-            let h = t.handle_quat;
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(h[0], h[1], h[2], h[3]))
-        })
-        .collect();
+    let rates = truth_rates(&out);
     let t0 = period_s();
-    let omega = |k: usize| (q[k - 1].inverse() * q[k + 1]).scaled_axis() / (2.0 * t0);
+    let omega = |k: usize| rates[k - 1];
     let p = cfg.imu.accel_pos_body_m.map(Vector3::from);
     let volts_to_mps2 = |v: f64| (v - 2.5) * G_MPS2;
     let (mut worst, mut scale): (f64, f64) = (0.0, 0.0);
@@ -339,7 +333,8 @@ fn misalignment_tilts_the_sensing_axes() {
 type Edit = fn(&mut SimConfig);
 
 /// Each effect: how to switch it on, and parameters that make it unmistakable.
-/// Body rate from the truth quaternions, central difference over ±1 sample (O(T²)).
+/// Body rate from the truth quaternions, central difference over ±1 sample (O(T²)); entry k
+/// is the rate at sample k + 1.
 fn truth_rates(out: &[(RawSample, TruthSample)]) -> Vec<Vector3<f64>> {
     let q: Vec<UnitQuaternion<f64>> = out
         .iter()
