@@ -13,9 +13,14 @@ fn every_corruption_mode_is_flagged_and_actuation_stays_safe() {
         toml::from_str(&std::fs::read_to_string(config_dir.join("default.toml")).unwrap()).unwrap();
     // The config moves to a temporary folder: the files it names relative to its own folder
     // are named absolutely.
-    if let Some(toml::Value::Table(act)) = base.get_mut("actuation") {
-        if let Some(toml::Value::String(f)) = act.get_mut("hysteresis_file") {
-            *f = config_dir.join(&*f).display().to_string();
+    for (section, key) in [
+        ("actuation", "hysteresis_file"),
+        ("sensing", "calibration_file"),
+    ] {
+        if let Some(toml::Value::Table(t)) = base.get_mut(section) {
+            if let Some(toml::Value::String(f)) = t.get_mut(key) {
+                *f = config_dir.join(&*f).display().to_string();
+            }
         }
     }
     let base = toml::to_string(&base).unwrap();

@@ -535,6 +535,18 @@ fn vs_run(
         .map_err(|e| CliError::Usage(format!("--run-config {}: {e}", rc.display())))?;
     let mut cfg: toml::Table = toml::from_str(&text)
         .map_err(|e| CliError::Usage(format!("--run-config {}: {e}", rc.display())))?;
+    // The copy is written to a temporary folder, so the sensing calibration it names must be
+    // the path the launcher resolves from the config's own folder.
+    let rc_str = rc
+        .to_str()
+        .ok_or_else(|| CliError::Usage(format!("--run-config {}: not UTF-8", rc.display())))?;
+    let resolved = steadytip_launcher::RunConfig::load(Some(rc_str))
+        .map_err(|e| CliError::Usage(format!("--run-config {}: {e}", rc.display())))?;
+    if let (Some(f), Some(toml::Value::Table(sensing))) =
+        (resolved.sensing.calibration_file, cfg.get_mut("sensing"))
+    {
+        sensing.insert("calibration_file".into(), toml::Value::String(f));
+    }
     let mut sim = scenarios::load(task).map_err(|e| CliError::Usage(e.to_string()))?;
     sim.insert("seed".into(), toml::Value::Integer(args.seed as i64));
     cfg.insert("sim".into(), toml::Value::Table(sim));
