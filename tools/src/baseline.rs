@@ -8,6 +8,11 @@
 //!   (a `RawSample`) and yield-after-send handoff as the iceoryx2 pipeline, only the transport
 //!   differs.
 //!
+//! - the same five-hop chain over iceoryx2 with no stages: four hop processes that forward each
+//!   `RawSample` through the pipeline's own bus (same QoS, WaitSet wake-ups, handoff) and
+//!   nothing else — no stage, no guard, no shell. Against the pipeline it prices the stages
+//!   and shells; against UDP, the transport.
+//!
 //! A deadline miss is the same for every chain: its last hop published more than one period
 //! after the sample was due (for the bare timer: it woke that late).
 
@@ -15,9 +20,10 @@ use crate::CliError;
 use std::net::UdpSocket;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
-use steadytip_contract::{RawSample, PERIOD_NS, STAGES};
+use steadytip_contract::{flags, RawSample, PERIOD_NS, STAGES};
 use steadytip_runtime::clock::{now_ns, Ticker};
 use steadytip_runtime::hist::Hist;
+use steadytip_runtime::{wait_loop, Bus, ClockMode, Role, RuntimeError, Wake};
 
 /// Bytes of every datagram: the size of the first hop's payload.
 const PACKET_BYTES: usize = std::mem::size_of::<RawSample>();
@@ -233,6 +239,164 @@ pub fn udp_chain(samples: u64, cpu: Option<usize>, spin_ns: u64) -> Result<Chain
     let mut h = collector
         .join()
         .map_err(|_| CliError::Io("udp baseline: sink thread panicked".into()))?;
+    h.timer_late = late;
+    for c in &mut hops.0 {
+        let _ = c.wait();
+    }
+    hops.0.clear();
+    Ok(h)
+}
+
+fn bus_err(e: RuntimeError) -> CliError {
+    CliError::Io(format!("iceoryx2 baseline: {e}"))
+}
+
+/// Channel `i` of the iceoryx2 baseline chain: the source publishes `hop0`, hop `s` forwards
+/// `hop{s-1}` to `hop{s}`, the sink reads `hop4`.
+fn hop_channel(i: usize) -> String {
+    format!("hop{i}")
+}
+
+/// A marker `seq` for the probes that find the chain connected.
+const PROBE_SEQ: u64 = u64::MAX;
+
+/// One hop process of the iceoryx2 baseline: receive, stamp stage `stage`, send (the bus
+/// yields after it). Exits after forwarding the end-of-run sample, on a signal, or after 5 s
+/// without data (a source that died).
+pub fn ipc_hop(instance: &str, stage: usize, cpu: Option<usize>) -> Result<(), CliError> {
+    if !(1..STAGES).contains(&stage) {
+        return Err(CliError::Usage(format!(
+            "--stage {stage}: must be 1..{}",
+            STAGES - 1
+        )));
+    }
+    steadytip_runtime::rt::setup(cpu, false);
+    let mut bus =
+        Bus::open(instance, &format!("hop{stage}"), ClockMode::Realtime).map_err(bus_err)?;
+    bus.set_handoff(true);
+    let input = bus
+        .input::<RawSample>(&hop_channel(stage - 1), Role::Stage)
+        .map_err(bus_err)?;
+    let output = bus
+        .output::<RawSample>(&hop_channel(stage))
+        .map_err(bus_err)?;
+    let mut idle = 0;
+    wait_loop(&input, Duration::from_millis(50), |wake| {
+        idle = if wake == Wake::Timeout { idle + 1 } else { 0 };
+        while let Some(mut s) = input.recv()? {
+            s.header.t_pub_ns[stage] = now_ns();
+            output.send(&s)?;
+            if s.header.flags & flags::END_OF_RUN != 0 {
+                return Ok(false);
+            }
+        }
+        Ok(wake != Wake::Signal && idle < 100)
+    })
+    .map_err(bus_err)
+}
+
+/// The five-hop chain over iceoryx2, no stages, for `samples` samples.
+pub fn ipc_chain(samples: u64, cpu: Option<usize>, spin_ns: u64) -> Result<ChainHists, CliError> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let instance = format!("ipcbaseline{}", std::process::id());
+    let exe = std::env::current_exe().map_err(|e| io("current_exe", e))?;
+    let mut hops = Hops(Vec::new());
+    for stage in 1..STAGES {
+        let mut c = Command::new(&exe);
+        c.args(["ipc-hop", "--instance", &instance])
+            .args(["--stage", &stage.to_string()])
+            .stdout(Stdio::null());
+        if let Some(cpu) = cpu {
+            c.args(["--cpu", &cpu.to_string()]);
+        }
+        hops.0.push(c.spawn().map_err(|e| io("spawn hop", e))?);
+    }
+    let connected = Arc::new(AtomicBool::new(false));
+    let sink_connected = connected.clone();
+    let sink_instance = instance.clone();
+    let collector = std::thread::spawn(move || -> Result<ChainHists, CliError> {
+        steadytip_runtime::rt::setup(cpu, false);
+        let bus = Bus::open(&sink_instance, "sink", ClockMode::Realtime).map_err(bus_err)?;
+        let input = bus
+            .input::<RawSample>(&hop_channel(STAGES - 1), Role::Stage)
+            .map_err(bus_err)?;
+        let mut h = ChainHists {
+            samples,
+            hops: vec![Hist::default(); STAGES - 1],
+            ..Default::default()
+        };
+        let (mut got, mut idle) = (0u64, 0);
+        wait_loop(&input, Duration::from_millis(50), |wake| {
+            idle = if wake == Wake::Timeout { idle + 1 } else { 0 };
+            while let Some(s) = input.recv()? {
+                let hd = s.header;
+                if hd.seq == PROBE_SEQ {
+                    sink_connected.store(true, Ordering::Release);
+                    continue;
+                }
+                if hd.flags & flags::END_OF_RUN != 0 {
+                    return Ok(false);
+                }
+                got += 1;
+                let t_cmd = hd.t_pub_ns[STAGES - 1];
+                h.end_to_end.record(t_cmd.saturating_sub(hd.t_sample_ns));
+                if t_cmd > hd.t_sample_ns + PERIOD_NS {
+                    h.deadline_misses += 1;
+                }
+                for i in 1..STAGES {
+                    h.hops[i - 1].record(hd.t_pub_ns[i].saturating_sub(hd.t_pub_ns[i - 1]));
+                }
+            }
+            // 5 s of silence: the chain is broken; what did not arrive counts as missed.
+            Ok(idle < 100)
+        })
+        .map_err(bus_err)?;
+        h.deadline_misses += samples.saturating_sub(got);
+        Ok(h)
+    });
+    let producer = std::thread::spawn(move || -> Result<Hist, CliError> {
+        steadytip_runtime::rt::setup(cpu, false);
+        let mut bus = Bus::open(&instance, "source", ClockMode::Realtime).map_err(bus_err)?;
+        bus.set_handoff(true);
+        let out = bus.output::<RawSample>(&hop_channel(0)).map_err(bus_err)?;
+        let mut probe = RawSample::default();
+        probe.header.seq = PROBE_SEQ;
+        // Until every hop and the sink are connected (a subscriber sees no earlier sample).
+        for _ in 0..250 {
+            out.send(&probe).map_err(bus_err)?;
+            std::thread::sleep(Duration::from_millis(20));
+            if connected.load(Ordering::Acquire) {
+                break;
+            }
+        }
+        if !connected.load(Ordering::Acquire) {
+            return Err(CliError::Io(
+                "iceoryx2 baseline: the hop processes did not connect within 5 s".into(),
+            ));
+        }
+        let mut t = Ticker::new(now_ns() + 2_000_000, PERIOD_NS);
+        t.spin_ns = spin_ns;
+        let mut late = Hist::default();
+        let mut s = RawSample::default();
+        for k in 0..samples {
+            late.record(t.wait_with(k, || {}).0);
+            s.header.seq = k;
+            s.header.t_sample_ns = t.due_ns(k);
+            s.header.t_pub_ns = [0; STAGES];
+            s.header.t_pub_ns[0] = now_ns();
+            out.send(&s).map_err(bus_err)?;
+        }
+        s.header.flags = flags::END_OF_RUN;
+        out.send(&s).map_err(bus_err)?;
+        Ok(late)
+    });
+    let late = producer
+        .join()
+        .map_err(|_| CliError::Io("iceoryx2 baseline: source thread panicked".into()))??;
+    let mut h = collector
+        .join()
+        .map_err(|_| CliError::Io("iceoryx2 baseline: sink thread panicked".into()))??;
     h.timer_late = late;
     for c in &mut hops.0 {
         let _ = c.wait();

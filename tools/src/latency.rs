@@ -1,6 +1,7 @@
 //! `steadytip latency`: per-hop and end-to-end latency of a recorded or a fresh realtime run,
 //! deadline misses and the 2 kHz clock's jitter; with `--baseline`, the bare timer and the same
-//! chain over UDP measured in the same invocation, and the ratios.
+//! chain over UDP and over iceoryx2 without stages, measured in the same invocation, and the
+//! ratios.
 
 use crate::baseline::{self, ChainHists};
 use crate::CliError;
@@ -28,7 +29,8 @@ pub struct LatencyArgs {
     #[arg(long)]
     pub config: Option<String>,
     /// Also measure, in this invocation, the bare 2 kHz timer and the same five-hop chain over
-    /// UDP loopback, and print the ratios (so figures hold on a noisy machine).
+    /// UDP loopback and over iceoryx2 with no stages (the pipeline's bus alone), and print the
+    /// ratios (so figures hold on a noisy machine).
     #[arg(long)]
     pub baseline: bool,
     /// Print JSON instead of the table.
@@ -64,6 +66,9 @@ pub struct Ratios {
     /// UDP chain p99 / pipeline p99 (end to end): > 1 means the pipeline is faster.
     pub udp_over_pipeline_p99: f64,
     pub udp_over_pipeline_p50: f64,
+    /// The stage-less iceoryx2 chain's p50 / the pipeline's: what is left when the stages and
+    /// their shells are taken out.
+    pub ipc_over_pipeline_p50: f64,
     /// Pipeline deadline-miss rate / bare timer's (each floored at one miss so a clean run
     /// does not divide by zero).
     pub pipeline_over_timer_miss_rate: f64,
@@ -77,6 +82,9 @@ pub struct LatencyReport {
     pub bare_timer: Option<ChainReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub udp_chain: Option<ChainReport>,
+    /// The same chain over iceoryx2 with no stages (the pipeline's bus, nothing else).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ipc_chain: Option<ChainReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
 }
@@ -142,14 +150,20 @@ pub fn run(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliE
         spin_ns
     };
     let mut plots = Vec::new();
-    let (bare, udp) = if a.baseline {
+    let (bare, udp, ipc) = if a.baseline {
         let t = baseline::bare_timer(samples, cfg.run.chain_cpu, spin_ns);
         let u = baseline::udp_chain(samples, cfg.run.chain_cpu, spin_ns)?;
+        let i = baseline::ipc_chain(samples, cfg.run.chain_cpu, spin_ns)?;
         plots.push(("bare-timer".to_string(), t.end_to_end.clone()));
         plots.push(("udp-chain".to_string(), u.end_to_end.clone()));
-        (Some(from_chain(&t)), Some(from_chain(&u)))
+        plots.push(("ipc-chain".to_string(), i.end_to_end.clone()));
+        (
+            Some(from_chain(&t)),
+            Some(from_chain(&u)),
+            Some(from_chain(&i)),
+        )
     } else {
-        (None, None)
+        (None, None, None)
     };
     let (source, s) = if a.live {
         cfg.run.duration_s = a.duration;
@@ -180,10 +194,11 @@ pub fn run(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliE
         plots.push((format!("pipeline-hop-{n}"), h.clone()));
     }
     let pipeline = from_log(&s);
-    let ratios = match (&bare, &udp) {
-        (Some(t), Some(u)) => Some(Ratios {
+    let ratios = match (&bare, &udp, &ipc) {
+        (Some(t), Some(u), Some(i)) => Some(Ratios {
             udp_over_pipeline_p99: u.end_to_end_us.p99 / pipeline.end_to_end_us.p99.max(1e-3),
             udp_over_pipeline_p50: u.end_to_end_us.p50 / pipeline.end_to_end_us.p50.max(1e-3),
+            ipc_over_pipeline_p50: i.end_to_end_us.p50 / pipeline.end_to_end_us.p50.max(1e-3),
             pipeline_over_timer_miss_rate: pipeline.deadline_misses.max(1) as f64
                 / pipeline.samples.max(1) as f64
                 / (t.deadline_misses.max(1) as f64 / t.samples.max(1) as f64),
@@ -196,6 +211,7 @@ pub fn run(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliE
             pipeline,
             bare_timer: bare,
             udp_chain: udp,
+            ipc_chain: ipc,
             ratios,
         },
         plots,
@@ -233,14 +249,20 @@ impl LatencyReport {
         if let Some(u) = &self.udp_chain {
             s += &chain_table("baseline: same chain over UDP loopback", u);
         }
+        if let Some(i) = &self.ipc_chain {
+            s += &chain_table("baseline: same chain over iceoryx2, no stages", i);
+        }
         if let Some(t) = &self.bare_timer {
             s += &chain_table("baseline: bare 2 kHz timer", t);
         }
         if let Some(r) = &self.ratios {
             s += &format!(
-                "ratios: UDP/pipeline end-to-end p50 {:.2}x  p99 {:.2}x;  pipeline/timer \
-                 deadline-miss rate {:.2}x\n",
-                r.udp_over_pipeline_p50, r.udp_over_pipeline_p99, r.pipeline_over_timer_miss_rate
+                "ratios: UDP/pipeline end-to-end p50 {:.2}x  p99 {:.2}x;  stage-less \
+                 iceoryx2/pipeline p50 {:.2}x;  pipeline/timer deadline-miss rate {:.2}x\n",
+                r.udp_over_pipeline_p50,
+                r.udp_over_pipeline_p99,
+                r.ipc_over_pipeline_p50,
+                r.pipeline_over_timer_miss_rate
             );
         }
         s

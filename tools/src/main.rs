@@ -104,6 +104,16 @@ enum Cmd {
         #[arg(long)]
         cpu: Option<usize>,
     },
+    /// One hop of the iceoryx2 baseline chain (started by `latency --baseline`).
+    #[command(hide = true)]
+    IpcHop {
+        #[arg(long)]
+        instance: String,
+        #[arg(long)]
+        stage: usize,
+        #[arg(long)]
+        cpu: Option<usize>,
+    },
     /// Identify the piezo hysteresis model (linear, PI, modified PI, rate-dependent PI) from
     /// a drive/displacement record: fit on the first half, report RMSE and max error on the
     /// second, write the model file for the actuation stage.
@@ -304,6 +314,11 @@ fn main() -> ExitCode {
             stage,
             cpu,
         } => baseline::hop(&listen, &forward, stage, cpu).map(|_| true),
+        Cmd::IpcHop {
+            instance,
+            stage,
+            cpu,
+        } => baseline::ipc_hop(&instance, stage, cpu).map(|_| true),
         Cmd::Export(a) => export::export(&a).map(|r| {
             eprintln!(
                 "{} rows x {} columns -> {}{}",

@@ -50,7 +50,7 @@ fn a_recorded_run_gives_every_hop_and_counts_every_sample() {
 }
 
 #[test]
-fn live_with_baselines_reports_all_three_chains_and_plots() {
+fn live_with_baselines_reports_every_chain_and_plots() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("run.toml");
     std::fs::write(
@@ -71,7 +71,7 @@ fn live_with_baselines_reports_all_three_chains_and_plots() {
         "--plot",
         plots.to_str().unwrap(),
     ]));
-    for chain in ["pipeline", "udp_chain", "bare_timer"] {
+    for chain in ["pipeline", "udp_chain", "ipc_chain", "bare_timer"] {
         let c = &r[chain];
         let n = c["samples"].as_u64().unwrap();
         assert!(n >= 1900, "{chain}: {n} samples in 1 s at 2 kHz");
@@ -84,8 +84,14 @@ fn live_with_baselines_reports_all_three_chains_and_plots() {
         .as_u64()
         .unwrap();
     assert!(crossed > 1000, "{crossed} datagrams reached the sink");
+    // The stage-less iceoryx2 chain loses nothing: every sample crossed every hop.
+    let ipc = &r["ipc_chain"]["hops_us"];
+    for hop in ["sensing", "estimation", "tremor", "actuation"] {
+        assert_eq!(ipc[hop]["count"], r["ipc_chain"]["samples"], "{hop}: {ipc}");
+    }
+    assert!(r["ratios"]["ipc_over_pipeline_p50"].as_f64().unwrap() > 0.0);
     assert!(r["ratios"]["udp_over_pipeline_p99"].as_f64().unwrap() > 0.0);
-    for name in ["pipeline", "udp-chain", "bare-timer"] {
+    for name in ["pipeline", "udp-chain", "ipc-chain", "bare-timer"] {
         assert!(
             plots.join(format!("latency-{name}.svg")).is_file(),
             "{name}"
