@@ -531,50 +531,33 @@ fn vs_run(
     model: Option<&HysteresisModelFile>,
 ) -> Result<VsRun, CliError> {
     let rc = &args.run_config;
-    let text = std::fs::read_to_string(rc)
-        .map_err(|e| CliError::Usage(format!("--run-config {}: {e}", rc.display())))?;
-    let mut cfg: toml::Table = toml::from_str(&text)
-        .map_err(|e| CliError::Usage(format!("--run-config {}: {e}", rc.display())))?;
-    // The copy is written to a temporary folder, so the sensing calibration it names must be
-    // the path the launcher resolves from the config's own folder.
-    let rc_str = rc
-        .to_str()
-        .ok_or_else(|| CliError::Usage(format!("--run-config {}: not UTF-8", rc.display())))?;
-    let resolved = steadytip_launcher::RunConfig::load(Some(rc_str))
-        .map_err(|e| CliError::Usage(format!("--run-config {}: {e}", rc.display())))?;
-    if let (Some(f), Some(toml::Value::Table(sensing))) =
-        (resolved.sensing.calibration_file, cfg.get_mut("sensing"))
-    {
-        sensing.insert("calibration_file".into(), toml::Value::String(f));
-    }
+    let usage =
+        |e: &dyn std::fmt::Display| CliError::Usage(format!("--run-config {}: {e}", rc.display()));
+    let rc_str = rc.to_str().ok_or_else(|| usage(&"not UTF-8"))?;
+    // The launcher's loader: validated, and every file it names made absolute, so the copy
+    // written to a temporary folder below still finds them.
+    let mut cfg = steadytip_launcher::RunConfig::load(Some(rc_str)).map_err(|e| usage(&e))?;
     let mut sim = scenarios::load(task).map_err(|e| CliError::Usage(e.to_string()))?;
     sim.insert("seed".into(), toml::Value::Integer(args.seed as i64));
-    cfg.insert("sim".into(), toml::Value::Table(sim));
+    cfg.sim = toml::Value::Table(sim)
+        .try_into()
+        .map_err(|e| CliError::Usage(format!("scenario {task}: {e}")))?;
     let dir = std::env::temp_dir().join(format!("steadytip-bench-{}", std::process::id()));
     let io = |p: &std::path::Path, e: std::io::Error| CliError::Io(format!("{}: {e}", p.display()));
     std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
-    let act = cfg
-        .entry("actuation")
-        .or_insert_with(|| toml::Value::Table(Default::default()));
-    let act = act
-        .as_table_mut()
-        .ok_or_else(|| CliError::Usage(format!("{}: [actuation] must be a table", rc.display())))?;
-    act.insert("controller".into(), toml::Value::String("ours".into()));
+    let act = &mut cfg.actuation;
+    act.controller = ControllerKind::Ours;
     // The run must drive the stacks as the bench does: with the bench's model, or linearly
-    // (a model the run config names would otherwise stay, and its relative path would no
-    // longer resolve from the temporary folder the config is written to).
-    act.remove("hysteresis_file");
+    // (not with a model the run config names).
+    act.hysteresis_file = None;
     if let Some(m) = model {
         let p = dir.join("stack.toml");
         let t = m
             .to_toml_string()
             .map_err(|e| CliError::Input(e.to_string()))?;
         std::fs::write(&p, t).map_err(|e| io(&p, e))?;
-        act.insert(
-            "hysteresis_file".into(),
-            toml::Value::String(p.display().to_string()),
-        );
-        act.remove("hysteresis_input_range_v");
+        act.hysteresis_file = Some(p.display().to_string());
+        act.hysteresis_input_range_v = None;
     }
     let cfg_path = dir.join("run.toml");
     let cfg_text = toml::to_string(&cfg).map_err(|e| CliError::Usage(e.to_string()))?;
