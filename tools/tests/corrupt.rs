@@ -8,22 +8,10 @@ use std::process::Command;
 #[test]
 fn every_corruption_mode_is_flagged_and_actuation_stays_safe() {
     let d = tempfile::tempdir().unwrap();
-    let config_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
-    let mut base: toml::Table =
-        toml::from_str(&std::fs::read_to_string(config_dir.join("default.toml")).unwrap()).unwrap();
-    // The config moves to a temporary folder: the files it names relative to its own folder
-    // are named absolutely.
-    for (section, key) in [
-        ("actuation", "hysteresis_file"),
-        ("sensing", "calibration_file"),
-    ] {
-        if let Some(toml::Value::Table(t)) = base.get_mut(section) {
-            if let Some(toml::Value::String(f)) = t.get_mut(key) {
-                *f = config_dir.join(&*f).display().to_string();
-            }
-        }
-    }
-    let base = toml::to_string(&base).unwrap();
+    let default = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/default.toml");
+    // The launcher's loader makes every file the config names absolute, so the copy written
+    // to a temporary folder still finds them.
+    let mut run = steadytip_launcher::RunConfig::load(default.to_str()).unwrap();
     // One corruption every second, 0.3 s each, on the four processes upstream of actuation.
     let faults = [
         ("instrument", "nan"),
@@ -40,8 +28,10 @@ fn every_corruption_mode_is_flagged_and_actuation_stays_safe() {
         )
     })
     .collect::<String>();
+    let faults: toml::Table = toml::from_str(&faults).unwrap();
+    run.faults = faults["faults"].clone().try_into().unwrap();
     let cfg = d.path().join("run.toml");
-    std::fs::write(&cfg, base + &faults).unwrap();
+    std::fs::write(&cfg, toml::to_string(&run).unwrap()).unwrap();
     let summary = d.path().join("s.json");
     let o = Command::new(env!("CARGO_BIN_EXE_steadytip"))
         .arg("run")
