@@ -121,6 +121,8 @@ fn the_gyro_rate_source_runs_the_stage_on_the_instruments_gyroscope() {
     );
     let rate = row(&v, "rate", "gyro + QKF: the stage");
     let raw = row(&v, "rate", "3-gyro raw");
+    // The bench's own gyro chain runs `gyro_orientation_defaults`: the shipped config must be
+    // exactly that tuning (the same numbers, so the same output bit for bit).
     assert_eq!(
         rate["std_deg_s"],
         row(&v, "rate", "3-gyro + QKF")["std_deg_s"]

@@ -397,8 +397,9 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     let rate_hz = pcfg.estimation.rate_hz;
     let tip_body = pcfg.estimation.tip_offset_body_m;
     let stage_cfg = pcfg.estimation.inertial.clone();
-    // The comparison chains: differential with each solver, and the gyro. Each takes the
-    // stage's configuration where the stage has its rate source, else that source's defaults.
+    // The comparison chains: differential with each solver (the stage's configuration when
+    // the stage is differential, else the differential defaults), and the gyro with
+    // `gyro_orientation_defaults` for `--gyro-noise-deg-s` (a gyro stage is scored against it).
     let base = match stage_cfg.rate_source {
         RateSource::Differential => stage_cfg.clone(),
         RateSource::Gyro => InertialConfig {
@@ -422,13 +423,10 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         .map(|(_, s)| InertialEstimator::new(&with_solver(*s), tip_body, rate_hz, "bench"))
         .collect::<Result<_, _>>()
         .map_err(|e| e.to_string())?;
-    let gyro_cfg = match stage_cfg.rate_source {
-        RateSource::Gyro => stage_cfg.clone(),
-        RateSource::Differential => InertialConfig {
-            rate_source: RateSource::Gyro,
-            orientation: gyro_orientation_defaults(args.gyro_noise_deg_s.to_radians(), rate_hz),
-            ..base.clone()
-        },
+    let gyro_cfg = InertialConfig {
+        rate_source: RateSource::Gyro,
+        orientation: gyro_orientation_defaults(args.gyro_noise_deg_s.to_radians(), rate_hz),
+        ..base.clone()
     };
     let stage_source = match stage_cfg.rate_source {
         RateSource::Differential => "differential",
