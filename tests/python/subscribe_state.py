@@ -43,6 +43,7 @@ class StateSample(ctypes.Structure):
         ("imu_quat", ctypes.c_double * 4),
         ("imu_rate_rad_s", V3),
         ("imu_tip_disp_m", V3),
+        ("imu_seq", ctypes.c_uint64),
     ]
 
     @staticmethod
@@ -52,7 +53,7 @@ class StateSample(ctypes.Structure):
 
 def main() -> None:
     instance, want, timeout_s = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
-    assert ctypes.sizeof(StateSample) == 368, ctypes.sizeof(StateSample)
+    assert ctypes.sizeof(StateSample) == 376, ctypes.sizeof(StateSample)
     iox2.set_log_level(iox2.LogLevel.Error)
     node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
     deadline = time.monotonic() + timeout_s
@@ -86,6 +87,7 @@ def main() -> None:
                 "handle_pos_m": list(s.handle_pos_m),
                 "null_tip_pos_m": list(s.null_tip_pos_m),
                 "tip_pos_m": list(s.tip_pos_m),
+                "imu_seq": s.imu_seq,
             }
         )
     seqs = [r["seq"] for r in rows]
@@ -98,6 +100,12 @@ def main() -> None:
                 "last": rows[-1] if rows else None,
                 "max_quat_norm_error": max((abs(r["quat_norm"] - 1) for r in rows), default=None),
                 "max_tip_m": max((max(abs(v) for v in r["tip_pos_m"]) for r in rows), default=None),
+                # The last field, at the end of the payload: the inertial fields are those of the
+                # previous sample (u64::MAX before the chain's first).
+                "imu_seq_is_previous": all(
+                    r["imu_seq"] == r["seq"] - 1 or (r["seq"] == 0 and r["imu_seq"] == 2**64 - 1)
+                    for r in rows
+                ),
                 "stamps_ordered": all(
                     r["t_sample_ns"] <= r["t_pub_ns"][0] <= r["t_pub_ns"][1] <= r["t_pub_ns"][2]
                     for r in rows

@@ -131,6 +131,7 @@ fn outside_client_decodes_state_and_a_second_publisher_is_refused() {
     assert_eq!(r["count"], 2000, "{r}");
     assert_eq!(r["contiguous"], true, "{r}");
     assert_eq!(r["stamps_ordered"], true, "{r}");
+    assert_eq!(r["imu_seq_is_previous"], true, "{r}");
     // A unit quaternion decoded at the right offset has norm 1 to rounding.
     assert!(r["max_quat_norm_error"].as_f64().unwrap() < 1e-9, "{r}");
     // The tip stays within the manipulator's reach of its start (sim tip home is the origin).
@@ -199,14 +200,18 @@ fn lockstep_run_is_faster_than_realtime_and_equals_the_in_process_run() {
 /// of a log, after the filters' warm-up, degrees.
 fn inertial_attitude_rms_deg(log: &std::path::Path) -> f64 {
     use std::collections::HashMap;
-    use steadytip_contract::{StateSample, TruthSample, TIP_ERROR_WARMUP_SAMPLES};
+    use steadytip_contract::{StateSample, TruthSample, NO_SEQ, TIP_ERROR_WARMUP_SAMPLES};
     let (mut est, mut truth) = (HashMap::new(), HashMap::new());
     for m in steadytip_record::read_messages(log).unwrap() {
         let m = m.unwrap();
         match m.topic.as_str() {
             "state" => {
                 let s: StateSample = m.decode().unwrap();
-                est.insert(s.header.seq, s.imu_quat);
+                // The inertial fields are those of sample `imu_seq` (the previous one).
+                if s.imu_seq != NO_SEQ {
+                    assert_eq!(s.imu_seq + 1, s.header.seq, "imu fields lag one sample");
+                    est.insert(s.imu_seq, s.imu_quat);
+                }
             }
             "truth" => {
                 let t: TruthSample = m.decode().unwrap();

@@ -6,7 +6,8 @@ use steadytip_models::Estimator;
 use steadytip_runtime::{exit_on_error, pipe::serve_with_side, ServiceArgs};
 
 /// steadytip estimation: subscribes `calibrated` (wakes on it) and `command` (the commanded
-/// displacement, for the tip fusion), publishes `state` (config section `[estimation]`).
+/// displacement, for the tip fusion), publishes `state` (config section `[estimation]`); the
+/// inertial chain runs after each publish, so its fields in `state` are the previous sample's.
 #[derive(Parser)]
 #[command(version)]
 struct Cli {
@@ -24,6 +25,9 @@ fn main() {
             Estimator::new,
             Estimator::step,
             Estimator::observe_command,
+            |e: &mut Estimator, cal: &CalibratedSample| {
+                e.step_inertial(cal);
+            },
         ),
     );
 }

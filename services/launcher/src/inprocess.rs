@@ -67,12 +67,19 @@ pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
         Ok(w.write(T::CHANNEL, s, t)?)
     }
     // Compute time of each stage per sample: what the chain costs without IPC or scheduling,
-    // to read beside the multi-process hop latencies.
-    let mut cost: Vec<(&str, Hist)> =
-        ["instrument", "sensing", "estimation", "tremor", "actuation"]
-            .into_iter()
-            .map(|name| (name, Hist::default()))
-            .collect();
+    // to read beside the multi-process hop latencies. The estimation's inertial chain runs
+    // after its state is out, so it has a row of its own, off the path.
+    let mut cost: Vec<(&str, Hist)> = [
+        "instrument",
+        "sensing",
+        "estimation",
+        "tremor",
+        "actuation",
+        "inertial (off path)",
+    ]
+    .into_iter()
+    .map(|name| (name, Hist::default()))
+    .collect();
     let mut timed = |i: usize, t0: u64| cost[i].1.record(now_ns().saturating_sub(t0));
     for k in 0..n {
         let t = k * PERIOD_NS;
@@ -91,6 +98,9 @@ pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
         let t0 = now_ns();
         let state = pipe.estimator.step(&cal);
         timed(2, t0);
+        let t0 = now_ns();
+        pipe.estimator.step_inertial(&cal);
+        timed(5, t0);
         let t0 = now_ns();
         let intent = pipe.tremor.step(&state);
         timed(3, t0);

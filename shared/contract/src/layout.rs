@@ -69,7 +69,8 @@ pub fn all() -> Vec<Layout> {
             header: "Header", tip_pos_m: "f64[3]", tip_vel_mps: "f64[3]", tip_acc_mps2: "f64[3]",
             null_tip_pos_m: "f64[3]", null_tip_vel_mps: "f64[3]", null_tip_acc_mps2: "f64[3]",
             handle_pos_m: "f64[3]", handle_quat: "f64[4]", handle_rate_rad_s: "f64[3]",
-            imu_quat: "f64[4]", imu_rate_rad_s: "f64[3]", imu_tip_disp_m: "f64[3]")),
+            imu_quat: "f64[4]", imu_rate_rad_s: "f64[3]", imu_tip_disp_m: "f64[3]",
+            imu_seq: "u64")),
         layout::<IntentSample>(fields!(IntentSample;
             header: "Header", intent_pos_m: "f64[3]", tremor_m: "f64[3]", tremor_pred_m: "f64[3]",
             freq_hz: "f64[3]", amp_m: "f64[3]", prediction_horizon_ns: "u64")),

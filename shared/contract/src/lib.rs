@@ -48,6 +48,8 @@ impl Stage {
 
 /// Number of stage publish stamps in every header.
 pub const STAGES: usize = 5;
+/// A `seq` that names no sample (`StateSample::imu_seq` before the inertial chain ran).
+pub const NO_SEQ: u64 = u64::MAX;
 
 /// Header bits. A stage ORs in what it saw; nothing clears a bit downstream.
 pub mod flags {
@@ -239,6 +241,11 @@ pub struct StateSample {
     pub imu_rate_rad_s: [f64; 3],
     /// Tip displacement in the tremor band (inertial, high-passed), world frame, m.
     pub imu_tip_disp_m: [f64; 3],
+    /// The `seq` of the calibrated sample the `imu_*` fields were computed from: the previous
+    /// one (`header.seq − 1`), because the inertial chain runs after `state` is published — it
+    /// feeds no controller, and off the control path it costs the command no latency.
+    /// [`NO_SEQ`] before the chain's first sample.
+    pub imu_seq: u64,
 }
 payload!(StateSample, "state", "steadytip.StateSample");
 

@@ -5,13 +5,16 @@
 
 use crate::error::{below_nyquist, finite, path, positive, ModelError};
 use crate::filters::Butterworth2;
-use crate::inertial::{inertial_flags, InertialConfig, InertialEstimator, InertialInput};
+use crate::inertial::{
+    inertial_flags, InertialConfig, InertialEstimator, InertialInput, InertialOutput,
+};
 use crate::kalman::CaKalman1;
 use crate::posekf::{measurement as pose_measurement, PoseKf, PoseKfConfig};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use steadytip_contract::{
-    flags, CalibratedSample, CommandSample, StateSample, VALID_GYRO, VALID_MAG, VALID_TRACKER,
+    flags, CalibratedSample, CommandSample, StateSample, NO_SEQ, VALID_GYRO, VALID_MAG,
+    VALID_TRACKER,
 };
 
 /// Which filter turns the tracker poses into tip, null-tip and handle motion
@@ -169,6 +172,9 @@ pub struct Estimator {
     /// `(tip, handle)` 15-state filters with `TrackerFilter::Seed15State`.
     pose: Option<(PoseKf, PoseKf)>,
     inertial: InertialEstimator,
+    /// The inertial chain's last sample coasted, restarted or failed: the next state is
+    /// flagged `INVALID_INPUT`.
+    imu_invalid: bool,
     last: StateSample,
     tip_weight: f64,
     /// Command delay in periods.
@@ -192,6 +198,7 @@ impl Estimator {
         let last = StateSample {
             handle_quat: [1.0, 0.0, 0.0, 0.0],
             imu_quat: [1.0, 0.0, 0.0, 0.0],
+            imu_seq: NO_SEQ,
             ..Default::default()
         };
         let inertial = InertialEstimator::new(
@@ -217,6 +224,7 @@ impl Estimator {
             prev_quat: None,
             periods_since_quat: 0,
             inertial,
+            imu_invalid: false,
             last,
             tip_weight: if cfg.tracker_filter == TrackerFilter::Ca {
                 w
@@ -264,6 +272,10 @@ impl Estimator {
         Vector3::from_fn(|i, _| a[i] + frac * (b[i] - a[i]))
     }
 
+    /// The control part of sample `cal`: tip, null tip and handle from the tracker. The
+    /// `imu_*` fields are the inertial chain's last result ([`Self::step_inertial`], run after
+    /// this sample is published: `imu_seq` says for which sample), and a coasting or restarted
+    /// chain flags this state `INVALID_INPUT` as before, one sample later.
     pub fn step(&mut self, cal: &CalibratedSample) -> StateSample {
         let mut out = self.last;
         out.header = cal.header;
@@ -274,22 +286,9 @@ impl Estimator {
         } else {
             self.step_ca(cal, &mut out, &mut flag_bits);
         }
-
-        let input = InertialInput {
-            seq: cal.header.seq,
-            accel_mps2: (cal.valid_mask & 0x3f == 0x3f).then_some(cal.accel_mps2),
-            // With `rate_source = "gyro"` on an instrument without one, the chain coasts and
-            // says so (INVALID_INPUT) on every sample.
-            gyro_rad_s: (cal.valid_mask & VALID_GYRO != 0).then_some(cal.gyro_rad_s),
-            mag: (cal.valid_mask & VALID_MAG != 0).then_some(cal.mag_ut),
-        };
-        let o = self.inertial.step(&input);
-        if o.flags & (inertial_flags::COASTED | inertial_flags::RESTARTED) != 0 {
+        if self.imu_invalid {
             flag_bits |= flags::INVALID_INPUT;
         }
-        out.imu_quat = o.q;
-        out.imu_rate_rad_s = o.rate_rad_s;
-        out.imu_tip_disp_m = o.tip_disp_m;
         out.header.flags |= flag_bits;
 
         if !state_is_finite(&out) {
@@ -300,6 +299,37 @@ impl Estimator {
         }
         self.last = out;
         out
+    }
+
+    /// The seed-000 inertial chain on sample `cal`, after its state is out (it feeds no
+    /// controller, so it is kept off the control path: measured here, the command came
+    /// 3–4 µs sooner). Its result goes into the next state's `imu_*` fields and is returned.
+    /// A non-finite result is not kept (the chain's own guards make one unreachable).
+    pub fn step_inertial(&mut self, cal: &CalibratedSample) -> InertialOutput {
+        let input = InertialInput {
+            seq: cal.header.seq,
+            accel_mps2: (cal.valid_mask & 0x3f == 0x3f).then_some(cal.accel_mps2),
+            // With `rate_source = "gyro"` on an instrument without one, the chain coasts and
+            // says so (INVALID_INPUT) on every sample.
+            gyro_rad_s: (cal.valid_mask & VALID_GYRO != 0).then_some(cal.gyro_rad_s),
+            mag: (cal.valid_mask & VALID_MAG != 0).then_some(cal.mag_ut),
+        };
+        let o = self.inertial.step(&input);
+        self.imu_invalid = o.flags & (inertial_flags::COASTED | inertial_flags::RESTARTED) != 0;
+        let finite =
+            o.q.iter()
+                .chain(&o.rate_rad_s)
+                .chain(&o.tip_disp_m)
+                .all(|v| v.is_finite());
+        if finite {
+            self.last.imu_quat = o.q;
+            self.last.imu_rate_rad_s = o.rate_rad_s;
+            self.last.imu_tip_disp_m = o.tip_disp_m;
+            self.last.imu_seq = cal.header.seq;
+        } else {
+            self.imu_invalid = true;
+        }
+        o
     }
 
     /// The `TrackerFilter::Ca` path: per-axis CA filters on tip and measured null tip.
@@ -690,10 +720,25 @@ mod tests {
             }
             c
         };
-        let mut s = est.step(&still(0, Some([0.0; 3])));
+        // As the estimation process runs it: the state, then the inertial chain on the same
+        // sample, whose result the next state carries.
+        let mut step = |k: u64, gyro: Option<[f64; 3]>| {
+            let c = still(k, gyro);
+            let s = est.step(&c);
+            (s, est.step_inertial(&c))
+        };
+        let mut s = step(0, Some([0.0; 3])).0;
+        assert_eq!(
+            s.imu_seq, NO_SEQ,
+            "no inertial result before the first sample"
+        );
         for k in 1..4000 {
-            s = est.step(&still(k, Some([0.0; 3])));
+            s = step(k, Some([0.0; 3])).0;
         }
+        assert_eq!(
+            s.imu_seq, 3998,
+            "the state of sample k carries the chain's k − 1"
+        );
         assert_eq!(
             s.header.flags & flags::INVALID_INPUT,
             0,
@@ -701,15 +746,19 @@ mod tests {
             s.header.flags
         );
         assert!(s.imu_rate_rad_s.iter().all(|w| w.abs() < 1e-3), "{s:?}");
-        // The gyro's reading is the rate the chain reports (less its estimated bias).
+        // The gyro's reading is the rate the chain reports (less its estimated bias), and the
+        // next state carries it.
         let w = [0.2, -0.1, 0.05];
-        let s = est.step(&still(4000, Some(w)));
+        let (_, o) = step(4000, Some(w));
         for i in 0..3 {
-            assert!((s.imu_rate_rad_s[i] - w[i]).abs() < 0.02, "{s:?}");
+            assert!((o.rate_rad_s[i] - w[i]).abs() < 0.02, "{o:?}");
         }
-        // No gyroscope reading: the chain coasts and says so, with finite output.
-        for k in 4001..4100 {
-            let s = est.step(&still(k, None));
+        // No gyroscope reading: the chain coasts and says so (from the next state on), with
+        // finite output.
+        let (s, _) = step(4001, None);
+        assert_eq!((s.imu_seq, s.imu_rate_rad_s), (4000, o.rate_rad_s));
+        for k in 4002..4100 {
+            let (s, _) = step(k, None);
             assert_ne!(s.header.flags & flags::INVALID_INPUT, 0);
             assert!(state_is_finite(&s));
         }

@@ -118,6 +118,7 @@ impl Pipeline {
     ) -> (CalibratedSample, StateSample, IntentSample, CommandSample) {
         let cal = self.sensing.step(raw);
         let state = self.estimator.step(&cal);
+        self.estimator.step_inertial(&cal);
         let intent = self.tremor.step(&state);
         let cmd = self.controller.step(&intent, &state);
         self.estimator.observe_command(&cmd);

@@ -111,10 +111,10 @@ fn state() -> impl Strategy<Value = StateSample> {
         (arr::<3>(), arr::<3>(), arr::<3>()),
         (arr::<3>(), arr::<3>(), arr::<3>()),
         (arr::<3>(), arr::<4>(), arr::<3>()),
-        (arr::<4>(), arr::<3>(), arr::<3>()),
+        (arr::<4>(), arr::<3>(), arr::<3>(), any::<u64>()),
     )
         .prop_map(
-            |(header, (tp, tv, ta), (np, nv, na), (hp, hq, hr), (iq, ir, id))| StateSample {
+            |(header, (tp, tv, ta), (np, nv, na), (hp, hq, hr), (iq, ir, id, iseq))| StateSample {
                 header,
                 tip_pos_m: tp,
                 tip_vel_mps: tv,
@@ -128,6 +128,7 @@ fn state() -> impl Strategy<Value = StateSample> {
                 imu_quat: iq,
                 imu_rate_rad_s: ir,
                 imu_tip_disp_m: id,
+                imu_seq: iseq,
             },
         )
 }

@@ -24,28 +24,28 @@ pub fn run_pipe<I: Checked, O: Checked>(
     let input = shell.bus.input::<I>(I::CHANNEL, Role::Stage)?;
     let output = shell.bus.output::<O>(O::CHANNEL)?;
     shell.ready();
-    pipe_loop(
-        shell,
-        stage,
-        &input,
-        &output,
-        &mut (),
-        |_| Ok(()),
-        |_, i| step(i),
-    )
+    let hooks = Hooks {
+        before: |_: &mut ()| Ok(()),
+        step: |_: &mut (), i: &I| step(i),
+        after: |_: &mut (), _: &I| {},
+    };
+    pipe_loop(shell, stage, &input, &output, &mut (), hooks)
 }
 
 /// As [`run_pipe`], with a secondary input `P` (read, never woken on, `Role::Polled`): before
 /// each main sample every queued `P` is handed to `side` in order, so a stage sees what its
 /// side input published before the main sample was made — in lockstep exactly the samples up
 /// to the previous period (the estimation stage's commands: the instrument waits for command
-/// k − 1 before making sample k).
+/// k − 1 before making sample k). After each output is published, `after` gets the input the
+/// stage took (not a refused one): work whose result no consumer waits for (the estimation's
+/// inertial chain) runs there, off the control path.
 pub fn run_pipe_with_side<I: Checked, P: steadytip_contract::Payload, O: Checked, S>(
     shell: &mut Shell,
     stage: Stage,
     s: &mut S,
     mut side: impl FnMut(&mut S, &P),
     step: impl FnMut(&mut S, &I) -> O,
+    after: impl FnMut(&mut S, &I),
 ) -> Result<(), RuntimeError> {
     let input = shell.bus.input::<I>(I::CHANNEL, Role::Stage)?;
     let side_in = shell.bus.input::<P>(P::CHANNEL, Role::Polled)?;
@@ -57,25 +57,43 @@ pub fn run_pipe_with_side<I: Checked, P: steadytip_contract::Payload, O: Checked
         }
         Ok(())
     };
-    pipe_loop(shell, stage, &input, &output, s, drain, step)
+    let hooks = Hooks {
+        before: drain,
+        step,
+        after,
+    };
+    pipe_loop(shell, stage, &input, &output, s, hooks)
 }
 
-fn pipe_loop<I: Checked, O: Checked, S>(
+/// What the loop runs on the stage's state `S` for each sample: `before` it (drain a side
+/// input), the stage's `step`, and `after` its output is published.
+struct Hooks<B, F, A> {
+    before: B,
+    step: F,
+    after: A,
+}
+
+fn pipe_loop<I: Checked, O: Checked, S, B, F, A>(
     shell: &mut Shell,
     stage: Stage,
     input: &crate::bus::Input<I>,
     output: &crate::bus::Output<O>,
     s: &mut S,
-    mut before: impl FnMut(&mut S) -> Result<(), RuntimeError>,
-    mut step: impl FnMut(&mut S, &I) -> O,
-) -> Result<(), RuntimeError> {
+    mut hooks: Hooks<B, F, A>,
+) -> Result<(), RuntimeError>
+where
+    B: FnMut(&mut S) -> Result<(), RuntimeError>,
+    F: FnMut(&mut S, &I) -> O,
+    A: FnMut(&mut S, &I),
+{
     let mut guard = InputGuard::new(shell.bus.mode());
     let mut last_good = O::default();
     wait_loop(input, IDLE_WAKE, |wake| {
         while let Some(sample) = input.recv()? {
-            before(s)?;
-            let mut out = if guard.check(&sample).is_ok() {
-                last_good = step(s, &sample);
+            (hooks.before)(s)?;
+            let taken = guard.check(&sample).is_ok();
+            let mut out = if taken {
+                last_good = (hooks.step)(s, &sample);
                 last_good
             } else {
                 let mut o = last_good;
@@ -89,6 +107,9 @@ fn pipe_loop<I: Checked, O: Checked, S>(
                 mode.apply(&mut out);
             }
             output.send(&out)?;
+            if taken {
+                (hooks.after)(s, &sample);
+            }
             shell.handled(out.header());
         }
         shell.health_tick();
@@ -129,19 +150,21 @@ where
     Ok(())
 }
 
-/// As [`serve`], with a secondary input `P` handed to `side` (see [`run_pipe_with_side`]).
+/// As [`serve`], with a secondary input `P` handed to `side` and off-path work `after` each
+/// publish (see [`run_pipe_with_side`]).
 pub fn serve_with_side<I: Checked, P: steadytip_contract::Payload, O: Checked, C, S, E>(
     args: &ServiceArgs,
     stage: Stage,
     build: impl FnOnce(&C) -> Result<S, E>,
     step: impl FnMut(&mut S, &I) -> O,
     side: impl FnMut(&mut S, &P),
+    after: impl FnMut(&mut S, &I),
 ) -> Result<(), Box<dyn std::error::Error>>
 where
     C: serde::de::DeserializeOwned + Default,
     E: std::error::Error + 'static,
 {
     let (mut s, mut shell) = start(args, stage, build)?;
-    run_pipe_with_side::<I, P, O, S>(&mut shell, stage, &mut s, side, step)?;
+    run_pipe_with_side::<I, P, O, S>(&mut shell, stage, &mut s, side, step, after)?;
     Ok(())
 }

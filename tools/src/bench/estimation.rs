@@ -469,6 +469,9 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         let (raw, truth) = inst.sample(k);
         let cal = sensing.step(&raw);
         let state = stage.step(&cal);
+        // The stage's inertial chain on this very sample (the pipeline carries it in the next
+        // state, `imu_seq`), scored against this sample's truth.
+        let imu = stage.step_inertial(&cal);
         let t = k as f64 * dt;
         let pose = inst.hand_pose(t);
         let q_true = quat_of(&pose.orientation);
@@ -528,7 +531,7 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         }
         let first = k < warm + window;
         let est_q = [
-            state.imu_quat,
+            imu.q,
             outs[0].q,
             outs[2].q,
             go.q,
@@ -541,7 +544,7 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
                 a.add(quat_angle_between(q, &q_true), first);
             }
         }
-        r_acc[0].add(&state.imu_rate_rad_s, &w_true);
+        r_acc[0].add(&imu.rate_rad_s, &w_true);
         r_acc[1].add(&outs[0].rate_rad_s, &w_true);
         r_acc[2].add(&outs[2].rate_rad_s, &w_true);
         r_acc[3].add(&go.rate_rad_s, &w_true);
@@ -549,7 +552,7 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
             r_acc[4].add(g, &w_true);
         }
         step_6a.add(&gn.raw_rate_rad_s, &w_true);
-        tip_acc[0].add(&state.imu_tip_disp_m, &d_truth);
+        tip_acc[0].add(&imu.tip_disp_m, &d_truth);
         tip_acc[1].add(&d_tracker, &d_truth);
         tip_acc[2].add(&d_naive, &d_truth);
         signal.add(&d_truth, &[0.0; 3]);
