@@ -13,6 +13,10 @@
 //!   nothing else — no stage, no guard, no shell. Against the pipeline it prices the stages
 //!   and shells; against UDP, the transport.
 //!
+//! - the steadiness of each CPU: a fixed piece of work timed at the 2 kHz pace on each CPU in
+//!   turn ([`cpu_steadiness`]). On a dedicated core every repetition takes the same time; on a
+//!   shared host the other tenants slow some down, and a chain on that CPU slows with them.
+//!
 //! A deadline miss is the same for every chain: its last hop published more than one period
 //! after the sample was due (for the bare timer: it woke that late).
 
@@ -42,6 +46,60 @@ pub struct ChainHists {
     /// `hops[i]`: publish of stage i+1 minus publish of stage i.
     pub hops: Vec<Hist>,
     pub deadline_misses: u64,
+}
+
+/// A repetition of the fixed work counts as slowed when it takes this much longer than the
+/// median: well above the few-% spread of a core running at one speed.
+pub const SLOW_FACTOR: f64 = 1.25;
+
+/// How steadily one CPU runs: the fixed work's duration, and the share of repetitions slowed.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CpuSteadiness {
+    pub cpu: usize,
+    pub work_us: steadytip_runtime::hist::Percentiles,
+    /// Repetitions that took more than [`SLOW_FACTOR`] × the median.
+    pub slowed_fraction: f64,
+}
+
+/// Time a fixed piece of work (3000 dependent floating-point multiply-adds, ~10 µs here at full
+/// speed; no memory, no system call) `repetitions` times on each CPU in turn, sleeping 0.2 ms
+/// between repetitions as a stage does between samples. Run before the chains, with nothing
+/// of ours on the CPUs, it shows what the host takes: a repetition slowed by 1.5× here is a
+/// sample whose every hop is slowed alike.
+pub fn cpu_steadiness(repetitions: u64) -> Vec<CpuSteadiness> {
+    (0..steadytip_runtime::rt::cpu_count())
+        .filter_map(|cpu| {
+            std::thread::spawn(move || {
+                steadytip_runtime::rt::setup(Some(cpu), false);
+                let mut durations = Vec::with_capacity(repetitions as usize);
+                let mut x = 1.0_f64;
+                for _ in 0..repetitions {
+                    let t0 = now_ns();
+                    for _ in 0..3000 {
+                        x = std::hint::black_box(x * 1.000_000_1 + 1e-9);
+                    }
+                    durations.push(now_ns().saturating_sub(t0));
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                let mut h = Hist::default();
+                for d in &durations {
+                    h.record(*d);
+                }
+                let median_ns = h.quantile_ns(0.5) as f64;
+                let slowed = durations
+                    .iter()
+                    .filter(|d| **d as f64 > SLOW_FACTOR * median_ns)
+                    .count();
+                CpuSteadiness {
+                    cpu,
+                    work_us: h.percentiles_us(),
+                    slowed_fraction: slowed as f64 / durations.len().max(1) as f64,
+                }
+            })
+            .join()
+            .ok()
+        })
+        .collect()
 }
 
 /// Run the 2 kHz ticker alone for `samples` ticks on `cpu`.

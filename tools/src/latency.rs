@@ -87,6 +87,9 @@ pub struct LatencyReport {
     pub ipc_chain: Option<ChainReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
+    /// Each CPU's steadiness, measured before the chains (`baseline::cpu_steadiness`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub cpu_steadiness: Vec<baseline::CpuSteadiness>,
 }
 
 const HOPS: [&str; 4] = ["sensing", "estimation", "tremor", "actuation"];
@@ -150,6 +153,12 @@ pub fn run(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliE
         spin_ns
     };
     let mut plots = Vec::new();
+    // 2 s of the fixed work per CPU at the 2 kHz pace, before anything of ours runs.
+    let cpu_steadiness = if a.baseline {
+        baseline::cpu_steadiness(4000)
+    } else {
+        Vec::new()
+    };
     let (bare, udp, ipc) = if a.baseline {
         let t = baseline::bare_timer(samples, cfg.run.chain_cpu, spin_ns);
         let u = baseline::udp_chain(samples, cfg.run.chain_cpu, spin_ns)?;
@@ -213,6 +222,7 @@ pub fn run(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliE
             udp_chain: udp,
             ipc_chain: ipc,
             ratios,
+            cpu_steadiness,
         },
         plots,
     ))
@@ -254,6 +264,18 @@ impl LatencyReport {
         }
         if let Some(t) = &self.bare_timer {
             s += &chain_table("baseline: bare 2 kHz timer", t);
+        }
+        for c in &self.cpu_steadiness {
+            s += &format!(
+                "cpu {} steadiness: fixed work p50 {:.2} µs  p90 {:.2}  p99 {:.2};  {:.1} % of \
+                 repetitions slowed > {}x (the host's other tenants)\n",
+                c.cpu,
+                c.work_us.p50,
+                c.work_us.p90,
+                c.work_us.p99,
+                100.0 * c.slowed_fraction,
+                baseline::SLOW_FACTOR
+            );
         }
         if let Some(r) = &self.ratios {
             s += &format!(

@@ -89,6 +89,17 @@ fn live_with_baselines_reports_every_chain_and_plots() {
     for hop in ["sensing", "estimation", "tremor", "actuation"] {
         assert_eq!(ipc[hop]["count"], r["ipc_chain"]["samples"], "{hop}: {ipc}");
     }
+    // Every CPU's steadiness: 4000 repetitions of the fixed work, a positive duration, a
+    // slowed share that is a fraction.
+    let cpus = r["cpu_steadiness"].as_array().expect("cpu_steadiness");
+    assert!(!cpus.is_empty(), "{r}");
+    for (i, c) in cpus.iter().enumerate() {
+        assert_eq!(c["cpu"], i, "{c}");
+        assert_eq!(c["work_us"]["count"], 4000, "{c}");
+        assert!(c["work_us"]["p50"].as_f64().unwrap() > 0.0, "{c}");
+        let f = c["slowed_fraction"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&f), "{c}");
+    }
     assert!(r["ratios"]["ipc_over_pipeline_p50"].as_f64().unwrap() > 0.0);
     assert!(r["ratios"]["udp_over_pipeline_p99"].as_f64().unwrap() > 0.0);
     for name in ["pipeline", "udp-chain", "ipc-chain", "bare-timer"] {
