@@ -5,7 +5,8 @@
 
 use crate::LaunchError;
 use serde::Serialize;
-use std::collections::{BTreeMap, HashSet};
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap, HashSet};
 use std::path::{Path, PathBuf};
 use steadytip_contract::{flags, CommandSample, Stage, TruthSample, CHANNELS, PERIOD_NS};
 use steadytip_record::{read_messages, LogOptions, LogWriter, SeqTracker};
@@ -47,6 +48,8 @@ pub struct Summary {
     pub latency_on_time_us: Percentiles,
     /// Previous stage's publish → this stage's publish, µs.
     pub hop_latency_us: BTreeMap<String, Percentiles>,
+    /// Where the on-time p99 comes from: the samples at or above it, by their largest part.
+    pub latency_tail: LatencyTail,
     /// Compute time of each stage per sample, µs: measured by the in-process runner only
     /// (empty otherwise), where no IPC or scheduling is in the way.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
@@ -88,6 +91,67 @@ pub struct Summary {
     pub hists: LatencyHists,
 }
 
+/// The parts of one sample's latency: the instrument's publish after its sample time (its
+/// clock's wake-up), then the four hops.
+pub const LATENCY_PARTS: [&str; 5] = ["instrument", "sensing", "estimation", "tremor", "actuation"];
+
+/// On-time samples whose latency parts the summary keeps for [`LatencyTail`] (10 MB): the
+/// slowest 1 % is exact for runs up to 20 M samples (2.8 h at 2 kHz), the slowest 200 000
+/// beyond.
+const TAIL_KEEP: usize = 200_000;
+
+/// The slowest 1 % of the on-time samples, split by which part of their latency was the
+/// largest. A tail made of one part ~100 µs or more over its median, while the others stay at
+/// theirs, is the process or its CPU taken away for that long (a host preemption, a late timer
+/// wake-up), not slower IPC or compute.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct LatencyTail {
+    /// The fastest sample of the tail: about the on-time p99.
+    pub threshold_us: f64,
+    pub samples: u64,
+    /// Per part: how many tail samples had it as their largest part.
+    pub largest_part: BTreeMap<String, u64>,
+    /// Median over the tail samples of their largest part, µs.
+    pub largest_part_median_us: f64,
+    /// Median over the tail samples of everything but the largest part, µs.
+    pub rest_median_us: f64,
+}
+
+impl LatencyTail {
+    /// The `n` slowest of `slowest` (total latency, parts), ns.
+    fn of(mut slowest: Vec<(u64, [u64; 5])>, n: usize) -> LatencyTail {
+        slowest.sort_unstable_by(|a, b| b.cmp(a));
+        slowest.truncate(n);
+        let mut largest_part: BTreeMap<String, u64> =
+            LATENCY_PARTS.iter().map(|n| (n.to_string(), 0)).collect();
+        let (mut big, mut rest) = (Vec::new(), Vec::new());
+        for (total, parts) in &slowest {
+            let (i, m) = parts
+                .iter()
+                .enumerate()
+                .max_by_key(|(_, v)| **v)
+                .map(|(i, v)| (i, *v))
+                .unwrap_or_default();
+            *largest_part
+                .entry(LATENCY_PARTS[i].to_string())
+                .or_default() += 1;
+            big.push(m);
+            rest.push(total - m);
+        }
+        let median_us = |v: &mut Vec<u64>| {
+            v.sort_unstable();
+            v.get(v.len() / 2).map_or(0.0, |x| *x as f64 / 1e3)
+        };
+        LatencyTail {
+            threshold_us: slowest.last().map_or(0.0, |s| s.0 as f64 / 1e3),
+            samples: slowest.len() as u64,
+            largest_part,
+            largest_part_median_us: median_us(&mut big),
+            rest_median_us: median_us(&mut rest),
+        }
+    }
+}
+
 /// Latency histograms of a log (ns).
 #[derive(Debug, Clone, Default)]
 pub struct LatencyHists {
@@ -111,6 +175,9 @@ struct Acc {
     latency_on_time: Hist,
     hops: [Hist; 4],
     instrument_late: Hist,
+    /// The slowest on-time tracking commands, at most [`TAIL_KEEP`]: their total latency and
+    /// its parts (`LATENCY_PARTS`), ns.
+    slowest_ns: BinaryHeap<Reverse<(u64, [u64; 5])>>,
     raw_seen: HashSet<u64>,
     deadline_misses: u64,
     late_samples: u64,
@@ -138,6 +205,14 @@ impl Acc {
         self.latency.record(latency_ns);
         if h.flags & flags::LATE == 0 {
             self.latency_on_time.record(latency_ns);
+            let mut parts = [h.t_pub_ns[0].saturating_sub(h.t_sample_ns); 5];
+            for (i, p) in parts.iter_mut().enumerate().skip(1) {
+                *p = h.t_pub_ns[i].saturating_sub(h.t_pub_ns[i - 1]);
+            }
+            self.slowest_ns.push(Reverse((latency_ns, parts)));
+            if self.slowest_ns.len() > TAIL_KEEP {
+                self.slowest_ns.pop();
+            }
         }
         if t_cmd > h.t_sample_ns + PERIOD_NS {
             self.deadline_misses += 1;
@@ -212,6 +287,10 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
     s.late_samples = acc.late_samples;
     s.latency_us = acc.latency.percentiles_us();
     s.latency_on_time_us = acc.latency_on_time.percentiles_us();
+    if acc.latency_on_time.count > 0 {
+        let n = (acc.latency_on_time.count / 100).max(1) as usize;
+        s.latency_tail = LatencyTail::of(acc.slowest_ns.into_iter().map(|r| r.0).collect(), n);
+    }
     let hop_p = acc.hops.clone().map(|h| h.percentiles_us());
     for (i, st) in [
         Stage::Sensing,
@@ -330,9 +409,27 @@ impl Summary {
                 hop, p.p50, p.p99, p.max
             ));
         }
+        let t = &self.latency_tail;
+        if t.samples > 0 {
+            let by: Vec<String> = t
+                .largest_part
+                .iter()
+                .filter(|(_, n)| **n > 0)
+                .map(|(p, n)| format!("{p} {n}"))
+                .collect();
+            o.push_str(&format!(
+                "  on-time tail (slowest 1 %: {} samples ≥ {:.1} µs): largest part median {:.1} \
+                 µs, the rest {:.1} µs; largest part was {}\n",
+                t.samples,
+                t.threshold_us,
+                t.largest_part_median_us,
+                t.rest_median_us,
+                by.join(", ")
+            ));
+        }
         for (stage, p) in &self.stage_cost_us {
             o.push_str(&format!(
-                "  cost {:<12} p50 {:>6.2}  p99 {:>7.2}  max {:>8.1}  µs\n",
+                "  cost {:<20} p50 {:>6.2}  p99 {:>7.2}  max {:>8.1}  µs\n",
                 stage, p.p50, p.p99, p.max
             ));
         }
@@ -396,5 +493,48 @@ impl Summary {
             o.push_str(&format!("FAILED: {f}\n"));
         }
         o
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A command of sample `seq` whose parts (instrument, four hops) took `parts_ns`.
+    fn command(seq: u64, parts_ns: [u64; 5]) -> CommandSample {
+        let mut c = CommandSample::default();
+        c.header.seq = seq;
+        c.header.t_sample_ns = 1_000_000_000 + seq * PERIOD_NS;
+        let mut t = c.header.t_sample_ns;
+        for (i, p) in parts_ns.iter().enumerate() {
+            t += p;
+            c.header.t_pub_ns[i] = t;
+        }
+        c
+    }
+
+    /// 1 % of the samples lose 300 µs in the tremor hop, the rest run at 40 µs: the tail is
+    /// those samples, each with the tremor hop as its largest part and the other parts at
+    /// their usual 40 − 8 µs.
+    #[test]
+    fn the_tail_names_the_part_that_took_the_time() {
+        let mut acc = Acc::default();
+        let fast = [4_000, 9_000, 9_000, 8_000, 10_000];
+        let slow = [4_000, 9_000, 9_000, 308_000, 10_000];
+        for seq in 0..20_000 {
+            acc.command(&command(seq, if seq % 100 == 7 { slow } else { fast }));
+        }
+        let slowest = acc.slowest_ns.iter().map(|r| r.0).collect();
+        let t = LatencyTail::of(slowest, 200);
+        assert_eq!(t.samples, 200, "{t:?}");
+        assert_eq!(t.largest_part["tremor"], 200, "{t:?}");
+        assert!((t.threshold_us - 340.0).abs() < 1e-9, "{t:?}");
+        assert!((t.largest_part_median_us - 308.0).abs() < 1e-9, "{t:?}");
+        assert!((t.rest_median_us - 32.0).abs() < 1e-9, "{t:?}");
+        // A safe-state command (repeating an old header) is no response: not counted.
+        let mut stale = command(20_000, slow);
+        stale.header.flags |= flags::STALE_INPUT;
+        acc.command(&stale);
+        assert_eq!(acc.latency_on_time.count, 20_000);
     }
 }
