@@ -7,7 +7,7 @@ use std::path::Path;
 use std::time::Instant;
 use steadytip_contract::{flags, Payload, PERIOD_NS};
 use steadytip_models::hysteresis::HysteresisModelFile;
-use steadytip_models::{Pipeline, PipelineConfig};
+use steadytip_models::{Pipeline, PipelineConfig, PIPELINE_PARTS};
 use steadytip_record::{LogOptions, LogWriter};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::hist::Hist;
@@ -67,47 +67,26 @@ pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
         Ok(w.write(T::CHANNEL, s, t)?)
     }
     // Compute time of each stage per sample: what the chain costs without IPC or scheduling,
-    // to read beside the multi-process hop latencies. The estimation's inertial chain runs
-    // after its state is out, so it has a row of its own, off the path.
-    let mut cost: Vec<(&str, Hist)> = [
-        "instrument",
-        "sensing",
-        "estimation",
-        "tremor",
-        "actuation",
-        "inertial (off path)",
-    ]
-    .into_iter()
-    .map(|name| (name, Hist::default()))
-    .collect();
-    let mut timed = |i: usize, t0: u64| cost[i].1.record(now_ns().saturating_sub(t0));
+    // to read beside the multi-process hop latencies.
+    let mut cost: Vec<(&str, Hist)> = std::iter::once("instrument")
+        .chain(PIPELINE_PARTS)
+        .map(|name| (name, Hist::default()))
+        .collect();
     for k in 0..n {
         let t = k * PERIOD_NS;
         let t0 = now_ns();
         let (mut raw, mut truth) = inst.sample(k);
-        timed(0, t0);
+        cost[0].1.record(now_ns().saturating_sub(t0));
         for h in [&mut raw.header, &mut truth.header] {
             h.t_sample_ns = t;
             if k + 1 == n {
                 h.flags |= flags::END_OF_RUN;
             }
         }
-        let t0 = now_ns();
-        let cal = pipe.sensing.step(&raw);
-        timed(1, t0);
-        let t0 = now_ns();
-        let state = pipe.estimator.step(&cal);
-        timed(2, t0);
-        let t0 = now_ns();
-        pipe.estimator.step_inertial(&cal);
-        timed(5, t0);
-        let t0 = now_ns();
-        let intent = pipe.tremor.step(&state);
-        timed(3, t0);
-        let t0 = now_ns();
-        let cmd = pipe.controller.step(&intent, &state);
-        pipe.estimator.observe_command(&cmd);
-        timed(4, t0);
+        let ((cal, state, intent, cmd), parts_ns) = pipe.step_timed(&raw, now_ns);
+        for (c, ns) in cost[1..].iter_mut().zip(parts_ns) {
+            c.1.record(ns);
+        }
         inst.apply(&cmd);
         put(&mut w, &raw, t)?;
         put(&mut w, &cal, t)?;

@@ -302,8 +302,9 @@ impl Estimator {
     }
 
     /// The seed-000 inertial chain on sample `cal`, after its state is out (it feeds no
-    /// controller, so it is kept off the control path: measured here, the command came
-    /// 3–4 µs sooner). Its result goes into the next state's `imu_*` fields and is returned.
+    /// controller, so it is kept off the control path: measured here, the command came 2–8 µs
+    /// sooner, README "Latency"). Its result goes into the next state's `imu_*` fields and is
+    /// returned.
     /// A non-finite result is not kept (the chain's own guards make one unreachable).
     pub fn step_inertial(&mut self, cal: &CalibratedSample) -> InertialOutput {
         let input = InertialInput {

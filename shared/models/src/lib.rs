@@ -112,19 +112,52 @@ impl Pipeline {
     }
 
     /// Runs sample k through all four stages; the command is for sample k.
-    pub fn step(
+    pub fn step(&mut self, raw: &RawSample) -> StageOutputs {
+        self.step_timed(raw, || 0).0
+    }
+
+    /// As [`Self::step`], with the time each part took by `clock` (ns), in the order of
+    /// [`PIPELINE_PARTS`]: the estimation's inertial chain is a part of its own, as the
+    /// estimation process runs it after publishing `state` (off the control path).
+    pub fn step_timed(
         &mut self,
         raw: &RawSample,
-    ) -> (CalibratedSample, StateSample, IntentSample, CommandSample) {
+        clock: impl Fn() -> u64,
+    ) -> (StageOutputs, [u64; 5]) {
+        let mut cost_ns = [0; 5];
+        let mut t = clock();
+        let mut lap = |i: usize| {
+            let now = clock();
+            cost_ns[i] = now.saturating_sub(t);
+            t = now;
+        };
         let cal = self.sensing.step(raw);
+        lap(0);
         let state = self.estimator.step(&cal);
+        lap(1);
         self.estimator.step_inertial(&cal);
+        lap(2);
         let intent = self.tremor.step(&state);
+        lap(3);
         let cmd = self.controller.step(&intent, &state);
+        // The estimation process reads the commands before its next sample (tip fusion).
         self.estimator.observe_command(&cmd);
-        (cal, state, intent, cmd)
+        lap(4);
+        ((cal, state, intent, cmd), cost_ns)
     }
 }
+
+/// What the four stages publish for one sample.
+pub type StageOutputs = (CalibratedSample, StateSample, IntentSample, CommandSample);
+
+/// The parts [`Pipeline::step_timed`] times, in order.
+pub const PIPELINE_PARTS: [&str; 5] = [
+    "sensing",
+    "estimation",
+    "inertial (off path)",
+    "tremor",
+    "actuation",
+];
 
 #[cfg(test)]
 mod tests {
