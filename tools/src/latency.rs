@@ -87,6 +87,8 @@ pub struct LatencyReport {
     pub ipc_chain: Option<ChainReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
+    /// The pipeline's slowest 1 % of on-time samples by the part that took the time.
+    pub pipeline_tail: summary::LatencyTail,
     /// Each CPU's steadiness, measured before the chains (`baseline::cpu_steadiness`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub cpu_steadiness: Vec<baseline::CpuSteadiness>,
@@ -222,6 +224,7 @@ pub fn run(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliE
             udp_chain: udp,
             ipc_chain: ipc,
             ratios,
+            pipeline_tail: s.latency_tail.clone(),
             cpu_steadiness,
         },
         plots,
@@ -256,6 +259,9 @@ impl LatencyReport {
     pub fn table(&self) -> String {
         let mut s = format!("source: {}\n", self.source);
         s += &chain_table("pipeline (iceoryx2)", &self.pipeline);
+        if let Some(line) = self.pipeline_tail.line() {
+            s += &line;
+        }
         if let Some(u) = &self.udp_chain {
             s += &chain_table("baseline: same chain over UDP loopback", u);
         }

@@ -89,6 +89,17 @@ fn live_with_baselines_reports_every_chain_and_plots() {
     for hop in ["sensing", "estimation", "tremor", "actuation"] {
         assert_eq!(ipc[hop]["count"], r["ipc_chain"]["samples"], "{hop}: {ipc}");
     }
+    // The pipeline's tail: 1 % of its on-time samples, each counted under one part.
+    let tail = &r["pipeline_tail"];
+    let n = tail["samples"].as_u64().unwrap();
+    assert!(n >= 10, "{tail}");
+    let by: u64 = tail["largest_part"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(by, n, "{tail}");
     // Every CPU's steadiness: 4000 repetitions of the fixed work, a positive duration, a
     // slowed share that is a fraction.
     let cpus = r["cpu_steadiness"].as_array().expect("cpu_steadiness");

@@ -118,6 +118,28 @@ pub struct LatencyTail {
 }
 
 impl LatencyTail {
+    /// The one-line report `run` and `latency` print (none for a run without samples).
+    pub fn line(&self) -> Option<String> {
+        if self.samples == 0 {
+            return None;
+        }
+        let by: Vec<String> = self
+            .largest_part
+            .iter()
+            .filter(|(_, n)| **n > 0)
+            .map(|(p, n)| format!("{p} {n}"))
+            .collect();
+        Some(format!(
+            "  on-time tail (slowest 1 %: {} samples ≥ {:.1} µs): largest part median {:.1} µs, \
+             the rest {:.1} µs; largest part was {}\n",
+            self.samples,
+            self.threshold_us,
+            self.largest_part_median_us,
+            self.rest_median_us,
+            by.join(", ")
+        ))
+    }
+
     /// The `n` slowest of `slowest` (total latency, parts), ns.
     fn of(mut slowest: Vec<(u64, [u64; 5])>, n: usize) -> LatencyTail {
         slowest.sort_unstable_by(|a, b| b.cmp(a));
@@ -409,23 +431,8 @@ impl Summary {
                 hop, p.p50, p.p99, p.max
             ));
         }
-        let t = &self.latency_tail;
-        if t.samples > 0 {
-            let by: Vec<String> = t
-                .largest_part
-                .iter()
-                .filter(|(_, n)| **n > 0)
-                .map(|(p, n)| format!("{p} {n}"))
-                .collect();
-            o.push_str(&format!(
-                "  on-time tail (slowest 1 %: {} samples ≥ {:.1} µs): largest part median {:.1} \
-                 µs, the rest {:.1} µs; largest part was {}\n",
-                t.samples,
-                t.threshold_us,
-                t.largest_part_median_us,
-                t.rest_median_us,
-                by.join(", ")
-            ));
+        if let Some(line) = self.latency_tail.line() {
+            o.push_str(&line);
         }
         for (stage, p) in &self.stage_cost_us {
             o.push_str(&format!(
