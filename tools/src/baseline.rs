@@ -70,7 +70,8 @@ pub fn cpu_steadiness(repetitions: u64) -> Vec<CpuSteadiness> {
     (0..steadytip_runtime::rt::cpu_count())
         .filter_map(|cpu| {
             std::thread::spawn(move || {
-                steadytip_runtime::rt::setup(Some(cpu), false);
+                // A CPU this process may not run on is left out, not measured elsewhere.
+                steadytip_runtime::rt::pin_to_cpu(cpu).ok()?;
                 let mut durations = Vec::with_capacity(repetitions as usize);
                 let mut x = 1.0_f64;
                 for _ in 0..repetitions {
@@ -90,14 +91,15 @@ pub fn cpu_steadiness(repetitions: u64) -> Vec<CpuSteadiness> {
                     .iter()
                     .filter(|d| **d as f64 > SLOW_FACTOR * median_ns)
                     .count();
-                CpuSteadiness {
+                Some(CpuSteadiness {
                     cpu,
                     work_us: h.percentiles_us(),
                     slowed_fraction: slowed as f64 / durations.len().max(1) as f64,
-                }
+                })
             })
             .join()
             .ok()
+            .flatten()
         })
         .collect()
 }

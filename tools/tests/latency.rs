@@ -105,7 +105,8 @@ fn live_with_baselines_reports_every_chain_and_plots() {
     let cpus = r["cpu_steadiness"].as_array().expect("cpu_steadiness");
     assert!(!cpus.is_empty(), "{r}");
     for (i, c) in cpus.iter().enumerate() {
-        assert_eq!(c["cpu"], i, "{c}");
+        // CPUs in order (one this process may not use is left out).
+        assert!(c["cpu"].as_u64().unwrap() >= i as u64, "{c}");
         assert_eq!(c["work_us"]["count"], 4000, "{c}");
         assert!(c["work_us"]["p50"].as_f64().unwrap() > 0.0, "{c}");
         let f = c["slowed_fraction"].as_f64().unwrap();

@@ -79,7 +79,8 @@ pub fn unpin() -> std::io::Result<()> {
     Ok(())
 }
 
-fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+/// Pin the calling thread to `cpu`; the error names the CPU and why.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
     if cpu >= cpu_count() || cpu >= libc::CPU_SETSIZE as usize {
         return Err(format!(
             "cpu {cpu} does not exist here ({} CPUs): not pinned",
