@@ -104,6 +104,21 @@ pub fn cpu_steadiness(repetitions: u64) -> Vec<CpuSteadiness> {
         .collect()
 }
 
+impl ChainHists {
+    /// One sample that reached the end of the chain: sampled at `t_sample_ns`, published by
+    /// each stage at `t_pub_ns`.
+    fn record(&mut self, t_sample_ns: u64, t_pub_ns: &[u64]) {
+        let t_cmd = t_pub_ns[STAGES - 1];
+        self.end_to_end.record(t_cmd.saturating_sub(t_sample_ns));
+        if t_cmd > t_sample_ns + PERIOD_NS {
+            self.deadline_misses += 1;
+        }
+        for i in 1..STAGES {
+            self.hops[i - 1].record(t_pub_ns[i].saturating_sub(t_pub_ns[i - 1]));
+        }
+    }
+}
+
 /// Run the 2 kHz ticker alone for `samples` ticks on `cpu`.
 pub fn bare_timer(samples: u64, cpu: Option<usize>, spin_ns: u64) -> ChainHists {
     let (tx, rx) = std::sync::mpsc::channel();
@@ -260,15 +275,7 @@ pub fn udp_chain(samples: u64, cpu: Option<usize>, spin_ns: u64) -> Result<Chain
                 continue;
             }
             got += 1;
-            let t_sample = s[1];
-            let t_cmd = s[2 + STAGES - 1];
-            h.end_to_end.record(t_cmd.saturating_sub(t_sample));
-            if t_cmd > t_sample + PERIOD_NS {
-                h.deadline_misses += 1;
-            }
-            for i in 1..STAGES {
-                h.hops[i - 1].record(s[2 + i].saturating_sub(s[2 + i - 1]));
-            }
+            h.record(s[1], &s[2..2 + STAGES]);
         }
         // A sample that never arrived missed its deadline too.
         h.deadline_misses += samples.saturating_sub(got);
@@ -399,14 +406,7 @@ pub fn ipc_chain(samples: u64, cpu: Option<usize>, spin_ns: u64) -> Result<Chain
                     return Ok(false);
                 }
                 got += 1;
-                let t_cmd = hd.t_pub_ns[STAGES - 1];
-                h.end_to_end.record(t_cmd.saturating_sub(hd.t_sample_ns));
-                if t_cmd > hd.t_sample_ns + PERIOD_NS {
-                    h.deadline_misses += 1;
-                }
-                for i in 1..STAGES {
-                    h.hops[i - 1].record(hd.t_pub_ns[i].saturating_sub(hd.t_pub_ns[i - 1]));
-                }
+                h.record(hd.t_sample_ns, &hd.t_pub_ns);
             }
             // 5 s of silence: the chain is broken; what did not arrive counts as missed.
             Ok(idle < 100)

@@ -155,7 +155,8 @@ pub fn run(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliE
         spin_ns
     };
     let mut plots = Vec::new();
-    // 2 s of the fixed work per CPU at the 2 kHz pace, before anything of ours runs.
+    // 4000 repetitions of the fixed work per CPU at the 2 kHz pace (~1 s each), before
+    // anything of ours runs.
     let cpu_steadiness = if a.baseline {
         baseline::cpu_steadiness(4000)
     } else {
