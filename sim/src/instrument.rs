@@ -259,6 +259,9 @@ impl Instrument {
             handle_pos_m: arr(pose.handle_pos_m),
             handle_quat: quat_arr(&r),
             piezo_ext_m: self.manipulator.extension_m(),
+            // The process shell fills these in: they are about the instrument's inputs.
+            command_pid: 0,
+            motion_limited: 0,
         };
         (raw, truth)
     }

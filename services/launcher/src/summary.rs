@@ -86,6 +86,22 @@ pub struct Summary {
     pub truncated_segments: usize,
     pub record: Option<String>,
     pub failure: Option<String>,
+    /// Why the run degraded, one plain sentence each; empty for a clean run. `steadytip run`
+    /// exits 1 when it is not empty.
+    pub degraded: Vec<String>,
+    /// Tracking commands (not the safe state) computed from an input older than its
+    /// deadline (two periods) when they were published. Must be 0.
+    pub stale_commands_acted: u64,
+    /// Commands the instrument's own motion limit (tip speed and acceleration on its own
+    /// clock) had to cut. Must be 0.
+    pub motion_limit_violations: u64,
+    /// Commands from a process other than this run's actuation that reached the actuators.
+    /// Must be 0.
+    pub rogue_commands_applied: u64,
+    /// Samples from outside processes that the pipeline's processes dropped (the owner table).
+    pub rogue_commands_rejected: u64,
+    /// How far the instrument fell behind its own real-time schedule at worst, s.
+    pub fell_behind_s: f64,
     /// The histograms behind the latency figures, for tools that plot or merge them.
     #[serde(skip)]
     pub hists: LatencyHists,

@@ -120,6 +120,12 @@ pub struct Supervisor {
     stopping: bool,
     /// Keeps what a dying process or logger would take with it (standby.rs; realtime only).
     standby: Option<crate::standby::Standby>,
+    /// The run's owner table (`steadytip_runtime::owners`): rewritten at every (re)start, so
+    /// each process takes samples only from the processes this launcher started.
+    owners_path: PathBuf,
+    /// Every pid this launcher started, per process, in start order (the log's `command_pid`
+    /// is checked against it).
+    pub started_pids: BTreeMap<&'static str, Vec<i32>>,
     /// Pids sent SIGKILL and not reaped yet: a second fault on one of them is skipped (it
     /// would be a kill without a death of its own; the 100-kill soak drew one).
     killed: Vec<i32>,
@@ -153,9 +159,26 @@ impl Supervisor {
         p.pid = Some(child.id() as i32);
         p.started = Instant::now();
         p.restart_at = None;
+        let name = p.name;
         // The reaper thread collects the exit status; the Child handle is not needed.
         drop(child);
-        Ok(())
+        self.started_pids
+            .entry(name)
+            .or_default()
+            .push(self.procs[i].pid.unwrap_or(0));
+        // Before the new process has opened its ports (exec is done, its bus is not), so its
+        // first sample is already its own.
+        self.write_owners()
+    }
+
+    fn write_owners(&self) -> Result<(), LaunchError> {
+        let owners: Vec<(&str, u32)> = self
+            .procs
+            .iter()
+            .filter_map(|p| Some((p.name, p.pid? as u32)))
+            .collect();
+        steadytip_runtime::owners::Owners::write(&self.owners_path, &owners)
+            .map_err(|e| LaunchError::Io(format!("write {}: {e}", self.owners_path.display())))
     }
 
     /// Handle one reaped child. Returns a fatal reason if the run cannot go on.
@@ -167,6 +190,9 @@ impl Supervisor {
         let stopping = self.stopping;
         let p = &mut self.procs[i];
         p.pid = None;
+        // A dead process owns nothing: its pid may be the next stranger's.
+        let _ = self.write_owners();
+        let p = &mut self.procs[i];
         if clean && (p.name == "instrument" || stopping) {
             p.finished = true;
             return None;
@@ -455,7 +481,11 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
     for w in steadytip_runtime::rt::setup(cfg.run.logger_cpu, false) {
         stderr_line(&format!("steadytip run: warning: {w}"));
     }
-    let bus = Bus::open(&cfg.run.instance, "launcher", cfg.run.clock)?;
+    let owners_path = run_dir.join("owners");
+    steadytip_runtime::owners::Owners::write(&owners_path, &[])
+        .map_err(|e| LaunchError::Io(format!("write {}: {e}", owners_path.display())))?;
+    let mut bus = Bus::open(&cfg.run.instance, "launcher", cfg.run.clock)?;
+    bus.set_owners(Some(steadytip_runtime::owners::Owners::open(&owners_path)));
     let health: Vec<(usize, Input<HealthSample>)> = PROCESSES
         .iter()
         .enumerate()
@@ -475,6 +505,8 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
             cfg_path.display().to_string(),
             "--clock".into(),
             cfg.run.clock.as_str().into(),
+            "--owners".into(),
+            owners_path.display().to_string(),
         ];
         let cpu = if name == "logger" {
             cfg.run.logger_cpu
@@ -541,6 +573,8 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         verbose: opts.verbose,
         stopping: false,
         killed: Vec::new(),
+        owners_path: owners_path.clone(),
+        started_pids: BTreeMap::new(),
         standby: match cfg.run.clock {
             steadytip_runtime::ClockMode::Realtime => {
                 Some(crate::standby::Standby::open(&bus, &run_dir, &PROCESSES)?)

@@ -79,10 +79,12 @@ pub fn all() -> Vec<Layout> {
         layout::<TruthSample>(fields!(TruthSample;
             header: "Header", tip_pos_m: "f64[3]", null_tip_pos_m: "f64[3]",
             intent_pos_m: "f64[3]", tremor_m: "f64[3]", handle_pos_m: "f64[3]",
-            handle_quat: "f64[4]", piezo_ext_m: "f64[3]")),
+            handle_quat: "f64[4]", piezo_ext_m: "f64[3]", command_pid: "u32",
+            motion_limited: "u32")),
         layout::<HealthSample>(fields!(HealthSample;
             header: "Header", pid: "u32", state: "u32", processed: "u64", flagged: "u64",
-            last_seq: "u64")),
+            last_seq: "u64", foreign_rejected: "u64", stale_refused: "u64",
+            motion_limited: "u64")),
     ]
 }
 

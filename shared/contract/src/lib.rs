@@ -306,6 +306,13 @@ pub struct TruthSample {
     pub handle_quat: [f64; 4],
     /// Extension of each piezo stack, m.
     pub piezo_ext_m: [f64; 3],
+    /// Process id of the publisher of the last command the instrument applied (0: none yet).
+    /// The instrument takes commands only from the actuation process its launcher started;
+    /// this field lets a log reader check that against the launcher's own record.
+    pub command_pid: u32,
+    /// Commands whose motion the instrument's own limit (tip speed and acceleration on its
+    /// clock) cut since it started.
+    pub motion_limited: u32,
 }
 payload!(TruthSample, "truth", "steadytip.TruthSample");
 
@@ -341,11 +348,31 @@ pub struct HealthSample {
     pub flagged: u64,
     /// `seq` of the newest input handled.
     pub last_seq: u64,
+    /// Samples dropped on arrival since start because their publisher is not the process
+    /// that owns the channel (an outside process on our channels).
+    pub foreign_rejected: u64,
+    /// Inputs not acted on since start because they were older than their deadline.
+    pub stale_refused: u64,
+    /// Commands cut by the instrument's own motion limit since start (instruments only).
+    pub motion_limited: u64,
 }
 payload!(HealthSample, "health", "steadytip.HealthSample");
 
 /// The channels of the control path and the simulator, in process-graph order.
 pub const CHANNELS: [&str; 6] = ["raw", "calibrated", "state", "intent", "command", "truth"];
+
+/// The process that publishes `channel` (`health/<process>`: that process). Every other
+/// publisher on a channel is foreign: subscribers given the run's owner table drop its samples.
+pub fn publisher_of(channel: &str) -> Option<&str> {
+    match channel {
+        "raw" | "truth" => Some("instrument"),
+        "calibrated" => Some("sensing"),
+        "state" => Some("estimation"),
+        "intent" => Some("tremor"),
+        "command" => Some("actuation"),
+        c => c.strip_prefix("health/"),
+    }
+}
 
 /// Full iceoryx2 service name of a channel: `<instance>/<channel>`.
 pub fn service_name(instance: &str, channel: &str) -> String {

@@ -47,6 +47,10 @@ pub struct ServiceArgs {
     /// process warns and runs on.
     #[arg(long, default_value_t = 0)]
     pub rt_priority: u8,
+    /// The run's owner table (written by the launcher): samples from any other publisher of
+    /// a channel are dropped and counted. Without it every publisher is taken.
+    #[arg(long)]
+    pub owners: Option<std::path::PathBuf>,
 }
 
 /// The arguments the launcher gives every instrument (simulator, replay, bridge), flattened

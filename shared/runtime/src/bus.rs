@@ -18,6 +18,8 @@ pub const BUFFER_SAMPLES: usize = 2048;
 pub const HISTORY_SAMPLES: usize = 2048;
 /// Subscribers per channel: the stage, the logger, tools and outside clients.
 pub const MAX_SUBSCRIBERS: usize = 8;
+/// Publishers per channel: ours plus spare slots (see [`Qos::max_publishers`]).
+pub const MAX_PUBLISHERS: usize = 4;
 /// Nodes per service: all processes of a pipeline plus tools and restarts in flight.
 pub const MAX_NODES: usize = 16;
 
@@ -26,7 +28,10 @@ pub const MAX_NODES: usize = 16;
 pub struct Qos {
     pub buffer: usize,
     pub history: usize,
-    /// Exactly one publisher: no second process can publish into the control path.
+    /// Publishers a channel admits. One is ours; the others are slots an outside process can
+    /// take without locking our restarted process out (with one slot, a stray publisher that
+    /// grabbed it when ours died kept ours from ever publishing again). What keeps outside
+    /// samples out of the control path is the owner table (`owners.rs`), not the slot count.
     pub max_publishers: usize,
     pub max_subscribers: usize,
     /// Realtime: a full buffer drops its oldest sample (a stalled logger must never stall the
@@ -41,7 +46,7 @@ impl Qos {
         Qos {
             buffer: if health { 64 } else { BUFFER_SAMPLES },
             history: if health { 0 } else { HISTORY_SAMPLES },
-            max_publishers: 1,
+            max_publishers: MAX_PUBLISHERS,
             max_subscribers: MAX_SUBSCRIBERS,
             // Health never blocks: the logger subscribes to its own health.
             safe_overflow: health || mode == ClockMode::Realtime,
@@ -66,6 +71,8 @@ pub struct Bus {
     instance: String,
     mode: ClockMode,
     handoff: bool,
+    /// The run's owner table: inputs opened after [`Bus::set_owners`] drop foreign samples.
+    owners: Option<std::rc::Rc<crate::owners::Owners>>,
 }
 
 type PsFactory<T> =
@@ -89,7 +96,14 @@ impl Bus {
             instance: instance.to_string(),
             mode,
             handoff: false,
+            owners: None,
         })
+    }
+
+    /// Take samples only from the processes the run's owner table names for each channel
+    /// (`owners.rs`); inputs opened before this call take every sample.
+    pub fn set_owners(&mut self, owners: Option<crate::owners::Owners>) {
+        self.owners = owners.map(std::rc::Rc::new);
     }
 
     /// Yield the CPU after every publish, so that a consumer woken on the same CPU runs at once
@@ -142,14 +156,14 @@ impl Bus {
         self.node
             .service_builder(&self.service_name(channel)?)
             .event()
-            .max_notifiers(1)
+            .max_notifiers(MAX_PUBLISHERS)
             .max_listeners(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
             .map_err(|e| RuntimeError::bus(format!("open event {}/{channel}", self.instance), e))
     }
 
-    /// The single publisher of `channel`. Fails if another live process already publishes it.
+    /// The publisher of `channel`.
     pub fn output<T: Payload>(&self, channel: &str) -> Result<Output<T>, RuntimeError> {
         let q = Qos::of(channel, self.mode);
         let ps = self.pubsub::<T>(channel)?;
@@ -165,7 +179,7 @@ impl Bus {
             .map_err(|e| {
                 RuntimeError::bus(
                     format!(
-                        "publish on {}/{channel} (one publisher per channel)",
+                        "publish on {}/{channel} ({MAX_PUBLISHERS} publishers per channel)",
                         self.instance
                     ),
                     e,
@@ -201,10 +215,15 @@ impl Bus {
                 )?),
                 Role::Recorder | Role::Polled => None,
             };
+        let owner = match (&self.owners, steadytip_contract::publisher_of(channel)) {
+            (Some(o), Some(p)) => Some((o.clone(), p.to_string())),
+            _ => None,
+        };
         Ok(Input {
             subscriber,
             listener,
             channel: channel.to_string(),
+            owner,
         })
     }
 }
@@ -283,13 +302,52 @@ pub struct Input<T: Payload> {
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Option<Listener<ipc::Service>>,
     channel: String,
+    /// The owner table and the process that owns this channel.
+    owner: Option<(std::rc::Rc<crate::owners::Owners>, String)>,
+}
+
+/// A received sample and where it came from.
+#[derive(Debug, Clone, Copy)]
+pub struct Received<T> {
+    pub value: T,
+    /// Process id of the publisher (0 if iceoryx2 could not tell).
+    pub pid: u32,
+    /// Published by the channel's owner (always true for an input without an owner table).
+    pub owned: bool,
 }
 
 impl<T: Payload> Input<T> {
-    /// The next queued sample, copied out of shared memory.
+    /// The next queued sample from the channel's owner, copied out of shared memory; foreign
+    /// samples are dropped and counted (`owners::foreign_rejected`).
     pub fn recv(&self) -> Result<Option<T>, RuntimeError> {
+        while let Some(r) = self.recv_any()? {
+            if r.owned {
+                return Ok(Some(r.value));
+            }
+            crate::owners::count_foreign();
+        }
+        Ok(None)
+    }
+
+    /// The next queued sample whoever published it (the logger keeps foreign ones apart).
+    pub fn recv_any(&self) -> Result<Option<Received<T>>, RuntimeError> {
         match self.subscriber.receive() {
-            Ok(Some(s)) => Ok(Some(*s.payload())),
+            Ok(Some(s)) => {
+                let pid = s
+                    .header()
+                    .node_id()
+                    .pid::<ipc::Service>()
+                    .map_or(0, |p| p.value() as u32);
+                let owned = self
+                    .owner
+                    .as_ref()
+                    .is_none_or(|(table, process)| table.accepts(process, pid));
+                Ok(Some(Received {
+                    value: *s.payload(),
+                    pid,
+                    owned,
+                }))
+            }
             Ok(None) => Ok(None),
             Err(e) => Err(RuntimeError::bus(format!("receive {}", self.channel), e)),
         }

@@ -9,6 +9,7 @@ pub mod config;
 pub mod error;
 pub mod guard;
 pub mod hist;
+pub mod owners;
 pub mod pipe;
 pub mod rt;
 pub mod shell;
@@ -16,7 +17,7 @@ pub mod signals;
 pub mod timer;
 
 pub use args::{ClockMode, InstrumentArgs, ServiceArgs};
-pub use bus::{wait_loop, Bus, Input, Output, Role, Wake};
+pub use bus::{wait_loop, Bus, Input, Output, Received, Role, Wake};
 pub use error::RuntimeError;
 pub use shell::{exit_on_error, stderr_line, Shell};
 pub use timer::{wait_loop_with_timer, DeadlineTimer};

@@ -17,6 +17,8 @@ pub struct Shell {
     flagged: u64,
     last_seq: u64,
     degraded: bool,
+    stale_refused: u64,
+    motion_limited: u64,
 }
 
 impl Shell {
@@ -34,6 +36,7 @@ impl Shell {
         }
         let mut bus = Bus::open(&args.instance, name, args.clock)?;
         bus.set_handoff(args.handoff);
+        bus.set_owners(args.owners.as_deref().map(crate::owners::Owners::open));
         let health = bus.output::<HealthSample>(&health_channel(name))?;
         Ok(Shell {
             bus,
@@ -45,6 +48,8 @@ impl Shell {
             flagged: 0,
             last_seq: 0,
             degraded: false,
+            stale_refused: 0,
+            motion_limited: 0,
         })
     }
 
@@ -66,6 +71,29 @@ impl Shell {
         self.health_tick();
     }
 
+    /// Count inputs not acted on because they were older than their deadline.
+    pub fn stale_refused(&mut self, n: u64) {
+        self.stale_refused += n;
+        if n > 0 {
+            self.degraded = true;
+        }
+    }
+
+    /// Count commands the instrument's own motion limit cut.
+    pub fn motion_limited(&mut self, n: u64) {
+        self.motion_limited += n;
+        if n > 0 {
+            self.degraded = true;
+        }
+    }
+
+    /// Publish health now, whenever the last one went out (a process about to exit: its
+    /// final counts).
+    pub fn health_now(&mut self) {
+        self.next_health_ns = 0;
+        self.health_tick();
+    }
+
     /// Publish health if 100 ms passed since the last one.
     pub fn health_tick(&mut self) {
         let now = now_ns();
@@ -84,6 +112,9 @@ impl Shell {
             processed: self.processed,
             flagged: self.flagged,
             last_seq: self.last_seq,
+            foreign_rejected: crate::owners::foreign_rejected(),
+            stale_refused: self.stale_refused,
+            motion_limited: self.motion_limited,
         };
         self.health_seq += 1;
         self.degraded = false;
