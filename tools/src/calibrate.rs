@@ -3,12 +3,12 @@
 //! (the `raw` channel of an MCAP log: six static ±g positions, then slow rolls) and writes the
 //! calibration file the sensing stage loads (`[sensing] calibration_file`). Static segments and
 //! their gravity directions are found in the voltages themselves; nothing else of the log (no
-//! truth, no sim config) is read. See `steadytip_models::calibration::procedure`.
+//! truth, no sim config) is read. See `steadytip_fit::calibration`.
 
 use crate::CliError;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use steadytip_models::calibration::procedure::{fit_procedure, FitOptions, ProcedureSample};
+use steadytip_fit::calibration::{fit_procedure, FitOptions, ProcedureSample};
 use steadytip_models::calibration::{AccelModel, Calibration, FitInfo};
 use steadytip_models::SensingConfig;
 
@@ -162,7 +162,7 @@ pub fn run(a: CalibrateArgs) -> Result<bool, CliError> {
     );
     println!("accelerometer RMSE per sample, mm/s² (rated noise ADXL-203: 22.1):");
     println!("  model              held-out   in-sample   per channel (held-out)");
-    let line = |name: &str, s: &steadytip_models::calibration::procedure::Score| {
+    let line = |name: &str, s: &steadytip_fit::calibration::Score| {
         println!(
             "  {name:<18} {:>8.1}   {:>9.1}   {}",
             s.held_out_rmse_mps2 * 1e3,

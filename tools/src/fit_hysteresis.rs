@@ -6,14 +6,15 @@
 //! half. The model runs over the whole record (its play states at the start of the second
 //! half come from the first), and only the second half is scored. Every structural choice
 //! (operators, dead-zones, delay) is made inside the first half (see
-//! `steadytip_models::hysteresis::fit`).
+//! `steadytip_fit::hysteresis`).
 
 use crate::CliError;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use steadytip_datasets::piezo::{self, Drive, PiezoRecord};
+use steadytip_fit::{fit, FitOptions};
 use steadytip_models::hysteresis::{
-    fit, simulate_from, ErrorStats, FitOptions, HysteresisModelFile, InverseHysteresis, ModelKind,
+    simulate_from, ErrorStats, HysteresisModelFile, InverseHysteresis, ModelKind,
 };
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

@@ -12,7 +12,8 @@ use std::time::Instant;
 use steadytip_analysis::identify::{
     self, plot, DataTable, EffectKind, Identification, Options, Param, Spec,
 };
-use steadytip_models::hysteresis::{fit, FitOptions, ModelKind};
+use steadytip_fit::{fit, FitOptions};
+use steadytip_models::hysteresis::ModelKind;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Family {

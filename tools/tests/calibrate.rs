@@ -232,7 +232,7 @@ fn linear_only_and_bad_input_exit_2() {
 #[test]
 #[ignore]
 fn diagnose_reference_directions() {
-    use steadytip_models::calibration::procedure::{fit_procedure, FitOptions, ProcedureSample};
+    use steadytip_fit::calibration::{fit_procedure, FitOptions, ProcedureSample};
     let cfg = SimConfig {
         scenario: Scenario::Calibration,
         seed: 1,

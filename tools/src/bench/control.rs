@@ -26,7 +26,8 @@ use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::PathBuf;
 use steadytip_contract::TruthSample;
-use steadytip_models::hysteresis::{fit, ErrorStats, FitOptions, HysteresisModelFile, ModelKind};
+use steadytip_fit::{fit, FitOptions};
+use steadytip_models::hysteresis::{ErrorStats, HysteresisModelFile, ModelKind};
 use steadytip_models::{ControllerKind, Pipeline, PipelineConfig};
 use steadytip_sim::{scenarios, Instrument, SimConfig};
 

@@ -49,8 +49,6 @@ use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen, Vector3};
 use serde::{Deserialize, Serialize};
 use steadytip_contract::ACCEL_AXES;
 
-pub mod procedure;
-
 /// The `format` string of the files this version reads and writes.
 pub const FORMAT: &str = "steadytip-calibration-1";
 

@@ -45,13 +45,76 @@
 //! `delay_s` ahead. The file format is documented in [`file`].
 
 pub mod file;
-pub mod fit;
-mod nnls;
+
+use crate::ModelError;
+use serde::Serialize;
 
 pub use file::{
     CreepSection, DeadZoneSection, FitSection, HysteresisModelFile, ModelKind, PlaySection,
 };
-pub use fit::{fit, simulate, simulate_from, ErrorStats, FitOptions, FitOutcome};
+
+/// Runs the model (including its delay) over a drive record from the demagnetised state at
+/// the input offset: `out[k] = Γ[drive](k − delay)`, the first output held before that.
+pub fn simulate(model: &HysteresisModelFile, drive_v: &[f64]) -> Result<Vec<f64>, ModelError> {
+    simulate_from(model, None, drive_v)
+}
+
+/// As [`simulate`], from rest at `pre_drive_v` (`None`: at the first sample's drive).
+pub fn simulate_from(
+    model: &HysteresisModelFile,
+    pre_drive_v: Option<f64>,
+    drive_v: &[f64],
+) -> Result<Vec<f64>, ModelError> {
+    let mut h = Hysteresis::new(model)?;
+    let dt = 1.0 / model.sample_rate_hz;
+    if let Some(x0) = pre_drive_v.or(drive_v.first().copied()) {
+        h.reset(x0);
+    }
+    let raw: Vec<f64> = drive_v.iter().map(|&x| h.step(x, dt)).collect();
+    let d = (model.delay_s * model.sample_rate_hz).round() as usize;
+    Ok((0..raw.len()).map(|k| raw[k.saturating_sub(d)]).collect())
+}
+
+/// Error of a prediction against a measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ErrorStats {
+    pub rmse_um: f64,
+    pub max_um: f64,
+    /// Peak-to-peak of the measurement, the reference of the percentages.
+    pub pp_um: f64,
+    pub samples: usize,
+}
+
+impl ErrorStats {
+    /// Over paired samples; `None` if empty.
+    pub fn of(pred_um: &[f64], meas_um: &[f64]) -> Option<Self> {
+        let n = pred_um.len().min(meas_um.len());
+        if n == 0 {
+            return None;
+        }
+        let (mut s2, mut mx) = (0.0, 0.0f64);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for (p, m) in pred_um.iter().zip(meas_um) {
+            let e = p - m;
+            s2 += e * e;
+            mx = mx.max(e.abs());
+            lo = lo.min(*m);
+            hi = hi.max(*m);
+        }
+        Some(Self {
+            rmse_um: (s2 / n as f64).sqrt(),
+            max_um: mx,
+            pp_um: hi - lo,
+            samples: n,
+        })
+    }
+    pub fn rmse_pct(&self) -> f64 {
+        100.0 * self.rmse_um / self.pp_um
+    }
+    pub fn max_pct(&self) -> f64 {
+        100.0 * self.max_um / self.pp_um
+    }
+}
 
 /// A bank of play operators sharing one input, with their states.
 #[derive(Debug, Clone, PartialEq)]

@@ -8,9 +8,9 @@
 //! then only touch the p×p problem. A tiny ridge (relative 1e-10) keeps `R` non-singular when
 //! neighbouring play operators are nearly collinear, which they always are.
 
-use crate::ModelError;
 use faer::linalg::solvers::SolveLstsq;
 use faer::Mat;
+use steadytip_models::ModelError;
 
 /// Solves the bounded least-squares problem. `a` is row-major by sample: `a(k, j)` is the
 /// value of feature `j` at sample `k`, given as a closure to avoid a copy. `lower[j]` is

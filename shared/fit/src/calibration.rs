@@ -22,14 +22,14 @@
 //!    scored by a model fitted without it). The linear model is fitted on the six holds only,
 //!    so on the roll segments it is scored out of sample.
 
-use super::{
-    axis_channels, cross_inputs, fit_mag, fit_phen_channel, linear_from_six, Calibration,
-    LinearCal, MagCal, PhenCal, STANDARD_GRAVITY_MPS2,
-};
-use crate::error::ModelError;
 use nalgebra::Vector3;
 use serde::Serialize;
 use steadytip_contract::ACCEL_AXES;
+use steadytip_models::calibration::{
+    axis_channels, cross_inputs, fit_mag, fit_phen_channel, linear_from_six, Calibration,
+    LinearCal, MagCal, PhenCal, STANDARD_GRAVITY_MPS2,
+};
+use steadytip_models::ModelError;
 
 /// One recorded sample: accelerometer volts, magnetometer in nominal µT, temperature °C.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -542,7 +542,7 @@ pub fn fit_procedure(s: &[ProcedureSample], opt: &FitOptions) -> Result<FitResul
             ));
         }
         let mut cal = lin_cal.clone();
-        cal.model = super::AccelModel::Phenomenological;
+        cal.model = steadytip_models::calibration::AccelModel::Phenomenological;
         for _ in 0..opt.iterations {
             let p = fit_phen(&segs, &blocks, &lin_cal, None)?;
             cal.phenomenological = Some(p);
@@ -582,7 +582,7 @@ pub fn fit_procedure(s: &[ProcedureSample], opt: &FitOptions) -> Result<FitResul
     let mut phen_out = [(0.0, 0usize); 6];
     let mut static_samples = 0;
     let mut phen_cal_in = lin_cal.clone();
-    phen_cal_in.model = super::AccelModel::Phenomenological;
+    phen_cal_in.model = steadytip_models::calibration::AccelModel::Phenomenological;
     phen_cal_in.phenomenological = phen.clone();
     for &(si, fb0, fb1) in &folds {
         let sd = &segs[si];

@@ -1,5 +1,5 @@
 //! Identification of the PI family from a drive/displacement record by constrained linear
-//! least squares ([`super::nnls`], faer underneath).
+//! least squares ([`crate::nnls`], faer underneath).
 //!
 //! - Play thresholds sit on a uniform grid over half the drive span,
 //!   `r_i = i · (max − min) / (2 n)`, `i = 0 … n−1` (a threshold of half the span or more
@@ -18,12 +18,15 @@
 //!   held back from the fit data (its last quarter); the model is then refitted on all of the
 //!   fit data. The caller's validation data never takes part in any choice.
 
-use super::nnls::bounded_lsq;
-use super::{DeadZone, HysteresisModelFile, ModelKind};
-use crate::hysteresis::file::{DeadZoneSection, FitSection, PlaySection, FORMAT_VERSION};
-use crate::hysteresis::{Hysteresis, PlayBank};
-use crate::ModelError;
+use crate::nnls::bounded_lsq;
 use serde::Serialize;
+use steadytip_models::hysteresis::file::{
+    default_rate_filter_s, DeadZoneSection, FitSection, PlaySection, FORMAT_VERSION,
+};
+use steadytip_models::hysteresis::{
+    simulate_from, CreepSection, DeadZone, ErrorStats, HysteresisModelFile, ModelKind, PlayBank,
+};
+use steadytip_models::ModelError;
 
 /// What to fit.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,47 +61,6 @@ impl FitOptions {
             creep: false,
             pre_drive_v: None,
         }
-    }
-}
-
-/// Error of a prediction against a measurement.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct ErrorStats {
-    pub rmse_um: f64,
-    pub max_um: f64,
-    /// Peak-to-peak of the measurement, the reference of the percentages.
-    pub pp_um: f64,
-    pub samples: usize,
-}
-
-impl ErrorStats {
-    /// Over paired samples; `None` if empty.
-    pub fn of(pred_um: &[f64], meas_um: &[f64]) -> Option<Self> {
-        let n = pred_um.len().min(meas_um.len());
-        if n == 0 {
-            return None;
-        }
-        let (mut s2, mut mx) = (0.0, 0.0f64);
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for (p, m) in pred_um.iter().zip(meas_um) {
-            let e = p - m;
-            s2 += e * e;
-            mx = mx.max(e.abs());
-            lo = lo.min(*m);
-            hi = hi.max(*m);
-        }
-        Some(Self {
-            rmse_um: (s2 / n as f64).sqrt(),
-            max_um: mx,
-            pp_um: hi - lo,
-            samples: n,
-        })
-    }
-    pub fn rmse_pct(&self) -> f64 {
-        100.0 * self.rmse_um / self.pp_um
-    }
-    pub fn max_pct(&self) -> f64 {
-        100.0 * self.max_um / self.pp_um
     }
 }
 
@@ -215,28 +177,6 @@ pub fn fit(
     })
 }
 
-/// Runs the model (including its delay) over a drive record from the demagnetised state at
-/// the input offset: `out[k] = Γ[drive](k − delay)`, the first output held before that.
-pub fn simulate(model: &HysteresisModelFile, drive_v: &[f64]) -> Result<Vec<f64>, ModelError> {
-    simulate_from(model, None, drive_v)
-}
-
-/// As [`simulate`], from rest at `pre_drive_v` (`None`: at the first sample's drive).
-pub fn simulate_from(
-    model: &HysteresisModelFile,
-    pre_drive_v: Option<f64>,
-    drive_v: &[f64],
-) -> Result<Vec<f64>, ModelError> {
-    let mut h = Hysteresis::new(model)?;
-    let dt = 1.0 / model.sample_rate_hz;
-    if let Some(x0) = pre_drive_v.or(drive_v.first().copied()) {
-        h.reset(x0);
-    }
-    let raw: Vec<f64> = drive_v.iter().map(|&x| h.step(x, dt)).collect();
-    let d = (model.delay_s * model.sample_rate_hz).round() as usize;
-    Ok((0..raw.len()).map(|k| raw[k.saturating_sub(d)]).collect())
-}
-
 struct Data<'a> {
     x: &'a [f64],
     z: &'a [f64],
@@ -309,7 +249,7 @@ impl<'a> Data<'a> {
             )));
         }
         // Mirrors the model: the rate at sample k is that of the interval before k − 1 → k.
-        let tau = super::file::default_rate_filter_s();
+        let tau = default_rate_filter_s();
         let mut rho = vec![0.0; x.len()];
         for k in 1..x.len() {
             let before = if k >= 2 { x[k - 2] } else { pre_v };
@@ -547,14 +487,14 @@ impl<'a> Data<'a> {
                 weights_um_per_v: weights,
                 rate_coeffs_um_s_per_v2: rate_coeffs,
                 max_rate_v_per_s: if rd { self.rho_max } else { 0.0 },
-                rate_filter_s: super::file::default_rate_filter_s(),
+                rate_filter_s: default_rate_filter_s(),
             },
             deadzone: DeadZoneSection {
                 origin_um: dz.origin(),
                 thresholds_um: dz.thresholds().to_vec(),
                 weights: dz.weights().to_vec(),
             },
-            creep: super::CreepSection {
+            creep: CreepSection {
                 time_constants_s: CREEP_TIME_CONSTANTS_S[..q].to_vec(),
                 gains_um_per_v: ex[..q].to_vec(),
             },

@@ -8,9 +8,10 @@
 //!   with white noise σ the prediction error against the truth is of order σ·√(p/N) ≪ σ.
 
 use proptest::prelude::*;
+use steadytip_fit::{fit, FitOptions};
 use steadytip_models::hysteresis::{
-    fit, simulate, CreepSection, DeadZoneSection, FitOptions, Hysteresis, HysteresisModelFile,
-    InverseHysteresis, ModelKind, PiOperator, PlaySection,
+    simulate, CreepSection, DeadZoneSection, Hysteresis, HysteresisModelFile, InverseHysteresis,
+    ModelKind, PiOperator, PlaySection,
 };
 use steadytip_models::ModelError;
 
