@@ -9,7 +9,7 @@ constant rotation A. It is estimated ONCE per filter from the static first 3 s a
 q_vicon[k]* ⊗ A ⊗ q_est[k]. RMS and max over the whole file.
 
 `ahrs` is run with its defaults; its EKF expects the gravity direction, so its accelerometer
-input is negated (as measured in issue 4).
+input is negated.
 
 Usage: ahrs_compare.py [--bin PATH/steadytip] [--data repoIMU.csv] [--assert-better]
 Exit 0 on success; 1 if --assert-better and ours is not below Mahony's RMS (or any check

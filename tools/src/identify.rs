@@ -1,5 +1,5 @@
 //! `steadytip identify`: find the residual of a model, trace it to the effect the model lacks,
-//! add it, and report the validation error before and after each step (issue 7). The method
+//! add it, and report the validation error before and after each step. The method
 //! is `steadytip_analysis::identify`; this file reads the data (CSV with or without a header
 //! row, whitespace/tab/comma separated, or an MCAP log joined by `seq`), sets the family
 //! defaults, prints, writes the report and the extended model.

@@ -1,5 +1,5 @@
-//! `steadytip bench hysteresis`: seed 000's tracking table on the simulator's stack (issue 6,
-//! item 6), short signals.
+//! `steadytip bench hysteresis`: [NTU]'s tracking table on the simulator's stack, short
+//! signals.
 //!
 //! Bounds: the issue's ≤ 1.0 % of p-p for the rate-dependent inverse, and the seed's ordering
 //! (none > rate-independent > rate-dependent). The simulated loop is ~15 % of the stroke

@@ -2,7 +2,7 @@
 //!
 //! The real-data bounds are the issue's: the validation RMSE of the best model must meet the
 //! ≤ 0.2 µm goal, and every hysteresis model must beat the linear one by the margin hysteresis
-//! (~15 % of the stroke, seed 000) leaves to gain.
+//! (~15 % of the stroke, [NTU]) leaves to gain.
 
 mod common;
 

@@ -298,7 +298,7 @@ fn actuator_error_um(rec: &Path) -> f64 {
     (sq / n as f64).sqrt() * 1e6
 }
 
-/// Closing the loop (issue 7, item 4): identify the actuator blind on an open-loop recording
+/// Closing the loop: identify the actuator blind on an open-loop recording
 /// with every stack effect of the simulator on, write the model with `--out`, and run the
 /// pipeline with it as `actuation.hysteresis_file`: the actuator's tracking error (the stage
 /// the model serves; the tip error also carries estimation and tremor-filter errors) falls

@@ -1,4 +1,4 @@
-//! Blind identification of every effect of the library (issue 7). Each case makes data with
+//! Blind identification of every effect of the library. Each case makes data with
 //! exactly one effect present and undeclared, writes it as a CSV with column names the tool has
 //! never seen, and runs `steadytip identify` with its default settings; the tool must name
 //! that effect first, and the steps naming it must remove at least half of the validation

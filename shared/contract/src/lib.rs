@@ -1,4 +1,4 @@
-//! The wire contract of steadytip: the only thing processes share (ARCHITECTURE.md, principle 2).
+//! The wire contract of steadytip: the only thing processes share (docs/architecture.md, principle 2).
 //!
 //! Every payload is fixed-size `#[repr(C)]`, carries a [`Header`] first, names its units in its
 //! field names and has a stable iceoryx2 type name so that programs in other languages (the

@@ -73,7 +73,7 @@ fn stage(c: &mut Criterion) {
             KinematicsSolver::LevenbergMarquardt,
             TrackerFilter::Ca,
         ),
-        // The seed-001 15-state tip and handle filters in place of the CA ones.
+        // The [Micron] 15-state tip and handle filters in place of the CA ones.
         (
             "gauss_newton_seed15",
             KinematicsSolver::GaussNewton,

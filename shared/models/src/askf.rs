@@ -1,4 +1,4 @@
-//! The seed's augmented-state Kalman filter (seed 000, "Augmented State Kalman Filtering"), one
+//! The seed's augmented-state Kalman filter ([NTU], "Augmented State Kalman Filtering"), one
 //! per world axis: the accelerometer-derived motion and the accelerometer's drifting bias in one
 //! state, so that the bias is estimated instead of integrated.
 //!

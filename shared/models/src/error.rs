@@ -1,6 +1,6 @@
 //! The one error type of the crate, and the range checks every config shares.
 //!
-//! Configuration is refused at start with a message naming the field (ARCHITECTURE.md,
+//! Configuration is refused at start with a message naming the field (docs/architecture.md,
 //! principle 4), so every check takes the dotted path of the field it guards.
 
 /// Why a stage could not be built.

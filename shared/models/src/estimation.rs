@@ -1,5 +1,5 @@
 //! Estimation stage: Kalman-filtered motion of the tip and of the "null tip" from the optical
-//! tracker, and the seed-000 inertial chain (differential kinematics, quaternion KF with TRIAD,
+//! tracker, and the [NTU] inertial chain (differential kinematics, quaternion KF with TRIAD,
 //! gravity removal, augmented-state KF, tip displacement) from the accelerometer array and the
 //! magnetometer ([`crate::inertial`]).
 
@@ -26,7 +26,7 @@ pub enum TrackerFilter {
     /// null tip; the handle pose is passed through and its body rate is the low-passed
     /// quaternion difference.
     Ca,
-    /// Seed 001, section III-A: the 15-state pose filters ([`crate::posekf`]), one on the tip
+    /// [Micron], section III-A: the 15-state pose filters ([`crate::posekf`]), one on the tip
     /// and one on the handle; the null tip is the handle estimate carried along
     /// `tip_offset_body_m`. The stage receives no actuator command, so the tip filter runs
     /// with u = 0 here (eq. 13's input is available to callers of [`PoseKf`]).
@@ -51,7 +51,7 @@ pub struct EstimatorConfig {
     pub rate_lowpass_hz: f64,
     /// The tracker-pose filter: `"ca"` or `"seed15_state"`.
     pub tracker_filter: TrackerFilter,
-    /// Noise model of the seed-001 15-state filters (`[estimation.pose_kf]`), used with
+    /// Noise model of the [Micron] 15-state filters (`[estimation.pose_kf]`), used with
     /// `tracker_filter = "seed15_state"`.
     pub pose_kf: PoseKfConfig,
     /// The inertial chain (`[estimation.inertial]`): rate source, accelerometer geometry and
@@ -301,7 +301,7 @@ impl Estimator {
         out
     }
 
-    /// The seed-000 inertial chain on sample `cal`, after its state is out (it feeds no
+    /// The [NTU] inertial chain on sample `cal`, after its state is out (it feeds no
     /// controller, so it is kept off the control path: measured here, the command came 2–8 µs
     /// sooner, README "Latency"). Its result goes into the next state's `imu_*` fields and is
     /// returned.

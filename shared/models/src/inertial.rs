@@ -1,4 +1,4 @@
-//! The seed-000 inertial estimation chain, a pure state machine: angular rate from the
+//! The [NTU] inertial estimation chain, a pure state machine: angular rate from the
 //! configured source (differential accelerometers or a gyroscope), quaternion propagation fused
 //! with TRIAD of gravity and magnetic north in the quaternion Kalman filter, gravity removal in
 //! the world frame, the augmented-state KF per world axis and the tip displacement

@@ -1,4 +1,4 @@
-//! Differential sensing kinematics of the all-accelerometer IMU (seed 000, "Differential
+//! Differential sensing kinematics of the all-accelerometer IMU ([NTU], "Differential
 //! Sensing Kinematics"): angular acceleration, angular rate and the specific force at the body
 //! origin from three dual-axis accelerometers at known body positions.
 //!

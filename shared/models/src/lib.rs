@@ -1,7 +1,7 @@
 //! Pure pipeline stages of steadytip and the models they are built from.
 //!
 //! Every stage is a state machine with `step(&input) -> output`: no clock, no I/O, no
-//! randomness (ARCHITECTURE.md, principle 1). The service binaries only wire config and bus
+//! randomness (docs/architecture.md, principle 1). The service binaries only wire config and bus
 //! around them, so the whole pipeline also runs in one process ([`Pipeline`]) and a lockstep
 //! multi-process run reproduces it bit for bit. Each stage copies the input header and only
 //! ORs in its own [`steadytip_contract::flags`]; publish times are the shell's business.

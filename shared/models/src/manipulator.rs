@@ -1,6 +1,6 @@
 //! Kinematics and limits of the 3-DOF parallel piezo manipulator between handle and tip.
 //!
-//! Seed 000 ("Manipulator Design", "Manipulator Kinematics", "Workspace Analysis"): one piezo
+//! [NTU] ("Manipulator Design", "Manipulator Kinematics", "Workspace Analysis"): one piezo
 //! stack per leg, 12.5 µm stroke, 9.4× motion amplification (leg travel > 100 µm), modelled as
 //! a Lee & Shah RS-type parallel mechanism with a closed-form inverse and no internal
 //! singularity; workspace X_max = Y_max = 650 µm, Z_max = 100 µm, tremor space ⌀50 µm. The
@@ -359,7 +359,7 @@ mod tests {
 
     #[test]
     fn workspace_is_the_seeds() {
-        // Seed 000 "Workspace Analysis": X_max = Y_max = 650 µm, Z_max = 100 µm (> 100 µm
+        // [NTU] "Workspace Analysis": X_max = Y_max = 650 µm, Z_max = 100 µm (> 100 µm
         // total stroke), tremor space ⌀50 µm.
         let m = m();
         let reach = m.lateral_reach_m();

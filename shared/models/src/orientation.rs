@@ -1,4 +1,4 @@
-//! Orientation from inertial and magnetic sensing (seed 000, "Sensing Kinematics" and
+//! Orientation from inertial and magnetic sensing ([NTU], "Sensing Kinematics" and
 //! "Orientation Fusion"): quaternion propagation, the direction-cosine matrix, TRIAD from
 //! gravity and magnetic north, and a quaternion Kalman filter that fuses the drifting but
 //! high-resolution angular rate with the noisy but drift-free TRIAD attitude.

@@ -1,4 +1,4 @@
-//! Seed 001, section III-A: the 15-state pose Kalman filter of the optical tracker, one for the
+//! [Micron], section III-A: the 15-state pose Kalman filter of the optical tracker, one for the
 //! tip and one for the handle (eqs. 10–13).
 //!
 //! State `x = [P_x, P_y, P_z, Θ_x, Θ_y, Θ_z]` with `P = [p, ṗ, p̈]` per position axis (constant

@@ -1,6 +1,6 @@
 //! SIGINT/SIGTERM → a flag every loop checks. We install our own handler (and tell iceoryx2
 //! not to) because the instrument sleeps in clock_nanosleep, never in an iceoryx2 wait, and
-//! would otherwise not hear a SIGTERM (ARCHITECTURE.md).
+//! would otherwise not hear a SIGTERM (docs/architecture.md, "Platform facts").
 
 use std::sync::atomic::{AtomicBool, Ordering};
 

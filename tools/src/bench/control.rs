@@ -1,4 +1,4 @@
-//! `steadytip bench control`: issue 6's closed-loop comparison of the controllers.
+//! `steadytip bench control`: the closed-loop comparison of the controllers.
 //!
 //! Set-up: the simulator and the four pipeline stages in one process, lockstep (sample k →
 //! stages → command k applied before sample k+1, as `steadytip run --in-process`), the same
@@ -817,7 +817,7 @@ fn print_report(args: &ControlArgs, r: &Report) -> Result<(), CliError> {
         }
     }
     if let Some(f) = r.floor_rms_um {
-        println!("clamped floor (feedback): {f:.2} µm (seed 001: 1.4 µm); seed 001 hold-still: feedback 7.9 µm, feedback+feedforward 3.4 µm (−56.7 %)");
+        println!("clamped floor (feedback): {f:.2} µm ([Micron]: 1.4 µm); [Micron] hold-still: feedback 7.9 µm, feedback+feedforward 3.4 µm (−56.7 %)");
     }
     if let Some(v) = &r.vs_run {
         println!(

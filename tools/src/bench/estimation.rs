@@ -1,4 +1,4 @@
-//! `steadytip bench estimation`: issue 4's estimation figures in the simulator, against truth.
+//! `steadytip bench estimation`: the estimation figures in the simulator, against truth.
 //!
 //! Set-up: the simulated instrument, the sensing stage and the estimation stage in one process
 //! (open loop: the manipulator stays at neutral, which does not change the handle's motion),
@@ -70,7 +70,7 @@ pub struct EstimationArgs {
     /// the defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Seconds of the closed-loop tracker-pose comparison (CA vs seed-001 15-state filters),
+    /// Seconds of the closed-loop tracker-pose comparison (CA vs [Micron] 15-state filters),
     /// warm-up included; 0 skips it.
     #[arg(long, default_value_t = 20.0)]
     pub pose_duration: f64,
@@ -86,7 +86,7 @@ pub struct EstimationArgs {
     pub levers_mm: Option<Vec<f64>>,
 }
 
-/// Tracker-pose filters against truth, closed loop (seed 001, section III-A). Errors are 3-D
+/// Tracker-pose filters against truth, closed loop ([Micron], section III-A). Errors are 3-D
 /// RMS; `None` where the filter does not estimate the quantity.
 #[derive(Debug, Clone, Serialize)]
 pub struct PoseRow {
@@ -1000,7 +1000,7 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
         );
     }
     println!(
-        "\nangular resolution per sample, all-accelerometer (6A) vs conventional (3G-3A) IMU (seed 000 table)"
+        "\nangular resolution per sample, all-accelerometer (6A) vs conventional (3G-3A) IMU ([NTU] table)"
     );
     println!(
         "{:<5} {:>10} {:>10} {:>10} {:>8} {:>9} | {:>9} {:>9} {:>7} {:>10}",

@@ -1,5 +1,5 @@
-//! `steadytip bench hysteresis`: seed 000's "Dynamic Motion Tracking Results" (issue 6, item
-//! 6) on the simulator's own piezo stack.
+//! `steadytip bench hysteresis`: [NTU]'s "Dynamic Motion Tracking Results" on the
+//! simulator's own piezo stack.
 //!
 //! The plant is stack 0 of the simulated manipulator (`steadytip_sim::Manipulator`, the
 //! scenario `actuator-id` config): amplifier lag and slew limit, rate-dependent modified PI
@@ -102,7 +102,7 @@ pub struct Report {
     pub lines: Vec<Line>,
 }
 
-/// Seed 000, "Dynamic Motion Tracking Results": (rmse µm, % p-p, max µm, % p-p).
+/// [NTU], "Dynamic Motion Tracking Results": (rmse µm, % p-p, max µm, % p-p).
 const SEED: [(&str, f64, f64, f64, f64); 3] = [
     ("none", 1.02, 9.2, 1.91, 17.3),
     ("rate-independent", 0.31, 2.8, 0.89, 8.0),

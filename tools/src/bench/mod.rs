@@ -1,5 +1,5 @@
 //! `steadytip bench …`: algorithm benchmarks on real recordings and on the simulator, printed
-//! beside the seed's and the issues' anchor figures (ARCHITECTURE.md, principle 5).
+//! beside the source documents' anchor figures (docs/architecture.md, principle 5).
 
 pub mod control;
 pub mod estimation;
@@ -13,7 +13,7 @@ use clap::Subcommand;
 pub enum BenchCmd {
     /// Every tremor filter on every recording (M2S2 layout CSV files or folders of them) and on
     /// simulated scenarios: % of tremor RMS removed at 0 ms and at the actuation latency,
-    /// delay, voluntary distortion, cost; beside issue 5's anchors.
+    /// delay, voluntary distortion, cost; beside the published anchors.
     Tremor(tremor::TremorArgs),
     /// Closed-loop tremor cancellation in the simulator, lockstep in-process, for every
     /// controller (none, feedback, feedback_ff, ours) on hold, pointing, tracing, the
@@ -23,7 +23,7 @@ pub enum BenchCmd {
     /// (quaternion KF on differential or 3-gyro rate, TRIAD, pure integration, tracker), body
     /// rate per source, the seed's angular-resolution table (6A vs 3G-3A), tip displacement.
     Estimation(estimation::EstimationArgs),
-    /// Seed 000's hysteresis tracking table on the simulator's piezo stack: identify a
+    /// [NTU]'s hysteresis tracking table on the simulator's piezo stack: identify a
     /// rate-independent (mpi) and a rate-dependent (rdpi) model open loop, then track
     /// multi-frequency non-stationary sinusoids with no model, each inverse; rmse and max
     /// error in µm and % of p-p beside the seed's.

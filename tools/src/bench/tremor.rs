@@ -1,6 +1,6 @@
-//! `steadytip bench tremor`: issue 5's scoring set-up, for every filter on every recording.
+//! `steadytip bench tremor`: the tremor scoring set-up, for every filter on every recording.
 //!
-//! Set-up (fixed by the issue so figures compare with its anchors): positions in µm; per axis,
+//! Set-up (fixed, so figures compare with the published anchors): positions in µm; per axis,
 //! reference tremor = zero-phase 2nd-order Butterworth band-pass 6–16 Hz of (x − zero-phase
 //! 2nd-order Butterworth low-pass 2 Hz of x); the estimate at sample k uses the recording up to
 //! and including k; % removed = 100·(1 − RMS(ref − est)/RMS(ref)) over samples from 2 s on; mean
@@ -57,7 +57,7 @@ const SCORE_FROM_S: f64 = 2.0;
 /// Taps of the least-squares FIR anchors.
 const FIR_TAPS: usize = 64;
 
-/// Issue 5's anchors: mean % removed on the 8 shared files at 0 ms and at 2 ms.
+/// The anchor figures (docs/performance.md, "Tremor filters"): mean % removed on the 8 shared files at 0 ms and at 2 ms.
 fn anchor(name: &str) -> (Option<f64>, Option<f64>) {
     match name {
         "wflc" => (Some(21.0), None),
@@ -72,7 +72,7 @@ fn anchor(name: &str) -> (Option<f64>, Option<f64>) {
     }
 }
 
-/// One row of the JSON `results`: exactly issue 5's fields.
+/// One row of the JSON `results`: the scoring set-up's fields.
 #[derive(Debug, Clone, Serialize)]
 pub struct ResultRow {
     pub file: String,

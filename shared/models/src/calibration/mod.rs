@@ -1,5 +1,5 @@
 //! Accelerometer and magnetometer calibration: the file the sensing stage loads, the models it
-//! evaluates, and the pure fits `steadytip calibrate` uses to make it (seed 000, "Accelerometer
+//! evaluates, and the pure fits `steadytip calibrate` uses to make it ([NTU], "Accelerometer
 //! model", "Phenomenological modeling").
 //!
 //! # File format (TOML, `format = "steadytip-calibration-1"`)

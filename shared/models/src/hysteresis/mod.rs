@@ -1,5 +1,5 @@
 //! Piezo hysteresis: Prandtl–Ishlinskii (PI) models, their exact inverses, and their
-//! identification from recorded drive voltage / displacement (seed 000, "Piezoelectric
+//! identification from recorded drive voltage / displacement ([NTU], "Piezoelectric
 //! Actuator Hysteresis" … "Rate Dependent PI Hysteresis Model").
 //!
 //! # Models

@@ -1,6 +1,6 @@
 //! Butterworth design, causal IIR filtering and zero-phase (forward–backward) filtering, with
 //! the same conventions as SciPy's `butter` / `lfilter` / `filtfilt`, plus the tremor scoring
-//! reference of issue 5 built from them.
+//! reference built from them (`steadytip bench tremor`'s set-up).
 //!
 //! The scoring set-up fixes the reference tremor of one axis as
 //! `filtfilt(BP 6–16 Hz, x − filtfilt(LP 2 Hz, x))` with 2nd-order Butterworth prototypes; the
@@ -165,7 +165,7 @@ pub fn filtfilt(tf: &Tf, x: &[f64]) -> Option<Vec<f64>> {
     Some(y[edge..edge + n].to_vec())
 }
 
-/// The scoring filters of issue 5 at one sample rate: the voluntary low-pass and the tremor
+/// The tremor scoring filters at one sample rate: the voluntary low-pass and the tremor
 /// band-pass.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reference {
