@@ -1,6 +1,6 @@
-//! `run.realtime_priority` on a machine that does not allow SCHED_FIFO: every chain process
-//! says so on stderr, names the priority and what it needs, and the run goes on, complete, on
-//! the normal scheduler (a bench without the privilege must still run).
+//! `run.realtime_priority` on a machine that does not allow SCHED_FIFO: the launcher says so
+//! once on stderr, names what it needs and what running without it means, and the run goes
+//! on, complete, on the normal scheduler (a bench without the privilege must still run).
 
 use std::os::unix::process::CommandExt;
 use std::process::Command;
@@ -31,7 +31,7 @@ fn without_rt_privilege(cmd: &mut Command) {
 }
 
 #[test]
-fn fifo_not_permitted_warns_per_process_and_the_run_completes() {
+fn fifo_not_permitted_is_said_once_and_the_run_completes() {
     let d = tempfile::tempdir().unwrap();
     let cfg = d.path().join("run.toml");
     std::fs::write(
@@ -55,23 +55,26 @@ fn fifo_not_permitted_warns_per_process_and_the_run_completes() {
     let out = cmd.output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "run failed: {stderr}");
-    // Priorities rise along the chain from 20: instrument 20 … actuation 24.
-    for (pos, name) in ["instrument", "sensing", "estimation", "tremor", "actuation"]
-        .iter()
-        .enumerate()
-    {
-        let line = stderr
-            .lines()
-            .find(|l| l.contains(&format!("steadytip-{name}: warning: SCHED_FIFO")))
-            .unwrap_or_else(|| panic!("no SCHED_FIFO warning from {name}:\n{stderr}"));
-        let prio = 20 + pos;
-        assert!(
-            line.contains(&format!("priority {prio} not permitted"))
-                && line.contains("normal scheduler kept")
-                && line.contains("CAP_SYS_NICE"),
-            "{name}: {line}"
-        );
-    }
+    let said: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("SCHED_FIFO"))
+        .collect();
+    assert_eq!(
+        said.len(),
+        1,
+        "one line about SCHED_FIFO, not one per process:\n{stderr}"
+    );
+    // The chain would take priorities 20 (instrument) … 24 (actuation): the top one is needed.
+    let line = said[0];
+    assert!(
+        line.starts_with("steadytip run: warning: SCHED_FIFO not permitted")
+            && line.contains("priority 24")
+            && line.contains("CAP_SYS_NICE")
+            && line.contains("RLIMIT_RTPRIO")
+            && line.contains("normal scheduler")
+            && line.contains("fall behind"),
+        "{line}"
+    );
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     for ch in ["raw", "command"] {
@@ -79,4 +82,71 @@ fn fifo_not_permitted_warns_per_process_and_the_run_completes() {
         assert!((1998..=2002).contains(&n), "{ch}: {n} samples in 1 s");
     }
     assert_eq!(s["deaths"].as_array().map(Vec::len), Some(0), "{s}");
+}
+
+#[test]
+fn fifo_permitted_puts_the_chain_on_it_by_default() {
+    // Where this test may use SCHED_FIFO (root or CAP_SYS_NICE or an rtprio limit, as on the
+    // machines this is built on), a run without --config puts every chain process on it,
+    // priorities rising along the chain, and the logger on the normal scheduler.
+    if steadytip_runtime::rt::fifo_permitted(14).is_err() {
+        eprintln!("SCHED_FIFO not permitted here: nothing to check");
+        return;
+    }
+    let inst = format!("rt-default-{}", std::process::id());
+    let mut run = Command::new(env!("CARGO_BIN_EXE_steadytip"))
+        .args(["run", "--duration", "4", "--quiet", "--instance", &inst])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let policy_of = |bin: &str| -> Option<(i32, i32)> {
+        let pid = pid_of(bin, &inst)?;
+        // SAFETY: plain queries of another process's scheduling.
+        let policy = unsafe { libc::sched_getscheduler(pid) };
+        let mut p = libc::sched_param { sched_priority: 0 };
+        // SAFETY: as above; `p` is ours.
+        unsafe { libc::sched_getparam(pid, &mut p) };
+        Some((policy, p.sched_priority))
+    };
+    let t0 = std::time::Instant::now();
+    while pid_of("steadytip-sim", &inst).is_none() {
+        assert!(t0.elapsed().as_secs() < 15, "the pipeline did not come up");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let want = [
+        ("steadytip-sim", libc::SCHED_FIFO, 10),
+        ("steadytip-sensing", libc::SCHED_FIFO, 11),
+        ("steadytip-estimation", libc::SCHED_FIFO, 12),
+        ("steadytip-tremor", libc::SCHED_FIFO, 13),
+        ("steadytip-actuation", libc::SCHED_FIFO, 14),
+        ("steadytip-logger", libc::SCHED_OTHER, 0),
+    ];
+    for (bin, policy, prio) in want {
+        assert_eq!(policy_of(bin), Some((policy, prio)), "{bin}");
+    }
+    let out = run.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains("SCHED_FIFO"), "{stderr}");
+}
+
+/// The pid of the process running `bin` for instance `inst`.
+fn pid_of(bin: &str, inst: &str) -> Option<i32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let words: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+        let is_bin = words
+            .first()
+            .is_some_and(|w| String::from_utf8_lossy(w).ends_with(bin));
+        if is_bin && words.iter().any(|w| *w == inst.as_bytes()) {
+            return Some(pid);
+        }
+    }
+    None
 }

@@ -107,7 +107,9 @@ pub struct RunSection {
     pub lock_memory: bool,
     /// SCHED_FIFO priority (1–95) of the instrument; each later stage of the chain gets one
     /// more (actuation: +4); the logger stays on the normal scheduler. 0 = the normal
-    /// scheduler for all. Opt-in (README "RT setup").
+    /// scheduler for all. On by default: without it one busy process on the chain's CPU
+    /// makes the chain fall behind real time (README "RT setup"); where it is not permitted
+    /// the launcher says so once and the run goes on, on the normal scheduler.
     pub realtime_priority: u8,
     /// The instrument spins this long before each sample deadline instead of sleeping.
     pub timer_spin_us: u64,
@@ -127,7 +129,7 @@ impl Default for RunSection {
             logger_cpu: None,
             handoff: false,
             lock_memory: false,
-            realtime_priority: 0,
+            realtime_priority: 10,
             timer_spin_us: steadytip_runtime::clock::DEFAULT_SPIN_NS / 1000,
             startup_timeout_s: 10.0,
         }
@@ -156,12 +158,84 @@ pub struct RunConfig {
     pub chaos: ChaosConfig,
 }
 
+/// `config/default.toml`, built in: the configuration `steadytip run` uses without `--config`.
+pub const SHIPPED_CONFIG: &str = include_str!("../../../config/default.toml");
+
+/// The model files `config/default.toml` names, built in: (file name, text).
+pub const SHIPPED_MODELS: [(&str, &str); 2] = [
+    (
+        "sim-calibration.toml",
+        include_str!("../../../config/sim-calibration.toml"),
+    ),
+    (
+        "sim-actuator.toml",
+        include_str!("../../../config/sim-actuator.toml"),
+    ),
+];
+
+/// Where the chain and the logger go on a machine whose usable CPUs are `cpus` (increasing):
+/// the chain alone on the last, the logger and the launcher on the first (ARCHITECTURE.md:
+/// a chain that shares one CPU, with nothing else on it, has the lowest latency). With one
+/// CPU there is nothing to separate.
+pub fn placement(cpus: &[usize]) -> (Option<usize>, Option<usize>) {
+    match (cpus.first(), cpus.last()) {
+        (Some(&first), Some(&last)) if first != last => (Some(last), Some(first)),
+        _ => (None, None),
+    }
+}
+
+/// A folder only this user can use (0700, owned by this uid, not a link), holding the built-in
+/// model files; a folder of that name owned by anyone else, or open to others, is refused
+/// rather than trusted. `$XDG_RUNTIME_DIR/steadytip` where the session has one, else
+/// `<temp>/steadytip-<uid>`.
+pub fn shipped_models_dir() -> Result<std::path::PathBuf, LaunchError> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    // SAFETY: getuid has no arguments and cannot fail.
+    let uid = unsafe { libc::getuid() };
+    let dir = match std::env::var_os("XDG_RUNTIME_DIR").filter(|d| !d.is_empty()) {
+        Some(d) => std::path::Path::new(&d).join("steadytip"),
+        None => std::env::temp_dir().join(format!("steadytip-{uid}")),
+    };
+    let io = |what: &str, e: std::io::Error| {
+        LaunchError::Io(format!(
+            "built-in model files: {what} {}: {e}",
+            dir.display()
+        ))
+    };
+    match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(io("create", e)),
+    }
+    let meta = std::fs::symlink_metadata(&dir).map_err(|e| io("inspect", e))?;
+    if !meta.is_dir() || meta.uid() != uid || meta.permissions().mode() & 0o077 != 0 {
+        return Err(LaunchError::Io(format!(
+            "built-in model files: {} is not a private folder of this user's (it must be a \
+             folder owned by uid {uid} with mode 0700): remove it, or run with --config",
+            dir.display()
+        )));
+    }
+    for (name, text) in SHIPPED_MODELS {
+        let path = dir.join(name);
+        if std::fs::read_to_string(&path).is_ok_and(|t| t == text) {
+            continue;
+        }
+        // Written whole and renamed into place: a run starting beside this one reads either
+        // the old file or the new one, never half of it.
+        let tmp = dir.join(format!(".{name}.{}", std::process::id()));
+        std::fs::write(&tmp, text).map_err(|e| io(&format!("write {name} in"), e))?;
+        std::fs::rename(&tmp, &path).map_err(|e| io(&format!("write {name} in"), e))?;
+    }
+    Ok(dir)
+}
+
 fn bad(field: &str, reason: String) -> LaunchError {
     LaunchError::Config(format!("{field}: {reason}"))
 }
 
 impl RunConfig {
-    /// Load and validate a run config; `None` is the built-in default.
+    /// Load and validate a run config; `None` is the built-in default: the shipped
+    /// `config/default.toml` ([`RunConfig::shipped`]), placed on this machine's CPUs.
     ///
     /// The files a config names (`actuation.hysteresis_file`, `sensing.calibration_file`) are
     /// relative to the config file's folder, as an `include` would be: `steadytip run --config
@@ -169,17 +243,36 @@ impl RunConfig {
     /// load the same model. They are made absolute here, because every process reads the copy
     /// of the config the launcher writes into the run folder.
     pub fn load(path: Option<&str>) -> Result<RunConfig, LaunchError> {
-        let mut cfg: RunConfig = match path {
-            None => RunConfig::default(),
-            Some(p) => steadytip_runtime::config::load(p)
-                .map_err(|e| LaunchError::Config(e.to_string()))?,
+        let Some(p) = path else {
+            let cfg = RunConfig::shipped(&steadytip_runtime::rt::allowed_cpus())?;
+            cfg.validate()
+                .map_err(|e| LaunchError::Config(format!("config (default): {e}")))?;
+            return Ok(cfg);
         };
-        if let Some(p) = path {
-            cfg.resolve_files(std::path::Path::new(p).parent().unwrap_or(".".as_ref()))?;
-        }
-        cfg.validate().map_err(|e| {
-            LaunchError::Config(format!("config {}: {e}", path.unwrap_or("(default)")))
-        })?;
+        let mut cfg: RunConfig =
+            steadytip_runtime::config::load(p).map_err(|e| LaunchError::Config(e.to_string()))?;
+        cfg.resolve_files(std::path::Path::new(p).parent().unwrap_or(".".as_ref()))?;
+        cfg.validate()
+            .map_err(|e| LaunchError::Config(format!("config {p}: {e}")))?;
+        Ok(cfg)
+    }
+
+    /// The shipped default, for a machine whose usable CPUs are `cpus`: the text of
+    /// `config/default.toml` built in, its model files written to a private folder of this
+    /// user's ([`shipped_models_dir`]) so the processes can read them, and the placement the
+    /// file states for the 2-CPU machines (chain on CPU 1, logger and launcher on CPU 0) made
+    /// from the CPUs there are: the chain on the last, the logger and launcher on the first,
+    /// nothing pinned with one CPU. So a run without `--config` is the shipped run, not a
+    /// weaker one (unpinned, no models, the normal scheduler).
+    pub fn shipped(cpus: &[usize]) -> Result<RunConfig, LaunchError> {
+        let mut cfg: RunConfig =
+            steadytip_runtime::config::parse("config/default.toml (built in)", SHIPPED_CONFIG)
+                .map_err(|e| LaunchError::Config(e.to_string()))?;
+        let dir = shipped_models_dir()?;
+        cfg.resolve_files(&dir)?;
+        let (chain, logger) = placement(cpus);
+        cfg.run.chain_cpu = chain;
+        cfg.run.logger_cpu = logger;
         Ok(cfg)
     }
 
@@ -371,6 +464,56 @@ mod tests {
         assert!(std::path::Path::new(f).is_absolute(), "{f}");
         let text = std::fs::read_to_string(f).unwrap();
         steadytip_models::hysteresis::HysteresisModelFile::from_toml_str(&text).unwrap();
+    }
+
+    #[test]
+    fn the_built_in_default_is_the_shipped_config_file() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/default.toml");
+        let mut file = RunConfig::load(Some(path)).unwrap();
+        // The file's placement is the one for the 2-CPU machines it was measured on.
+        let mut built_in = RunConfig::shipped(&[0, 1]).unwrap();
+        built_in.validate().unwrap();
+        // Modulo where the model files are: the same files, byte for byte.
+        for (a, b) in [
+            (
+                &mut built_in.actuation.hysteresis_file,
+                &mut file.actuation.hysteresis_file,
+            ),
+            (
+                &mut built_in.sensing.calibration_file,
+                &mut file.sensing.calibration_file,
+            ),
+        ] {
+            let (a, b) = (a.take().unwrap(), b.take().unwrap());
+            assert_ne!(a, b, "the built-in model is not read from the repository");
+            assert_eq!(
+                std::fs::read(&a).unwrap(),
+                std::fs::read(&b).unwrap(),
+                "{a} vs {b}"
+            );
+        }
+        assert_eq!(built_in, file);
+        // The shipped default is on SCHED_FIFO, and so is the serde default of a config file
+        // that does not say.
+        assert_eq!(file.run.realtime_priority, 10);
+        assert_eq!(RunSection::default().realtime_priority, 10);
+        // `load(None)` is that, placed on this machine's CPUs.
+        let here = RunConfig::load(None).unwrap();
+        let (chain, logger) = placement(&steadytip_runtime::rt::allowed_cpus());
+        assert_eq!((here.run.chain_cpu, here.run.logger_cpu), (chain, logger));
+        let dir = shipped_models_dir().unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&dir).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o700, "{}", dir.display());
+    }
+
+    #[test]
+    fn the_chain_gets_the_last_cpu_and_the_logger_the_first() {
+        assert_eq!(placement(&[0, 1]), (Some(1), Some(0)));
+        assert_eq!(placement(&[2, 3, 5]), (Some(5), Some(2)));
+        // One CPU (or an empty mask, which sched_getaffinity never gives): nothing pinned.
+        assert_eq!(placement(&[3]), (None, None));
+        assert_eq!(placement(&[]), (None, None));
     }
 
     #[test]

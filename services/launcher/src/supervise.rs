@@ -107,6 +107,35 @@ fn spawn_reaper() -> mpsc::Receiver<(i32, i32)> {
     rx
 }
 
+/// What a child does between fork and exec: allowed on every CPU again (it inherits the
+/// launcher's pinning), and told to stop (SIGTERM: it drains, as at the end of a run) the
+/// moment the launcher dies, however it dies, so that nothing of a run outlives it. The death
+/// signal is armed for the thread that forks (the main one: every spawn is on it) and survives
+/// exec. A launcher that died before the signal was armed is caught by the parent check right
+/// after it. Async-signal-safe: syscalls on plain values only.
+fn child_setup(launcher: libc::pid_t) -> impl FnMut() -> std::io::Result<()> {
+    move || {
+        steadytip_runtime::rt::unpin()?;
+        // SAFETY: prctl and getppid take and return plain integers.
+        unsafe {
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() != launcher {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+        }
+        Ok(())
+    }
+}
+
 pub struct Supervisor {
     procs: Vec<Proc>,
     /// Faults still to inject, in time order, and stopped processes to continue: (when, pid).
@@ -144,9 +173,9 @@ impl Supervisor {
     fn spawn(&mut self, i: usize) -> Result<(), LaunchError> {
         let p = &mut self.procs[i];
         let mut cmd = Command::new(&p.bin);
-        // SAFETY: `unpin` is a single async-signal-safe syscall, allowed between fork and exec.
+        // SAFETY: only async-signal-safe syscalls on plain values between fork and exec.
         unsafe {
-            cmd.pre_exec(steadytip_runtime::rt::unpin);
+            cmd.pre_exec(child_setup(std::process::id() as libc::pid_t));
         }
         let child = cmd
             .args(&p.args)
@@ -431,16 +460,18 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
     // `dev_permissions`; the mask also covers what it creates with the default mode.
     // SAFETY: umask only sets the process's file-creation mask.
     unsafe { libc::umask(0o077) };
-    // Two pipelines of one instance would fight over every channel (one publisher each):
-    // refuse before touching anything of the running one.
-    let running = bus::live_node_pids(&format!("{}-launcher", cfg.run.instance));
-    if let Some(pid) = running.first() {
-        return Err(LaunchError::Config(format!(
-            "instance {:?} is already running (its launcher is pid {pid}): stop it, or give \
-             this run another name (--instance NAME / run.instance)",
-            cfg.run.instance
-        )));
-    }
+    // Two pipelines of one instance would fight over every channel, and a process left over
+    // from an earlier run (its launcher killed) would feed this one its data: refuse while
+    // anything holds a node of the instance, before touching anything of it.
+    refuse_if_held(&cfg.run.instance)?;
+    // One line here instead of a warning from each chain process: what the run will be.
+    let rt_priority = match fifo_for_chain(cfg.run.realtime_priority) {
+        Ok(p) => p,
+        Err(why) => {
+            stderr_line(&format!("steadytip run: warning: {why}"));
+            0
+        }
+    };
     let t0 = Instant::now();
     let run_dir = match &opts.record {
         Some(r) => PathBuf::from(format!("{}.parts", r.display())),
@@ -528,10 +559,10 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         let chain_pos = steadytip_contract::Stage::ALL
             .iter()
             .position(|s| s.name() == name);
-        if let (true, Some(pos)) = (cfg.run.realtime_priority > 0, chain_pos) {
+        if let (true, Some(pos)) = (rt_priority > 0, chain_pos) {
             a.extend([
                 "--rt-priority".into(),
-                (cfg.run.realtime_priority as usize + pos).to_string(),
+                (rt_priority as usize + pos).to_string(),
             ]);
         }
         match name {
@@ -621,6 +652,57 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
     }
     let _ = std::fs::remove_dir_all(&run_dir);
     Ok(s)
+}
+
+/// The node names of a pipeline are `<instance>-<process>`, with process names without a
+/// dash; a node `<instance>-x-<process>` belongs to the longer instance `<instance>-x`.
+fn refuse_if_held(instance: &str) -> Result<(), LaunchError> {
+    let prefix = format!("{instance}-");
+    let held: Vec<String> = bus::live_nodes_with_prefix(&prefix)
+        .into_iter()
+        .filter_map(|(name, pid)| {
+            let process = name.strip_prefix(&prefix)?;
+            (!process.contains('-')).then(|| format!("{process} (pid {pid})"))
+        })
+        .collect();
+    if held.is_empty() {
+        return Ok(());
+    }
+    let launcher = held.iter().any(|h| h.starts_with("launcher "));
+    Err(LaunchError::Config(format!(
+        "instance {instance:?} is {}: {} still hold{} its channels; {}, or give this run another \
+         name (--instance NAME / run.instance)",
+        if launcher {
+            "already running"
+        } else {
+            "held by processes of an earlier run"
+        },
+        held.join(", "),
+        if held.len() == 1 { "s" } else { "" },
+        if launcher {
+            "stop it"
+        } else {
+            "they stop on their own within 100 ms of their launcher's death; kill any that did \
+             not"
+        }
+    )))
+}
+
+/// The SCHED_FIFO base priority the chain gets: `priority` where this process may use it for
+/// the whole chain (the actuation takes +4), else the one sentence that says what running
+/// without it means.
+fn fifo_for_chain(priority: u8) -> Result<u8, String> {
+    if priority == 0 {
+        return Ok(0);
+    }
+    let top = priority.saturating_add(4);
+    steadytip_runtime::rt::fifo_permitted(top).map(|()| priority).map_err(|e| {
+        format!(
+            "SCHED_FIFO not permitted ({e}): the chain runs on the normal scheduler and will \
+             fall behind when another process wants its CPU; run as root, with CAP_SYS_NICE or \
+             with an RLIMIT_RTPRIO of {top} (ulimit -r {top}; rtprio in limits.conf), or set run.realtime_priority = 0 to choose the normal scheduler"
+        )
+    })
 }
 
 fn toml_string(cfg: &RunConfig) -> Result<String, LaunchError> {

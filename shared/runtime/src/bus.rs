@@ -266,6 +266,31 @@ pub fn live_node_pids(name: &str) -> Vec<u32> {
     pids
 }
 
+/// Name and pid of every live node whose name starts with `prefix`: `"<instance>-"` lists every
+/// process that still holds a node of that pipeline (a launcher, or a process it started that
+/// outlived it), whatever its process name.
+pub fn live_nodes_with_prefix(prefix: &str) -> Vec<(String, u32)> {
+    use iceoryx2::node::NodeView;
+    set_log_level(LogLevel::Error);
+    let mut nodes = Vec::new();
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = state {
+            if let Some(d) = view.details() {
+                let name = d.name().as_str();
+                if name.starts_with(prefix) {
+                    let pid = view
+                        .id()
+                        .pid::<ipc::Service>()
+                        .map_or(0, |p| p.value() as u32);
+                    nodes.push((name.to_string(), pid));
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    nodes
+}
+
 pub struct Output<T: Payload> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,

@@ -1,6 +1,7 @@
 //! Realtime process setup. Measured here (ARCHITECTURE.md): 1 ns timer slack and a chain that
-//! shares one CPU give the lowest latency; SCHED_FIFO made it worse on this VM, so it is an
-//! opt-in (`run.realtime_priority`, README "RT setup" has the side-by-side figures).
+//! shares one CPU give the lowest latency. SCHED_FIFO was worse than the normal scheduler on a
+//! quiet VM, but it is what keeps the chain at 2 kHz once another process wants the chain's CPU
+//! (README "RT setup"), so the shipped default uses it where it is permitted.
 
 /// Apply the realtime settings; returns warnings (a bench without the privilege should still
 /// run, and say what it could not do).
@@ -47,6 +48,61 @@ pub fn set_fifo(priority: u8) -> Option<String> {
         ));
     }
     None
+}
+
+/// Whether this process may put a thread on SCHED_FIFO at `priority` (1–99): tried on a
+/// throwaway thread (`sched_setscheduler(0, …)` changes the calling thread only), so the
+/// caller's own scheduling is untouched. The error says why not, in words a user can act on.
+pub fn fifo_permitted(priority: u8) -> Result<(), String> {
+    if priority == 0 {
+        return Ok(());
+    }
+    let tried = std::thread::Builder::new()
+        .name("fifo-probe".into())
+        .spawn(move || {
+            let param = libc::sched_param {
+                sched_priority: libc::c_int::from(priority),
+            };
+            // SAFETY: sched_setscheduler on the calling thread with a valid sched_param.
+            if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+                Ok(())
+            } else {
+                Err(std::io::Error::last_os_error())
+            }
+        })
+        .map_err(|e| format!("cannot start a thread to try it: {e}"))?
+        .join()
+        .map_err(|_| "the thread trying it panicked".to_string())?;
+    tried.map_err(|e| {
+        let mut limit = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        // SAFETY: getrlimit writes into `limit` only.
+        let rtprio = if unsafe { libc::getrlimit(libc::RLIMIT_RTPRIO, &mut limit) } == 0 {
+            limit.rlim_cur.to_string()
+        } else {
+            "unknown".into()
+        };
+        format!(
+            "priority {priority}: {e}; it needs CAP_SYS_NICE or an RLIMIT_RTPRIO of at least \
+             {priority}, and this process has RLIMIT_RTPRIO {rtprio}"
+        )
+    })
+}
+
+/// The CPUs this process may run on now (its affinity mask), in increasing order.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: the cpu_set_t is ours; sched_getaffinity fills at most its size.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return (0..cpu_count()).collect();
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|c| libc::CPU_ISSET(*c, &set))
+            .collect()
+    }
 }
 
 /// Number of CPUs online (not just those this process is allowed on now).

@@ -19,6 +19,11 @@ pub struct Shell {
     degraded: bool,
     stale_refused: u64,
     motion_limited: u64,
+    /// The launcher, as this process found it at start. A different parent later means the
+    /// launcher died and the process was reparented: a backstop for PR_SET_PDEATHSIG (set by
+    /// the launcher), which a process started some other way does not have.
+    parent_pid: libc::pid_t,
+    orphaned: bool,
 }
 
 impl Shell {
@@ -50,6 +55,9 @@ impl Shell {
             degraded: false,
             stale_refused: 0,
             motion_limited: 0,
+            // SAFETY: getppid has no arguments and cannot fail.
+            parent_pid: unsafe { libc::getppid() },
+            orphaned: false,
         })
     }
 
@@ -101,6 +109,7 @@ impl Shell {
             return;
         }
         self.next_health_ns = now + HEALTH_PERIOD_NS;
+        self.watch_parent();
         let h = HealthSample {
             header: Header {
                 seq: self.health_seq,
@@ -120,6 +129,26 @@ impl Shell {
         self.degraded = false;
         // Health is best effort: it must never take the control path down.
         let _ = self.health.send(&h);
+    }
+}
+
+impl Shell {
+    /// A process whose launcher is gone stops the way a SIGTERM would stop it (drain, final
+    /// health, exit 0): nothing would supervise, stop or restart it any more, and the next
+    /// run of the instance would find it holding its channels.
+    fn watch_parent(&mut self) {
+        // SAFETY: getppid has no arguments and cannot fail.
+        if self.orphaned || unsafe { libc::getppid() } == self.parent_pid {
+            return;
+        }
+        self.orphaned = true;
+        stderr_line(&format!(
+            "steadytip-{}: the launcher (pid {}) is gone: stopping",
+            self.name, self.parent_pid
+        ));
+        // Through the SIGTERM handler, so every loop stops at its usual check.
+        // SAFETY: raise sends a signal to this thread; the handler only sets a flag.
+        unsafe { libc::raise(libc::SIGTERM) };
     }
 }
 
