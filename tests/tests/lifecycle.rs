@@ -131,7 +131,8 @@ fn a_run_refuses_to_start_while_a_process_holds_a_node_of_its_instance() {
     let held = Bus::open(&inst, "sensing", ClockMode::Realtime).unwrap();
     let o = steadytip(&["run", "--duration", "1", "--instance", &inst, "-q"]);
     let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    // Refused as a second run of a running instance is: exit 2.
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     let me = std::process::id().to_string();
     assert!(
         err.contains(&inst) && err.contains(&me) && err.contains("sensing"),

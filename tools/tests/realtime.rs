@@ -88,7 +88,7 @@ fn fifo_not_permitted_is_said_once_and_the_run_completes() {
 fn fifo_permitted_puts_the_chain_on_it_by_default() {
     // Where this test may use SCHED_FIFO (root or CAP_SYS_NICE or an rtprio limit, as on the
     // machines this is built on), a run without --config puts every chain process on it,
-    // priorities rising along the chain, and the logger on the normal scheduler.
+    // priorities rising along the chain, and the logger just below the chain.
     if steadytip_runtime::rt::fifo_permitted(14).is_err() {
         eprintln!("SCHED_FIFO not permitted here: nothing to check");
         return;
@@ -120,7 +120,7 @@ fn fifo_permitted_puts_the_chain_on_it_by_default() {
         ("steadytip-estimation", libc::SCHED_FIFO, 12),
         ("steadytip-tremor", libc::SCHED_FIFO, 13),
         ("steadytip-actuation", libc::SCHED_FIFO, 14),
-        ("steadytip-logger", libc::SCHED_OTHER, 0),
+        ("steadytip-logger", libc::SCHED_FIFO, 9),
     ];
     for (bin, policy, prio) in want {
         assert_eq!(policy_of(bin), Some((policy, prio)), "{bin}");

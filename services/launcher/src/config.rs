@@ -106,8 +106,8 @@ pub struct RunSection {
     /// mlockall in every process.
     pub lock_memory: bool,
     /// SCHED_FIFO priority (1–95) of the instrument; each later stage of the chain gets one
-    /// more (actuation: +4); the logger stays on the normal scheduler. 0 = the normal
-    /// scheduler for all. On by default: without it one busy process on the chain's CPU
+    /// more (actuation: +4); the logger one less (none at 1: it stays below the chain). 0 = the
+    /// normal scheduler for all. On by default: without it one busy process on the chain's CPU
     /// makes the chain fall behind real time (README "RT setup"); where it is not permitted
     /// the launcher says so once and the run goes on, on the normal scheduler.
     pub realtime_priority: u8,

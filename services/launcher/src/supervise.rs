@@ -565,6 +565,13 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
                 (rt_priority as usize + pos).to_string(),
             ]);
         }
+        // The logger one below the chain: on the normal scheduler, with one busy process on
+        // each CPU, it lost 7 388 and 10 948 of 120 000 samples in 10 s (the chain held).
+        // Below the chain so that, sharing a CPU with it (one CPU), it never delays a stage;
+        // it sleeps between drains, so it takes its CPU from no one for long.
+        if name == "logger" && rt_priority > 1 {
+            a.extend(["--rt-priority".into(), (rt_priority - 1).to_string()]);
+        }
         match name {
             "logger" => a.extend(["--out-dir".into(), run_dir.display().to_string()]),
             // `--epoch-ns` is added at the first start: see `start_and_supervise`.
