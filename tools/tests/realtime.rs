@@ -94,7 +94,7 @@ fn fifo_permitted_puts_the_chain_on_it_by_default() {
         return;
     }
     let inst = format!("rt-default-{}", std::process::id());
-    let mut run = Command::new(env!("CARGO_BIN_EXE_steadytip"))
+    let run = Command::new(env!("CARGO_BIN_EXE_steadytip"))
         .args(["run", "--duration", "4", "--quiet", "--instance", &inst])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
@@ -122,7 +122,12 @@ fn fifo_permitted_puts_the_chain_on_it_by_default() {
         ("steadytip-actuation", libc::SCHED_FIFO, 14),
         ("steadytip-logger", libc::SCHED_FIFO, 9),
     ];
+    // A process is there from its exec on and sets its scheduling a moment later, at start.
     for (bin, policy, prio) in want {
+        let t0 = std::time::Instant::now();
+        while policy_of(bin) != Some((policy, prio)) && t0.elapsed().as_secs() < 3 {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
         assert_eq!(policy_of(bin), Some((policy, prio)), "{bin}");
     }
     let out = run.wait_with_output().unwrap();
@@ -144,7 +149,7 @@ fn pid_of(bin: &str, inst: &str) -> Option<i32> {
         let is_bin = words
             .first()
             .is_some_and(|w| String::from_utf8_lossy(w).ends_with(bin));
-        if is_bin && words.iter().any(|w| *w == inst.as_bytes()) {
+        if is_bin && words.contains(&inst.as_bytes()) {
             return Some(pid);
         }
     }
