@@ -2,7 +2,7 @@
 
 use clap::Parser;
 use std::collections::VecDeque;
-use steadytip_contract::{flags, CommandSample, IntentSample, Stage, StateSample, PERIOD_NS};
+use steadytip_contract::{CommandSample, IntentSample, Stage, StateSample, PERIOD_NS};
 use steadytip_models::hysteresis::HysteresisModelFile;
 use steadytip_models::{Controller, ControllerConfig};
 use steadytip_runtime::clock::now_ns;
@@ -13,8 +13,12 @@ use steadytip_runtime::{
     Shell, Wake,
 };
 
-/// Input older than this is stale (ARCHITECTURE.md principle 4: two periods).
-const STALE_NS: u64 = 2 * PERIOD_NS;
+/// How long before its publish the freshness of an input is judged, ns: the controller is
+/// asked about the moment the command goes out, not the moment it is computed, so that an
+/// input it accepts is still within its deadline when the command is stamped (the step and
+/// the send take ~2–5 µs). A longer delay (a preemption) is caught after the step: that
+/// command is dropped and the step undone.
+const PUBLISH_MARGIN_NS: u64 = 10_000;
 /// How long an intent waits for the state of the same sample before acting on an older one.
 const PAIR_WAIT_NS: u64 = PERIOD_NS;
 /// How long to poll for a state that is being published at this moment.
@@ -25,8 +29,9 @@ const PAIR_SPIN_NS: u64 = 50_000;
 const STATE_RING: usize = 2048;
 
 /// steadytip actuation: subscribes `intent` (wakes on it) and `state`, publishes `command`
-/// (config section `[actuation]`). In realtime mode, when `intent` stops for more than two
-/// periods it keeps publishing one command per period: hold, then ramp to neutral.
+/// (config section `[actuation]`). In realtime mode an input older than two periods (by its
+/// instrument sample time) is never acted on: while no fresh input comes, it publishes one
+/// command per period, hold, then ramp to neutral.
 #[derive(Parser)]
 #[command(version)]
 struct Cli {
@@ -56,9 +61,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     shell.ready();
 
     let realtime = cli.svc.clock == ClockMode::Realtime;
-    // Lockstep never goes stale: the instrument waits for us. In realtime a timer armed at
-    // the moment the input goes stale (and then at each further safe-state step) wakes us on
-    // time: a WaitSet timeout is whole milliseconds (epoll), so the former 1.125 ms timeout
+    // Lockstep never goes stale: the instrument waits for us. In realtime an input is fresh
+    // while its age (now − its instrument sample time, never its arrival) is at most two
+    // periods (`Controller::step_at`); a stale one is refused and counted, and the model's
+    // safe state takes over until fresh input returns. A timer armed at the moment the last
+    // input acted on goes stale (and then at each further safe-state step) wakes us on time: a WaitSet timeout is whole milliseconds (epoll), so the former 1.125 ms timeout
     // fired at 2 ms and the safe state came ~1 ms after the input went stale (p50 1.10 ms in
     // the 100-kill soak). The timeout now only paces health when everything is quiet.
     let timer = DeadlineTimer::new()?;
@@ -68,9 +75,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     // intent k before state k is in our queue: an intent waits for its state.
     let mut states: VecDeque<StateSample> = VecDeque::with_capacity(STATE_RING);
     let mut pending: VecDeque<(IntentSample, u64)> = VecDeque::new();
-    let mut last_input_ns: Option<u64> = None;
-    // Safe-state steps taken since the input last arrived.
-    let mut stale_steps = 0u64;
+    // The controller as it was after the last command sent: a step whose command turns out
+    // too late to send is undone from it.
+    let mut before = ctl.clone();
+    // The moment a command decided now would be published (see PUBLISH_MARGIN_NS).
+    let publish_ns = || now_ns() + PUBLISH_MARGIN_NS;
     // Both inputs pass the guard every stage shell applies (the tremor and estimation
     // processes could be the corrupt ones): a refused sample is flagged CORRUPT_INPUT, and
     // the controller goes to its safe state instead of acting on it.
@@ -103,7 +112,15 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
             pending.push_back((intent, now_ns()));
         }
+        let mut refused = 0;
         while let Some((intent, since_ns)) = pending.front().copied() {
+            // A stale intent is refused before any pairing: waiting for its state would only
+            // make it older, and a stall's backlog (up to a queue of them) must clear at once.
+            if realtime && !ctl.is_fresh(&intent.header, publish_ns()) {
+                pending.pop_front();
+                refused += 1;
+                continue;
+            }
             let k = intent.header.seq;
             // States arrive in seq order: the newest tells whether state k can still come.
             if states.back().is_none_or(|s| s.header.seq < k) {
@@ -128,35 +145,45 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             let Some(state) = state else {
                 continue; // no state at all for this intent: nothing to act on
             };
-            let mut cmd = ctl.step(&intent, &state);
-            cmd.header.t_pub_ns[Stage::Actuation as usize] = now_ns();
+            let cmd = if realtime {
+                ctl.step_at(&intent, &state, publish_ns())
+            } else {
+                Some(ctl.step(&intent, &state))
+            };
+            let Some(mut cmd) = cmd else {
+                refused += 1;
+                continue;
+            };
+            // Judged at the moment it was decided; a preemption between that and the stamp
+            // can still have aged an input past its deadline: then the command is not sent
+            // and the controller goes back to where it was before the step.
+            let t = now_ns();
+            if realtime && !(ctl.is_fresh(&intent.header, t) && ctl.is_fresh(&state.header, t)) {
+                ctl.clone_from(&before);
+                refused += 1;
+                continue;
+            }
+            cmd.header.t_pub_ns[Stage::Actuation as usize] = t;
             commands.send(&cmd)?;
             shell.handled(&cmd.header);
-            // After the end of the run, silence is not a fault.
-            last_input_ns = (intent.header.flags & flags::END_OF_RUN == 0).then(now_ns);
-            stale_steps = 0;
+            // Off the control path: the controller as it is before its next step.
+            before.clone_from(&ctl);
         }
+        shell.stale_refused(refused);
         if realtime {
-            if let Some(t) = last_input_ns {
-                // One safe-state step per period elapsed since the input went stale; after a
-                // late wake-up the missed steps are taken at once and one command sent for them.
-                let now = now_ns();
-                let due = now.saturating_sub(t + STALE_NS).div_ceil(PERIOD_NS);
-                if due > stale_steps {
-                    let mut cmd = ctl.on_stale();
-                    for _ in stale_steps + 1..due.min(stale_steps + 1000) {
-                        cmd = ctl.on_stale();
-                    }
-                    stale_steps = due;
-                    cmd.header.t_pub_ns[Stage::Actuation as usize] = now;
-                    commands.send(&cmd)?;
-                    shell.handled(&cmd.header);
-                }
+            // The model keeps the safe state's clock: hold, then ramp to neutral, one step per
+            // period once the last input acted on is stale; the shell only publishes it.
+            if let Some(mut cmd) = ctl.tick(publish_ns()) {
+                cmd.header.t_pub_ns[Stage::Actuation as usize] = now_ns();
+                commands.send(&cmd)?;
+                shell.handled(&cmd.header);
+                before.clone_from(&ctl);
             }
-            // The next moment `due` above grows: the input goes stale (> 2 periods), then
-            // every period after. Re-armed only when it moves (once per command).
-            // An intent waiting for its state gives up after PAIR_WAIT_NS: wake for that too.
-            let stale_at = last_input_ns.map(|t| t + STALE_NS + stale_steps * PERIOD_NS + 1);
+            // Wake for the next safe-state step, or when an intent waiting for its state
+            // gives up (PAIR_WAIT_NS). Re-armed only when it moves (once per command).
+            let stale_at = ctl
+                .next_tick_ns()
+                .map(|t| t.saturating_sub(PUBLISH_MARGIN_NS));
             let pair_at = pending.front().map(|p| p.1 + PAIR_WAIT_NS + 1);
             match stale_at.into_iter().chain(pair_at).min() {
                 Some(at) => timer.arm_at(at, 0)?,
@@ -166,6 +193,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         shell.health_tick();
         Ok(wake != Wake::Signal)
     })?;
+    // The final counts (stale_refused above all) reach the log.
+    shell.health_now();
     Ok(())
 }
 

@@ -419,7 +419,32 @@ pub struct Controller {
     last_header: Header,
     stale_periods: u32,
     ramp_from_m: [f64; 3],
+    /// A period of the configured rate, ns: the unit of the deadline and of the safe-state
+    /// steps.
+    period_ns: u64,
+    /// The clock of the safe state ([`Self::step_at`], [`Self::tick`]).
+    fresh: Freshness,
 }
+
+/// Two periods: an input whose age (publish time − its instrument sample time) is more than
+/// this is stale, whatever the moment it arrived (the README's deadline). The sample time,
+/// not the arrival: a queue that held a sample for a second delivers it "just now".
+pub const STALE_PERIODS: u64 = 2;
+
+/// Where the controller stands on the clock: the sample time of the last input it acted on,
+/// and how many safe-state steps it took since that input went stale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+struct Freshness {
+    /// `t_sample_ns` of the last input acted on (None: none yet, or the run ended: silence is
+    /// not a fault then).
+    last_sample_ns: Option<u64>,
+    /// Safe-state steps taken since it went stale.
+    steps: u64,
+}
+
+/// At most this many safe-state steps are taken for one late tick (a stall of the process
+/// itself): the ramp is then long over (0.05 s = 100 steps at 2 kHz), the loop bounded.
+const MAX_CATCH_UP_STEPS: u64 = 1000;
 
 impl Controller {
     /// Without a hysteresis model (linear drive). Refuses a config naming a
@@ -488,7 +513,22 @@ impl Controller {
             last_header: Header::default(),
             stale_periods: 0,
             ramp_from_m: [0.0; 3],
+            period_ns: (1e9 / cfg.rate_hz).round().max(1.0) as u64,
+            fresh: Freshness::default(),
         })
+    }
+
+    /// Age beyond which an input is stale, ns ([`STALE_PERIODS`] periods).
+    pub fn stale_after_ns(&self) -> u64 {
+        STALE_PERIODS * self.period_ns
+    }
+
+    /// Whether an input of sample time `t_sample_ns` (and these flags) may still be acted on
+    /// by a command published at `now_ns`: not older than the deadline, and not already
+    /// flagged stale by an upstream stage (which saw it too old: it is older still here).
+    pub fn is_fresh(&self, header: &Header, now_ns: u64) -> bool {
+        header.flags & flags::STALE_INPUT == 0
+            && now_ns.saturating_sub(header.t_sample_ns) <= self.stale_after_ns()
     }
 
     pub fn manipulator(&self) -> &Manipulator {
@@ -511,8 +551,17 @@ impl Controller {
     }
 
     /// One control period for a fresh pair of inputs of the same sample.
+    /// (Lockstep: no clock; on a realtime clock, [`Self::step_at`] decides whether the inputs
+    /// are fresh enough for it.) The safe state's clock ([`Self::tick`]) starts over from
+    /// this input's sample time.
     pub fn step(&mut self, intent: &IntentSample, state: &StateSample) -> CommandSample {
         self.last_header = intent.header;
+        // After the end of the run, silence is not a fault.
+        self.fresh = Freshness {
+            last_sample_ns: (intent.header.flags & flags::END_OF_RUN == 0)
+                .then_some(intent.header.t_sample_ns),
+            steps: 0,
+        };
         let Some(q) = usable_pose(intent, state) else {
             // Say why: a refused (corrupt) input, or merely an unusable pose.
             let corrupt = (intent.header.flags | state.header.flags) & flags::CORRUPT_INPUT;
@@ -634,6 +683,54 @@ impl Controller {
     /// One control period without fresh inputs: hold, then ramp to neutral, then stay there.
     pub fn on_stale(&mut self) -> CommandSample {
         self.degrade(self.last_header, flags::STALE_INPUT)
+    }
+
+    /// A pair of inputs on a realtime clock, for a command published at `now_ns` (the same
+    /// clock as the inputs' `t_sample_ns`): the command of [`Self::step`] if the inputs are
+    /// fresh ([`Self::is_fresh`], both of them: a state older than its intent is paired when
+    /// the intent's own was lost), else `None` — the inputs are refused, nothing is computed
+    /// from them, and the safe state goes on at [`Self::tick`]'s pace.
+    pub fn step_at(
+        &mut self,
+        intent: &IntentSample,
+        state: &StateSample,
+        now_ns: u64,
+    ) -> Option<CommandSample> {
+        if !(self.is_fresh(&intent.header, now_ns) && self.is_fresh(&state.header, now_ns)) {
+            return None;
+        }
+        Some(self.step(intent, state))
+    }
+
+    /// The safe state's clock at `now_ns`: once the last input acted on is stale, one
+    /// safe-state step ([`Self::on_stale`]: hold, then ramp to neutral) per period, the first
+    /// when that input's age passes the deadline. Returns the command to publish if a step
+    /// fell due since the last call; after a late call (a stall of the caller) the missed
+    /// steps are taken at once and one command returned for them, so the ramp follows the
+    /// clock, not the number of wake-ups. `None` before any input, after the end of the run,
+    /// and while fresh.
+    pub fn tick(&mut self, now_ns: u64) -> Option<CommandSample> {
+        let last = self.fresh.last_sample_ns?;
+        let due = now_ns
+            .saturating_sub(last + self.stale_after_ns())
+            .div_ceil(self.period_ns);
+        if due <= self.fresh.steps {
+            return None;
+        }
+        let missed = (due - self.fresh.steps).min(MAX_CATCH_UP_STEPS);
+        let mut cmd = self.on_stale();
+        for _ in 1..missed {
+            cmd = self.on_stale();
+        }
+        self.fresh.steps = due;
+        Some(cmd)
+    }
+
+    /// The first moment [`Self::tick`] has a step to take (ns, the clock of `now_ns`): the
+    /// caller's timer. `None` when nothing is pending.
+    pub fn next_tick_ns(&self) -> Option<u64> {
+        let last = self.fresh.last_sample_ns?;
+        Some(last + self.stale_after_ns() + self.fresh.steps * self.period_ns + 1)
     }
 
     /// Shared by stale and invalid inputs; `cause` says which it was.
@@ -910,6 +1007,112 @@ mod tests {
         assert!((r.tip_offset_m[0] - 2e-6).abs() < 1e-15);
         assert_ne!(r.header.flags & flags::SATURATED, 0);
         assert_eq!(r.header.seq, 300);
+    }
+
+    /// Intent and state of sample `k` (sample time `k` periods) that `ours` can act on.
+    fn pair(k: u64) -> (IntentSample, StateSample) {
+        let i = intent(k, [0.0; 3]);
+        let s = StateSample {
+            header: i.header,
+            ..tracking_state()
+        };
+        (i, s)
+    }
+
+    const P: u64 = 500_000;
+
+    #[test]
+    fn an_input_is_acted_on_up_to_two_periods_after_its_sample_time_and_never_after() {
+        let mut c = Controller::new(&ControllerConfig::default()).unwrap();
+        assert_eq!(c.stale_after_ns(), 2 * P);
+        let (i, s) = pair(10);
+        let t = i.header.t_sample_ns;
+        // Exactly at the deadline: still fresh, and the same command as the lockstep step.
+        let mut lockstep = c.clone();
+        let cmd = c.step_at(&i, &s, t + 2 * P).expect("fresh at 2 periods");
+        assert_eq!(cmd, lockstep.step(&i, &s));
+        assert_eq!(cmd.header.flags & flags::STALE_INPUT, 0);
+        // One nanosecond over, whichever input is the old one: refused, nothing computed.
+        let (i, s) = pair(11);
+        let t = i.header.t_sample_ns;
+        let before = c.clone();
+        assert_eq!(c.step_at(&i, &s, t + 2 * P + 1), None);
+        let old_state = pair(8).1;
+        assert_eq!(c.step_at(&i, &old_state, t + P), None);
+        assert_eq!(c, before, "a refused input leaves the controller as it was");
+        // An input an upstream stage flagged stale is refused however young it looks here.
+        let mut flagged = i;
+        flagged.header.flags |= flags::STALE_INPUT;
+        assert_eq!(c.step_at(&flagged, &s, t), None);
+        // Just under the deadline: acted on.
+        assert!(c.step_at(&i, &s, t + 2 * P - 1).is_some());
+    }
+
+    #[test]
+    fn a_stall_holds_then_ramps_one_step_per_period_and_fresh_input_resumes_tracking() {
+        let cfg = ControllerConfig {
+            ki_per_s: 0.0,
+            ..Default::default()
+        };
+        let mut c = Controller::new(&cfg).unwrap();
+        assert_eq!(c.tick(0), None, "nothing to hold before the first input");
+        assert_eq!(c.next_tick_ns(), None);
+        let mut last = CommandSample::default();
+        for k in 0..10 {
+            let (i, s) = pair(k);
+            last = c.step_at(&i, &s, k * P + 100_000).unwrap();
+            assert_eq!(c.tick(k * P + 200_000), None, "fresh: no safe-state step");
+        }
+        let t9 = 9 * P;
+        // Sample 10 never comes (a stage upstream is stopped). The deadline of sample 9 is
+        // t9 + 2 periods: nothing due at it, the first hold one nanosecond after.
+        assert_eq!(c.next_tick_ns(), Some(t9 + 2 * P + 1));
+        assert_eq!(c.tick(t9 + 2 * P), None);
+        let h = c.tick(t9 + 2 * P + 1).expect("first hold");
+        assert_eq!(h.header.flags, flags::HOLD | flags::STALE_INPUT);
+        assert_eq!(h.header.seq, 9);
+        assert_eq!(h.piezo_v, last.piezo_v);
+        assert_eq!(c.tick(t9 + 3 * P), None, "one step per period");
+        assert_eq!(c.next_tick_ns(), Some(t9 + 3 * P + 1));
+        let h = c.tick(t9 + 3 * P + 1).unwrap();
+        assert_eq!(h.header.flags, flags::HOLD | flags::STALE_INPUT);
+        let r = c.tick(t9 + 4 * P + 1).unwrap();
+        assert_eq!(r.header.flags, flags::RAMP_TO_NEUTRAL | flags::STALE_INPUT);
+        // A late wake-up (the caller was stopped 10 periods): the ramp is where the clock
+        // says, 11 ramp steps in, not 2.
+        let r = c.tick(t9 + 14 * P + 1).unwrap();
+        let ramp_periods = 100.0; // 0.05 s at 2 kHz
+        let want = 20e-6 * (1.0 - 11.0 / ramp_periods);
+        assert!((r.tip_offset_m[0] - want).abs() < 1e-15, "{r:?}");
+        // The backlog that a stall leaves in the queues arrives now: every sample of it older
+        // than two periods is refused, and the safe state goes on.
+        let now = t9 + 14 * P + 2;
+        for k in 10..=20 {
+            let (i, s) = pair(k);
+            assert_eq!(c.step_at(&i, &s, now), None, "sample {k}");
+        }
+        // A whole second of stall: the ramp is over, the tip at neutral.
+        let n = c.tick(t9 + 2000 * P).unwrap();
+        assert_eq!(n.tip_offset_m, [0.0; 3]);
+        assert_eq!(n.header.flags, flags::RAMP_TO_NEUTRAL | flags::STALE_INPUT);
+        // Fresh input again: tracking resumes at once, and the clock starts over from it.
+        let k = 2010;
+        let (i, s) = pair(k);
+        let cmd = c.step_at(&i, &s, k * P + 50_000).expect("fresh again");
+        assert_eq!(cmd.header.flags & (flags::HOLD | flags::RAMP_TO_NEUTRAL), 0);
+        assert!((cmd.tip_offset_m[0] - 20e-6).abs() < 1e-15);
+        assert_eq!(c.tick(k * P + 2 * P), None);
+        assert_eq!(c.next_tick_ns(), Some(k * P + 2 * P + 1));
+    }
+
+    #[test]
+    fn silence_after_the_end_of_the_run_is_not_a_stall() {
+        let mut c = Controller::new(&ControllerConfig::default()).unwrap();
+        let (mut i, s) = pair(5);
+        i.header.flags |= flags::END_OF_RUN;
+        assert!(c.step_at(&i, &s, 5 * P).is_some());
+        assert_eq!(c.tick(5 * P + 1_000 * P), None);
+        assert_eq!(c.next_tick_ns(), None);
     }
 
     #[test]

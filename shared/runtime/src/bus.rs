@@ -277,6 +277,29 @@ pub struct Output<T: Payload> {
 impl<T: Payload> Output<T> {
     /// Send one sample and wake the subscribers' listeners.
     pub fn send(&self, value: &T) -> Result<(), RuntimeError> {
+        self.put(value)?;
+        self.notify();
+        Ok(())
+    }
+
+    /// Send one sample without waking anyone or yielding: for samples no consumer can act on
+    /// in time (a stall's backlog, flagged stale), sent in a burst that ends with one
+    /// [`Self::notify`]. The consumers still receive every one, in order.
+    pub fn send_quiet(&self, value: &T) -> Result<(), RuntimeError> {
+        self.put(value)
+    }
+
+    /// Wake the subscribers' listeners (and yield, with handoff on).
+    pub fn notify(&self) {
+        // A failed wake-up is not a lost sample: the consumer still drains on its next wake.
+        let _ = self.notifier.notify();
+        if self.handoff {
+            // SAFETY: sched_yield has no arguments and cannot fail on Linux.
+            unsafe { libc::sched_yield() };
+        }
+    }
+
+    fn put(&self, value: &T) -> Result<(), RuntimeError> {
         let sample = self
             .publisher
             .loan_uninit()
@@ -288,12 +311,6 @@ impl<T: Payload> Output<T> {
             .write_payload(value)
             .send()
             .map_err(|e| RuntimeError::bus(format!("send {}", T::CHANNEL), e))?;
-        // A failed wake-up is not a lost sample: the consumer still drains on its next wake.
-        let _ = self.notifier.notify();
-        if self.handoff {
-            // SAFETY: sched_yield has no arguments and cannot fail on Linux.
-            unsafe { libc::sched_yield() };
-        }
         Ok(())
     }
 }

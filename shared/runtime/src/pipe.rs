@@ -1,11 +1,17 @@
 //! The loop of a one-input, one-output stage (sensing, estimation, tremor): wake on the input's
-//! event, run the pure stage on every queued sample in order, stamp, publish.
+//! event, run the pure stage on every queued sample in order, stamp, publish; in realtime a
+//! sample already past the deadline is published flagged STALE_INPUT, in a quiet burst.
 
 use crate::clock::now_ns;
 use crate::guard::{active_corruption, Checked, InputGuard, REFUSED_FLAGS};
-use crate::{wait_loop, Role, RuntimeError, ServiceArgs, Shell, Wake};
+use crate::{wait_loop, ClockMode, Role, RuntimeError, ServiceArgs, Shell, Wake};
 use std::time::Duration;
-use steadytip_contract::Stage;
+use steadytip_contract::{flags, Stage, PERIOD_NS};
+
+/// An input older than this (now − its instrument sample time) is stale: actuation's
+/// deadline, two periods. Upstream of actuation the same bound is exact, not a guess: a
+/// sample only gets older on its way down the chain.
+pub const STALE_NS: u64 = 2 * PERIOD_NS;
 
 /// How long a consumer sleeps at most when nothing arrives: bounds how late health and a
 /// shutdown request are noticed, and costs ~20 wake-ups a second when idle.
@@ -87,8 +93,11 @@ where
     A: FnMut(&mut S, &I),
 {
     let mut guard = InputGuard::new(shell.bus.mode());
+    let realtime = shell.bus.mode() == ClockMode::Realtime;
     let mut last_good = O::default();
     wait_loop(input, IDLE_WAKE, |wake| {
+        // Quiet sends since the last wake-up of the consumers.
+        let mut unnotified = false;
         while let Some(sample) = input.recv()? {
             (hooks.before)(s)?;
             let taken = guard.check(&sample).is_ok();
@@ -102,19 +111,46 @@ where
                 o
             };
             let now = now_ns();
+            // A sample older than the deadline when it reaches this stage is older still at
+            // actuation, which refuses it: no consumer can act on it in time. It is still
+            // stepped (the filters stay continuous, and stepping costs ~1–3 µs) and published
+            // (the log keeps every sample), flagged STALE_INPUT so that nothing downstream
+            // acts on it, but quietly: no wake-up, no handoff yield. A stall's backlog (up to
+            // a queue, 2048 samples) then goes through each stage in one burst and one wake-up
+            // of the next, instead of one context switch per sample per stage, and the chain
+            // is on the newest sample within milliseconds (measured in the freshness test).
+            // Skipping stale samples instead would clear it faster still but leave a gap in
+            // every filter and in the log.
+            let stale = realtime
+                && (sample.header().flags & flags::STALE_INPUT != 0
+                    || now.saturating_sub(sample.header().t_sample_ns) > STALE_NS);
+            if stale {
+                out.header_mut().flags |= flags::STALE_INPUT;
+            }
             out.header_mut().t_pub_ns[stage as usize] = now;
             if let Some(mode) = active_corruption(now) {
                 mode.apply(&mut out);
             }
-            output.send(&out)?;
+            if stale {
+                output.send_quiet(&out)?;
+                unnotified = true;
+            } else {
+                output.send(&out)?;
+                unnotified = false;
+            }
             if taken {
                 (hooks.after)(s, &sample);
             }
             shell.handled(out.header());
         }
+        if unnotified {
+            output.notify();
+        }
         shell.health_tick();
         Ok(wake != Wake::Signal)
-    })
+    })?;
+    shell.health_now();
+    Ok(())
 }
 
 /// Read the config section named after the stage and build the stage (bad config is refused
