@@ -175,7 +175,10 @@ fn a_one_second_stop_of_any_stage_sends_no_command_from_stale_input_and_tracking
                     t > stop_ns + 10_000_000 && t < cont_ns
                 })
                 .count();
-            assert!(safe > 1000, "{p}: {safe} safe-state commands during the stop");
+            assert!(
+                safe > 1000,
+                "{p}: {safe} safe-state commands during the stop"
+            );
         }
     }
 }

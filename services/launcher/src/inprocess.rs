@@ -232,7 +232,11 @@ mod tests {
             .map(|m| {
                 let c: CommandSample = m.decode().unwrap();
                 let h = c.header;
-                (h.t_pub_ns[Stage::Actuation as usize], h.t_sample_ns, h.flags)
+                (
+                    h.t_pub_ns[Stage::Actuation as usize],
+                    h.t_sample_ns,
+                    h.flags,
+                )
             })
             .collect()
     }
@@ -279,9 +283,15 @@ mod tests {
             );
             // Right after it: tracking again from the newest sample (published at the
             // stall's end, its age under a period), then every sample on time.
-            let after: Vec<_> = cmds.iter().filter(|c| c.0 >= until || c.1 >= until).collect();
+            let after: Vec<_> = cmds
+                .iter()
+                .filter(|c| c.0 >= until || c.1 >= until)
+                .collect();
             let first = after.iter().find(|c| c.2 & safe == 0).unwrap();
-            assert!(first.0 == 0 || first.0 <= until, "{p}: first fresh {first:?}");
+            assert!(
+                first.0 == 0 || first.0 <= until,
+                "{p}: first fresh {first:?}"
+            );
             assert!(first.1 + stale_ns >= until, "{p}: {first:?}");
             assert!(
                 after.iter().take(200).skip(10).all(|c| c.2 & safe == 0),
@@ -293,6 +303,9 @@ mod tests {
         run(&cfg, &log).unwrap();
         let cmds = commands(&log);
         assert_eq!(cmds.len() as u64, cfg.samples());
-        assert!(cmds.iter().all(|c| c.0 == 0), "no command off the lockstep path");
+        assert!(
+            cmds.iter().all(|c| c.0 == 0),
+            "no command off the lockstep path"
+        );
     }
 }
