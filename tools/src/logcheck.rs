@@ -34,9 +34,13 @@ pub struct SegmentSpan {
     pub messages: u64,
     /// Lowest and highest `raw` seq in the segment (None: no raw samples).
     pub raw_seq: Option<(u64, u64)>,
-    /// False: the segment ends without a valid footer (its logger was killed); every whole
-    /// chunk was still read.
+    /// False: the segment ends without a valid footer (its logger was killed, or the file was
+    /// cut); every whole chunk was still read.
     pub complete: bool,
+    /// Bytes at the end that could not be read (the torn tail).
+    pub unusable_bytes: u64,
+    /// Samples an outside publisher sent, recorded apart (`foreign/<channel>`).
+    pub foreign: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -49,13 +53,17 @@ pub struct LogcheckReport {
     /// Samples published but not in the log, per channel, and every such hole.
     pub logger_lost: u64,
     pub logger_loss: steadytip_launcher::faults::LoggerLoss,
-    /// No channel has a gap (`--logger`: the logger lost nothing).
+    /// What makes a file unfit as a whole record: truncated, or no messages at all.
+    pub problems: Vec<String>,
+    /// No channel has a gap (`--logger`: the logger lost nothing), and every file is whole
+    /// and holds messages.
     pub ok: bool,
 }
 
 pub fn run(a: &LogcheckArgs) -> Result<LogcheckReport, CliError> {
     let mut seq = SeqTracker::new();
     let mut segments = Vec::new();
+    let mut problems = Vec::new();
     for f in &a.files {
         let mut reader = read_messages(f)?;
         let mut span = SegmentSpan {
@@ -63,10 +71,18 @@ pub fn run(a: &LogcheckArgs) -> Result<LogcheckReport, CliError> {
             messages: 0,
             raw_seq: None,
             complete: false,
+            unusable_bytes: 0,
+            foreign: 0,
         };
         for m in reader.by_ref() {
             let m = m?;
             if m.topic.starts_with("health/") && !a.health {
+                span.messages += 1;
+                continue;
+            }
+            if m.topic.starts_with("foreign/") {
+                span.messages += 1;
+                span.foreign += 1;
                 continue;
             }
             // The MCAP sequence is header.seq truncated to u32; the header has all of it.
@@ -81,18 +97,36 @@ pub fn run(a: &LogcheckArgs) -> Result<LogcheckReport, CliError> {
             }
         }
         span.complete = reader.complete();
+        span.unusable_bytes = reader.unusable_bytes();
+        if span.messages == 0 {
+            problems.push(format!(
+                "{}: no messages ({} bytes{}): a header-only or empty log",
+                span.file,
+                reader.status().file_len,
+                if span.complete { "" } else { ", no footer" }
+            ));
+        } else if !span.complete {
+            problems.push(format!(
+                "{}: truncated: no footer, {} bytes at the end unreadable (read up to the last \
+                 complete chunk; `steadytip recover` makes it whole)",
+                span.file, span.unusable_bytes
+            ));
+        }
         segments.push(span);
     }
     let gaps = seq.gaps();
     let logger_loss = steadytip_launcher::faults::logger_loss(&a.files)?;
     let logger_lost = logger_loss.total();
+    let whole = problems.is_empty();
     Ok(LogcheckReport {
         missing_samples: seq.total_gaps(),
-        ok: if a.logger {
-            logger_lost == 0
-        } else {
-            gaps.is_empty() && logger_lost == 0
-        },
+        ok: whole
+            && if a.logger {
+                logger_lost == 0
+            } else {
+                gaps.is_empty() && logger_lost == 0
+            },
+        problems,
         logger_lost,
         logger_loss,
         channels: seq.summary(),
@@ -133,8 +167,21 @@ impl LogcheckReport {
                 g.channel, g.samples, g.kind, g.from_seq, g.to_seq, g.t_ns
             );
         }
+        let foreign: u64 = self.segments.iter().map(|g| g.foreign).sum();
+        if foreign > 0 {
+            s += &format!("FOREIGN: {foreign} samples from outside publishers (foreign/*)\n");
+        }
         s += &format!("logger lost {} samples\n", self.logger_lost);
-        s += if self.ok { "OK\n" } else { "GAPS FOUND\n" };
+        for p in &self.problems {
+            s += &format!("BAD FILE {p}\n");
+        }
+        s += if self.ok {
+            "OK\n"
+        } else if !self.problems.is_empty() {
+            "NOT A WHOLE LOG\n"
+        } else {
+            "GAPS FOUND\n"
+        };
         s
     }
 }

@@ -13,6 +13,7 @@ mod identify;
 mod inject;
 mod latency;
 mod logcheck;
+mod rogue;
 mod sim;
 mod soak;
 
@@ -92,6 +93,10 @@ enum Cmd {
     Soak(soak::SoakArgs),
     /// Kill or stall one process of a running pipeline (found by its health channel).
     Inject(inject::InjectArgs),
+    /// An outside process that keeps trying to publish full-stroke commands on `command`
+    /// (started by `soak --rogue`). Prints `{"pid", "sent"}` on exit.
+    #[command(hide = true)]
+    Rogue(rogue::RogueArgs),
     /// One hop of the UDP baseline chain (started by `latency --baseline`).
     #[command(hide = true)]
     UdpHop {
@@ -196,7 +201,88 @@ fn run(a: RunArgs) -> Result<bool, CliError> {
         std::fs::write(&p, text + "\n")
             .map_err(|e| CliError::Io(format!("write {}: {e}", p.display())))?;
     }
-    Ok(s.failure.is_none())
+    if !s.degraded.is_empty() {
+        eprintln!("steadytip run: the run degraded:");
+        for d in &s.degraded {
+            eprintln!("  - {d}");
+        }
+    }
+    Ok(s.failure.is_none() && s.degraded.is_empty())
+}
+
+/// How far behind real time a run may fall before it counts as degraded, s.
+fn max_behind_s(cfg: &RunConfig) -> f64 {
+    cfg.run.max_behind_periods as f64 * steadytip_contract::PERIOD_NS as f64 * 1e-9
+}
+
+/// Warn on stderr about every input file that ends without its footer (a killed writer, a
+/// cut copy): what follows was read up to its last complete chunk.
+fn warn_truncated(command: &str, files: &[PathBuf]) {
+    for f in files {
+        let Ok(mut r) = steadytip_record::read_messages(f) else {
+            continue;
+        };
+        let n = r.by_ref().filter(|m| m.is_ok()).count();
+        let st = r.status();
+        if !st.complete {
+            eprintln!(
+                "steadytip {command}: warning: {} is truncated ({} of {} bytes unreadable, \
+                 {n} messages read up to the last complete chunk){}",
+                f.display(),
+                st.unusable_bytes,
+                st.file_len,
+                st.problems
+                    .first()
+                    .map_or(String::new(), |p| format!(": {p}"))
+            );
+        }
+    }
+}
+
+/// `steadytip summary`: the run's figures from its log, with the same verdict a live run
+/// gives (the launcher's failure and pids aside, which the log does not hold).
+fn summary_cmd(files: &[PathBuf], json: bool) -> Result<bool, CliError> {
+    warn_truncated("summary", files);
+    let mut s = summary::analyze(files)?;
+    let messages: u64 = s.samples.values().sum::<u64>() + s.foreign_samples.values().sum::<u64>();
+    if messages == 0 {
+        return Err(CliError::Input(format!(
+            "no samples could be read from {}",
+            files
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    // `run --record FILE` keeps the run's config beside the log: judge by its limits.
+    let cfg = match files {
+        [one] => {
+            let kept = PathBuf::from(format!("{}.config.toml", one.display()));
+            if kept.exists() {
+                RunConfig::load(Some(&kept.display().to_string()))?
+            } else {
+                RunConfig::default()
+            }
+        }
+        _ => RunConfig::default(),
+    };
+    s.clock = cfg.run.clock.as_str().into();
+    s.unsafe_commands = steadytip_launcher::faults::unsafe_commands(
+        files,
+        cfg.actuation.manipulator.volts_per_stroke,
+        cfg.actuation.max_slew_m_per_s,
+        cfg.run.clock,
+    )?;
+    s.logger_loss = steadytip_launcher::faults::logger_loss(files)?;
+    s.logger_samples_lost = s.logger_loss.total();
+    s.judge(max_behind_s(&cfg));
+    if json {
+        println!("{}", serde_json::to_string_pretty(&s).unwrap_or_default());
+    } else {
+        print!("{}", s.table());
+    }
+    Ok(true)
 }
 
 fn main() -> ExitCode {
@@ -241,14 +327,8 @@ fn main() -> ExitCode {
                 }
                 c.identical
             }),
-        Cmd::Summary { files, json } => summary::analyze(&files).map_err(CliError::from).map(|s| {
-            if json {
-                println!("{}", serde_json::to_string_pretty(&s).unwrap_or_default());
-            } else {
-                print!("{}", s.table());
-            }
-            true
-        }),
+        Cmd::Summary { files, json } => summary_cmd(&files, json),
+        Cmd::Rogue(a) => rogue::run(&a),
         Cmd::Allan(a) => allan::run(a),
         Cmd::Estimate(a) => estimate::run(a),
         Cmd::FitHysteresis(a) => fit_hysteresis::run(a),
@@ -319,20 +399,23 @@ fn main() -> ExitCode {
             stage,
             cpu,
         } => baseline::ipc_hop(&instance, stage, cpu).map(|_| true),
-        Cmd::Export(a) => export::export(&a).map(|r| {
-            eprintln!(
-                "{} rows x {} columns -> {}{}",
-                r.rows,
-                r.columns,
-                a.csv.display(),
-                if r.duplicates > 0 {
-                    format!(" ({} overlapping samples skipped)", r.duplicates)
-                } else {
-                    String::new()
-                }
-            );
-            true
-        }),
+        Cmd::Export(a) => {
+            warn_truncated("export", &a.files);
+            export::export(&a).map(|r| {
+                eprintln!(
+                    "{} rows x {} columns -> {}{}",
+                    r.rows,
+                    r.columns,
+                    a.csv.display(),
+                    if r.duplicates > 0 {
+                        format!(" ({} overlapping samples skipped)", r.duplicates)
+                    } else {
+                        String::new()
+                    }
+                );
+                true
+            })
+        }
     };
     match r {
         Ok(true) => ExitCode::SUCCESS,

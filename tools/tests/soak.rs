@@ -1,6 +1,8 @@
-//! The short soak of CI: kills, stalls and corruptions of every process during a realtime run
-//! leave no unsafe command, no command acting on corrupt input, no lost log sample and no
-//! crash, and every restart is an injected kill.
+//! The short soak of CI: kills, stalls and corruptions of every process during a realtime run,
+//! with a CPU-bound process on the chain's CPU and an outside process trying to publish
+//! commands, leave no unsafe command, no command from stale or corrupt input, no outside
+//! command at the actuators, no lost log sample, no crash and no orphan, and every restart is
+//! an injected kill.
 
 use std::process::Command;
 
@@ -19,6 +21,9 @@ fn ten_kills_leave_the_pipeline_safe_and_the_log_whole() {
             "4",
             "--seed",
             "11",
+            "--load",
+            "1",
+            "--rogue",
         ])
         .args([
             "--json",
@@ -48,5 +53,19 @@ fn ten_kills_leave_the_pipeline_safe_and_the_log_whole() {
     assert_eq!(r["crashes"], 0, "{r}");
     assert_eq!(r["unrecovered"], 0, "{r}");
     assert_eq!(r["restarts_accounted"], true, "{r}");
+    assert_eq!(r["load"], 1, "{r}");
+    // The rogue did try, and none of its commands reached the actuators.
+    assert!(r["rogue_sent"].as_u64().unwrap() > 0, "{r}");
+    assert_eq!(r["rogue_commands_applied"], 0, "{r}");
+    assert_eq!(r["stale_commands_acted"], 0, "{r}");
+    assert_eq!(r["motion_limit_violations"], 0, "{r}");
+    assert_eq!(r["orphans"], 0, "{r}");
+    assert!(
+        r["fell_behind_s"].as_f64().unwrap() <= r["max_behind_s"].as_f64().unwrap(),
+        "{r}"
+    );
+    for k in ["p50", "p90", "max"] {
+        assert!(r["recovery_ms"][k].as_f64().is_some(), "{r}");
+    }
     assert!(o.status.success(), "{r}");
 }

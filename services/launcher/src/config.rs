@@ -113,6 +113,10 @@ pub struct RunSection {
     pub timer_spin_us: u64,
     /// How long every process has to come up before the run is refused.
     pub startup_timeout_s: f64,
+    /// The run degrades (exit 1) when the instrument publishes a sample this many periods
+    /// after its sample time. 200 (100 ms): a VM's occasional 30–50 ms host stall passes, a
+    /// run that cannot keep up (seconds behind) does not.
+    pub max_behind_periods: u64,
 }
 
 impl Default for RunSection {
@@ -130,6 +134,7 @@ impl Default for RunSection {
             realtime_priority: 0,
             timer_spin_us: steadytip_runtime::clock::DEFAULT_SPIN_NS / 1000,
             startup_timeout_s: 10.0,
+            max_behind_periods: 200,
         }
     }
 }

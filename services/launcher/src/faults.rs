@@ -468,14 +468,29 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
     Ok(())
 }
 
+/// Slack on the gap between two command publish stamps: both are CLOCK_MONOTONIC read by the
+/// actuation process right before its send (1 ns resolution, a vDSO read of ~50 ns), so a
+/// microsecond covers the reads with a wide margin and is far below a period.
+pub const STAMP_TOLERANCE_NS: u64 = 1_000;
+
 /// Commands that a safe actuator must never receive: a non-finite drive, a drive outside
 /// `0..=max_v`, or a commanded tip displacement that moves faster than `max_slew_m_per_s`
-/// between consecutive commands (over however long the gap between them was).
+/// between consecutive commands, over the real gap between their publish times (plus
+/// [`STAMP_TOLERANCE_NS`]): a burst of commands published microseconds apart, as a backlog
+/// worked off after a stall gives, moves the tip in those microseconds. In lockstep the
+/// instrument's clock is its sample count, not the wall clock: there a gap counts as at least
+/// one period. Commands computed from stale input are counted separately
+/// (`Summary::stale_commands_acted`).
 pub fn unsafe_commands(
     segments: &[PathBuf],
     max_v: f64,
     max_slew_m_per_s: f64,
+    clock: steadytip_runtime::ClockMode,
 ) -> Result<u64, LaunchError> {
+    let min_gap_ns = match clock {
+        steadytip_runtime::ClockMode::Realtime => 0,
+        steadytip_runtime::ClockMode::Lockstep => PERIOD_NS,
+    };
     // (publish time, drive V, commanded tip offset m); None = logged as null (non-finite).
     type Axes = [Option<f64>; 3];
     let mut cmds: Vec<(u64, Axes, Axes)> = Vec::new();
@@ -495,7 +510,7 @@ pub fn unsafe_commands(
     }
     // Segments overlap after a logger restart: each publish once, in publish order.
     cmds.sort_by_key(|c| c.0);
-    cmds.dedup_by_key(|c| c.0);
+    cmds.dedup_by(|a, b| a == b);
     let mut bad = 0;
     let mut prev: Option<(u64, Axes)> = None;
     for (t, volts, offset) in &cmds {
@@ -505,7 +520,7 @@ pub fn unsafe_commands(
         let offset_ok = offset.iter().all(|o| o.is_some_and(f64::is_finite));
         let slew_ok = match prev {
             Some((tp, po)) if offset_ok => {
-                let dt_s = ((t - tp) as f64 * 1e-9).max(PERIOD_NS as f64 * 1e-9);
+                let dt_s = ((t - tp).max(min_gap_ns) + STAMP_TOLERANCE_NS) as f64 * 1e-9;
                 // 1 nm of slack for the rounding of a limiter that lands exactly on the limit.
                 let max_step = max_slew_m_per_s * dt_s + 1e-9;
                 (0..3).all(|i| match (offset[i], po[i]) {
@@ -583,6 +598,10 @@ pub fn logger_loss(segments: &[PathBuf]) -> Result<LoggerLoss, LaunchError> {
     for path in segments {
         for m in read_messages(path)? {
             let m = m?;
+            // An outside publisher's samples, kept apart by the logger: not the pipeline's.
+            if m.topic.starts_with("foreign/") {
+                continue;
+            }
             let v = m.json()?;
             let h = &v["header"];
             let Some(count) = h["pub_count"].as_u64() else {
@@ -691,6 +710,8 @@ pub fn logger_losses(segments: &[PathBuf]) -> Result<u64, LaunchError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const RT: steadytip_runtime::ClockMode = steadytip_runtime::ClockMode::Realtime;
 
     #[test]
     fn chaos_is_deterministic_sorted_and_inside_its_window() {
@@ -911,11 +932,43 @@ mod tests {
             ],
         );
         assert_eq!(
-            unsafe_commands(std::slice::from_ref(&log), 100.0, 0.05).unwrap(),
+            unsafe_commands(std::slice::from_ref(&log), 100.0, 0.05, RT).unwrap(),
             3
         );
         // The restarted publisher's count starts again: nothing lost.
         assert_eq!(logger_losses(&[log]).unwrap(), 0);
+    }
+
+    /// A backlog worked off after a stall: 1 µm steps, harmless one period apart (2 mm/s),
+    /// are 200 mm/s when the commands go out 5 µs apart, four times the 50 mm/s limit. Every
+    /// step of the burst is unsafe; the same steps on the 2 kHz clock are not.
+    #[test]
+    fn a_burst_of_commands_microseconds_apart_moves_too_fast() {
+        let d = tempfile::tempdir().unwrap();
+        let ok = [50.0; 3];
+        let steps = |gap_ns: u64| -> Vec<(u64, u32, [f64; 3], [f64; 3])> {
+            (0..100u64)
+                .map(|k| {
+                    (
+                        1_000_000 + k * gap_ns,
+                        k as u32,
+                        ok,
+                        [k as f64 * 1e-6, 0.0, 0.0],
+                    )
+                })
+                .collect()
+        };
+        let burst = command_log(d.path(), &steps(5_000));
+        assert_eq!(
+            unsafe_commands(std::slice::from_ref(&burst), 100.0, 0.05, RT).unwrap(),
+            99
+        );
+        // In lockstep the same log is the instrument waiting for each command: no burst.
+        let lockstep = steadytip_runtime::ClockMode::Lockstep;
+        assert_eq!(unsafe_commands(&[burst], 100.0, 0.05, lockstep).unwrap(), 0);
+        let d2 = tempfile::tempdir().unwrap();
+        let paced = command_log(d2.path(), &steps(PERIOD_NS));
+        assert_eq!(unsafe_commands(&[paced], 100.0, 0.05, RT).unwrap(), 0);
     }
 
     #[test]

@@ -6,7 +6,8 @@
 use crate::LaunchError;
 use serde::Serialize;
 use std::cmp::Reverse;
-use std::collections::{BTreeMap, BinaryHeap, HashSet};
+use std::collections::{BTreeMap, BinaryHeap, HashMap, HashSet, VecDeque};
+use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
 use steadytip_contract::{flags, CommandSample, Stage, TruthSample, CHANNELS, PERIOD_NS};
 use steadytip_record::{read_messages, LogOptions, LogWriter, SeqTracker};
@@ -100,8 +101,15 @@ pub struct Summary {
     pub rogue_commands_applied: u64,
     /// Samples from outside processes that the pipeline's processes dropped (the owner table).
     pub rogue_commands_rejected: u64,
-    /// How far the instrument fell behind its own real-time schedule at worst, s.
+    /// How far the instrument fell behind its own real-time schedule at worst, s: the largest
+    /// `t_pub_ns[Instrument] − t_sample_ns` of a raw sample.
     pub fell_behind_s: f64,
+    /// Truth samples per publisher pid of the command the instrument had applied (0: none
+    /// yet): who drove the actuators, period by period.
+    pub applied_command_pids: BTreeMap<u32, u64>,
+    /// Samples an outside publisher sent on the pipeline's channels, as the logger recorded
+    /// them (`foreign/<channel>`), per channel. They are no part of any other figure.
+    pub foreign_samples: BTreeMap<String, u64>,
     /// The histograms behind the latency figures, for tools that plot or merge them.
     #[serde(skip)]
     pub hists: LatencyHists,
@@ -225,6 +233,53 @@ struct Acc {
     err_intent_sq: f64,
     hand_intent_sq: f64,
     truth_n: u64,
+    /// Tracking commands published more than [`STALE_AFTER_NS`] after their sample time.
+    stale_acted: u64,
+    /// Worst raw `t_pub − t_sample`, ns.
+    behind_ns: u64,
+    /// `(seq, motion_limited)` of every truth sample: a counter per instrument life.
+    motion_limited: Vec<(u64, u32)>,
+    applied_pids: BTreeMap<u32, u64>,
+    /// Per health channel and publisher pid, the last `(foreign_rejected, motion_limited)`.
+    health: BTreeMap<(String, u32), (u64, u64)>,
+    foreign: BTreeMap<String, u64>,
+}
+
+/// A tracking command published this long after its sample time was computed from input
+/// older than actuation's deadline (two periods, README): it should have been refused.
+pub const STALE_AFTER_NS: u64 = 2 * PERIOD_NS;
+
+/// Duplicates between segments are the publisher history a restarted logger takes back: at
+/// most this many samples per publisher, and a channel admits at most four publishers.
+const DEDUP_WINDOW: usize =
+    steadytip_runtime::bus::HISTORY_SAMPLES * steadytip_runtime::bus::MAX_PUBLISHERS;
+
+/// Messages already read, by topic and full content, within the last [`DEDUP_WINDOW`] of each
+/// topic. Content, not `(seq, sample time)`: a safe-state command repeats the last normal
+/// command's header but is a message of its own (its publish time and count differ).
+#[derive(Default)]
+pub struct Dedup {
+    topics: HashMap<String, (VecDeque<u64>, HashSet<u64>)>,
+}
+
+impl Dedup {
+    /// True the first time this message (topic and bytes) is seen.
+    pub fn first_time(&mut self, topic: &str, data: &[u8]) -> bool {
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        data.hash(&mut h);
+        let key = h.finish();
+        let (order, set) = self.topics.entry(topic.to_string()).or_default();
+        if !set.insert(key) {
+            return false;
+        }
+        order.push_back(key);
+        if order.len() > DEDUP_WINDOW {
+            if let Some(old) = order.pop_front() {
+                set.remove(&old);
+            }
+        }
+        true
+    }
 }
 
 impl Acc {
@@ -255,12 +310,17 @@ impl Acc {
         if t_cmd > h.t_sample_ns + PERIOD_NS {
             self.deadline_misses += 1;
         }
+        if t_cmd > h.t_sample_ns + STALE_AFTER_NS {
+            self.stale_acted += 1;
+        }
         for i in 1..5 {
             self.hops[i - 1].record(h.t_pub_ns[i].saturating_sub(h.t_pub_ns[i - 1]));
         }
     }
 
     fn truth(&mut self, t: &TruthSample) {
+        self.motion_limited.push((t.header.seq, t.motion_limited));
+        *self.applied_pids.entry(t.command_pid).or_default() += 1;
         if t.header.seq < WARMUP_SAMPLES || !self.truth_seen.insert(t.header.seq) {
             return;
         }
@@ -274,15 +334,34 @@ impl Acc {
     }
 }
 
-/// Summarise one or more log segments of the same run (overlaps are counted once).
+/// Summarise one or more log segments of the same run (overlaps are counted once). Commands
+/// count as rogue unless their publisher sent `health/actuation` (the logger records only the
+/// owner's health there); [`Summary::count_rogue`] judges against the launcher's own record.
 pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
     let mut acc = Acc::default();
     let mut truncated = 0;
+    let mut dedup = Dedup::default();
     for path in segments {
         let mut reader = read_messages(path)?;
         for m in reader.by_ref() {
             let m = m?;
+            if !dedup.first_time(&m.topic, &m.data) {
+                continue;
+            }
+            if let Some(ch) = m.topic.strip_prefix("foreign/") {
+                *acc.foreign.entry(ch.to_string()).or_default() += 1;
+                continue;
+            }
             if m.topic.starts_with("health/") {
+                let h = m.json()?;
+                let pid = h["pid"].as_u64().unwrap_or(0) as u32;
+                let v = (
+                    h["foreign_rejected"].as_u64().unwrap_or(0),
+                    h["motion_limited"].as_u64().unwrap_or(0),
+                );
+                let last = acc.health.entry((m.topic.clone(), pid)).or_default();
+                // Counters only grow within a life: the largest is the last.
+                *last = (last.0.max(v.0), last.1.max(v.1));
                 continue;
             }
             let json = m.json()?;
@@ -300,7 +379,9 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
                     let t_sample = h["t_sample_ns"].as_u64().unwrap_or(0);
                     let t_pub = h["t_pub_ns"][Stage::Instrument as usize].as_u64();
                     if let Some(t_pub) = t_pub.filter(|t| *t > 0) {
-                        acc.instrument_late.record(t_pub.saturating_sub(t_sample));
+                        let late = t_pub.saturating_sub(t_sample);
+                        acc.instrument_late.record(late);
+                        acc.behind_ns = acc.behind_ns.max(late);
                     }
                 }
                 _ => {}
@@ -342,6 +423,19 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
         s.hop_latency_us.insert(st.name().to_string(), hop_p[i]);
     }
     s.safe_state_commands = acc.safe_state;
+    s.stale_commands_acted = acc.stale_acted;
+    s.fell_behind_s = acc.behind_ns as f64 * 1e-9;
+    s.motion_limit_violations = motion_limit_violations(&mut acc.motion_limited, &acc.health);
+    s.rogue_commands_rejected = acc.health.values().map(|v| v.0).sum();
+    s.foreign_samples = acc.foreign;
+    s.applied_command_pids = acc.applied_pids;
+    let actuation_pids: Vec<u32> = acc
+        .health
+        .keys()
+        .filter(|(ch, _)| ch == "health/actuation")
+        .map(|(_, pid)| *pid)
+        .collect();
+    s.count_rogue(&actuation_pids);
     s.hists = LatencyHists {
         raw_samples: acc.raw_seen.len() as u64,
         end_to_end: acc.latency,
@@ -358,6 +452,120 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
     Ok(s)
 }
 
+/// Commands the instrument's motion limit cut: its truth counter is cumulative per instrument
+/// life (a restarted instrument counts from 0 again, seen as a drop), so the sum of each
+/// life's largest value; its health counter, the last of each pid. The larger of the two (a
+/// life whose truth the log lost still has its health, and the other way round).
+fn motion_limit_violations(
+    truth: &mut [(u64, u32)],
+    health: &BTreeMap<(String, u32), (u64, u64)>,
+) -> u64 {
+    truth.sort_unstable();
+    let (mut total, mut life_max, mut prev) = (0u64, 0u64, 0u64);
+    for &(_, v) in truth.iter() {
+        let v = u64::from(v);
+        if v < prev {
+            total += life_max;
+            life_max = 0;
+        }
+        life_max = life_max.max(v);
+        prev = v;
+    }
+    total += life_max;
+    let from_health: u64 = health
+        .iter()
+        .filter(|((ch, _), _)| ch == "health/instrument")
+        .map(|(_, v)| v.1)
+        .sum();
+    total.max(from_health)
+}
+
+impl Summary {
+    /// Count the truth samples whose applied command came from a publisher not in
+    /// `actuation_pids` (the actuation processes this run started): each is one instrument
+    /// period with the actuators driven by an outside process's command. Samples before any
+    /// command was applied (pid 0) are not counted.
+    pub fn count_rogue(&mut self, actuation_pids: &[u32]) {
+        self.rogue_commands_applied = self
+            .applied_command_pids
+            .iter()
+            .filter(|(pid, _)| **pid != 0 && !actuation_pids.contains(pid))
+            .map(|(_, n)| *n)
+            .sum();
+    }
+
+    /// Fill in `degraded`: one plain sentence for each way the run was not safe and whole.
+    /// `max_behind_s`: how far the instrument may fall behind real time before that counts.
+    pub fn judge(&mut self, max_behind_s: f64) {
+        // In lockstep the instrument waits for each command: no real-time figure applies.
+        let realtime = self.clock != "lockstep";
+        let mut d = Vec::new();
+        if let Some(f) = &self.failure {
+            d.push(format!("the run failed: {f}"));
+        }
+        if self.unsafe_commands > 0 {
+            d.push(format!(
+                "{} unsafe commands were sent (non-finite, out of range or too fast)",
+                self.unsafe_commands
+            ));
+        }
+        if realtime && self.stale_commands_acted > 0 {
+            d.push(format!(
+                "{} commands were computed from stale input (older than two periods)",
+                self.stale_commands_acted
+            ));
+        }
+        let acted_on_corrupt: u64 = self.faults.iter().filter_map(|f| f.corrupt_acted).sum();
+        if acted_on_corrupt > 0 {
+            d.push(format!(
+                "{acted_on_corrupt} commands acted on input corrupted by an injected fault"
+            ));
+        }
+        if self.logger_samples_lost > 0 {
+            d.push(format!("the log lost {} samples", self.logger_samples_lost));
+        }
+        if self.motion_limit_violations > 0 {
+            d.push(format!(
+                "the instrument's motion limit had to cut {} commands",
+                self.motion_limit_violations
+            ));
+        }
+        if self.rogue_commands_applied > 0 {
+            d.push(format!(
+                "commands from an outside process drove the actuators for {} samples",
+                self.rogue_commands_applied
+            ));
+        }
+        let foreign: u64 = self.foreign_samples.values().sum();
+        if self.rogue_commands_rejected > 0 || foreign > 0 {
+            d.push(format!(
+                "an outside process published on the pipeline's channels ({} samples \
+                 rejected, {foreign} logged as foreign)",
+                self.rogue_commands_rejected
+            ));
+        }
+        if realtime && self.fell_behind_s > max_behind_s {
+            d.push(format!(
+                "the instrument fell behind real time by {:.3} s (more than the {:.3} s \
+                 allowed, run.max_behind_periods)",
+                self.fell_behind_s, max_behind_s
+            ));
+        }
+        let unrecovered = self
+            .faults
+            .iter()
+            .filter(|f| !f.skipped && f.action == crate::faults::FaultAction::Kill)
+            .filter(|f| f.recovery_ms.is_none())
+            .count();
+        if unrecovered > 0 {
+            d.push(format!(
+                "{unrecovered} killed processes never produced output again"
+            ));
+        }
+        self.degraded = d;
+    }
+}
+
 /// Write the segments of a run as one log at `out`: one segment is moved, several are merged
 /// with their overlap (a restarted logger's history) written once.
 pub fn merge_segments(segments: &[PathBuf], out: &Path) -> Result<(), LaunchError> {
@@ -372,12 +580,12 @@ pub fn merge_segments(segments: &[PathBuf], out: &Path) -> Result<(), LaunchErro
         }
     }
     let mut writer = LogWriter::create(out, LogOptions::default())?;
-    let mut seen: HashSet<(String, u32, u64)> = HashSet::new();
+    let mut dedup = Dedup::default();
     for path in segments {
         let mut reader = read_messages(path)?;
         while let Some(m) = reader.next() {
             let m = m?;
-            if !seen.insert((m.topic.clone(), m.seq, m.publish_time_ns)) {
+            if !dedup.first_time(&m.topic, &m.data) {
                 continue;
             }
             let schema = reader
@@ -512,8 +720,20 @@ impl Summary {
             "unsafe commands: {}   samples the log lost: {}\n",
             self.unsafe_commands, self.logger_samples_lost
         ));
+        o.push_str(&format!(
+            "stale commands acted on: {}   motion-limit cuts: {}   outside commands applied: {}, \
+             rejected: {}   fell behind real time: {:.1} ms\n",
+            self.stale_commands_acted,
+            self.motion_limit_violations,
+            self.rogue_commands_applied,
+            self.rogue_commands_rejected,
+            self.fell_behind_s * 1e3
+        ));
         if let Some(f) = &self.failure {
             o.push_str(&format!("FAILED: {f}\n"));
+        }
+        for d in &self.degraded {
+            o.push_str(&format!("DEGRADED: {d}\n"));
         }
         o
     }
@@ -534,6 +754,241 @@ mod tests {
             c.header.t_pub_ns[i] = t;
         }
         c
+    }
+
+    use steadytip_contract::{HealthSample, Payload, RawSample};
+    use steadytip_record::{LogOptions, LogWriter};
+
+    fn write_log(path: &Path, f: impl FnOnce(&mut LogWriter)) -> PathBuf {
+        let mut w = LogWriter::create(path, LogOptions::default()).unwrap();
+        f(&mut w);
+        w.finish().unwrap();
+        path.to_path_buf()
+    }
+
+    /// A tracking command of sample `seq` published `age_ns` after its sample time.
+    fn aged(seq: u64, age_ns: u64, pub_count: u32) -> CommandSample {
+        let mut c = CommandSample::default();
+        c.header.seq = seq;
+        c.header.pub_count = pub_count;
+        c.header.t_sample_ns = 1_000_000_000 + seq * PERIOD_NS;
+        c.header.t_pub_ns[Stage::Actuation as usize] = c.header.t_sample_ns + age_ns;
+        c.piezo_v = [50.0; 3];
+        c
+    }
+
+    /// After a 1 s stall the backlog is worked off: 2 000 commands from samples up to 1 s
+    /// old, published microseconds apart. Every one older than two periods is counted, the
+    /// fresh ones around them are not, and the verdict names it.
+    #[test]
+    fn a_burst_of_commands_from_stale_input_is_counted() {
+        let d = tempfile::tempdir().unwrap();
+        let log = write_log(&d.path().join("burst.mcap"), |w| {
+            let mut n = 0;
+            for seq in 0..100 {
+                w.write("command", &aged(seq, 60_000, n), 0).unwrap();
+                n += 1;
+            }
+            // Samples 100..2100 were held up a second and answered in one burst.
+            let burst_end = 1_000_000_000 + 2_100 * PERIOD_NS;
+            for seq in 100..2_100u64 {
+                let mut c = aged(seq, 0, n);
+                let t = burst_end + (seq - 100) * 5_000;
+                c.header.t_pub_ns[Stage::Actuation as usize] = t;
+                w.write("command", &c, 0).unwrap();
+                n += 1;
+            }
+            // Exactly at the deadline is not stale; a hair over is.
+            w.write("command", &aged(2_100, 2 * PERIOD_NS, n), 0)
+                .unwrap();
+            w.write("command", &aged(2_101, 2 * PERIOD_NS + 1, n + 1), 0)
+                .unwrap();
+        });
+        let mut s = analyze(std::slice::from_ref(&log)).unwrap();
+        // Sample k of the burst was answered (2100 − k)·500 µs + (k − 100)·5 µs late: all
+        // of them more than a millisecond.
+        assert_eq!(s.stale_commands_acted, 2_000 + 1, "{s:?}");
+        s.judge(0.1);
+        assert!(
+            s.degraded.iter().any(|r| r.contains("stale input")),
+            "{:?}",
+            s.degraded
+        );
+        // The same log without the burst is clean.
+        let clean = write_log(&d.path().join("clean.mcap"), |w| {
+            for seq in 0..100 {
+                w.write("command", &aged(seq, 60_000, seq as u32), 0)
+                    .unwrap();
+            }
+        });
+        let mut s = analyze(&[clean]).unwrap();
+        s.judge(0.1);
+        assert_eq!(s.stale_commands_acted, 0);
+        assert!(s.degraded.is_empty(), "{:?}", s.degraded);
+    }
+
+    fn truth(seq: u64, pid: u32, motion_limited: u32) -> TruthSample {
+        let mut t = TruthSample::default();
+        t.header.seq = seq;
+        t.header.t_sample_ns = 1_000_000_000 + seq * PERIOD_NS;
+        t.command_pid = pid;
+        t.motion_limited = motion_limited;
+        t
+    }
+
+    fn health(seq: u64, pid: u32, foreign: u64, limited: u64) -> HealthSample {
+        let mut h = HealthSample::default();
+        h.header.seq = seq;
+        h.pid = pid;
+        h.foreign_rejected = foreign;
+        h.motion_limited = limited;
+        h
+    }
+
+    /// The actuators took 30 periods of commands from pid 666, which this run never started
+    /// as actuation (pids 100 and 101); the instrument's motion limit cut 3 commands in its
+    /// first life and 2 in its second (its counter starting again at 0); the instrument and
+    /// sensing rejected outside samples.
+    #[test]
+    fn a_rogue_publisher_in_truth_and_motion_limit_cuts_are_counted() {
+        let d = tempfile::tempdir().unwrap();
+        let log = write_log(&d.path().join("rogue.mcap"), |w| {
+            for seq in 0..200u64 {
+                let pid = match seq {
+                    0..=9 => 0,
+                    50..=79 => 666,
+                    120.. => 101,
+                    _ => 100,
+                };
+                let limited = match seq {
+                    0..=99 => (seq / 30).min(3) as u32,
+                    100..=149 => 0,
+                    _ => 2,
+                };
+                w.write("truth", &truth(seq, pid, limited), 0).unwrap();
+            }
+            for (i, (p, pid, foreign)) in [
+                ("instrument", 7, 5),
+                ("instrument", 7, 9),
+                ("instrument", 8, 4),
+                ("sensing", 9, 1),
+                ("actuation", 100, 0),
+                ("actuation", 101, 0),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let topic = format!("health/{p}");
+                w.write(&topic, &health(i as u64, pid, foreign, 0), 0)
+                    .unwrap();
+            }
+        });
+        let mut s = analyze(std::slice::from_ref(&log)).unwrap();
+        assert_eq!(s.rogue_commands_applied, 30, "{:?}", s.applied_command_pids);
+        assert_eq!(s.motion_limit_violations, 5);
+        // Last value per pid: 9 + 4 + 1.
+        assert_eq!(s.rogue_commands_rejected, 14);
+        // The launcher's own record decides: had it started 666 as actuation, no rogue.
+        s.count_rogue(&[100, 101, 666]);
+        assert_eq!(s.rogue_commands_applied, 0);
+        s.count_rogue(&[100, 101]);
+        assert_eq!(s.rogue_commands_applied, 30);
+        s.judge(0.1);
+        for what in ["outside process drove", "motion limit", "published on"] {
+            assert!(
+                s.degraded.iter().any(|r| r.contains(what)),
+                "{what}: {:?}",
+                s.degraded
+            );
+        }
+    }
+
+    /// The instrument published a sample 150 ms after its time: behind by more than 100 ms.
+    #[test]
+    fn falling_behind_real_time_is_measured_and_judged() {
+        let d = tempfile::tempdir().unwrap();
+        let log = write_log(&d.path().join("late.mcap"), |w| {
+            for seq in 0..10u64 {
+                let mut r = RawSample::default();
+                r.header.seq = seq;
+                r.header.t_sample_ns = 1_000_000_000 + seq * PERIOD_NS;
+                let late = if seq == 5 { 150_000_000 } else { 30_000 };
+                r.header.t_pub_ns[Stage::Instrument as usize] = r.header.t_sample_ns + late;
+                w.write(RawSample::CHANNEL, &r, 0).unwrap();
+            }
+        });
+        let mut s = analyze(&[log]).unwrap();
+        assert!((s.fell_behind_s - 0.15).abs() < 1e-9, "{}", s.fell_behind_s);
+        s.judge(0.2);
+        assert!(s.degraded.is_empty(), "{:?}", s.degraded);
+        s.judge(0.1);
+        assert!(
+            s.degraded
+                .iter()
+                .any(|r| r.contains("fell behind real time")),
+            "{:?}",
+            s.degraded
+        );
+    }
+
+    /// A logger killed mid-run leaves two segments that overlap; in both, safe-state
+    /// commands repeat the header (seq, sample time) of the last tracking command. Merged,
+    /// every one of them is kept once, and the summary of the merged log is the summary of
+    /// the segments.
+    #[test]
+    fn merging_segments_keeps_every_safe_state_command() {
+        let d = tempfile::tempdir().unwrap();
+        let mut all = Vec::new();
+        let mut n = 0u32;
+        // One command per period; the samples the stall withheld never come.
+        let at = |n: u32| 1_000_000_000 + u64::from(n) * PERIOD_NS;
+        for seq in 0..300u64 {
+            let mut c = aged(seq, 40_000, n);
+            c.header.t_sample_ns = at(n) - 40_000;
+            c.header.t_pub_ns[Stage::Actuation as usize] = at(n);
+            all.push(c);
+            n += 1;
+            if seq % 100 == 50 {
+                // Input stale: hold, then ramp, each step repeating the last input's header.
+                let last = c;
+                for k in 1..=6u64 {
+                    let mut c = last;
+                    c.header.pub_count = n;
+                    c.header.t_pub_ns[Stage::Actuation as usize] = at(n);
+                    c.header.flags = flags::STALE_INPUT
+                        | if k < 3 {
+                            flags::HOLD
+                        } else {
+                            flags::RAMP_TO_NEUTRAL
+                        };
+                    all.push(c);
+                    n += 1;
+                }
+            }
+        }
+        let seg = |name: &str, cmds: &[CommandSample]| {
+            write_log(&d.path().join(name), |w| {
+                for c in cmds {
+                    w.write("command", c, 0).unwrap();
+                }
+            })
+        };
+        // The second segment starts with the history a restarted logger takes back.
+        let segs = [seg("a.mcap", &all[..200]), seg("b.mcap", &all[150..])];
+        let live = analyze(&segs).unwrap();
+        assert_eq!(live.safe_state_commands, 18);
+        let merged = d.path().join("merged.mcap");
+        merge_segments(&segs, &merged).unwrap();
+        let offline = analyze(std::slice::from_ref(&merged)).unwrap();
+        assert_eq!(offline.safe_state_commands, 18);
+        let json = |s: &Summary| {
+            let mut v = serde_json::to_value(s).unwrap();
+            v.as_object_mut().unwrap().remove("segments");
+            v
+        };
+        assert_eq!(json(&live), json(&offline));
+        // Every publish of the run once: no hole in the publish count either.
+        assert_eq!(crate::faults::logger_losses(&[merged]).unwrap(), 0);
     }
 
     /// 1 % of the samples lose 300 µs in the tremor hop, the rest run at 40 µs: the tail is

@@ -609,10 +609,19 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         &segments,
         cfg.actuation.manipulator.volts_per_stroke,
         cfg.actuation.max_slew_m_per_s,
+        cfg.run.clock,
     )?;
     s.logger_loss = faults::logger_loss(&segments)?;
     s.logger_samples_lost = s.logger_loss.total();
     s.failure = failure.clone();
+    // Judged against the launcher's own record of who it started, not the log's.
+    let actuation_pids: Vec<u32> = sup
+        .started_pids
+        .get("actuation")
+        .map(|v| v.iter().map(|p| *p as u32).collect())
+        .unwrap_or_default();
+    s.count_rogue(&actuation_pids);
+    s.judge(cfg.run.max_behind_periods as f64 * PERIOD_NS as f64 * 1e-9);
     if let Some(out) = &opts.record {
         summary::merge_segments(&segments, out)?;
         s.record = Some(out.display().to_string());

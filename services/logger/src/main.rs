@@ -19,6 +19,8 @@ const DRAIN_PERIOD: Duration = Duration::from_millis(10);
 
 /// steadytip logger: records raw, calibrated, state, intent, command, truth and the health of
 /// every process into `OUT_DIR/segment-NNN.mcap` (JSON messages with JSON-Schema schemas).
+/// Samples from a publisher that does not own the channel (run owner table) are recorded
+/// under `foreign/<channel>`.
 #[derive(Parser)]
 #[command(version)]
 struct Cli {
@@ -43,23 +45,37 @@ trait Drain {
 struct Topic<T: Payload> {
     input: Input<T>,
     topic: String,
+    /// Where samples from a publisher other than the channel's owner go: the log shows the
+    /// intrusion, and no figure of the pipeline counts them as its own.
+    foreign_topic: String,
 }
 
 impl<T: Payload> Drain for Topic<T> {
     fn drain(&self, w: &mut LogWriter, now_ns: u64) -> Result<usize, Box<dyn std::error::Error>> {
         let mut n = 0;
-        while let Some(s) = self.input.recv()? {
-            w.write(&self.topic, &s, now_ns)?;
+        while let Some(r) = self.input.recv_any()? {
+            let topic = if r.owned {
+                &self.topic
+            } else {
+                &self.foreign_topic
+            };
+            w.write(topic, &r.value, now_ns)?;
             n += 1;
         }
         Ok(n)
     }
 }
 
+/// The topic under which the logger records an outside publisher's samples on `channel`.
+fn foreign_topic(channel: &str) -> String {
+    format!("foreign/{channel}")
+}
+
 fn topic<T: Payload>(shell: &Shell, channel: &str) -> Result<Box<dyn Drain>, RuntimeError> {
     Ok(Box::new(Topic::<T> {
         input: shell.bus.input::<T>(channel, Role::Recorder)?,
         topic: channel.to_string(),
+        foreign_topic: foreign_topic(channel),
     }))
 }
 
