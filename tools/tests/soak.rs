@@ -57,6 +57,15 @@ fn ten_kills_leave_the_pipeline_safe_and_the_log_whole() {
     // The rogue did try, and none of its commands reached the actuators.
     assert!(r["rogue_sent"].as_u64().unwrap() > 0, "{r}");
     assert_eq!(r["rogue_commands_applied"], 0, "{r}");
+    // The intrusion shows: its samples were rejected and logged apart (foreign/command).
+    assert!(
+        r["degraded"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|d| d.as_str().unwrap().contains("outside process published")),
+        "{r}"
+    );
     assert_eq!(r["stale_commands_acted"], 0, "{r}");
     assert_eq!(r["motion_limit_violations"], 0, "{r}");
     assert_eq!(r["orphans"], 0, "{r}");
