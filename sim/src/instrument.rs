@@ -302,6 +302,12 @@ impl Instrument {
             })
     }
 
+    /// The time the manipulator physics has reached, s since sample 0: a command arriving
+    /// earlier than this acts now (physics cannot rewind), so this is when it takes effect.
+    pub fn physics_time_s(&self) -> f64 {
+        sample_time_s(self.manipulator.seq())
+    }
+
     /// The manipulator (stack states, kinematics) for tests and evaluation tools.
     pub fn manipulator(&self) -> &Manipulator {
         &self.manipulator

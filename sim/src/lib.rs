@@ -61,7 +61,7 @@ pub use motion::{
     calibration_schedule, second_difference, second_difference_of, CalMotion, CalSegment,
     HandMotion, HandPose,
 };
-pub use motion_limit::{Limited, MotionLimit, MotionLimitConfig};
+pub use motion_limit::{CommandGate, Limited, MotionLimit, MotionLimitConfig, Verdict};
 pub use piezo::{
     AmplifierConfig, CreepConfig, DelayConfig, DynamicsConfig, HysteresisConfig, PiezoModel,
     StackState,

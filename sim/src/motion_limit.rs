@@ -255,6 +255,95 @@ impl MotionLimit {
     }
 }
 
+/// What the instrument does with one command from the channel's owner.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Verdict {
+    /// Apply this drive (the command's own, or cut by the motion limit).
+    Apply {
+        /// The drive to apply, V.
+        piezo_v: [f64; 3],
+        /// Whether the motion limit cut it.
+        cut: bool,
+    },
+    /// A tracking command computed from a sample older than the deadline: the drive holds.
+    RefusedStale,
+}
+
+/// The instrument's checks on each command from the channel's owner, in order: a tracking
+/// command (not flagged `STALE_INPUT`) answering a sample older than `max_age_ns` on arrival is
+/// refused — the actuation stage should never send one, this is the second line; a safe-state
+/// command (hold, ramp to neutral: flagged `STALE_INPUT`, already slew-limited by the
+/// controller) is always let through; then the motion limit. Counts what it did and remembers
+/// the publisher of the last command applied. A pure struct: ages and times come in.
+#[derive(Debug, Clone)]
+pub struct CommandGate {
+    limit: Option<MotionLimit>,
+    max_age_ns: Option<u64>,
+    motion_limited: u64,
+    stale_refused: u64,
+    command_pid: u32,
+}
+
+impl CommandGate {
+    /// A gate with `limit` (none: drives pass as commanded) refusing tracking commands older
+    /// than `max_age_ns` (none: no age check).
+    pub fn new(limit: Option<MotionLimit>, max_age_ns: Option<u64>) -> Self {
+        Self {
+            limit,
+            max_age_ns,
+            motion_limited: 0,
+            stale_refused: 0,
+            command_pid: 0,
+        }
+    }
+
+    /// Judge `cmd`, published by `pid`, whose answered sample is `age_ns` old when it takes
+    /// effect at `t_s` (s on the instrument's sample clock).
+    pub fn admit(
+        &mut self,
+        cmd: &steadytip_contract::CommandSample,
+        pid: u32,
+        age_ns: u64,
+        t_s: f64,
+    ) -> Verdict {
+        let safe_state = cmd.header.flags & steadytip_contract::flags::STALE_INPUT != 0;
+        if !safe_state && self.max_age_ns.is_some_and(|max| age_ns > max) {
+            self.stale_refused += 1;
+            return Verdict::RefusedStale;
+        }
+        self.command_pid = pid;
+        match &mut self.limit {
+            None => Verdict::Apply {
+                piezo_v: cmd.piezo_v,
+                cut: false,
+            },
+            Some(l) => {
+                let r = l.limit(&cmd.piezo_v, t_s);
+                self.motion_limited += u64::from(r.cut);
+                Verdict::Apply {
+                    piezo_v: r.drive_v,
+                    cut: r.cut,
+                }
+            }
+        }
+    }
+
+    /// Commands the motion limit cut so far.
+    pub fn motion_limited(&self) -> u64 {
+        self.motion_limited
+    }
+
+    /// Tracking commands refused as stale so far.
+    pub fn stale_refused(&self) -> u64 {
+        self.stale_refused
+    }
+
+    /// Publisher pid of the last command applied (0 before the first).
+    pub fn command_pid(&self) -> u32 {
+        self.command_pid
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -457,5 +546,56 @@ mod tests {
         };
         let e = cfg.validate().unwrap_err().to_string();
         assert!(e.contains("sim.motion_limit.max_tip_speed_m_per_s"), "{e}");
+    }
+
+    fn cmd(v: f64, flags: u32) -> steadytip_contract::CommandSample {
+        steadytip_contract::CommandSample {
+            header: steadytip_contract::Header {
+                flags,
+                ..Default::default()
+            },
+            piezo_v: [v; 3],
+            tip_offset_m: [0.0; 3],
+        }
+    }
+
+    #[test]
+    fn the_gate_refuses_stale_tracking_but_applies_safe_state() {
+        let two_periods_ns = 1_000_000;
+        let mut g = CommandGate::new(Some(limit()), Some(two_periods_ns));
+        assert!(matches!(
+            g.admit(&cmd(50.5, 0), 7, 100_000, 0.0),
+            Verdict::Apply { cut: false, .. }
+        ));
+        assert_eq!(g.command_pid(), 7);
+        // Computed from a sample 1.0 ms + 1 ns old: refused, the drive and the pid hold.
+        assert_eq!(
+            g.admit(&cmd(51.0, 0), 8, two_periods_ns + 1, T_S),
+            Verdict::RefusedStale
+        );
+        assert_eq!((g.stale_refused(), g.command_pid()), (1, 7));
+        // The same age on a safe-state command (hold / ramp to neutral) is applied.
+        let safe = cmd(50.4, steadytip_contract::flags::STALE_INPUT);
+        assert_eq!(
+            g.admit(&safe, 8, 1_000_000_000, 2.0 * T_S),
+            Verdict::Apply {
+                piezo_v: [50.4; 3],
+                cut: false
+            }
+        );
+        assert_eq!((g.stale_refused(), g.command_pid()), (1, 8));
+        // A jump is cut and counted.
+        let r = g.admit(&cmd(99.0, 0), 8, 0, 2.0 * T_S + 1e-6);
+        assert!(matches!(r, Verdict::Apply { cut: true, .. }), "{r:?}");
+        assert_eq!(g.motion_limited(), 1);
+        // Without a limit and an age check it passes everything untouched.
+        let mut open = CommandGate::new(None, None);
+        assert_eq!(
+            open.admit(&cmd(99.0, 0), 9, u64::MAX, 0.0),
+            Verdict::Apply {
+                piezo_v: [99.0; 3],
+                cut: false
+            }
+        );
     }
 }

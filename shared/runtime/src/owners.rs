@@ -28,7 +28,10 @@ pub fn foreign_rejected() -> u64 {
     FOREIGN_REJECTED.load(Ordering::Relaxed)
 }
 
-pub(crate) fn count_foreign() {
+/// Count one sample dropped as foreign: for a process that reads with
+/// [`Input::recv_any`](crate::Input::recv_any) (to learn the publisher's pid) and drops the
+/// foreign ones itself, so they count as `recv` would have counted them.
+pub fn count_foreign() {
     FOREIGN_REJECTED.fetch_add(1, Ordering::Relaxed);
 }
 
