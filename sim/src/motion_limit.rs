@@ -15,8 +15,8 @@
 //! - the stack moves its mean stroke per volt. Right after a reversal the hysteresis makes it
 //!   move less (a drive change first crosses the play operators' dead band), so there the
 //!   limit overestimates the tip's motion and cuts earlier than needed, never later; on a long
-//!   monotonic stretch the local slope can exceed the mean, which the margin of the default
-//!   speed (the actuator's own limit, see [`MotionLimitConfig`]) has to cover;
+//!   monotonic stretch the local slope can exceed the mean. The default speed is twice the
+//!   actuator's own limit for the first reason (see [`MotionLimitConfig`]);
 //! - the kinematics are linear (the tilts stay below 1°: the error is below 10⁻⁴ relative).
 //!
 //! Speed: each body axis has a budget of tip travel that refills at the speed limit and holds
@@ -52,13 +52,18 @@ use crate::config::{bad, positive, SimError};
 pub struct MotionLimitConfig {
     /// Whether the limit acts (realtime runs; see the instrument process for lockstep).
     pub enabled: bool,
-    /// Largest tip speed per body axis, m/s. Default: the actuator's own
-    /// `actuation.max_slew_m_per_s` (50 mm/s). The controller never commands more, and the
-    /// tremor it cancels moves the tip at a few mm/s.
+    /// Largest tip speed per body axis, m/s, on the linearised drive. Default: twice the
+    /// actuator's own `actuation.max_slew_m_per_s` (50 mm/s). The controller never commands
+    /// more than that in tip space, but its inverse hysteresis turns a metre of tip motion into
+    /// more volts than the mean stroke per volt where the stack is least steep (just after a
+    /// reversal): measured on `config/default.toml` 10 s, p50 1.16×, p99 1.9× the linear
+    /// volts. At 1× the controller's own start-up slew (25 µm in one period) was cut once a
+    /// run; the tremor moves the tip at 2.5 mm/s (p50), 13 mm/s at most.
     pub max_tip_speed_m_per_s: f64,
-    /// Largest tip acceleration per body axis, m/s². Default: what the actuator's slew limit
-    /// allows at most, a full reversal at 50 mm/s within one 2 kHz period
-    /// (2 · 0.05 m/s · 2000 /s = 200 m/s²); the tremor's own is ~0.1 m/s².
+    /// Largest tip acceleration per body axis, m/s², on the linearised drive. Default: twice
+    /// what the actuator's slew limit allows at most, a full reversal at 50 mm/s within one
+    /// 2 kHz period (2 · 0.05 m/s · 2000 /s = 200 m/s²), for the same reason; the tremor's own
+    /// is ~0.1 m/s².
     pub max_tip_accel_m_per_s2: f64,
     /// Time resolution of the limit, s: the speed budget holds this long's travel, and a step's
     /// velocity is measured over at least this long. Default: one 2 kHz sample period.
@@ -69,8 +74,8 @@ impl Default for MotionLimitConfig {
     fn default() -> Self {
         Self {
             enabled: true,
-            max_tip_speed_m_per_s: 0.05,
-            max_tip_accel_m_per_s2: 200.0,
+            max_tip_speed_m_per_s: 0.1,
+            max_tip_accel_m_per_s2: 400.0,
             window_s: 5e-4,
         }
     }
@@ -405,8 +410,8 @@ mod tests {
         let total = travel_m(&l, &[50.0; 3], &last);
         let cap = cfg.max_tip_speed_m_per_s * (cfg.window_s + 1e-6 + duration_s);
         assert!(total <= cap * (1.0 + 1e-9), "{total} > {cap}");
-        // One window's axial travel is 25 µm of the 117.5 µm: about 21 V of the 49 V asked.
-        assert!(last[0] < 75.0, "the rogue's 99 V is far away: {last:?}");
+        // One window's axial travel is 50 µm of the 117.5 µm: about 43 V of the 49 V asked.
+        assert!(last[0] < 94.0, "short of the 99 V asked: {last:?}");
     }
 
     #[test]
@@ -453,16 +458,23 @@ mod tests {
 
     #[test]
     fn the_actuators_own_slew_passes() {
-        // The controller at its slew limit on one axis: 25 µm of tip per period, axially.
+        // The controller at its slew limit on one axis, 25 µm of tip per period axially, through
+        // an inverse hysteresis that asks 1.9× the mean volts (the p99 measured in a run).
         let mut l = limit();
         let g = ManipulatorConfig::default().kinematics_config();
         let per_period_v = 0.05 * T_S / g.amplification / g.stroke_m * g.volts_per_stroke;
-        let mut v = 50.0;
-        for k in 1..=8 {
-            v += per_period_v * 0.999;
-            let r = l.limit(&[v; 3], k as f64 * T_S);
-            assert!(!r.cut, "cut at step {k}");
-        }
+        let ramp = |l: &mut MotionLimit, factor: f64| {
+            let mut v = 5.0;
+            l.limit(&[v; 3], 0.0);
+            (1..=2).any(|k| {
+                v += factor * per_period_v;
+                assert!(v < 100.0, "inside the range");
+                l.limit(&[v; 3], k as f64 * T_S).cut
+            })
+        };
+        assert!(!ramp(&mut l, 1.9));
+        // Just over the limit (2 × the slew on the linearised drive) is cut: the check can fail.
+        assert!(ramp(&mut limit(), 2.05));
     }
 
     #[test]
