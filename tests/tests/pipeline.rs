@@ -1,5 +1,5 @@
 //! The pipeline end to end, with real processes: what `steadytip run` records, what an outside
-//! client sees on the bus, the one-publisher lock, lockstep determinism, and survival of
+//! client sees on the bus, the spare publisher slots, lockstep determinism, and survival of
 //! SIGKILL. Each test uses its own instance name, so they can run side by side.
 
 use std::process::{Command, Stdio};
@@ -102,7 +102,7 @@ fn ten_second_run_records_every_channel_contiguously() {
 }
 
 #[test]
-fn outside_client_decodes_state_and_a_second_publisher_is_refused() {
+fn outside_client_decodes_state_and_a_second_publisher_gets_a_spare_slot() {
     let _one_at_a_time = exclusive();
     let inst = instance("outside");
     let mut run = Command::new(bin("steadytip"))
@@ -112,13 +112,13 @@ fn outside_client_decodes_state_and_a_second_publisher_is_refused() {
         .unwrap();
     wait_for_pid(&["steadytip-sim", &inst], Duration::from_secs(15));
 
-    // A second process trying to publish on `command` is refused: one publisher per channel.
+    // A second process gets a publisher slot on `command` (spare slots: a stray publisher
+    // cannot lock a restarted actuation out). What it sends never reaches the actuators:
+    // tests/tests/intruder.rs floods the channel across actuation restarts and checks.
     let bus = Bus::open(&inst, "intruder", ClockMode::Realtime).unwrap();
-    let err = bus
-        .output::<CommandSample>("command")
-        .err()
-        .expect("a second publisher on command must be refused");
-    assert!(err.to_string().contains("one publisher"), "{err}");
+    let out = bus.output::<CommandSample>("command");
+    assert!(out.is_ok(), "a spare publisher slot: {:?}", out.err());
+    drop(out);
     drop(bus);
 
     let out = python(&["iceoryx2"])
