@@ -12,7 +12,7 @@ use std::process::Command;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use steadytip_contract::{CommandSample, HealthSample, Header, Stage, TruthSample, PERIOD_NS};
+use steadytip_contract::{CommandSample, Header, HealthSample, Stage, TruthSample, PERIOD_NS};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::{Bus, ClockMode};
 use steadytip_tests::*;
@@ -135,7 +135,7 @@ fn a_rogue_publisher_never_reaches_the_actuators_across_ten_actuation_restarts()
     // The uncompensated controller commands the neutral drive: the stacks then rest near half
     // stroke, and any of the rogue's commands that got through shows as a stack near full
     // stroke (tremor compensation, and the warm-up of each restarted actuation, legitimately
-    // take them to ~90 %).
+    // take them to ~90 %, so the normal controller would hide it).
     let cfg = config(dir.path(), "none", &kills);
     let (rec, sum) = (dir.path().join("r.mcap"), dir.path().join("s.json"));
     let inst = instance("intruder");
@@ -175,7 +175,10 @@ fn a_rogue_publisher_never_reaches_the_actuators_across_ten_actuation_restarts()
     assert!(truth.len() > 20_000, "{} truth samples", truth.len());
     let rogue_pid = std::process::id();
     let by_rogue = truth.iter().filter(|t| t.command_pid == rogue_pid).count();
-    assert_eq!(by_rogue, 0, "{by_rogue} samples follow a command of the rogue");
+    assert_eq!(
+        by_rogue, 0,
+        "{by_rogue} samples follow a command of the rogue"
+    );
     // The commands that were applied came from the launcher's actuation processes: the first
     // one and each restart (the owner table moved to every new pid without a gap).
     let mut pids: Vec<u32> = truth.iter().map(|t| t.command_pid).collect();
@@ -187,11 +190,17 @@ fn a_rogue_publisher_never_reaches_the_actuators_across_ten_actuation_restarts()
         "actuation pids applied: {pids:?} (10 kills should give 11)\n{}",
         s["faults"]
     );
-    // The rogue asks for full stroke; actuation for the neutral drive (half stroke). One of
-    // its commands within the motion limit's budget would take the stacks past 90 %.
+    // The rogue asks for full stroke; actuation for the neutral drive, where the stacks rest
+    // at ~57 % of the stroke (measured 7.19 µm). One rogue command, even cut to the motion
+    // limit's budget (50 µm of tip, ~43 V), would take them past 70 %.
     let (worst, at) = truth
         .iter()
-        .map(|t| (t.piezo_ext_m.iter().fold(0.0f64, |m, e| m.max(*e)), t.header.seq))
+        .map(|t| {
+            (
+                t.piezo_ext_m.iter().fold(0.0f64, |m, e| m.max(*e)),
+                t.header.seq,
+            )
+        })
         .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
     assert!(
         worst < 0.7 * STROKE_M,
@@ -226,7 +235,12 @@ fn actuation_stopped_for_a_second_never_moves_the_tip_faster_than_the_instrument
         .output()
         .unwrap();
     let (truth, health) = read(&rec);
-    assert!(truth.len() > 8_000, "{} truth samples\n{}", truth.len(), text(&o));
+    assert!(
+        truth.len() > 8_000,
+        "{} truth samples\n{}",
+        truth.len(),
+        text(&o)
+    );
     let j = tip_per_ext();
     let period_s = PERIOD_NS as f64 * 1e-9;
     let mut fastest = (0.0f64, 0u64);
@@ -242,6 +256,11 @@ fn actuation_stopped_for_a_second_never_moves_the_tip_faster_than_the_instrument
             }
         }
     }
+    eprintln!(
+        "fastest tip {:.1} mm/s at sample {}",
+        fastest.0 * 1e3,
+        fastest.1
+    );
     // The limit is on the drive; the stack follows it through the amplifier's lag and the
     // resonance, which can overshoot a step by a few percent.
     assert!(

@@ -15,7 +15,8 @@
 //! `truth.motion_limited`). Lockstep runs skip both: there the instrument waits for each
 //! command before the next sample, so one command acts per sample at its sample's time, the
 //! controller's slew limit is the tip's speed limit exactly, and ages on the wall clock mean
-//! nothing; the run stays bit-identical to the in-process one.
+//! nothing; the run stays bit-identical to the in-process one (so `truth.command_pid` stays 0
+//! there too: a pid is different in every run).
 
 use clap::Parser;
 use steadytip_contract::{flags, CommandSample, RawSample, Stage, TruthSample, PERIOD_NS};
@@ -254,9 +255,12 @@ fn lockstep(
     let mut result: Result<(), Box<dyn std::error::Error>> = Ok(());
     wait_loop(&ports.commands, IDLE_WAKE, |wake| {
         let mut answered = false;
-        while let Some((cmd, pid)) = ports.next_command()? {
+        while let Some((cmd, _pid)) = ports.next_command()? {
             // The lockstep gate has no limit and no age check: it passes the command as sent.
-            if let Verdict::Apply { .. } = gate.admit(&cmd, pid, 0, 0.0) {
+            // `truth.command_pid` stays 0, as in the in-process run: a pid differs from run to
+            // run, and a lockstep record must equal the in-process one bit for bit (the owner
+            // check above still drops every foreign command).
+            if let Verdict::Apply { .. } = gate.admit(&cmd, 0, 0, 0.0) {
                 inst.apply(&cmd);
             }
             answered |= cmd.header.seq == k;
