@@ -17,6 +17,7 @@ use thiserror::Error;
 use crate::drive::DriveConfig;
 pub use crate::imu::ImuConfig;
 use crate::manipulator::ManipulatorConfig;
+use crate::motion_limit::MotionLimitConfig;
 pub use crate::replay::ReplayConfig;
 pub use crate::tracker::TrackerConfig;
 
@@ -188,6 +189,9 @@ pub struct SimConfig {
     pub manipulator: ManipulatorConfig,
     /// Open-loop drive of the piezos (`[sim.drive]`), for actuator identification.
     pub drive: DriveConfig,
+    /// The instrument's own limit on the tip's speed and acceleration (`[sim.motion_limit]`),
+    /// applied by the instrument process to every command on its own clock.
+    pub motion_limit: MotionLimitConfig,
 }
 
 impl Default for SimConfig {
@@ -212,6 +216,7 @@ impl Default for SimConfig {
             tracker: TrackerConfig::default(),
             manipulator: ManipulatorConfig::default(),
             drive: DriveConfig::default(),
+            motion_limit: MotionLimitConfig::default(),
         }
     }
 }
@@ -344,6 +349,7 @@ impl SimConfig {
             self.manipulator.amplifier.min_v,
             self.manipulator.amplifier.max_v,
         )?;
+        self.motion_limit.validate()?;
         Ok(())
     }
 }

@@ -46,6 +46,7 @@ pub mod imu;
 pub mod instrument;
 pub mod manipulator;
 pub mod motion;
+pub mod motion_limit;
 pub mod piezo;
 pub mod replay;
 pub mod scenarios;
@@ -60,6 +61,7 @@ pub use motion::{
     calibration_schedule, second_difference, second_difference_of, CalMotion, CalSegment,
     HandMotion, HandPose,
 };
+pub use motion_limit::{Limited, MotionLimit, MotionLimitConfig};
 pub use piezo::{
     AmplifierConfig, CreepConfig, DelayConfig, DynamicsConfig, HysteresisConfig, PiezoModel,
     StackState,
