@@ -1,50 +1,96 @@
 #!/usr/bin/env bash
 # The pipeline over the bridge and the device emulator for 60 s (or $1 s) on UDP or a pty
 # ($2 = udp | pty), 1 % loss + 0.2 % reordering (+ 0.2 % each of corrupt, truncated and
-# wrong-version frames on the pty), device clock 1234 s ahead and 80 ppm fast, 50 µs jitter.
-# Prints the bridge's counters beside the emulator's injected faults, the clock error and the
-# latency. Needs `cargo build --release --workspace` first.
+# wrong-version frames on the pty), device clock 1234 s ahead and 80 ppm fast, 50 µs jitter;
+# then, back to back, the simulator pipeline on the same scenario (the emulator's physics is
+# the `[sim]` defaults: seed 1, `hold`, as in config/default.toml) with the same placement and
+# calibration files.
+# Prints the bridge's counters beside the emulator's injected faults, the clock error, the
+# latency, and a verdict line: deadline misses ≤ 1 % of the samples and tip error ≤ 1.5× the
+# simulator pipeline's. Exits 1 when the verdict fails. Needs `cargo build --release
+# --workspace` first.
+#
+# The emulator stands in for external hardware, which has a clock and a CPU of its own: it is
+# pinned off the chain's CPU (EMU_CPU, default 0; the chain runs on CPU 1) and runs SCHED_FIFO
+# (EMU_RT_PRIORITY, default 20; 0 = normal scheduler) where the process may, so a busy host
+# delays the pipeline under test, not the device's sampling.
+# Environment: SIM_TIP_UM=X uses X as the simulator figure instead of measuring it;
+# RT_PRIORITY=N sets `[run] realtime_priority` of both runs (default: the launcher's default);
+# KEEP=1 keeps the work folder.
 set -euo pipefail
 DUR=${1:-60}
 LINK=${2:-udp}
-BIN=${BIN:-$(cd "$(dirname "$0")/../.." && pwd)/target/release}
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+BIN=${BIN:-$ROOT/target/release}
+EMU_CPU=${EMU_CPU:-0}
+EMU_RT_PRIORITY=${EMU_RT_PRIORITY:-20}
 DIR=$(mktemp -d)
-trap 'kill $EMU 2>/dev/null || true; rm -rf "$DIR"' EXIT
+EMU=
+cleanup() {
+  [ -n "$EMU" ] && kill "$EMU" 2>/dev/null || true
+  if [ "${KEEP:-0}" = 1 ]; then echo "work folder kept: $DIR"; else rm -rf "$DIR"; fi
+}
+trap cleanup EXIT
+EMU_ARGS=(--cpu "$EMU_CPU" --rt-priority "$EMU_RT_PRIORITY" --drift-ppm 80 --clock-offset-s 1234
+  --jitter-us 50 --seed 11 --report "$DIR/emu.json")
 FAULTS=(--loss 0.01 --reorder 0.002)
 if [ "$LINK" = pty ]; then
   FAULTS+=(--corrupt 0.002 --truncate 0.002 --wrong-version 0.002)
-  "$BIN/steadytip" device-emulator --pty "${FAULTS[@]}" --drift-ppm 80 --clock-offset-s 1234 \
-    --jitter-us 50 --seed 11 --report "$DIR/emu.json" > "$DIR/emu.out" &
+  "$BIN/steadytip" device-emulator --pty "${FAULTS[@]}" "${EMU_ARGS[@]}" > "$DIR/emu.out" &
   EMU=$!
   while ! [ -s "$DIR/emu.out" ]; do sleep 0.05; done
   SECTION="transport = \"serial\"
 device = \"$(cut -d' ' -f2 < "$DIR/emu.out")\""
 else
   "$BIN/steadytip" device-emulator --udp 127.0.0.1:47200 --bind 127.0.0.1:47201 "${FAULTS[@]}" \
-    --drift-ppm 80 --clock-offset-s 1234 --jitter-us 50 --seed 11 --report "$DIR/emu.json" > "$DIR/emu.out" &
+    "${EMU_ARGS[@]}" > "$DIR/emu.out" &
   EMU=$!
   SECTION="udp_listen = \"127.0.0.1:47200\"
 udp_device = \"127.0.0.1:47201\""
 fi
-cat > "$DIR/run.toml" <<TOML
+# Both runs: the shipped placement and the shipped calibration of sensing and actuation
+# (config/default.toml), so the only difference is the instrument.
+common() {
+  cat <<TOML
 [run]
-instance = "bridge-soak-$$"
+instance = "bridge-soak-$$-$1"
 duration_s = $DUR
-instrument = "bridge"
+instrument = "$1"
 chain_cpu = 1
 logger_cpu = 0
 handoff = true
-[bridge]
-$SECTION
-report_file = "$DIR/bridge.json"
+${RT_PRIORITY:+realtime_priority = $RT_PRIORITY}
+
+[sensing]
+calibration_file = "$ROOT/config/sim-calibration.toml"
+
+[actuation]
+hysteresis_file = "$ROOT/config/sim-actuator.toml"
 TOML
-"$BIN/steadytip" run --config "$DIR/run.toml" --record "$DIR/run.mcap" --quiet 2> "$DIR/run.err" | tail -n +1
-kill -TERM $EMU; wait $EMU || true
+}
+{ common bridge; printf '\n[bridge]\n%s\nreport_file = "%s"\n' "$SECTION" "$DIR/bridge.json"; } > "$DIR/run.toml"
+{ common sim; printf '\n[sim]\nseed = 1\nscenario = "hold"\n'; } > "$DIR/sim.toml"
+
+echo "uptime: $(uptime)"
+set +e
+"$BIN/steadytip" run --config "$DIR/run.toml" --record "$DIR/run.mcap" --summary-json "$DIR/run.json" \
+  --quiet 2> "$DIR/run.err"
+RUN_RC=$?
+set -e
+kill -TERM "$EMU"; wait "$EMU" || true
+EMU=
+if [ -z "${SIM_TIP_UM:-}" ]; then
+  echo "uptime: $(uptime)"
+  "$BIN/steadytip" run --config "$DIR/sim.toml" --summary-json "$DIR/sim.json" --quiet \
+    > "$DIR/sim.out" 2> "$DIR/sim.err" || true
+fi
+echo "uptime: $(uptime)"
 "$BIN/steadytip" export "$DIR/run.mcap" --channel raw --csv "$DIR/raw.csv" > /dev/null
-python3 - "$DIR" <<'PY'
+python3 - "$DIR" "$RUN_RC" "${SIM_TIP_UM:-}" <<'PY'
 import csv, json, sys
-d = sys.argv[1]
+d, run_rc, sim_given = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 b = json.load(open(f"{d}/bridge.json")); e = json.load(open(f"{d}/emu.json"))
+s = json.load(open(f"{d}/run.json"))
 lo, hi = b["first_seq"], b["last_seq"]
 inr = lambda ks: sum(1 for k in ks if lo < e["first_seq"] + k < hi)
 inj = inr(e["dropped"]) + inr(e["send_failed"]) + inr(e["send_cut"]) + inr(e["corrupted"]) + inr(e["truncated"]) + inr(e["wrong_version"])
@@ -61,5 +107,25 @@ print(f"bridge rx: {rx['crc_errors']} CRC, {rx['truncated']} truncated, {rx['wro
 print(f"clock: |mapped - true sample time| p50 {q(0.5):.1f} µs p99 {q(0.99):.1f} µs max {q(1.0):.1f} µs; drift estimated {b['clock']['device_drift_ppm']:.2f} ppm (true {c['drift_ppm']})")
 l = b["latency_us"]; r = e["round_trip_us"]
 print(f"latency device sample -> command frame out (bridge): p50 {l['p50']:.1f} µs p99 {l['p99']:.1f} µs p99.9 {l['p999']:.1f} µs; device round trip p50 {r['p50']:.1f} µs p99 {r['p99']:.1f} µs")
-print(f"safe frames {b['safe_commands']}, late commands {b['late_commands']}, late samples {b['late_samples']}; tip error {e['tip_error_rms_um']:.2f} µm RMS (hand {e['hand_error_rms_um']:.2f} µm)")
+print(f"safe frames {b['safe_commands']}, late commands {b['late_commands']}, late samples {b['late_samples']}, stale refused {b.get('stale_refused', 0)}, motion limited {b.get('motion_limited', 0)}; tip error {e['tip_error_rms_um']:.2f} µm RMS over {e['commanded_samples']} commanded samples (hand {e['hand_error_rms_um']:.2f} µm)")
+# The verdict. A miss is a command later than one period after its sample: the run summary's
+# count (actuation's publish) or the bridge's (the frame out to the device), whichever is more.
+n = max(1, b["published"])
+misses = max(s["deadline_misses"], b["late_commands"])
+if sim_given:
+    sim_tip, sim_src = float(sim_given), "given"
+else:
+    try:
+        sj = json.load(open(f"{d}/sim.json")); sim_tip, sim_src = sj["tip_error_rms_um"], "measured"
+        print(f"simulator pipeline, same scenario, same placement: deadline misses {sj['deadline_misses']} ({100 * sj['deadline_misses'] / max(1, sj['samples'].get('command', 0)):.2f} %), tip error {sim_tip:.2f} µm RMS")
+    except Exception as ex:
+        sim_tip, sim_src = None, f"unavailable ({ex})"
+tip = e["tip_error_rms_um"]
+ok_miss = misses <= 0.01 * n
+ok_tip = sim_tip is not None and e["commanded_samples"] > 0 and tip <= 1.5 * sim_tip
+ok = ok_miss and ok_tip and run_rc == 0
+sim_txt = f"{sim_tip:.2f} µm {sim_src}" if sim_tip is not None else sim_src
+print(f"VERDICT {'PASS' if ok else 'FAIL'}: deadline misses {misses} of {n} = {100 * misses / n:.2f} % (≤ 1 %: {'yes' if ok_miss else 'NO'}; run summary {s['deadline_misses']}, bridge {b['late_commands']}); "
+      f"tip error {tip:.2f} µm vs simulator {sim_txt}: ratio {tip / sim_tip if sim_tip else float('nan'):.2f} (≤ 1.5: {'yes' if ok_tip else 'NO'}); run exit {run_rc}")
+sys.exit(0 if ok else 1)
 PY

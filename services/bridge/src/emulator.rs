@@ -81,6 +81,10 @@ pub struct EmulatorArgs {
     /// Pin to this CPU.
     #[arg(long)]
     pub cpu: Option<usize>,
+    /// Run SCHED_FIFO at this priority (0: the normal scheduler). Hardware keeps its sample
+    /// clock whatever the host does; an emulator on a busy host only does so above the load.
+    #[arg(long, default_value_t = 0)]
+    pub rt_priority: u8,
     /// Write the report (faults by sample, clock, commands, round trip) as JSON here.
     #[arg(long)]
     pub report: Option<String>,
@@ -203,7 +207,10 @@ pub fn run(
     };
     let mut inst = Instrument::new(&sim).map_err(|e| BridgeError::Config(e.to_string()))?;
     steadytip_runtime::signals::install();
-    for w in steadytip_runtime::rt::setup(args.cpu, false) {
+    for w in steadytip_runtime::rt::setup(args.cpu, false)
+        .into_iter()
+        .chain(steadytip_runtime::rt::set_fifo(args.rt_priority))
+    {
         stderr_line(&format!("steadytip device-emulator: warning: {w}"));
     }
     // The pty must stay open for the whole run: the slave end is held here too.
@@ -267,7 +274,7 @@ pub fn run(
     let mut rtt = Hist::default();
     let mut held: Option<(u64, Vec<u8>)> = None;
     let mut flooded = false;
-    let (mut err_sq, mut hand_sq, mut n_err) = (0.0, 0.0, 0u64);
+    let mut span = CommandedSpan::default();
     let spin_ns = args.spin_us * 1000;
     let mut k = 0u64;
     while k < budget && !steadytip_runtime::signals::requested() {
@@ -280,6 +287,7 @@ pub fn run(
                 if let Frame::Command(c) = f {
                     apply_command(&mut inst, &clock, &c, now);
                     record_rtt(&mut rtt, &clock, args.first_seq, &c, k, now);
+                    span.command(&c, args.first_seq);
                     count_commands(&mut report, &mut last_drive_v, &[f]);
                 }
             }
@@ -290,12 +298,7 @@ pub fn run(
             poll_readable([link.fd()], Duration::from_nanos(wake - now))?;
         }
         let (raw, truth) = inst.sample(k);
-        if k >= TIP_ERROR_WARMUP_SAMPLES {
-            let e = |a: [f64; 3], b: [f64; 3]| (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>();
-            err_sq += e(truth.tip_pos_m, truth.intended_pos_m());
-            hand_sq += e(truth.null_tip_pos_m, truth.intended_pos_m());
-            n_err += 1;
-        }
+        span.sample(k, &truth);
         let seq = args.first_seq.wrapping_add(k as u32);
         let frame = frame_from_raw(&raw, seq, clock.device_start_ns + k * PERIOD_NS);
         spin_until(due);
@@ -375,22 +378,86 @@ pub fn run(
         for f in rx.drain(&mut link)? {
             if let Frame::Command(c) = f {
                 record_rtt(&mut rtt, &clock, args.first_seq, &c, k, now);
+                span.command(&c, args.first_seq);
                 count_commands(&mut report, &mut last_drive_v, &[f]);
             }
         }
     }
     report.host_rx = rx.counters();
     report.round_trip_us = rtt.percentiles_us();
-    if n_err > 0 {
-        report.tip_error_rms_um = (err_sq / n_err as f64).sqrt() * 1e6;
-        report.hand_error_rms_um = (hand_sq / n_err as f64).sqrt() * 1e6;
-    }
+    (
+        report.tip_error_rms_um,
+        report.hand_error_rms_um,
+        report.commanded_samples,
+    ) = span.rms_um();
     if let Some(path) = &args.report {
         let text = serde_json::to_string_pretty(&report)
             .map_err(|e| BridgeError::Io(format!("report: {e}")))?;
         std::fs::write(path, text).map_err(|e| BridgeError::Io(format!("write {path}: {e}")))?;
     }
     Ok(report)
+}
+
+/// The tip error over the samples the host commanded: from the warm-up after the first
+/// sample a tracking command answered to the last one answered. Before the host runs and after
+/// it stopped the stacks hold whatever they were last sent, which measures the device, not the
+/// pipeline; a run summary's tip error likewise covers only its own run.
+#[derive(Debug, Default)]
+struct CommandedSpan {
+    /// First sample summed: the warm-up after the first answered one (`None` before it).
+    start_k: Option<u64>,
+    /// Squared tip error, squared hand error (manipulator at neutral), m², and samples, summed
+    /// from `start_k` through the newest sample.
+    sum: (f64, f64, u64),
+    /// The sums through each recent sample (a command answers one of the last few), and
+    /// through the last sample a tracking command answered.
+    recent: std::collections::VecDeque<(u64, (f64, f64, u64))>,
+    answered: (f64, f64, u64),
+}
+
+/// Recent samples whose sums are kept: 2 s, far beyond any round trip worth counting.
+const SPAN_RECENT: usize = 4096;
+
+impl CommandedSpan {
+    /// Sample `k` was taken.
+    fn sample(&mut self, k: u64, truth: &steadytip_contract::TruthSample) {
+        if self.start_k.is_some_and(|s| k >= s) {
+            let intended = truth.intended_pos_m();
+            let e = |a: [f64; 3]| (0..3).map(|i| (a[i] - intended[i]).powi(2)).sum::<f64>();
+            self.sum.0 += e(truth.tip_pos_m);
+            self.sum.1 += e(truth.null_tip_pos_m);
+            self.sum.2 += 1;
+        }
+        self.recent.push_back((k, self.sum));
+        if self.recent.len() > SPAN_RECENT {
+            self.recent.pop_front();
+        }
+    }
+
+    /// A command frame answering device seq `c.sample_seq` arrived.
+    fn command(&mut self, c: &steadytip_wire::CommandFrame, first_seq: u32) {
+        if c.status & (command_status::SAFE | command_status::KEEPALIVE) != 0 {
+            return;
+        }
+        let k = u64::from(c.sample_seq.wrapping_sub(first_seq));
+        let Some(&(_, through)) = self.recent.iter().rev().find(|(rk, _)| *rk == k) else {
+            return;
+        };
+        self.start_k.get_or_insert(k + TIP_ERROR_WARMUP_SAMPLES);
+        if through.2 > self.answered.2 {
+            self.answered = through;
+        }
+    }
+
+    /// (tip error, hand error) RMS, µm, and how many samples they cover (0: too short).
+    fn rms_um(&self) -> (f64, f64, u64) {
+        let (tip, hand, n) = self.answered;
+        if n == 0 {
+            return (0.0, 0.0, 0);
+        }
+        let rms = |s: f64| (s / n as f64).sqrt() * 1e6;
+        (rms(tip), rms(hand), n)
+    }
 }
 
 fn draw_fault(rng: &mut ChaCha8Rng, a: &EmulatorArgs) -> Fault {

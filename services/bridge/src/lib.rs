@@ -9,6 +9,7 @@
 
 pub mod config;
 pub mod emulator;
+pub mod gate;
 pub mod replay;
 
 pub use config::{BridgeConfig, BridgeError, ReplayConfig, Transport};
@@ -120,8 +121,18 @@ pub struct BridgeReport {
     pub commands_sent: u64,
     pub safe_commands: u64,
     pub keepalives: u64,
-    /// Commands sent after the next sample was due.
+    /// Tracking commands sent after the next sample was due (actuation's safe state repeats
+    /// an old sample's header on purpose and is not counted).
     pub late_commands: u64,
+    /// Tracking commands not sent: their sample was older than two periods on arrival.
+    pub stale_refused: u64,
+    /// Drives (commands and safe frames) the motion limit cut.
+    pub motion_limited: u64,
+    /// `command` samples from a process other than the run's actuation, dropped (the owner
+    /// table; process-wide count).
+    pub foreign_rejected: u64,
+    /// Frames of the ramp to the safe drive sent on the way out (a stop, SIGTERM, the end).
+    pub shutdown_frames: u64,
     /// Command frames the link could not take (transmit buffer full).
     pub commands_dropped: u64,
     /// Frames of a type a device does not send (a command frame from the device).
@@ -193,11 +204,14 @@ pub struct EmulatorReport {
     pub host_rx: RxCounters,
     /// Sample instant → its command frame received, on the host clock, µs.
     pub round_trip_us: Percentiles,
-    /// True tip − intended position (`TruthSample::intended_pos_m`, simulator truth), after
-    /// the run summary's warm-up, µm RMS; and the same with the manipulator at neutral (the
-    /// hand's tremor). 0 for a run shorter than the warm-up.
+    /// True tip − intended position (`TruthSample::intended_pos_m`, simulator truth), µm RMS,
+    /// over the samples the host commanded: from the run summary's warm-up after the first
+    /// sample a tracking command answered, to the last one answered (`commanded_samples` of
+    /// them); and the same with the manipulator at neutral (the hand's tremor). 0 for a run
+    /// shorter than the warm-up.
     pub tip_error_rms_um: f64,
     pub hand_error_rms_um: f64,
+    pub commanded_samples: u64,
 }
 
 #[cfg(test)]
