@@ -67,6 +67,11 @@ pub struct BridgeConfig {
     /// Counters, clock estimate and latency as JSON, rewritten every second and at exit
     /// (empty: none).
     pub report_file: String,
+    /// `[bridge.motion_limit]`: the tip speed and acceleration limit every drive passes on
+    /// its way to the device, on the bridge's clock (the simulator process applies the same
+    /// to its stacks). The manipulator's geometry and drive range are `[sim.manipulator]`'s:
+    /// the model actuation and the device emulator drive too.
+    pub motion_limit: steadytip_sim::MotionLimitConfig,
 }
 
 impl Default for BridgeConfig {
@@ -85,6 +90,7 @@ impl Default for BridgeConfig {
             clock_window_frames: c.window_frames,
             clock_windows: c.windows,
             report_file: String::new(),
+            motion_limit: Default::default(),
         }
     }
 }
@@ -144,6 +150,13 @@ impl BridgeConfig {
                 format!("must be > 0; got {}", self.host_timeout_ms),
             ));
         }
+        self.motion_limit.validate().map_err(|e| {
+            BridgeError::Config(e.to_string().replacen(
+                "sim.motion_limit",
+                "bridge.motion_limit",
+                1,
+            ))
+        })?;
         if self.clock_window_frames == 0 || self.clock_windows < 2 {
             return Err(bad(
                 "bridge.clock_window_frames",
@@ -213,6 +226,17 @@ mod tests {
             ..Default::default()
         });
         assert!(msg.contains("bridge.safe_piezo_v"), "{msg}");
+        let msg = e(BridgeConfig {
+            motion_limit: steadytip_sim::MotionLimitConfig {
+                max_tip_speed_m_per_s: -1.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        });
+        assert!(
+            msg.contains("bridge.motion_limit.max_tip_speed_m_per_s"),
+            "{msg}"
+        );
         let msg = ReplayConfig::default().validate().unwrap_err().to_string();
         assert!(msg.contains("replay.file"), "{msg}");
     }

@@ -9,6 +9,7 @@
 
 use clap::Parser;
 use std::time::Duration;
+use steadytip_bridge::gate::{CommandGate, Gated};
 use steadytip_bridge::{
     raw_from_frame, BridgeConfig, BridgeError, BridgeReport, DriveRamp, Transport,
 };
@@ -34,6 +35,9 @@ const STREAM_IDLE_NS: u64 = 20_000_000;
 const LOG_EACH_FIRST: u64 = 10;
 /// A failed tty is reopened this often.
 const REOPEN_NS: u64 = 200_000_000;
+/// The ramp to the safe drive on the way out takes at most this long (the launcher's stop
+/// grace and a dead launcher's 1 s both leave room).
+const SHUTDOWN_RAMP_MAX_NS: u64 = 200_000_000;
 
 /// steadytip-bridge: the hardware instrument (config section `[bridge]`).
 #[derive(Parser)]
@@ -73,6 +77,10 @@ struct Bridge {
     command_count: u32,
     /// The drive last sent; safe frames ramp it to the safe drive.
     drive: DriveRamp,
+    /// Stale tracking commands refused, and every drive through the motion limit.
+    gate: CommandGate,
+    /// Counts not yet handed to the shell's health (stale refused, motion limited).
+    unreported: (u64, u64),
     /// Host drops counted by links that failed and were replaced.
     host_drops_closed: u64,
     /// Rejects already logged; and the totals at the last summary line.
@@ -129,13 +137,57 @@ impl Bridge {
         } else {
             self.report.safe_commands += 1;
         }
+        let target = self.drive.toward(self.cfg.safe_piezo_v);
+        let v = self.limited(&target, now_ns());
         let f = CommandFrame {
             sample_seq,
             command_count: self.command_count,
             status,
-            piezo_v: self.drive.toward(self.cfg.safe_piezo_v).map(|v| v as f32),
+            piezo_v: v.map(|v| v as f32),
         };
         self.send_frame(f)
+    }
+
+    /// `target_v` through the motion limit at `now`: the drive to send, taken as sent.
+    fn limited(&mut self, target_v: &[f64; 3], now: u64) -> [f64; 3] {
+        let (v, cut) = self.gate.drive(target_v, now);
+        if cut {
+            self.count_limited();
+        }
+        self.drive.sent(v);
+        v
+    }
+
+    fn count_limited(&mut self) {
+        self.report.motion_limited += 1;
+        self.unreported.1 += 1;
+    }
+
+    /// The drive ramps to the safe drive, one SAFE frame per period, each through the motion
+    /// limit, so the device is left in its safe state whatever the host does next. Bounded
+    /// by `max_ns` (the farthest stack from the safe drive at `safe_slew_v_per_s` sets the
+    /// length: 50 ms from neutral by default).
+    fn ramp_to_safe(&mut self, max_ns: u64) -> Result<(), BridgeError> {
+        let end = now_ns() + max_ns;
+        let mut next = now_ns();
+        loop {
+            let reached = self
+                .gate
+                .drive_v()
+                .iter()
+                .zip(self.cfg.safe_piezo_v)
+                .all(|(v, s)| (v - s).abs() < 1e-9);
+            self.safe_frame(0, false)?;
+            self.report.shutdown_frames += 1;
+            if reached || self.link.is_none() || now_ns() > end {
+                return Ok(());
+            }
+            next += PERIOD_NS;
+            let now = now_ns();
+            if next > now {
+                std::thread::sleep(Duration::from_nanos(next - now));
+            }
+        }
     }
 
     fn link_down(&mut self, why: &str) {
@@ -219,9 +271,40 @@ impl Bridge {
         Ok(true)
     }
 
-    /// One `command` from actuation: its frame goes out now.
+    /// One `command` from actuation: its frame goes out now, unless it is stale.
     fn on_command(&mut self, c: &CommandSample) -> Result<(), BridgeError> {
         let now = now_ns();
+        let t_sample = self
+            .recent
+            .iter()
+            .find(|(s, _)| *s == c.header.seq)
+            .map(|(_, t)| *t)
+            .unwrap_or(c.header.t_sample_ns);
+        let tracking = c.header.flags & flags::STALE_INPUT == 0;
+        // Non-finite drive never reaches the device: actuation's safety layer should not
+        // emit one, and if it did the safe drive goes out instead.
+        let finite = c.piezo_v.iter().all(|v| v.is_finite());
+        let v = if finite {
+            match self.gate.command(c, t_sample, now) {
+                // Not an answer either: its sample stays unanswered, so a host side that
+                // keeps answering too late meets the host timeout (safe output).
+                Gated::Stale { .. } => {
+                    self.report.stale_refused += 1;
+                    self.unreported.0 += 1;
+                    return Ok(());
+                }
+                Gated::Send { drive_v, cut } => {
+                    if cut {
+                        self.count_limited();
+                    }
+                    self.drive.sent(drive_v);
+                    drive_v
+                }
+            }
+        } else {
+            let target = self.drive.toward(self.cfg.safe_piezo_v);
+            self.limited(&target, now)
+        };
         while self
             .unanswered
             .front()
@@ -230,28 +313,18 @@ impl Bridge {
             self.unanswered.pop_front();
         }
         let mut status = 0;
+        if !finite {
+            status |= command_status::SAFE;
+        }
         if c.header.flags & (flags::HOLD | flags::RAMP_TO_NEUTRAL) != 0 {
             status |= command_status::HOST_HOLD;
         }
-        let t_sample = self
-            .recent
-            .iter()
-            .find(|(s, _)| *s == c.header.seq)
-            .map(|(_, t)| *t)
-            .unwrap_or(c.header.t_sample_ns);
         if now > t_sample + PERIOD_NS {
             status |= command_status::LATE;
-            self.report.late_commands += 1;
+            if tracking {
+                self.report.late_commands += 1;
+            }
         }
-        // Non-finite drive never reaches the device: actuation's safety layer should not
-        // emit one, and if it did the safe drive goes out instead.
-        let v = if c.piezo_v.iter().all(|v| v.is_finite()) {
-            self.drive.sent(c.piezo_v);
-            c.piezo_v
-        } else {
-            status |= command_status::SAFE;
-            self.drive.toward(self.cfg.safe_piezo_v)
-        };
         let f = CommandFrame {
             sample_seq: c.header.seq as u32,
             command_count: self.command_count,
@@ -359,7 +432,19 @@ impl Bridge {
         r.clock = self.clock.estimate();
         r.latency_us = self.latency.percentiles_us();
         r.host_drops = self.host_drops_closed + self.link.as_ref().map_or(0, Link::host_drops);
+        r.foreign_rejected = steadytip_runtime::owners::foreign_rejected();
         r
+    }
+
+    /// Hand the stale-refused and motion-limited counts to the shell's health.
+    fn report_counts(&mut self, shell: &mut Shell) {
+        let (stale, limited) = std::mem::take(&mut self.unreported);
+        if stale > 0 {
+            shell.stale_refused(stale);
+        }
+        if limited > 0 {
+            shell.motion_limited(limited);
+        }
     }
 
     fn write_report(&mut self) -> Result<(), BridgeError> {
@@ -400,8 +485,13 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         cfg.safe_piezo_v,
         cfg.safe_slew_v_per_s * PERIOD_NS as f64 * 1e-9,
     );
+    let sim: steadytip_sim::SimConfig = cli.svc.section("sim")?;
+    let gate = CommandGate::new(&cfg.motion_limit, &sim.manipulator, cfg.safe_piezo_v)
+        .map_err(|e| BridgeError::Config(format!("bridge.motion_limit: {e}")))?;
     let mut b = Bridge {
         drive,
+        gate,
+        unreported: (0, 0),
         host_drops_closed: 0,
         clock: ClockSync::new(cfg.clock()),
         cfg,
@@ -453,6 +543,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         b.periodic(now)?;
+        b.report_counts(&mut shell);
         shell.health_tick();
         let link_fd = b.link.as_ref().map_or(-1, Link::fd);
         // A negative fd is ignored by poll: with the link down only commands wake us.
@@ -477,21 +568,27 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             std::thread::sleep(Duration::from_millis(10));
         }
     }
-    // The answers to the last samples (and the END_OF_RUN one) are on their way.
+    // The answers to the last samples (and the END_OF_RUN one) are on their way; not after a
+    // stop request (the launcher stopping the run, or dead): then the safe state comes first.
     let end = now_ns() + 20_000_000;
-    while now_ns() < end {
+    while now_ns() < end && !signals::requested() {
         poll_readable([listener_fd], Duration::from_millis(2))?;
         commands.clear_events();
         while let Some(c) = commands.recv()? {
             b.on_command(&c)?;
         }
     }
+    // Whatever ended the run, the device is left at the safe drive, ramped there.
+    b.ramp_to_safe(SHUTDOWN_RAMP_MAX_NS)?;
+    b.report_counts(&mut shell);
+    shell.health_now();
     b.write_report()?;
     let r = b.snapshot();
     stderr_line(&format!(
         "steadytip-bridge: published {} samples; frames {} good, {} CRC errors, {} truncated, \
          {} wrong version, {} bad header/datagram; seq {} lost ({} dropped by this host), {} reordered, {} duplicate; \
-         commands {} sent ({} safe, {} keep-alive, {} late); clock offset {} ns, drift {:.3} \
+         commands {} sent ({} safe, {} keep-alive, {} late, {} ramping to safe at the end), \
+         {} refused as stale, {} cut by the motion limit, {} foreign dropped; clock offset {} ns, drift {:.3} \
          ppm (fit rms {:.0} ns); sample → command out p50 {:.1} µs, p99 {:.1} µs",
         r.published,
         r.rx.frames,
@@ -507,6 +604,10 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         r.safe_commands,
         r.keepalives,
         r.late_commands,
+        r.shutdown_frames,
+        r.stale_refused,
+        r.motion_limited,
+        r.foreign_rejected,
         r.clock.offset_ns,
         r.clock.device_drift_ppm,
         r.clock.fit_rms_ns,
