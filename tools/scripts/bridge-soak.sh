@@ -13,10 +13,14 @@
 # The emulator stands in for external hardware, which has a clock and a CPU of its own: it is
 # pinned off the chain's CPU (EMU_CPU, default 0; the chain runs on CPU 1) and runs SCHED_FIFO
 # (EMU_RT_PRIORITY, default 20; 0 = normal scheduler) where the process may, so a busy host
-# delays the pipeline under test, not the device's sampling.
-# Environment: SIM_TIP_UM=X uses X as the simulator figure instead of measuring it;
-# RT_PRIORITY=N sets `[run] realtime_priority` of both runs (default: the launcher's default);
-# KEEP=1 keeps the work folder.
+# delays the pipeline under test, not the device's sampling. At FIFO it wakes on time, so it
+# spins only 30 µs before each sampling instant (its default 100 µs took a third of the
+# logger's CPU).
+# Both runs use `[run] realtime_priority` = RT_PRIORITY (default 10, SCHED_FIFO along the
+# chain, as the issue's loaded runs did; RT_PRIORITY=0: the normal scheduler, where the misses
+# follow the host's load, the simulator pipeline's as much as the bridge's).
+# Environment: SIM_TIP_UM=X uses X as the simulator figure instead of measuring it; KEEP=1
+# keeps the work folder.
 set -euo pipefail
 DUR=${1:-60}
 LINK=${2:-udp}
@@ -24,6 +28,7 @@ ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 BIN=${BIN:-$ROOT/target/release}
 EMU_CPU=${EMU_CPU:-0}
 EMU_RT_PRIORITY=${EMU_RT_PRIORITY:-20}
+RT_PRIORITY=${RT_PRIORITY:-10}
 DIR=$(mktemp -d)
 EMU=
 cleanup() {
@@ -31,7 +36,7 @@ cleanup() {
   if [ "${KEEP:-0}" = 1 ]; then echo "work folder kept: $DIR"; else rm -rf "$DIR"; fi
 }
 trap cleanup EXIT
-EMU_ARGS=(--cpu "$EMU_CPU" --rt-priority "$EMU_RT_PRIORITY" --drift-ppm 80 --clock-offset-s 1234
+EMU_ARGS=(--cpu "$EMU_CPU" --rt-priority "$EMU_RT_PRIORITY" --spin-us "${EMU_SPIN_US:-30}" --drift-ppm 80 --clock-offset-s 1234
   --jitter-us 50 --seed 11 --report "$DIR/emu.json")
 FAULTS=(--loss 0.01 --reorder 0.002)
 if [ "$LINK" = pty ]; then
@@ -59,7 +64,7 @@ instrument = "$1"
 chain_cpu = 1
 logger_cpu = 0
 handoff = true
-${RT_PRIORITY:+realtime_priority = $RT_PRIORITY}
+realtime_priority = $RT_PRIORITY
 
 [sensing]
 calibration_file = "$ROOT/config/sim-calibration.toml"
@@ -107,6 +112,7 @@ print(f"bridge rx: {rx['crc_errors']} CRC, {rx['truncated']} truncated, {rx['wro
 print(f"clock: |mapped - true sample time| p50 {q(0.5):.1f} µs p99 {q(0.99):.1f} µs max {q(1.0):.1f} µs; drift estimated {b['clock']['device_drift_ppm']:.2f} ppm (true {c['drift_ppm']})")
 l = b["latency_us"]; r = e["round_trip_us"]
 print(f"latency device sample -> command frame out (bridge): p50 {l['p50']:.1f} µs p99 {l['p99']:.1f} µs p99.9 {l['p999']:.1f} µs; device round trip p50 {r['p50']:.1f} µs p99 {r['p99']:.1f} µs")
+print(f"run summary: deadline misses {s['deadline_misses']}, late samples {s['late_samples']}, safe-state commands {s['safe_state_commands']}, samples the log lost {s['logger_samples_lost']}")
 print(f"safe frames {b['safe_commands']}, late commands {b['late_commands']}, late samples {b['late_samples']}, stale refused {b.get('stale_refused', 0)}, motion limited {b.get('motion_limited', 0)}; tip error {e['tip_error_rms_um']:.2f} µm RMS over {e['commanded_samples']} commanded samples (hand {e['hand_error_rms_um']:.2f} µm)")
 # The verdict. A miss is a command later than one period after its sample: the run summary's
 # count (actuation's publish) or the bridge's (the frame out to the device), whichever is more.

@@ -549,7 +549,9 @@ fn record_rtt(
     samples_taken: u64,
     now: u64,
 ) {
-    if c.status & command_status::KEEPALIVE != 0 {
+    // Safe frames are the host's own output, not an answer computed from the sample (the
+    // ramp at exit names none at all).
+    if c.status & (command_status::KEEPALIVE | command_status::SAFE) != 0 {
         return;
     }
     let k = u64::from(c.sample_seq.wrapping_sub(first_seq));

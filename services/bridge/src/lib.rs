@@ -117,8 +117,9 @@ pub struct BridgeReport {
     pub published: u64,
     /// Sensor frames that arrived later than one period after their (mapped) sample time.
     pub late_samples: u64,
-    /// Command frames sent: answering a `command`, safe output, keep-alive.
+    /// Command frames sent: answering a `command`, safe output, keep-alive, the ramp at exit.
     pub commands_sent: u64,
+    /// Safe output while running: a published sample went unanswered past the host timeout.
     pub safe_commands: u64,
     pub keepalives: u64,
     /// Tracking commands sent after the next sample was due (actuation's safe state repeats

@@ -58,6 +58,17 @@ fn open_link(cfg: &BridgeConfig) -> Result<Link, BridgeError> {
     })
 }
 
+/// Why a safe frame goes out.
+#[derive(Clone, Copy)]
+enum Safe {
+    /// The device is silent: the host announces itself.
+    KeepAlive,
+    /// A published sample went unanswered past `host_timeout_ms`.
+    HostTimeout,
+    /// The bridge is on its way out.
+    Exit,
+}
+
 struct Bridge {
     cfg: BridgeConfig,
     link: Option<Link>,
@@ -129,13 +140,15 @@ impl Bridge {
         Ok(())
     }
 
-    fn safe_frame(&mut self, sample_seq: u32, keepalive: bool) -> Result<(), BridgeError> {
+    fn safe_frame(&mut self, sample_seq: u32, why: Safe) -> Result<(), BridgeError> {
         let mut status = command_status::SAFE;
-        if keepalive {
-            status |= command_status::KEEPALIVE;
-            self.report.keepalives += 1;
-        } else {
-            self.report.safe_commands += 1;
+        match why {
+            Safe::KeepAlive => {
+                status |= command_status::KEEPALIVE;
+                self.report.keepalives += 1;
+            }
+            Safe::HostTimeout => self.report.safe_commands += 1,
+            Safe::Exit => self.report.shutdown_frames += 1,
         }
         let target = self.drive.toward(self.cfg.safe_piezo_v);
         let v = self.limited(&target, now_ns());
@@ -177,8 +190,7 @@ impl Bridge {
                 .iter()
                 .zip(self.cfg.safe_piezo_v)
                 .all(|(v, s)| (v - s).abs() < 1e-9);
-            self.safe_frame(0, false)?;
-            self.report.shutdown_frames += 1;
+            self.safe_frame(0, Safe::Exit)?;
             if reached || self.link.is_none() || now_ns() > end {
                 return Ok(());
             }
@@ -265,7 +277,7 @@ impl Bridge {
         // the host): the device gets the safe drive for this sample instead of nothing.
         if let Some(&(_, oldest_ns)) = self.unanswered.front() {
             if pub_ns.saturating_sub(oldest_ns) as f64 > self.cfg.host_timeout_ms * 1e6 {
-                self.safe_frame(f.seq, false)?;
+                self.safe_frame(f.seq, Safe::HostTimeout)?;
             }
         }
         Ok(true)
@@ -524,7 +536,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         // Keep-alives while the device is silent (at start: the device waits for one).
         if now.saturating_sub(b.last_frame_ns) > KEEPALIVE_NS && now >= b.next_keepalive_ns {
             b.next_keepalive_ns = now + KEEPALIVE_NS;
-            b.safe_frame(0, true)?;
+            b.safe_frame(0, Safe::KeepAlive)?;
         }
         if b.link.is_none() && b.link_failed_ns.is_some_and(|t| now > t + REOPEN_NS) {
             match open_link(&b.cfg) {

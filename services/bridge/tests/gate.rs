@@ -1,0 +1,127 @@
+//! The bridge's command gate as a pure struct: which commands reach the device, and how far a
+//! burst of them can move the tip (the figures the `safety` test checks on the process).
+
+use steadytip_bridge::gate::{CommandGate, Gated, MAX_COMMAND_AGE_NS};
+use steadytip_contract::{flags, CommandSample, Header, PERIOD_NS};
+use steadytip_sim::{ManipulatorConfig, MotionLimitConfig};
+
+/// Host time of the first sample in these tests (a CLOCK_MONOTONIC of an hour's uptime: the
+/// limit must keep ns resolution there).
+const T0_NS: u64 = 3_600_000_000_000;
+
+fn gate() -> CommandGate {
+    CommandGate::new(
+        &MotionLimitConfig::default(),
+        &ManipulatorConfig::default(),
+        [50.0; 3],
+    )
+    .unwrap()
+}
+
+fn cmd(seq: u64, t_sample_ns: u64, v: f64, flags: u32) -> CommandSample {
+    CommandSample {
+        header: Header {
+            seq,
+            t_sample_ns,
+            flags,
+            ..Header::default()
+        },
+        piezo_v: [v; 3],
+        tip_offset_m: [0.0; 3],
+    }
+}
+
+fn max_travel_m(g: &CommandGate, a: [f64; 3], b: [f64; 3]) -> f64 {
+    let d = g.tip_change_m(&std::array::from_fn(|i| b[i] - a[i]));
+    d.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+#[test]
+fn a_tracking_command_older_than_two_periods_is_refused_and_leaves_no_trace() {
+    let mut g = gate();
+    let t = T0_NS;
+    // At the deadline exactly: sent.
+    let at = g.command(&cmd(0, t, 50.1, 0), t, t + MAX_COMMAND_AGE_NS);
+    assert_eq!(
+        at,
+        Gated::Send {
+            drive_v: [50.1; 3],
+            cut: false
+        }
+    );
+    // One ns later: refused, whatever it asks.
+    let t1 = t + PERIOD_NS;
+    let late = g.command(&cmd(1, t1, 99.0, 0), t1, t1 + MAX_COMMAND_AGE_NS + 1);
+    assert_eq!(
+        late,
+        Gated::Stale {
+            age_ns: MAX_COMMAND_AGE_NS + 1
+        }
+    );
+    assert_eq!(
+        g.drive_v(),
+        [50.1; 3],
+        "a refused command must not move the drive"
+    );
+    // Actuation's safe state (STALE_INPUT, an old header on purpose) passes at any age.
+    let hold = g.command(
+        &cmd(1, t1, 50.1, flags::STALE_INPUT | flags::HOLD),
+        t1,
+        t1 + 100 * PERIOD_NS,
+    );
+    assert!(matches!(hold, Gated::Send { cut: false, .. }), "{hold:?}");
+}
+
+#[test]
+fn a_2khz_tremor_stream_passes_untouched() {
+    // 40 µm of axial tip at 12 Hz (all stacks together: 1.18 µm per volt), each command out
+    // 100 µs after its sample with up to ±100 µs of jitter.
+    let mut g = gate();
+    let m_per_v = 9.4 / 3.0 * 12.5e-6 / 100.0 * 3.0;
+    let mut rng = 7u64;
+    for k in 0..20_000u64 {
+        let t_sample = T0_NS + k * PERIOD_NS;
+        rng = rng
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let jitter_ns = (rng >> 33) % 200_000;
+        let tip_m = 40e-6 * (2.0 * std::f64::consts::PI * 12.0 * k as f64 * 5e-4).sin();
+        let v = 50.0 + tip_m / m_per_v;
+        let r = g.command(&cmd(k, t_sample, v, 0), t_sample, t_sample + jitter_ns);
+        assert_eq!(
+            r,
+            Gated::Send {
+                drive_v: [v; 3],
+                cut: false
+            },
+            "sample {k}"
+        );
+    }
+}
+
+#[test]
+fn a_burst_of_fresh_commands_moves_the_tip_at_most_the_limit_speed() {
+    // A host that stalled and catches up: 100 commands of fresh-looking samples (their
+    // stamps say on time) within 50 µs, each asking for a 99 V stack.
+    let cfg = MotionLimitConfig::default();
+    let mut g = gate();
+    let t = T0_NS;
+    g.command(&cmd(0, t, 50.0, 0), t, t + 100_000);
+    let start = g.drive_v();
+    let mut cuts = 0;
+    let burst_ns = 50_000;
+    for k in 1..=100u64 {
+        let now = t + PERIOD_NS + k * burst_ns / 100;
+        match g.command(&cmd(k, now - 50_000, 99.0, 0), now - 50_000, now) {
+            Gated::Send { cut, .. } => cuts += u32::from(cut),
+            Gated::Stale { .. } => panic!("fresh command {k} refused"),
+        }
+    }
+    assert!(cuts >= 99, "{cuts} cuts");
+    let moved = max_travel_m(&g, start, g.drive_v());
+    // One window's budget refilled since the last command, plus the limit speed over the
+    // burst (the first command of the burst came a period after the one before).
+    let bound = cfg.max_tip_speed_m_per_s * (cfg.window_s + burst_ns as f64 * 1e-9);
+    assert!(moved <= bound * (1.0 + 1e-9), "{moved} m > {bound} m");
+    assert!(g.drive_v()[0] < 99.0);
+}
