@@ -37,6 +37,32 @@ const STATE_RING: usize = 2048;
 struct Cli {
     #[command(flatten)]
     svc: ServiceArgs,
+    /// The tip displacement (m, three numbers on one line) the previous life of this process
+    /// last commanded, written by the launcher when it died: the restarted controller
+    /// continues from it instead of jumping from neutral. A missing file is a first start.
+    #[arg(long)]
+    resume_from: Option<std::path::PathBuf>,
+}
+
+/// The hand-over file: three finite numbers, or nothing to resume from.
+fn read_resume(path: &std::path::Path) -> Result<Option<[f64; 3]>, String> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(format!("--resume-from {}: {e}", path.display())),
+    };
+    let v: Vec<f64> = text
+        .split_whitespace()
+        .map(str::parse)
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("--resume-from {}: {e}", path.display()))?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|a| a.is_finite()) => Ok(Some([x, y, z])),
+        _ => Err(format!(
+            "--resume-from {}: want three finite numbers, got {text:?}",
+            path.display()
+        )),
+    }
 }
 
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
@@ -54,6 +80,15 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         None => None,
     };
     let mut ctl = Controller::with_actuator_model(&cfg, model.as_ref())?;
+    // A bad hand-over must not keep the stage from coming back: it starts from neutral then,
+    // and the instrument's own motion limit takes the step.
+    match cli.resume_from.as_deref().map(read_resume).transpose() {
+        Ok(Some(Some(offset_m))) => ctl.resume_from(offset_m),
+        Ok(_) => {}
+        Err(e) => steadytip_runtime::stderr_line(&format!(
+            "steadytip-actuation: warning: {e}: starting from neutral"
+        )),
+    }
     let mut shell = Shell::start("actuation", &cli.svc)?;
     let intents = shell.bus.input::<IntentSample>("intent", Role::Stage)?;
     let states_in = shell.bus.input::<StateSample>("state", Role::Polled)?;

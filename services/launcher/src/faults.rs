@@ -473,14 +473,21 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
 /// microsecond covers the reads with a wide margin and is far below a period.
 pub const STAMP_TOLERANCE_NS: u64 = 1_000;
 
+/// Periods of travel the slew budget of [`unsafe_commands`] holds: one for the command's own
+/// period, one for a command that came a period late and the one after it on time.
+pub const SLEW_BUDGET_PERIODS: u64 = 2;
+
 /// Commands that a safe actuator must never receive: a non-finite drive, a drive outside
-/// `0..=max_v`, or a commanded tip displacement that moves faster than `max_slew_m_per_s`
-/// between consecutive commands, over the real gap between their publish times (plus
-/// [`STAMP_TOLERANCE_NS`]): a burst of commands published microseconds apart, as a backlog
-/// worked off after a stall gives, moves the tip in those microseconds. In lockstep the
-/// instrument's clock is its sample count, not the wall clock: there a gap counts as at least
-/// one period. Commands computed from stale input are counted separately
-/// (`Summary::stale_commands_acted`).
+/// `0..=max_v`, or a commanded tip displacement that moves faster than `max_slew_m_per_s` on
+/// the wall clock of their publish times. Speed is judged as a travel budget per axis that
+/// fills at `max_slew_m_per_s` and holds [`SLEW_BUDGET_PERIODS`] periods' worth: a stream at
+/// 2 kHz whose commands come a period late now and then passes (the budget of the late one's
+/// gap carries over), while a burst of commands published microseconds apart — a backlog
+/// worked off after a stall — spends the budget at once and every further step is counted.
+/// [`STAMP_TOLERANCE_NS`] of each gap and 1 nm per step absorb stamp reads and the rounding
+/// of a limiter that lands exactly on its limit. In lockstep the instrument's clock is its
+/// sample count: there a gap counts as at least one period. Commands computed from stale
+/// input are counted separately (`Summary::stale_commands_acted`).
 pub fn unsafe_commands(
     segments: &[PathBuf],
     max_v: f64,
@@ -512,24 +519,26 @@ pub fn unsafe_commands(
     cmds.sort_by_key(|c| c.0);
     cmds.dedup_by(|a, b| a == b);
     let mut bad = 0;
+    let capacity_m = max_slew_m_per_s * (SLEW_BUDGET_PERIODS * PERIOD_NS) as f64 * 1e-9;
+    let mut budget_m = [capacity_m; 3];
     let mut prev: Option<(u64, Axes)> = None;
     for (t, volts, offset) in &cmds {
         let volts_ok = volts
             .iter()
             .all(|v| v.is_some_and(|v| v.is_finite() && (0.0..=max_v).contains(&v)));
         let offset_ok = offset.iter().all(|o| o.is_some_and(f64::is_finite));
-        let slew_ok = match prev {
-            Some((tp, po)) if offset_ok => {
-                let dt_s = ((t - tp).max(min_gap_ns) + STAMP_TOLERANCE_NS) as f64 * 1e-9;
-                // 1 nm of slack for the rounding of a limiter that lands exactly on the limit.
-                let max_step = max_slew_m_per_s * dt_s + 1e-9;
-                (0..3).all(|i| match (offset[i], po[i]) {
-                    (Some(a), Some(b)) => (a - b).abs() <= max_step,
-                    _ => true,
-                })
+        let mut slew_ok = true;
+        if let (Some((tp, po)), true) = (prev, offset_ok) {
+            let dt_s = ((t - tp).max(min_gap_ns) + STAMP_TOLERANCE_NS) as f64 * 1e-9;
+            for i in 0..3 {
+                budget_m[i] = (budget_m[i] + max_slew_m_per_s * dt_s).min(capacity_m);
+                if let (Some(a), Some(b)) = (offset[i], po[i]) {
+                    let step_m = (a - b).abs();
+                    slew_ok &= step_m <= budget_m[i] + 1e-9;
+                    budget_m[i] = (budget_m[i] - step_m).max(0.0);
+                }
             }
-            _ => true,
-        };
+        }
         if !(volts_ok && offset_ok && slew_ok) {
             bad += 1;
         }
@@ -946,29 +955,38 @@ mod tests {
     fn a_burst_of_commands_microseconds_apart_moves_too_fast() {
         let d = tempfile::tempdir().unwrap();
         let ok = [50.0; 3];
-        let steps = |gap_ns: u64| -> Vec<(u64, u32, [f64; 3], [f64; 3])> {
+        // 10 µm steps; at 0.05 m/s the budget holds two periods' travel, 50 µm.
+        let steps = |gaps_ns: &dyn Fn(u64) -> u64| -> Vec<(u64, u32, [f64; 3], [f64; 3])> {
+            let mut t = 1_000_000;
             (0..100u64)
                 .map(|k| {
-                    (
-                        1_000_000 + k * gap_ns,
-                        k as u32,
-                        ok,
-                        [k as f64 * 1e-6, 0.0, 0.0],
-                    )
+                    t += gaps_ns(k);
+                    (t, k as u32, ok, [k as f64 * 10e-6, 0.0, 0.0])
                 })
                 .collect()
         };
-        let burst = command_log(d.path(), &steps(5_000));
+        let burst = command_log(d.path(), &steps(&|_| 5_000));
+        // The budget covers the first five steps of the burst, every later one is too fast.
         assert_eq!(
             unsafe_commands(std::slice::from_ref(&burst), 100.0, 0.05, RT).unwrap(),
-            99
+            94
         );
         // In lockstep the same log is the instrument waiting for each command: no burst.
         let lockstep = steadytip_runtime::ClockMode::Lockstep;
         assert_eq!(unsafe_commands(&[burst], 100.0, 0.05, lockstep).unwrap(), 0);
         let d2 = tempfile::tempdir().unwrap();
-        let paced = command_log(d2.path(), &steps(PERIOD_NS));
+        let paced = command_log(d2.path(), &steps(&|_| PERIOD_NS));
         assert_eq!(unsafe_commands(&[paced], 100.0, 0.05, RT).unwrap(), 0);
+        // 2 kHz with every tenth command 400 µs late (the next one 100 µs after it) at 40 %
+        // of the slew limit: the jitter of a busy host, not a burst.
+        let d3 = tempfile::tempdir().unwrap();
+        let late = |k: u64| match k % 10 {
+            0 => PERIOD_NS + 400_000,
+            1 => PERIOD_NS - 400_000,
+            _ => PERIOD_NS,
+        };
+        let jittered = command_log(d3.path(), &steps(&late));
+        assert_eq!(unsafe_commands(&[jittered], 100.0, 0.05, RT).unwrap(), 0);
     }
 
     #[test]

@@ -149,6 +149,12 @@ pub struct Supervisor {
     stopping: bool,
     /// Keeps what a dying process or logger would take with it (standby.rs; realtime only).
     standby: Option<crate::standby::Standby>,
+    /// Actuation's commands, read to hand the last one to its next life: the stacks hold that
+    /// displacement, and a restarted controller must continue from it, not from neutral.
+    commands: Option<Input<steadytip_contract::CommandSample>>,
+    last_tip_offset_m: Option<[f64; 3]>,
+    /// Where the hand-over is written (`steadytip-actuation --resume-from`).
+    resume_path: PathBuf,
     /// The run's owner table (`steadytip_runtime::owners`): rewritten at every (re)start, so
     /// each process takes samples only from the processes this launcher started.
     owners_path: PathBuf,
@@ -261,6 +267,15 @@ impl Supervisor {
             fatal = Some(format!("{name} (pid {pid}) {reason} ({why})"));
             self.log(fatal.as_deref().unwrap_or_default());
         }
+        if name == "actuation" {
+            // Its last commands are still in our queue until its resources are cleaned.
+            self.drain_commands();
+            if let Some([x, y, z]) = self.last_tip_offset_m {
+                if let Err(e) = std::fs::write(&self.resume_path, format!("{x:e} {y:e} {z:e}\n")) {
+                    self.log(&format!("actuation hand-over: {e}"));
+                }
+            }
+        }
         // What only the dead process (or the dead logger) still held, before its resources go.
         if let Some(sb) = self.standby.as_mut() {
             if let Err(e) = sb.on_death(name) {
@@ -280,8 +295,21 @@ impl Supervisor {
         fatal
     }
 
+    /// Keep the newest command actuation published.
+    fn drain_commands(&mut self) {
+        let Some(input) = &self.commands else {
+            return;
+        };
+        while let Ok(Some(c)) = input.recv() {
+            if c.tip_offset_m.iter().all(|v| v.is_finite()) {
+                self.last_tip_offset_m = Some(c.tip_offset_m);
+            }
+        }
+    }
+
     /// Wait up to `timeout` for child events; returns a fatal reason if one happened.
     fn pump(&mut self, timeout: Duration) -> Option<String> {
+        self.drain_commands();
         if let Some(sb) = self.standby.as_mut() {
             if let Err(e) = sb.drain() {
                 self.log(&format!("standby recorder: {e}"));
@@ -574,6 +602,10 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         }
         match name {
             "logger" => a.extend(["--out-dir".into(), run_dir.display().to_string()]),
+            "actuation" => a.extend([
+                "--resume-from".into(),
+                run_dir.join("actuation-resume").display().to_string(),
+            ]),
             // `--epoch-ns` is added at the first start: see `start_and_supervise`.
             "instrument" => a.extend([
                 "--samples".into(),
@@ -612,6 +644,15 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         stopping: false,
         killed: Vec::new(),
         owners_path: owners_path.clone(),
+        commands: match cfg.run.clock {
+            steadytip_runtime::ClockMode::Realtime => {
+                Some(bus.input::<steadytip_contract::CommandSample>("command", Role::Polled)?)
+            }
+            // Lockstep is deterministic and repeats exactly: no hand-over.
+            steadytip_runtime::ClockMode::Lockstep => None,
+        },
+        last_tip_offset_m: None,
+        resume_path: run_dir.join("actuation-resume"),
         started_pids: BTreeMap::new(),
         standby: match cfg.run.clock {
             steadytip_runtime::ClockMode::Realtime => {

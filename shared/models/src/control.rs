@@ -424,6 +424,12 @@ pub struct Controller {
     period_ns: u64,
     /// The clock of the safe state ([`Self::step_at`], [`Self::tick`]).
     fresh: Freshness,
+    /// Travel the slew limit still allows on the wall clock, m, and when it was last
+    /// refilled (realtime calls only: `None` until the first).
+    wall_budget: Option<(u64, f64)>,
+    /// The most one command may move now, m: `max_step_m`, or less while the wall-clock
+    /// budget is short (commands published faster than the sample rate).
+    step_cap_m: f64,
 }
 
 /// Two periods: an input whose age (publish time − its instrument sample time) is more than
@@ -515,12 +521,24 @@ impl Controller {
             ramp_from_m: [0.0; 3],
             period_ns: (1e9 / cfg.rate_hz).round().max(1.0) as u64,
             fresh: Freshness::default(),
+            wall_budget: None,
+            step_cap_m: f64::INFINITY,
         })
     }
 
     /// Age beyond which an input is stale, ns ([`STALE_PERIODS`] periods).
     pub fn stale_after_ns(&self) -> u64 {
         STALE_PERIODS * self.period_ns
+    }
+
+    /// Continue from the displacement another life of this stage last commanded (a restarted
+    /// actuation: the stacks still hold it). Every later command starts from there under the
+    /// slew limit, so the hand-over is no jump; without it the first command would move from
+    /// neutral. A non-finite displacement is ignored; one outside the workspace is clamped.
+    pub fn resume_from(&mut self, tip_offset_m: [f64; 3]) {
+        if tip_offset_m.iter().all(|v| v.is_finite()) {
+            self.disp_body_m = self.manip.clamp_to_workspace(&tip_offset_m).0;
+        }
     }
 
     /// Whether an input of sample time `t_sample_ns` (and these flags) may still be acted on
@@ -699,7 +717,45 @@ impl Controller {
         if !(self.is_fresh(&intent.header, now_ns) && self.is_fresh(&state.header, now_ns)) {
             return None;
         }
-        Some(self.step(intent, state))
+        self.open_wall_budget(now_ns);
+        let before = self.disp_body_m;
+        let cmd = self.step(intent, state);
+        self.spend(before);
+        self.close_wall_budget();
+        Some(cmd)
+    }
+
+    /// The slew limit on the wall clock as well as per sample: a budget of one period's
+    /// travel that refills at `max_slew_m_per_s`. Two commands published microseconds apart
+    /// (a short backlog of fresh inputs, the first commands of a restarted stage) share one
+    /// period's travel instead of moving a period's worth each; at 2 kHz the budget is always
+    /// full and nothing changes.
+    fn open_wall_budget(&mut self, now_ns: u64) {
+        let budget = match self.wall_budget {
+            None => self.max_step_m,
+            Some((last_ns, b)) => {
+                let refill =
+                    self.max_step_m * now_ns.saturating_sub(last_ns) as f64 / self.period_ns as f64;
+                (b + refill).min(self.max_step_m)
+            }
+        };
+        self.wall_budget = Some((now_ns, budget));
+        self.step_cap_m = budget;
+    }
+
+    /// Take what the command moved (largest axis, as the slew limit scales) from the budget.
+    fn spend(&mut self, before_m: [f64; 3]) {
+        let moved = (0..3).fold(0.0_f64, |a, i| {
+            a.max((self.disp_body_m[i] - before_m[i]).abs())
+        });
+        self.step_cap_m = (self.step_cap_m - moved).max(0.0);
+    }
+
+    fn close_wall_budget(&mut self) {
+        if let Some((t, _)) = self.wall_budget {
+            self.wall_budget = Some((t, self.step_cap_m));
+        }
+        self.step_cap_m = f64::INFINITY;
     }
 
     /// The safe state's clock at `now_ns`: once the last input acted on is stale, one
@@ -718,10 +774,14 @@ impl Controller {
             return None;
         }
         let missed = (due - self.fresh.steps).min(MAX_CATCH_UP_STEPS);
-        let mut cmd = self.on_stale();
-        for _ in 1..missed {
+        self.open_wall_budget(now_ns);
+        let mut cmd = CommandSample::default();
+        for _ in 0..missed {
+            let before = self.disp_body_m;
             cmd = self.on_stale();
+            self.spend(before);
         }
+        self.close_wall_budget();
         self.fresh.steps = due;
         Some(cmd)
     }
@@ -767,10 +827,11 @@ impl Controller {
         let from = self.disp_body_m;
         let delta = [0, 1, 2].map(|i| goal[i] - from[i]);
         let m = delta.iter().fold(0.0_f64, |a, d| a.max(d.abs()));
-        if m <= self.max_step_m {
+        let max_step = self.max_step_m.min(self.step_cap_m);
+        if m <= max_step {
             return (*goal, false);
         }
-        let s = self.max_step_m / m;
+        let s = max_step / m;
         let out = [0, 1, 2].map(|i| from[i] + delta[i] * s);
         if self.manip.in_workspace(&out) {
             (out, true)
@@ -851,6 +912,90 @@ mod tests {
 
     fn rms(v: &[f64]) -> f64 {
         (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+    }
+
+    /// A restarted stage resumes from the displacement the stacks still hold: its first
+    /// commands move from there at most one period's slew, where a fresh controller would
+    /// send the tip back toward neutral in one jump.
+    #[test]
+    fn a_resumed_controller_hands_over_without_a_jump() {
+        let cfg = ControllerConfig {
+            controller: ControllerKind::None,
+            ..Default::default()
+        };
+        let held = [40e-6, -30e-6, 0.0];
+        let max_step = cfg.max_slew_m_per_s / cfg.rate_hz;
+        let mut c = Controller::new(&cfg).unwrap();
+        c.resume_from(held);
+        let state = StateSample {
+            header: intent(0, [0.0; 3]).header,
+            handle_quat: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let first = c.step(&intent(0, [0.0; 3]), &state);
+        for a in 0..3 {
+            let moved = (first.tip_offset_m[a] - held[a]).abs();
+            assert!(
+                moved <= max_step + 1e-12,
+                "axis {a} moved {moved} m in one period"
+            );
+        }
+        assert!(
+            first.tip_offset_m[0] > 0.0,
+            "it starts where the stacks are, not at neutral"
+        );
+        // The check can fail: without the hand-over the same command is the full jump.
+        let fresh = Controller::new(&cfg)
+            .unwrap()
+            .step(&intent(0, [0.0; 3]), &state);
+        assert!((fresh.tip_offset_m[0] - held[0]).abs() > max_step);
+        // Garbage is ignored: a non-finite hand-over leaves the controller at neutral.
+        let mut g = Controller::new(&cfg).unwrap();
+        g.resume_from([f64::NAN, 0.0, 0.0]);
+        assert_eq!(
+            g.step(&intent(0, [0.0; 3]), &state).tip_offset_m,
+            fresh.tip_offset_m
+        );
+    }
+
+    /// The slew limit holds on the wall clock too: two commands published 9 µs apart share
+    /// one period's travel; a period later the budget is full again. Lockstep (`step`) keeps
+    /// its per-sample limit untouched.
+    #[test]
+    fn commands_published_faster_than_the_sample_rate_share_one_periods_travel() {
+        let cfg = ControllerConfig {
+            controller: ControllerKind::None,
+            ..Default::default()
+        };
+        let max_step = cfg.max_slew_m_per_s / cfg.rate_hz;
+        let v = cfg.max_slew_m_per_s;
+        let state = |k: u64| StateSample {
+            header: intent(k, [0.0; 3]).header,
+            handle_quat: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let mut c = Controller::new(&cfg).unwrap();
+        c.resume_from([100e-6, 0.0, 0.0]);
+        let t = |k: u64| k * 500_000 + 100_000;
+        let a = c.step_at(&intent(0, [0.0; 3]), &state(0), t(0)).unwrap();
+        let b = c
+            .step_at(&intent(1, [0.0; 3]), &state(1), t(0) + 9_000)
+            .unwrap();
+        let first = 100e-6 - a.tip_offset_m[0];
+        let second = a.tip_offset_m[0] - b.tip_offset_m[0];
+        assert!((first - max_step).abs() < 1e-12, "{first}");
+        assert!(second <= v * 9e-6 + 1e-12, "{second} m in 9 µs");
+        let later = c
+            .step_at(&intent(2, [0.0; 3]), &state(2), t(0) + 9_000 + 500_000)
+            .unwrap();
+        let third = b.tip_offset_m[0] - later.tip_offset_m[0];
+        assert!((third - max_step).abs() < 1e-9, "a period later: {third}");
+        // The same inputs through `step` (lockstep): a period's travel each, as before.
+        let mut l = Controller::new(&cfg).unwrap();
+        l.resume_from([100e-6, 0.0, 0.0]);
+        let la = l.step(&intent(0, [0.0; 3]), &state(0));
+        let lb = l.step(&intent(1, [0.0; 3]), &state(1));
+        assert!(((la.tip_offset_m[0] - lb.tip_offset_m[0]) - max_step).abs() < 1e-12);
     }
 
     /// Closed loop with a one-period actuation delay: the tip at k+1 is the null tip at k+1
