@@ -80,8 +80,15 @@ fn ten_second_run_records_every_channel_contiguously() {
     ] {
         let c = &py[ch];
         let n = c["unique"].as_u64().unwrap_or(0);
-        assert!((19_998..=20_002).contains(&n), "{ch}: {n} samples");
-        assert_eq!(c["gapless"], true, "{ch}: {c}");
+        if ch == "command" {
+            // An input a host stall made stale is refused, not acted on: its command is
+            // missing by design (at most 1 % here), and none was computed from stale input.
+            assert!((19_800..=20_002).contains(&n), "{ch}: {n} samples");
+            assert_eq!(s["stale_commands_acted"], 0, "{s}");
+        } else {
+            assert!((19_998..=20_002).contains(&n), "{ch}: {n} samples");
+            assert_eq!(c["gapless"], true, "{ch}: {c}");
+        }
         // Every extra message is a safe-state command (hold during a host stall), counted.
         let extra = c["count"].as_u64().unwrap() - n;
         if ch == "command" {

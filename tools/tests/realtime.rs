@@ -30,8 +30,13 @@ fn without_rt_privilege(cmd: &mut Command) {
     }
 }
 
+/// The two tests start pipelines pinned to the same CPU: one at a time, or the SCHED_FIFO
+/// one starves the one on the normal scheduler and the count below measures the other test.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn fifo_not_permitted_is_said_once_and_the_run_completes() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     let d = tempfile::tempdir().unwrap();
     let cfg = d.path().join("run.toml");
     std::fs::write(
@@ -77,15 +82,22 @@ fn fifo_not_permitted_is_said_once_and_the_run_completes() {
     );
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
-    for ch in ["raw", "command"] {
-        let n = s["samples"][ch].as_u64().unwrap();
-        assert!((1998..=2002).contains(&n), "{ch}: {n} samples in 1 s");
-    }
+    let raw = s["samples"]["raw"].as_u64().unwrap();
+    assert!((1998..=2002).contains(&raw), "raw: {raw} samples in 1 s");
+    // On the normal scheduler a busy host makes some inputs stale: actuation refuses those
+    // (never acts on them), so a few commands may be missing, none computed from stale input.
+    let commands = s["samples"]["command"].as_u64().unwrap();
+    assert!(
+        (1800..=2002).contains(&commands),
+        "command: {commands} samples in 1 s"
+    );
+    assert_eq!(s["stale_commands_acted"], 0, "{s}");
     assert_eq!(s["deaths"].as_array().map(Vec::len), Some(0), "{s}");
 }
 
 #[test]
 fn fifo_permitted_puts_the_chain_on_it_by_default() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     // Where this test may use SCHED_FIFO (root or CAP_SYS_NICE or an rtprio limit, as on the
     // machines this is built on), a run without --config puts every chain process on it,
     // priorities rising along the chain, and the logger just below the chain.

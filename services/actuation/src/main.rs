@@ -153,6 +153,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             // make it older, and a stall's backlog (up to a queue of them) must clear at once.
             if realtime && !ctl.is_fresh(&intent.header, publish_ns()) {
                 pending.pop_front();
+                ctl.refuse(&intent.header);
                 refused += 1;
                 continue;
             }

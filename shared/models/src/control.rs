@@ -427,6 +427,9 @@ pub struct Controller {
     /// Travel the slew limit still allows on the wall clock, m, and when it was last
     /// refilled (realtime calls only: `None` until the first).
     wall_budget: Option<(u64, f64)>,
+    /// `CORRUPT_INPUT` when an input refused since the last one acted on failed its guard:
+    /// the safe state's commands then say why they are safe-state ([`Self::refuse`]).
+    refused_cause: u32,
     /// The most one command may move now, m: `max_step_m`, or less while the wall-clock
     /// budget is short (commands published faster than the sample rate).
     step_cap_m: f64,
@@ -523,6 +526,7 @@ impl Controller {
             fresh: Freshness::default(),
             wall_budget: None,
             step_cap_m: f64::INFINITY,
+            refused_cause: 0,
         })
     }
 
@@ -574,6 +578,7 @@ impl Controller {
     /// this input's sample time.
     pub fn step(&mut self, intent: &IntentSample, state: &StateSample) -> CommandSample {
         self.last_header = intent.header;
+        self.refused_cause = 0;
         // After the end of the run, silence is not a fault.
         self.fresh = Freshness {
             last_sample_ns: (intent.header.flags & flags::END_OF_RUN == 0)
@@ -700,7 +705,14 @@ impl Controller {
 
     /// One control period without fresh inputs: hold, then ramp to neutral, then stay there.
     pub fn on_stale(&mut self) -> CommandSample {
-        self.degrade(self.last_header, flags::STALE_INPUT)
+        self.degrade(self.last_header, flags::STALE_INPUT | self.refused_cause)
+    }
+
+    /// An input the caller does not act on (stale, or refused by its guard): nothing is
+    /// computed from it, but a corrupt one marks the safe state's commands `CORRUPT_INPUT`
+    /// until an input is acted on again, so the log says the safe state answered corruption.
+    pub fn refuse(&mut self, header: &Header) {
+        self.refused_cause |= header.flags & flags::CORRUPT_INPUT;
     }
 
     /// A pair of inputs on a realtime clock, for a command published at `now_ns` (the same
@@ -715,6 +727,8 @@ impl Controller {
         now_ns: u64,
     ) -> Option<CommandSample> {
         if !(self.is_fresh(&intent.header, now_ns) && self.is_fresh(&state.header, now_ns)) {
+            self.refuse(&intent.header);
+            self.refuse(&state.header);
             return None;
         }
         self.open_wall_budget(now_ns);

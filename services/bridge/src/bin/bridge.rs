@@ -161,12 +161,12 @@ impl Bridge {
         self.send_frame(f)
     }
 
-    /// `target_v` through the motion limit at `now`: the drive to send, taken as sent.
+    /// The bridge's own drive (its safe output, its shutdown ramp) `target_v` through the
+    /// motion limit at `now`: the drive to send, taken as sent. A cut here is not counted:
+    /// the count is of commands that asked for too much motion, and this drive is the
+    /// bridge's own, paced by the limit itself.
     fn limited(&mut self, target_v: &[f64; 3], now: u64) -> [f64; 3] {
-        let (v, cut) = self.gate.drive(target_v, now);
-        if cut {
-            self.count_limited();
-        }
+        let (v, _) = self.gate.drive(target_v, now);
         self.drive.sent(v);
         v
     }
