@@ -2,7 +2,7 @@
 //! `Instrument::sample` and `apply`, every effect at its default), timed on the wall clock.
 //!
 //! `cargo run --release -p steadytip-sim --example throughput [-- SCENARIO]`
-//! (issue 3: must take < 10 s; SCENARIO is hold, pointing, circle, calibration or clamped).
+//! (it must take < 10 s; SCENARIO is hold, pointing, circle, calibration or clamped).
 
 use std::time::Instant;
 

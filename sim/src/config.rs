@@ -69,7 +69,7 @@ pub enum Scenario {
     Clamped,
 }
 
-/// Aperiodic myoclonic jerks: short involuntary excursions of the whole hand (seed 000:
+/// Aperiodic myoclonic jerks: short involuntary excursions of the whole hand ([NTU]:
 /// "aperiodic, may be in the same frequency band as voluntary motion, > 100 µm").
 ///
 /// Arrivals are a Poisson process; each jerk is a smooth out-and-back excursion

@@ -1,6 +1,6 @@
 //! Open-loop drive generator `[sim.drive]`: when enabled the simulator drives the piezos itself
 //! (commands from the pipeline are ignored), like the seed's actuator-identification experiment
-//! ("Tracking multiple frequency non-stationary sinusoids", seed 000).
+//! ("Tracking multiple frequency non-stationary sinusoids", [NTU]).
 //!
 //! The drive of sample k is written to the DAC at the sample time `t_k` and held (zero-order
 //! hold) for one period, exactly like a command; it is a pure function of `t_k`, so any sample

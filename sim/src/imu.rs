@@ -1,4 +1,4 @@
-//! The magnetometer-aided all-accelerometer IMU of seed 000: three dual-axis ADXL-203-class
+//! The magnetometer-aided all-accelerometer IMU of [NTU]: three dual-axis ADXL-203-class
 //! accelerometers, a three-axis HMC-2003-class magnetometer and a temperature sensor, with every
 //! sensor error effect of the seed switchable in its own sub-table of `[sim.imu]`.
 //!

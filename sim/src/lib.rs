@@ -16,7 +16,7 @@
 //!   tremor alone. The slow drift (≤ 0.2 Hz) is in neither: it is involuntary, but not something
 //!   the tremor filter should cancel, and it can be recovered as `null_tip − intent − tremor`.
 //! - Replay (`[sim.replay]`, [`replay`]): the null tip follows a real recording instead;
-//!   `tremor_m` is then its zero-phase 6–16 Hz band-pass (issue 5's reference), `intent_pos_m`
+//!   `tremor_m` is then its zero-phase 6–16 Hz band-pass (the tremor scoring reference), `intent_pos_m`
 //!   the recording minus that, and drift and jerks are zero.
 //! - Truth: `tremor_m` carries the physiological tremor plus the myoclonic jerks (the
 //!   involuntary motion the pipeline should cancel); the slow drift is in neither intent nor

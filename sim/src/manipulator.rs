@@ -1,4 +1,4 @@
-//! The 3-DOF piezo-driven parallel manipulator between handle and tip (seed 000, "Manipulator
+//! The 3-DOF piezo-driven parallel manipulator between handle and tip ([NTU], "Manipulator
 //! Design": one stack per axis, 12.5 µm stroke, 9.4× amplification, total stroke > 100 µm).
 //!
 //! Time: the physics runs on a sub-step grid of `substeps_per_sample` steps per 2 kHz sample
@@ -9,7 +9,7 @@
 //! leave only the later, so the queue is bounded by the latency window.
 //!
 //! Kinematics: the tilt-and-heave parallel mechanism of [`steadytip_models::manipulator`]
-//! (seed 000's 3-DOF parallel manipulator, closed-form inverse, workspace ⌀650 µm laterally and
+//! ([NTU]'s 3-DOF parallel manipulator, closed-form inverse, workspace ⌀650 µm laterally and
 //! 117.5 µm axially with the defaults): the same struct the actuation stage inverts, here run
 //! forward on the stacks' extensions from their rest extension. The geometry fields below are
 //! the physical instrument's; the actuation stage has its own copy (its belief), equal by

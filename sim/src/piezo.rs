@@ -1,6 +1,6 @@
 //! One piezo stack and its amplifier, integrated at the sub-step rate.
 //!
-//! Signal chain of a stack (seed 000, "Piezoelectric Actuator Hysteresis" … "Rate Dependent PI
+//! Signal chain of a stack ([NTU], "Piezoelectric Actuator Hysteresis" … "Rate Dependent PI
 //! Hysteresis Model"; creep and vibration as in the usual hysteresis → creep → vibration cascade):
 //!
 //! ```text
@@ -79,7 +79,7 @@ impl Default for AmplifierConfig {
     }
 }
 
-/// Rate-dependent modified Prandtl–Ishlinskii hysteresis (seed 000). Disabled: the extension is
+/// Rate-dependent modified Prandtl–Ishlinskii hysteresis ([NTU]). Disabled: the extension is
 /// linear in the voltage, `stroke·(V − min_v)/(max_v − min_v)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -164,7 +164,7 @@ impl Default for CreepConfig {
 }
 
 /// Mechanical dynamics of stack + flexure + tip as one 2nd-order mode per stack:
-/// `ẍ = ω_n²(u − x) − 2ζω_n·ẋ` (seed 001: "manipulator resonances begin around 100 Hz").
+/// `ẍ = ω_n²(u − x) − 2ζω_n·ẋ` ([Micron]: "manipulator resonances begin around 100 Hz").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DynamicsConfig {

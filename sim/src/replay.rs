@@ -41,7 +41,7 @@
 //! samples of a recording are millimetres apart, and a jump of that size in one sample is
 //! exactly the tracker artefact the trimming removes.
 //!
-//! **Truth decomposition**: the tremor is what issue 5's scoring calls tremor,
+//! **Truth decomposition**: the tremor is what the tremor scoring set-up calls tremor,
 //! `tremor_m = filtfilt(BP 6–16 Hz, x − filtfilt(LP 2 Hz, x))` with 2nd-order Butterworth
 //! prototypes (`steadytip_models::tremor::zerophase::Reference`, SciPy-exact), computed once on
 //! the whole trimmed, mapped recording at 250 Hz and resampled with the same kernel;

@@ -1,4 +1,4 @@
-//! The ASAP-like optical tracker of seed 001: tip and handle 6-DOF at 2 kHz from pulsed LEDs
+//! The ASAP-like optical tracker of [Micron]: tip and handle 6-DOF at 2 kHz from pulsed LEDs
 //! triangulated by position-sensitive detectors, "< 10 µm RMS error".
 //!
 //! Each reading is the true pose `latency_samples` samples ago plus white noise. Dropouts
@@ -26,7 +26,7 @@ pub const MAX_DROPOUT_S: f64 = 10.0;
 pub struct TrackerNoiseConfig {
     /// The effect is on.
     pub enabled: bool,
-    /// Position noise per axis (tip and handle), RMS, m (seed 001: < 10 µm RMS).
+    /// Position noise per axis (tip and handle), RMS, m ([Micron]: < 10 µm RMS).
     pub pos_m: f64,
     /// Orientation noise per axis (small rotation), RMS, rad.
     pub rot_rad: f64,

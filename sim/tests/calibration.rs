@@ -1,6 +1,6 @@
 //! The seed's accelerometer calibration result, reproduced on a simulated calibration run: a
 //! six-position linear calibration leaves ≈ 300 mm/s² RMS error, the fitted phenomenological
-//! (cross-axis) model ≈ 31 mm/s², against a rated noise of 22.1 mm/s² (seed 000, "Sensing
+//! (cross-axis) model ≈ 31 mm/s², against a rated noise of 22.1 mm/s² ([NTU], "Sensing
 //! results – translation").
 
 use nalgebra::{DMatrix, DVector};

@@ -173,7 +173,7 @@ fn default_noise_is_white_at_short_times_and_drifts_at_long_ones() {
 #[test]
 fn rotation_induced_differential_accelerations_match_truth_pose() {
     // The calibration fixture rotates the instrument through 90° and 180° turns in 2 s: large
-    // Ω and Ω̇. With an ideal IMU, A_j − A_i = ([Ω×][Ω×] + [Ω̇×])·(P_j − P_i) (seed 000,
+    // Ω and Ω̇. With an ideal IMU, A_j − A_i = ([Ω×][Ω×] + [Ω̇×])·(P_j − P_i) ([NTU],
     // "Differential sensing kinematics") with Ω, Ω̇ from finite differences of the truth
     // quaternions sampled at 2 kHz.
     let cfg = all_off(SimConfig {

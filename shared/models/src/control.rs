@@ -1,9 +1,9 @@
-//! Actuation stage: the controllers of issue 6 behind one safety layer.
+//! Actuation stage: the controllers behind one safety layer.
 //!
 //! | `[actuation] controller` | law |
 //! |---|---|
 //! | `none`        | uncompensated: the manipulator stays at neutral |
-//! | `feedback`    | PID on the tip error, seed 001 eq. 14: `d = Kp·e + Ki∫e + Kd·ė`, `e = set point − tip` |
+//! | `feedback`    | PID on the tip error, [Micron] eq. 14: `d = Kp·e + Ki∫e + Kd·ė`, `e = set point − tip` |
 //! | `feedback_ff` | PID + Kalman feedforward on the estimated hand velocity, eqs. 17–18: `d = d_fb + α·d_ff`, `d_ff = −(Kp_ff·v + Ki_ff∫v + Kd_ff·a)` with `v` the Kalman null-tip velocity above the voluntary band |
 //! | `ours` (default) | feedforward of the tremor stage's *predicted* tremor over the loop latency plus the actuator's phase lag at the tremor frequency, divided by the actuator's gain there, plus slow integral feedback on the tip error |
 //!
@@ -31,9 +31,9 @@ use steadytip_contract::{flags, CommandSample, Header, IntentSample, StateSample
 pub enum ControllerKind {
     /// Uncompensated: neutral command.
     None,
-    /// PID feedback on the tip error (seed 001, eq. 14).
+    /// PID feedback on the tip error ([Micron], eq. 14).
     Feedback,
-    /// PID feedback + Kalman feedforward on the hand velocity (seed 001, eqs. 17–18).
+    /// PID feedback + Kalman feedforward on the hand velocity ([Micron], eqs. 17–18).
     FeedbackFf,
     /// Feedforward of the predicted tremor with latency and actuator-dynamics compensation,
     /// plus integral feedback.
@@ -59,7 +59,7 @@ impl ControllerKind {
     }
 }
 
-/// Gains of the PID on the world-frame tip error (seed 001, eq. 14). The output is a tip
+/// Gains of the PID on the world-frame tip error ([Micron], eq. 14). The output is a tip
 /// displacement, so `kp` is dimensionless, `ki_per_s` in 1/s, `kd_s` in s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -89,7 +89,7 @@ impl PidConfig {
     }
 }
 
-/// The Kalman feedforward of seed 001 (eqs. 16–18): a PID on the hand-velocity error
+/// The Kalman feedforward of [Micron] (eqs. 16–18): a PID on the hand-velocity error
 /// `ṗ_h − ṗ_s`, with the set-point velocity taken as the voluntary band of the hand velocity
 /// (below `split_hz`), so `v` is the Kalman null-tip velocity high-passed at `split_hz`.
 /// `∫v` is leaky (corner `leak_hz`) so a velocity bias cannot wind it up. `ki` is
