@@ -9,7 +9,11 @@ use steadytip_contract::{Payload, RawSample};
 use steadytip_record::{LogOptions, LogWriter};
 
 fn segment(path: &Path, seqs: impl Iterator<Item = u64>) {
-    let mut w = LogWriter::create(path, LogOptions::default()).unwrap();
+    segment_with(path, seqs, LogOptions::default());
+}
+
+fn segment_with(path: &Path, seqs: impl Iterator<Item = u64>, options: LogOptions) {
+    let mut w = LogWriter::create(path, options).unwrap();
     for s in seqs {
         let mut r = RawSample::default();
         r.header.seq = s;
@@ -67,15 +71,7 @@ fn whole_log(path: &Path) {
         chunk_flush_ms: 10,
         ..LogOptions::default()
     };
-    let mut w = LogWriter::create(path, options).unwrap();
-    for s in 0..2_000u64 {
-        let mut r = RawSample::default();
-        r.header.seq = s;
-        r.header.t_sample_ns = s * 500_000;
-        w.write(RawSample::CHANNEL, &r, r.header.t_sample_ns)
-            .unwrap();
-    }
-    w.finish().unwrap();
+    segment_with(path, 0..2_000u64, options);
 }
 
 /// The first `n` bytes of `from`, as `to`.
