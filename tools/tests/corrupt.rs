@@ -50,9 +50,15 @@ fn every_corruption_mode_is_flagged_and_actuation_stays_safe() {
     assert_eq!(faults.len(), 4, "{}", s["faults"]);
     for f in faults {
         assert_eq!(f["skipped"], false, "{f}");
-        // 0.3 s = 600 periods; actuation's own commands during it are all flagged...
+        // 0.3 s = 600 periods. Actuation answers most of them (a loaded host merges a late
+        // period's safe-state steps into one command)...
+        let during = f["corrupt_commands"].as_u64().unwrap();
+        assert!(during >= 300, "{f}");
+        // ...and flags every one but those answering samples taken before the corruption
+        // began: the chain's lag, at most the run's 100 ms deadline for falling behind under
+        // a loaded CI host, is a third of the window.
         let flagged = f["corrupt_flagged"].as_u64().unwrap();
-        assert!(flagged >= 500, "{f}");
+        assert!(3 * flagged >= 2 * during, "{f}");
         // ...and none acted on the bad input.
         assert_eq!(f["corrupt_acted"], 0, "{f}");
     }

@@ -321,8 +321,12 @@ pub struct FaultEvent {
     pub safe_state_ms: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mode: Option<CorruptMode>,
-    /// Corrupt faults: commands published while the corruption lasted that were flagged
-    /// CORRUPT_INPUT (actuation saw the corruption and went safe).
+    /// Corrupt faults: commands published while the corruption lasted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub corrupt_commands: Option<u64>,
+    /// Corrupt faults: of those, the ones flagged CORRUPT_INPUT (actuation saw the corruption
+    /// and went safe). The rest answer samples taken before the corruption began, still in
+    /// the chain when it did.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub corrupt_flagged: Option<u64>,
     /// Corrupt faults: commands answering a sample this fault corrupted (by `seq`: the
@@ -427,6 +431,7 @@ pub fn outcomes(segments: &[PathBuf], events: &mut [FaultEvent]) -> Result<(), L
             let from = cmd_flags.partition_point(|c| c.0 < e.t_ns);
             let to = cmd_flags.partition_point(|c| c.0 <= end);
             let during = &cmd_flags[from..to];
+            e.corrupt_commands = Some(during.len() as u64);
             e.corrupt_flagged = Some(
                 during
                     .iter()
@@ -1082,6 +1087,7 @@ mod tests {
                 recovery_ms: None,
                 safe_state_ms: None,
                 mode: Some(CorruptMode::Nan),
+                corrupt_commands: None,
                 corrupt_flagged: None,
                 corrupt_acted: None,
             }];

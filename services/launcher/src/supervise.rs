@@ -411,6 +411,7 @@ impl Supervisor {
                 recovery_ms: None,
                 safe_state_ms: None,
                 mode: f.mode,
+                corrupt_commands: None,
                 corrupt_flagged: None,
                 corrupt_acted: None,
             });
