@@ -112,8 +112,8 @@ print(f"bridge rx: {rx['crc_errors']} CRC, {rx['truncated']} truncated, {rx['wro
 print(f"clock: |mapped - true sample time| p50 {q(0.5):.1f} µs p99 {q(0.99):.1f} µs max {q(1.0):.1f} µs; drift estimated {b['clock']['device_drift_ppm']:.2f} ppm (true {c['drift_ppm']})")
 l = b["latency_us"]; r = e["round_trip_us"]
 print(f"latency device sample -> command frame out (bridge): p50 {l['p50']:.1f} µs p99 {l['p99']:.1f} µs p99.9 {l['p999']:.1f} µs; device round trip p50 {r['p50']:.1f} µs p99 {r['p99']:.1f} µs")
-print(f"run summary: deadline misses {s['deadline_misses']}, late samples {s['late_samples']}, safe-state commands {s['safe_state_commands']}, samples the log lost {s['logger_samples_lost']}")
-print(f"safe frames {b['safe_commands']}, late commands {b['late_commands']}, late samples {b['late_samples']}, stale refused {b.get('stale_refused', 0)}, motion limited {b.get('motion_limited', 0)}; tip error {e['tip_error_rms_um']:.2f} µm RMS over {e['commanded_samples']} commanded samples (hand {e['hand_error_rms_um']:.2f} µm)")
+print(f"run summary: deadline misses {s['deadline_misses']}, late samples {s['late_samples']}, safe-state commands {s['safe_state_commands']}, samples the log lost {s['logger_samples_lost']}; degraded: {'; '.join(s.get('degraded') or []) or 'no'}")
+print(f"safe frames {b['safe_commands']}, late commands {b['late_commands']}, late samples {b['late_samples']}, stale refused {b.get('stale_refused', 0)}, motion limited {b.get('motion_limited', 0)} (+{b.get('rejoin_cuts', 0)} rejoining); tip error {e['tip_error_rms_um']:.2f} µm RMS over {e['commanded_samples']} commanded samples (hand {e['hand_error_rms_um']:.2f} µm)")
 # The verdict. A miss is a command later than one period after its sample: the run summary's
 # count (actuation's publish) or the bridge's (the frame out to the device), whichever is more.
 n = max(1, b["published"])

@@ -23,13 +23,22 @@ pub const MAX_COMMAND_AGE_NS: u64 = 2 * PERIOD_NS;
 pub enum Gated {
     /// Not sent: a tracking command whose sample was `age_ns` old.
     Stale { age_ns: u64 },
-    /// Send this drive, V; `cut` when the motion limit cut the commanded change.
-    Send { drive_v: [f64; 3], cut: bool },
+    /// Send this drive, V; `cut` when the motion limit cut the commanded change, `rejoining`
+    /// when it did so on the way back from the bridge's own drive.
+    Send {
+        drive_v: [f64; 3],
+        cut: bool,
+        rejoining: bool,
+    },
 }
 
 #[derive(Debug, Clone)]
 pub struct CommandGate {
     limit: MotionLimit,
+    /// The drive the device holds is the bridge's own (the safe drive it starts in, a safe
+    /// output): until a command passes the limit uncut, its cuts are the ramp back to the
+    /// commands, not commands that asked for too much motion.
+    rejoining: bool,
 }
 
 impl CommandGate {
@@ -48,6 +57,7 @@ impl CommandGate {
                 [a.min_v, a.max_v],
                 start_v,
             )?,
+            rejoining: true,
         })
     }
 
@@ -57,14 +67,21 @@ impl CommandGate {
         if c.header.flags & flags::STALE_INPUT == 0 && age_ns > MAX_COMMAND_AGE_NS {
             return Gated::Stale { age_ns };
         }
-        let (drive_v, cut) = self.drive(&c.piezo_v, now_ns);
-        Gated::Send { drive_v, cut }
+        let l = self.limit.limit(&c.piezo_v, now_ns as f64 * 1e-9);
+        let rejoining = self.rejoining && l.cut;
+        self.rejoining = rejoining;
+        Gated::Send {
+            drive_v: l.drive_v,
+            cut: l.cut,
+            rejoining,
+        }
     }
 
-    /// Any drive about to go out at `now_ns` (a safe frame): limited, and taken as sent.
-    pub fn drive(&mut self, piezo_v: &[f64; 3], now_ns: u64) -> ([f64; 3], bool) {
-        let l = self.limit.limit(piezo_v, now_ns as f64 * 1e-9);
-        (l.drive_v, l.cut)
+    /// The bridge's own drive about to go out at `now_ns` (a safe frame): limited, and taken
+    /// as sent.
+    pub fn drive(&mut self, piezo_v: &[f64; 3], now_ns: u64) -> [f64; 3] {
+        self.rejoining = true;
+        self.limit.limit(piezo_v, now_ns as f64 * 1e-9).drive_v
     }
 
     /// The drive let through last, V.

@@ -127,8 +127,13 @@ pub struct BridgeReport {
     pub late_commands: u64,
     /// Tracking commands not sent: their sample was older than two periods on arrival.
     pub stale_refused: u64,
-    /// Drives (commands and safe frames) the motion limit cut.
+    /// Commands the motion limit cut: they asked the tip to move faster than the limit from
+    /// a drive the commands themselves had set.
     pub motion_limited: u64,
+    /// Commands the limit cut while the drive ramped from the bridge's own (the safe drive
+    /// the device starts in, a safe output) back to the commands: the limit pacing a return,
+    /// not a violation.
+    pub rejoin_cuts: u64,
     /// `command` samples from a process other than the run's actuation, dropped (the owner
     /// table; process-wide count).
     pub foreign_rejected: u64,

@@ -67,15 +67,28 @@ fn run_config(dir: &Path, label: &str, duration_s: f64, extra: &str) -> String {
     p.display().to_string()
 }
 
+/// What a bridged run may report as degradation.
+#[derive(PartialEq)]
+enum Degraded {
+    /// Nothing: the run exits 0.
+    Never,
+    /// Only motion-limit cuts. After actuation is stopped, the controller resumes at its full
+    /// slew from its own safe state while the device sat at the bridge's safe drive; once the
+    /// drive has rejoined the commands, the link's jitter can still bunch two of those
+    /// full-slew steps within one window of the limit, which cuts them (the limit doing its
+    /// job; counted, and the run says so).
+    ByMotionLimitOnly,
+}
+
 /// `steadytip run` on a bridge config, recorded to `<label>.mcap`, then the emulator stopped:
 /// what the run printed, its recording, and both reports.
 fn run_bridged(
     dir: &Path,
     label: &str,
     cfg: &str,
-    emu: Emulator,
-    emu_report: &Path,
+    (emu, emu_report): (Emulator, &Path),
     bridge_report: &Path,
+    allowed: Degraded,
 ) -> (String, std::path::PathBuf, EmulatorReport, BridgeReport) {
     let rec = dir.join(format!("{label}.mcap"));
     let out = steadytip(&[
@@ -88,10 +101,9 @@ fn run_bridged(
     ]);
     let emu = stop_emulator(emu, emu_report);
     let log = text(&out);
-    // The bench path is not yet free of motion-limit cuts (commands reach the bridge in
-    // bursts after the link's faults): a run whose only degradation is that is judged by the
-    // figures below; any other reason fails.
-    if !out.status.success() {
+    if allowed == Degraded::Never || out.status.success() {
+        assert!(out.status.success(), "{log}");
+    } else {
         let reasons: Vec<&str> = log
             .lines()
             .skip_while(|l| !l.contains("the run degraded:"))
@@ -157,6 +169,7 @@ fn quantile(v: &[f64], q: f64) -> f64 {
 /// 80 ppm fast, 50 µs transmit jitter) tracked within 20 µs, latency printed.
 #[test]
 fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
+    let _one_at_a_time = exclusive();
     let dir = tempfile::tempdir().unwrap();
     let (host, dev) = (free_port(), free_port());
     let emu_report = dir.path().join("emu.json");
@@ -194,7 +207,14 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
             bridge_report.display()
         ),
     );
-    let (_, rec, emu, b) = run_bridged(dir.path(), "udp", &cfg, emu, &emu_report, &bridge_report);
+    let (_, rec, emu, b) = run_bridged(
+        dir.path(),
+        "udp",
+        &cfg,
+        (emu, &emu_report),
+        &bridge_report,
+        Degraded::Never,
+    );
     let lost = in_range(&emu.dropped, &emu, &b) + in_range(&emu.send_failed, &emu, &b);
     let reordered = in_range(&emu.reordered, &emu, &b);
     println!(
@@ -283,6 +303,7 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
 /// line, the device gets safe zero-drive frames while actuation is stopped, nothing crashes.
 #[test]
 fn pty_bridge_drops_bad_frames_by_kind_and_goes_safe_when_actuation_stops() {
+    let _one_at_a_time = exclusive();
     let dir = tempfile::tempdir().unwrap();
     let emu_report = dir.path().join("emu.json");
     let bridge_report = dir.path().join("bridge.json");
@@ -320,7 +341,14 @@ fn pty_bridge_drops_bad_frames_by_kind_and_goes_safe_when_actuation_stops() {
             bridge_report.display()
         ),
     );
-    let (log, rec, emu, b) = run_bridged(dir.path(), "pty", &cfg, emu, &emu_report, &bridge_report);
+    let (log, rec, emu, b) = run_bridged(
+        dir.path(),
+        "pty",
+        &cfg,
+        (emu, &emu_report),
+        &bridge_report,
+        Degraded::ByMotionLimitOnly,
+    );
     let n = |ks: &Vec<u64>| in_range(ks, &emu, &b);
     let (corrupt, cut, wrong) = (n(&emu.corrupted), n(&emu.truncated), n(&emu.wrong_version));
     assert!(
@@ -387,6 +415,7 @@ fn pty_bridge_drops_bad_frames_by_kind_and_goes_safe_when_actuation_stops() {
 /// recording loads to the same samples.
 #[test]
 fn replay_of_a_recorded_run_reproduces_its_raw_stream_bit_for_bit() {
+    let _one_at_a_time = exclusive();
     let dir = tempfile::tempdir().unwrap();
     let first = dir.path().join("first.mcap");
     let sim_cfg = dir.path().join("sim.toml");

@@ -46,7 +46,8 @@ fn a_tracking_command_older_than_two_periods_is_refused_and_leaves_no_trace() {
         at,
         Gated::Send {
             drive_v: [50.1; 3],
-            cut: false
+            cut: false,
+            rejoining: false
         }
     );
     // One ns later: refused, whatever it asks.
@@ -92,7 +93,8 @@ fn a_2khz_tremor_stream_passes_untouched() {
             r,
             Gated::Send {
                 drive_v: [v; 3],
-                cut: false
+                cut: false,
+                rejoining: false
             },
             "sample {k}"
         );
@@ -124,4 +126,45 @@ fn a_burst_of_fresh_commands_moves_the_tip_at_most_the_limit_speed() {
     let bound = cfg.max_tip_speed_m_per_s * (cfg.window_s + burst_ns as f64 * 1e-9);
     assert!(moved <= bound * (1.0 + 1e-9), "{moved} m > {bound} m");
     assert!(g.drive_v()[0] < 99.0);
+}
+
+#[test]
+fn cuts_on_the_way_back_from_the_bridges_own_drive_are_a_rejoin_not_a_violation() {
+    // The device starts at the 0 V safe drive; actuation commands neutral (50 V, ~50 µm of
+    // tip on every axis at once: more than one window's budget).
+    let mut g = CommandGate::new(
+        &MotionLimitConfig::default(),
+        &ManipulatorConfig::default(),
+        [0.0; 3],
+    )
+    .unwrap();
+    let mut t = T0_NS;
+    let send = |g: &mut CommandGate, t: u64, v: f64| match g.command(&cmd(0, t, v, 0), t, t) {
+        Gated::Send { cut, rejoining, .. } => (cut, rejoining),
+        Gated::Stale { .. } => panic!("a fresh command refused"),
+    };
+    let mut rejoin_cuts = 0;
+    loop {
+        t += PERIOD_NS;
+        let (cut, rejoining) = send(&mut g, t, 50.0);
+        assert_eq!(
+            cut, rejoining,
+            "a cut while rejoining is a rejoin, nothing else"
+        );
+        if !cut {
+            break;
+        }
+        rejoin_cuts += 1;
+        assert!(rejoin_cuts < 100, "the drive never reached the commands");
+    }
+    assert!(rejoin_cuts >= 1, "50 V from 0 V in one period must be cut");
+    assert_eq!(g.drive_v(), [50.0; 3]);
+    // Tracking again: a jump the commands ask for themselves is a violation.
+    t += PERIOD_NS;
+    assert_eq!(send(&mut g, t, 99.0), (true, false));
+    // The bridge's own safe output moves the drive away; the way back is a rejoin again.
+    t += PERIOD_NS;
+    g.drive(&[0.0; 3], t);
+    t += PERIOD_NS;
+    assert_eq!(send(&mut g, t, 99.0), (true, true));
 }

@@ -248,7 +248,9 @@ fn stale_commands_are_refused_jumps_are_limited_and_sigterm_leaves_the_safe_driv
     let (frames, r) = rig.stop();
     println!("bridge: {r:#?}");
     assert_eq!(r.stale_refused, 1, "{r:#?}");
-    assert!(r.motion_limited >= 1, "{r:#?}");
+    // The cut is counted: as a violation, or as a rejoin when the safe output went out
+    // before it (the refused command's sample stayed unanswered past the host timeout).
+    assert!(r.motion_limited + r.rejoin_cuts >= 1, "{r:#?}");
     assert_eq!(r.foreign_rejected, 0);
     // On SIGTERM: SAFE frames from the last drive down to the safe drive, each a bounded step.
     assert!(!frames.is_empty(), "nothing sent on the way out");

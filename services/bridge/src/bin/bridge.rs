@@ -166,7 +166,7 @@ impl Bridge {
     /// the count is of commands that asked for too much motion, and this drive is the
     /// bridge's own, paced by the limit itself.
     fn limited(&mut self, target_v: &[f64; 3], now: u64) -> [f64; 3] {
-        let (v, _) = self.gate.drive(target_v, now);
+        let v = self.gate.drive(target_v, now);
         self.drive.sent(v);
         v
     }
@@ -305,8 +305,14 @@ impl Bridge {
                     self.unreported.0 += 1;
                     return Ok(());
                 }
-                Gated::Send { drive_v, cut } => {
-                    if cut {
+                Gated::Send {
+                    drive_v,
+                    cut,
+                    rejoining,
+                } => {
+                    if rejoining {
+                        self.report.rejoin_cuts += 1;
+                    } else if cut {
                         self.count_limited();
                     }
                     self.drive.sent(drive_v);
@@ -600,7 +606,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         "steadytip-bridge: published {} samples; frames {} good, {} CRC errors, {} truncated, \
          {} wrong version, {} bad header/datagram; seq {} lost ({} dropped by this host), {} reordered, {} duplicate; \
          commands {} sent ({} safe, {} keep-alive, {} late, {} ramping to safe at the end), \
-         {} refused as stale, {} cut by the motion limit, {} foreign dropped; clock offset {} ns, drift {:.3} \
+         {} refused as stale, {} cut by the motion limit (+{} rejoining the commands), {} foreign dropped; clock offset {} ns, drift {:.3} \
          ppm (fit rms {:.0} ns); sample → command out p50 {:.1} µs, p99 {:.1} µs",
         r.published,
         r.rx.frames,
@@ -619,6 +625,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         r.shutdown_frames,
         r.stale_refused,
         r.motion_limited,
+        r.rejoin_cuts,
         r.foreign_rejected,
         r.clock.offset_ns,
         r.clock.device_drift_ppm,
