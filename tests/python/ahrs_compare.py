@@ -12,7 +12,7 @@ q_vicon[k]* ⊗ A ⊗ q_est[k]. RMS and max over the whole file.
 input is negated.
 
 Usage: ahrs_compare.py [--bin PATH/steadytip] [--data repoIMU.csv] [--assert-better]
-Exit 0 on success; 1 if --assert-better and ours is not below Mahony's RMS (or any check
+Exit 0 on success; 1 if --assert-better and steadytip's QKF is not below Mahony's RMS (or any check
 fails); 77 if python packages are missing (numpy, ahrs).
 Data: Szczęsna et al. 2016 RepoIMU, via Mayitzin/ahrs tests/repoIMU.csv (MIT).
 """
@@ -83,7 +83,7 @@ def main():
     ap.add_argument("--bin", default=os.path.join(ROOT, "target", "release", "steadytip"))
     ap.add_argument("--data", default=DEFAULT_DATA)
     ap.add_argument("--assert-better", action="store_true",
-                    help="exit 1 unless ours has a lower RMS than every ahrs filter's")
+                    help="exit 1 unless steadytip's QKF has a lower RMS than every ahrs filter's")
     ap.add_argument("--json", help="also write the figures here")
     args = ap.parse_args()
 
@@ -101,17 +101,17 @@ def main():
         if r.returncode != 0:
             print(f"FAIL: steadytip estimate exited {r.returncode}: {r.stderr}", file=sys.stderr)
             return 1
-        ours = np.genfromtxt(out, delimiter=",", names=True)
-    if list(ours.dtype.names) != ["t", "qw", "qx", "qy", "qz"]:
-        print(f"FAIL: header is {ours.dtype.names}", file=sys.stderr)
+        est = np.genfromtxt(out, delimiter=",", names=True)
+    if list(est.dtype.names) != ["t", "qw", "qx", "qy", "qz"]:
+        print(f"FAIL: header is {est.dtype.names}", file=sys.stderr)
         return 1
-    if len(ours) != len(t) or np.max(np.abs(ours["t"] - t)) > 1e-9:
+    if len(est) != len(t) or np.max(np.abs(est["t"] - t)) > 1e-9:
         print("FAIL: output time stamps do not match the input", file=sys.stderr)
         return 1
-    q_ours = np.stack([ours["qw"], ours["qx"], ours["qy"], ours["qz"]], axis=1)
+    q_est = np.stack([est["qw"], est["qx"], est["qy"], est["qz"]], axis=1)
 
     filters = {
-        "steadytip QKF": q_ours,
+        "steadytip QKF": q_est,
         "ahrs EKF": EKF(gyr=gyr, acc=-acc, mag=mag, frequency=rate_hz).Q,
         "ahrs Madgwick": Madgwick(gyr=gyr, acc=acc, mag=mag, frequency=rate_hz).Q,
         "ahrs Mahony": Mahony(gyr=gyr, acc=acc, mag=mag, frequency=rate_hz).Q,
@@ -128,13 +128,13 @@ def main():
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)
     if args.assert_better:
-        ours_rms = res["steadytip QKF"]["rms_deg"]
-        worse = [n for n in res if n != "steadytip QKF" and res[n]["rms_deg"] <= ours_rms]
+        est_rms = res["steadytip QKF"]["rms_deg"]
+        worse = [n for n in res if n != "steadytip QKF" and res[n]["rms_deg"] <= est_rms]
         if worse:
-            print(f"FAIL: ours {ours_rms:.3f} deg RMS is not below {', '.join(worse)}",
+            print(f"FAIL: steadytip QKF {est_rms:.3f} deg RMS is not below {', '.join(worse)}",
                   file=sys.stderr)
             return 1
-        print(f"OK: ours {ours_rms:.3f} deg RMS is below every ahrs filter in this run")
+        print(f"OK: steadytip QKF {est_rms:.3f} deg RMS is below every ahrs filter in this run")
     return 0
 
 

@@ -30,7 +30,7 @@ sys.path.insert(0, HERE)
 from ahrs_compare import data_dir  # noqa: E402  (same data-folder lookup)
 
 
-def ours(binary, path, channels, scale=1.0):
+def steadytip_adev(binary, path, channels, scale=1.0):
     cmd = [binary, "allan", path, "--json", "--scale", repr(scale)]
     for c in channels:
         cmd += ["--channel", c]
@@ -45,13 +45,13 @@ def compare(name, values, result, tol):
     adev = np.array([p["adev"] for p in result["points"]])
     t2, ad2, _, _ = allantools.oadev(values, rate=result["rate_hz"], data_type="freq", taus=taus)
     if len(t2) != len(taus) or np.max(np.abs(t2 / taus - 1)) > 1e-9:
-        print(f"FAIL {name}: allantools used taus {t2}, ours {taus}")
+        print(f"FAIL {name}: allantools used taus {t2}, steadytip_adev {taus}")
         return False
     rel = np.abs(adev / ad2 - 1.0)
     worst = float(rel.max())
     ok = worst <= tol
     print(f"{'ok  ' if ok else 'FAIL'} {name:<28} {len(taus):>3} taus "
-          f"{taus[0]:.3g}..{taus[-1]:.3g} s  max |ours/allantools - 1| = {worst * 100:.2e} %")
+          f"{taus[0]:.3g}..{taus[-1]:.3g} s  max |steadytip_adev/allantools - 1| = {worst * 100:.2e} %")
     return ok
 
 
@@ -69,7 +69,7 @@ def main():
     d2r = np.pi / 180.0
     for col, scale in [("gx_dps", d2r), ("gy_dps", d2r), ("gz_dps", d2r), ("ax_g", 9.80665),
                        ("az_g", 9.80665)]:
-        res = ours(args.bin, mpu, [col], scale)[0]
+        res = steadytip_adev(args.bin, mpu, [col], scale)[0]
         ok &= compare(f"MPU6050 {col}", d[col] * scale, res, args.tol)
 
     rng = np.random.default_rng(42)
@@ -83,7 +83,7 @@ def main():
         path = os.path.join(tmp, "synthetic.csv")
         np.savetxt(path, np.column_stack([t, white, walk]), delimiter=",",
                    header="t_s,white,walk", comments="", fmt="%.17g")
-        for res in ours(args.bin, path, ["white", "walk"]):
+        for res in steadytip_adev(args.bin, path, ["white", "walk"]):
             ok &= compare(f"synthetic {res['channel']} (bursty t)", {"white": white, "walk": walk}[res["channel"]], res, args.tol)
             expected_rate = (n - 1) / (t[-1] - t[0])
             if abs(res["rate_hz"] / expected_rate - 1) > 1e-12:

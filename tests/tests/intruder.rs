@@ -222,7 +222,7 @@ fn actuation_stopped_for_a_second_never_moves_the_tip_faster_than_the_instrument
     let dir = tempfile::tempdir().unwrap();
     let cfg = config(
         dir.path(),
-        "ours",
+        "predictive",
         "[[faults]]\nat_s = 1.5\nprocess = \"actuation\"\naction = \"stop\"\nfor_s = 1.0\n",
     );
     let rec = dir.path().join("r.mcap");

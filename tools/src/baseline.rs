@@ -64,7 +64,7 @@ pub struct CpuSteadiness {
 /// Time a fixed piece of work (3000 dependent floating-point multiply-adds, ~10 µs here at full
 /// speed; no memory, no system call) `repetitions` times on each CPU in turn, sleeping 0.2 ms
 /// between repetitions as a stage does between samples. Run before the chains, with nothing
-/// of ours on the CPUs, it shows what the host takes: a repetition slowed by 1.5× here is a
+/// of the pipeline's on the CPUs, it shows what the host takes: a repetition slowed by 1.5× here is a
 /// sample whose every hop is slowed alike.
 pub fn cpu_steadiness(repetitions: u64) -> Vec<CpuSteadiness> {
     (0..steadytip_runtime::rt::cpu_count())
@@ -178,7 +178,7 @@ pub fn hop(listen: &str, forward: &str, stage: usize, cpu: Option<usize>) -> Res
     let mut buf = [0u8; PACKET_BYTES];
     loop {
         // Not connected: a connected UDP socket only accepts datagrams from its peer, and
-        // ours come from the previous hop.
+        // the datagrams come from the previous hop.
         let n = s.recv(&mut buf).map_err(|e| io("recv", e))?;
         if n == STOP_BYTES {
             let _ = s.send_to(&buf[..n], forward);

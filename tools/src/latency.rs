@@ -156,7 +156,7 @@ pub fn run(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliE
     };
     let mut plots = Vec::new();
     // 4000 repetitions of the fixed work per CPU at the 2 kHz pace (~1 s each), before
-    // anything of ours runs.
+    // any process of the pipeline runs.
     let cpu_steadiness = if a.baseline {
         baseline::cpu_steadiness(4000)
     } else {

@@ -380,7 +380,7 @@ fn orphans_of(instance: &str) -> Vec<i32> {
             .first()
             .and_then(|a| a.rsplit(|b| *b == b'/').next())
             .is_some_and(|name| name.starts_with(b"steadytip"));
-        let ours = program
+        let of_this_instance = program
             && args
                 .windows(2)
                 .any(|w| w[0] == b"--instance" && w[1] == instance.as_bytes());
@@ -392,7 +392,7 @@ fn orphans_of(instance: &str) -> Vec<i32> {
                     .map(|r| r.trim_start().starts_with('Z'))
             })
             .unwrap_or(true);
-        if ours && !zombie {
+        if of_this_instance && !zombie {
             found.push(pid);
         }
     }

@@ -1,5 +1,5 @@
 //! `steadytip bench control`: a short closed-loop run has the issue's JSON shape, every
-//! controller on every task, sane figures (ours and the feedback controllers beat the
+//! controller on every task, sane figures (the predictive and the feedback controllers beat the
 //! uncompensated tip on hold-still), and bad arguments fail cleanly.
 
 mod common;
@@ -26,7 +26,7 @@ fn short_run_has_the_issue_shape() {
     let rows = v["tasks"].as_array().unwrap();
     assert_eq!(rows.len(), 20, "{v}");
     for task in ["hold", "pointing", "tracing", "replay", "clamped"] {
-        for c in ["none", "feedback", "feedback_ff", "ours"] {
+        for c in ["none", "feedback", "feedback_ff", "predictive"] {
             let r = rows
                 .iter()
                 .find(|r| r["task"] == task && r["controller"] == c)
@@ -52,19 +52,19 @@ fn short_run_has_the_issue_shape() {
     };
     let none = get("hold", "none", "rms_um").unwrap();
     assert!(none > 10.0, "hold-still tremor {none} µm");
-    for c in ["feedback", "feedback_ff", "ours"] {
+    for c in ["feedback", "feedback_ff", "predictive"] {
         let e = get("hold", c, "rms_um").unwrap();
         assert!(e < 0.8 * none, "{c}: {e} vs uncompensated {none}");
         assert!(get("hold", c, "attenuation_10hz_db").unwrap() < -3.0, "{c}");
     }
-    assert!(get("hold", "ours", "rms_um") < get("hold", "feedback", "rms_um"));
+    assert!(get("hold", "predictive", "rms_um") < get("hold", "feedback", "rms_um"));
     // The clamped floor: no hand motion, so no attenuation figure and nothing to reduce.
     assert_eq!(get("clamped", "none", "rms_um"), Some(0.0));
-    assert!(get("clamped", "ours", "attenuation_10hz_db").is_none());
+    assert!(get("clamped", "predictive", "attenuation_10hz_db").is_none());
     assert!(v["floor_rms_um"].as_f64().is_some());
     // The real hand (M2S2 replay): every compensating controller reduces the error.
     let none = get("replay", "none", "rms_um").unwrap();
-    for c in ["feedback", "feedback_ff", "ours"] {
+    for c in ["feedback", "feedback_ff", "predictive"] {
         assert!(get("replay", c, "rms_um").unwrap() < none, "replay {c}");
     }
 }

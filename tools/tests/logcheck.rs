@@ -246,9 +246,9 @@ fn a_merged_record_with_safe_state_commands_agrees_with_the_python_reader() {
     let (code, r) = check(&[&merged]);
     assert_eq!(code, Some(0), "{r}");
     assert_eq!(r["logger_lost"], 0, "{r}");
-    let ours = &r["channels"]["command"];
-    assert_eq!(ours["samples"], 600, "{r}");
-    assert_eq!(ours["duplicates"], (n - 600) as u64, "{r}");
+    let command = &r["channels"]["command"];
+    assert_eq!(command["samples"], 600, "{r}");
+    assert_eq!(command["duplicates"], (n - 600) as u64, "{r}");
 
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../shared/record/tests/check_mcap.py");
@@ -261,7 +261,7 @@ fn a_merged_record_with_safe_state_commands_agrees_with_the_python_reader() {
     let py: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let theirs = &py["command"];
     assert_eq!(theirs["count"], n as u64, "{py}");
-    assert_eq!(theirs["unique"], ours["samples"], "{py}");
+    assert_eq!(theirs["unique"], command["samples"], "{py}");
     assert_eq!(theirs["gapless"], true, "{py}");
-    assert_eq!(ours["gaps"], 0, "{r}");
+    assert_eq!(command["gaps"], 0, "{r}");
 }

@@ -117,7 +117,7 @@ fn fifo_permitted_puts_the_chain_on_it_by_default() {
         // SAFETY: plain queries of another process's scheduling.
         let policy = unsafe { libc::sched_getscheduler(pid) };
         let mut p = libc::sched_param { sched_priority: 0 };
-        // SAFETY: as above; `p` is ours.
+        // SAFETY: as above; `p` is this test's child.
         unsafe { libc::sched_getparam(pid, &mut p) };
         Some((policy, p.sched_priority))
     };

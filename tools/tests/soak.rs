@@ -57,6 +57,12 @@ fn ten_kills_leave_the_pipeline_safe_and_the_log_whole() {
     // The rogue did try, and none of its commands reached the actuators.
     assert!(r["rogue_sent"].as_u64().unwrap() > 0, "{r}");
     assert_eq!(r["rogue_commands_applied"], 0, "{r}");
+    // The instrument rejected its commands, each at most once.
+    let rejected = r["rogue_commands_rejected"].as_u64().unwrap();
+    assert!(
+        rejected > 0 && rejected <= r["rogue_sent"].as_u64().unwrap(),
+        "{r}"
+    );
     // The intrusion shows: its samples were rejected and logged apart (foreign/command).
     assert!(
         r["degraded"]

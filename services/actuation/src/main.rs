@@ -100,9 +100,10 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     // while its age (now − its instrument sample time, never its arrival) is at most two
     // periods (`Controller::step_at`); a stale one is refused and counted, and the model's
     // safe state takes over until fresh input returns. A timer armed at the moment the last
-    // input acted on goes stale (and then at each further safe-state step) wakes us on time: a WaitSet timeout is whole milliseconds (epoll), so the former 1.125 ms timeout
-    // fired at 2 ms and the safe state came ~1 ms after the input went stale (p50 1.10 ms in
-    // the 100-kill soak). The timeout now only paces health when everything is quiet.
+    // input acted on goes stale (and then at each further safe-state step) wakes us on time:
+    // a WaitSet timeout is whole milliseconds (epoll), so a timeout alone would bring the safe
+    // state up to a millisecond after the input went stale. The timeout only paces health
+    // when everything is quiet.
     let timer = DeadlineTimer::new()?;
     let timeout = IDLE_WAKE;
     // Intent k must be paired with state k. Both come from the same estimation output, but

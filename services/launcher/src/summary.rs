@@ -99,8 +99,12 @@ pub struct Summary {
     /// Commands from a process other than this run's actuation that reached the actuators.
     /// Must be 0.
     pub rogue_commands_applied: u64,
-    /// Samples from outside processes that the pipeline's processes dropped (the owner table).
+    /// Commands from outside processes that the instrument dropped (the owner table).
     pub rogue_commands_rejected: u64,
+    /// Samples from outside processes that any of the pipeline's processes dropped, on any
+    /// channel (each subscriber counts its own: one outside command is dropped by the
+    /// instrument and by estimation alike).
+    pub foreign_rejected: u64,
     /// How far the instrument fell behind its own real-time schedule at worst, s: the largest
     /// `t_pub_ns[Instrument] − t_sample_ns` of a raw sample.
     pub fell_behind_s: f64,
@@ -426,7 +430,13 @@ pub fn analyze(segments: &[PathBuf]) -> Result<Summary, LaunchError> {
     s.stale_commands_acted = acc.stale_acted;
     s.fell_behind_s = acc.behind_ns as f64 * 1e-9;
     s.motion_limit_violations = motion_limit_violations(&mut acc.motion_limited, &acc.health);
-    s.rogue_commands_rejected = acc.health.values().map(|v| v.0).sum();
+    s.rogue_commands_rejected = acc
+        .health
+        .iter()
+        .filter(|((topic, _), _)| topic == "health/instrument")
+        .map(|(_, v)| v.0)
+        .sum();
+    s.foreign_rejected = acc.health.values().map(|v| v.0).sum();
     s.foreign_samples = acc.foreign;
     s.applied_command_pids = acc.applied_pids;
     let actuation_pids: Vec<u32> = acc
@@ -537,11 +547,11 @@ impl Summary {
             ));
         }
         let foreign: u64 = self.foreign_samples.values().sum();
-        if self.rogue_commands_rejected > 0 || foreign > 0 {
+        if self.foreign_rejected > 0 || foreign > 0 {
             d.push(format!(
                 "an outside process published on the pipeline's channels ({} samples \
                  rejected, {foreign} logged as foreign)",
-                self.rogue_commands_rejected
+                self.foreign_rejected
             ));
         }
         if realtime && self.fell_behind_s > max_behind_s {
@@ -886,8 +896,9 @@ mod tests {
         let mut s = analyze(std::slice::from_ref(&log)).unwrap();
         assert_eq!(s.rogue_commands_applied, 30, "{:?}", s.applied_command_pids);
         assert_eq!(s.motion_limit_violations, 5);
-        // Last value per pid: 9 + 4 + 1.
-        assert_eq!(s.rogue_commands_rejected, 14);
+        // Last value per pid: the instrument's 9 + 4 commands; with sensing's 1 sample, 14.
+        assert_eq!(s.rogue_commands_rejected, 13);
+        assert_eq!(s.foreign_rejected, 14);
         // The launcher's own record decides: had it started 666 as actuation, no rogue.
         s.count_rogue(&[100, 101, 666]);
         assert_eq!(s.rogue_commands_applied, 0);

@@ -5,7 +5,7 @@
 //! | `none`        | uncompensated: the manipulator stays at neutral |
 //! | `feedback`    | PID on the tip error, [Micron] eq. 14: `d = Kp·e + Ki∫e + Kd·ė`, `e = set point − tip` |
 //! | `feedback_ff` | PID + Kalman feedforward on the estimated hand velocity, eqs. 17–18: `d = d_fb + α·d_ff`, `d_ff = −(Kp_ff·v + Ki_ff∫v + Kd_ff·a)` with `v` the Kalman null-tip velocity above the voluntary band |
-//! | `ours` (default) | feedforward of the tremor stage's *predicted* tremor over the loop latency plus the actuator's phase lag at the tremor frequency, divided by the actuator's gain there, plus slow integral feedback on the tip error |
+//! | `predictive` (default) | feedforward of the tremor stage's *predicted* tremor over the loop latency plus the actuator's phase lag at the tremor frequency, divided by the actuator's gain there, plus slow integral feedback on the tip error |
 //!
 //! All controllers compute a world-frame tip displacement, rotate it into the body frame and
 //! pass it to the shared safety layer: workspace clamp (scaling toward neutral, see
@@ -38,7 +38,8 @@ pub enum ControllerKind {
     /// Feedforward of the predicted tremor with latency and actuator-dynamics compensation,
     /// plus integral feedback.
     #[default]
-    Ours,
+    #[serde(alias = "ours")]
+    Predictive,
 }
 
 impl ControllerKind {
@@ -46,7 +47,7 @@ impl ControllerKind {
         ControllerKind::None,
         ControllerKind::Feedback,
         ControllerKind::FeedbackFf,
-        ControllerKind::Ours,
+        ControllerKind::Predictive,
     ];
 
     pub fn name(self) -> &'static str {
@@ -54,7 +55,7 @@ impl ControllerKind {
             ControllerKind::None => "none",
             ControllerKind::Feedback => "feedback",
             ControllerKind::FeedbackFf => "feedback_ff",
-            ControllerKind::Ours => "ours",
+            ControllerKind::Predictive => "predictive",
         }
     }
 }
@@ -140,10 +141,10 @@ impl FeedforwardConfig {
     }
 }
 
-/// What `ours` knows about the actuator between command and tip (identified once).
+/// What `predictive` knows about the actuator between command and tip (identified once).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct OursConfig {
+pub struct PredictiveConfig {
     /// Latency from the state's sample to the tip response, s: tracker age, the hold of the
     /// command over a period (half a period on average), command latency, pure drive delay.
     pub latency_s: f64,
@@ -154,14 +155,14 @@ pub struct OursConfig {
     pub amplifier_lag_s: f64,
 }
 
-impl Default for OursConfig {
+impl Default for PredictiveConfig {
     fn default() -> Self {
         Self {
             // The tracker's reading is one sample old, which neither the estimation nor the
             // tremor stage knows; the rest of the loop (the command held over a period, the
             // stacks' lag) is the actuator's phase lag added in `null_advance`. Checked with
             // `bench control --breakdown` (hold, replay): the tip's lag behind the tremor is
-            // within ±0.1 ms, and 0.3–0.7 ms move ours by < 1 %.
+            // within ±0.1 ms, and 0.3–0.7 ms move the predictive controller's figures by < 1 %.
             latency_s: 0.0005,
             natural_freq_hz: 120.0,
             damping_ratio: 0.2,
@@ -170,7 +171,7 @@ impl Default for OursConfig {
     }
 }
 
-impl OursConfig {
+impl PredictiveConfig {
     fn validate_in(&self, s: &str) -> Result<(), ModelError> {
         non_negative(&path(s, "latency_s"), self.latency_s)?;
         if self.latency_s > 0.05 {
@@ -203,13 +204,13 @@ impl OursConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
     pub rate_hz: f64,
-    /// `none` | `feedback` | `feedback_ff` | `ours`.
+    /// `none` | `feedback` | `feedback_ff` | `predictive`.
     pub controller: ControllerKind,
     pub manipulator: ManipulatorConfig,
-    /// `ours` without a tremor prediction (`prediction_horizon_ns = 0`): how far ahead the
+    /// `predictive` without a tremor prediction (`prediction_horizon_ns = 0`): how far ahead the
     /// null tip is extrapolated by its velocity, s.
     pub lead_s: f64,
-    /// Integral gain of `ours` on the world-frame tip error, 1/s: removes slow offsets
+    /// Integral gain of `predictive` on the world-frame tip error, 1/s: removes slow offsets
     /// (tip-offset calibration, piezo gain error) that feedforward alone leaves.
     pub ki_per_s: f64,
     /// Largest change of the commanded tip displacement per second, per body axis, m/s: keeps
@@ -224,7 +225,8 @@ pub struct ControllerConfig {
     pub pid: PidConfig,
     /// Feedforward of `feedback_ff`.
     pub feedforward: FeedforwardConfig,
-    pub ours: OursConfig,
+    #[serde(alias = "ours")]
+    pub predictive: PredictiveConfig,
     /// Hysteresis model of one stack (`HysteresisModelFile` TOML, µm and V), whose exact
     /// inverse turns extensions into drive voltages. Loaded by the shell (the stage does no
     /// I/O): build with [`Controller::with_actuator_model`].
@@ -249,7 +251,7 @@ impl Default for ControllerConfig {
             // The integral integrates the tip tracker's noise too: what it passes grows as
             // √ki (a first-order loop's noise bandwidth is ki/4 Hz), and at 20/s it was most of
             // the clamped floor (bench control --breakdown: 1.9 µm of 2.1). 5/s (τ = 0.2 s)
-            // still removes offsets and the creep's 1 s and 10 s modes; measured seed 1, ours:
+            // still removes offsets and the creep's 1 s and 10 s modes; measured with the simulator's seed 1, predictive:
             // hold 3.34 → 3.20 µm, clamped 1.15 → 0.85, replay 9.98 → 9.92, seed 2 hold
             // 8.23 → 8.18.
             ki_per_s: 5.0,
@@ -258,7 +260,7 @@ impl Default for ControllerConfig {
             ramp_s: 0.05,
             pid: PidConfig::default(),
             feedforward: FeedforwardConfig::default(),
-            ours: OursConfig::default(),
+            predictive: PredictiveConfig::default(),
             hysteresis_file: None,
             hysteresis_input_range_v: None,
         }
@@ -281,7 +283,7 @@ impl ControllerConfig {
         self.pid.validate_in(&path(s, "pid"))?;
         self.feedforward
             .validate_in(&path(s, "feedforward"), self.rate_hz)?;
-        self.ours.validate_in(&path(s, "ours"))?;
+        self.predictive.validate_in(&path(s, "predictive"))?;
         if let Some([lo, hi]) = self.hysteresis_input_range_v {
             if !(lo.is_finite() && hi.is_finite() && hi > lo) {
                 return Err(ModelError::invalid(
@@ -385,7 +387,7 @@ impl ActuatorModel {
 /// Per-law state.
 #[derive(Debug, Clone, PartialEq)]
 struct LawState {
-    /// PID integral (feedback) or slow integral (ours), world frame, m.
+    /// PID integral (feedback) or slow integral (predictive), world frame, m.
     integral_m: [f64; 3],
     /// Voluntary-band low-pass of the null-tip velocity (feedforward).
     vel_lp: [Butterworth2; 3],
@@ -407,7 +409,7 @@ pub struct Controller {
     ki_per_s: f64,
     pid: PidConfig,
     ff: FeedforwardConfig,
-    ours: OursConfig,
+    predictive: PredictiveConfig,
     max_step_m: f64,
     hold_periods: u32,
     ramp_periods: u32,
@@ -512,7 +514,7 @@ impl Controller {
             ki_per_s: cfg.ki_per_s,
             pid: cfg.pid.clone(),
             ff: cfg.feedforward.clone(),
-            ours: cfg.ours.clone(),
+            predictive: cfg.predictive.clone(),
             max_step_m: cfg.max_slew_m_per_s * dt_s,
             hold_periods: cfg.hold_periods,
             ramp_periods,
@@ -621,7 +623,7 @@ impl Controller {
             |ki: f64, i: [f64; 3]| (v3(i) + error * (ki * self.dt_s)).map(|v| v.clamp(-lim, lim));
         match self.kind {
             ControllerKind::None => (Vector3::zeros(), [0.0; 3]),
-            ControllerKind::Ours => {
+            ControllerKind::Predictive => {
                 let cand = integrate(self.ki_per_s, self.law.integral_m);
                 let null = v3(state.null_tip_pos_m);
                 let null_pred = null + self.null_advance(intent, state);
@@ -664,14 +666,14 @@ impl Controller {
     }
 
     /// How far the null tip moves between the state's sample and the moment the command
-    /// takes effect, as `ours` predicts it (world frame).
+    /// takes effect, as `predictive` predicts it (world frame).
     ///
     /// With a tremor prediction (`tremor_pred_m` at `H = prediction_horizon_ns`) the tremor
     /// is taken as a sinusoid at the estimated frequency `f` through the current estimate
     /// `x₀` and the prediction `x_H`, and evaluated at `h` = latency + the actuator's phase
     /// lag at `f` (as time). (Not plus the hysteresis model's fitted delay: the fit picks a
     /// whole number of samples for the same amplifier and resonance lag that
-    /// [`OursConfig::response`] models, so adding both led the tremor by the rounding — with
+    /// [`PredictiveConfig::response`] models, so adding both led the tremor by the rounding — with
     /// the 32-operator fit's 1 ms, 0.37 ms too early by `bench control --breakdown`.)
     /// `x_h = x₀ cos ωh + (x_H − x₀ cos ωH)·sin ωh / sin ωH`, divided by the actuator's gain
     /// at `f`. (Linear in `h` when `f` is unknown.) The voluntary part needs no prediction:
@@ -686,12 +688,12 @@ impl Controller {
             let f = intent.freq_hz[i];
             let (x, g) = if f.is_finite() && f > 0.5 && f < 0.25 / big_h {
                 let w = 2.0 * PI * f;
-                let (g, lag) = self.ours.response(f);
-                let h = self.ours.latency_s + lag / w;
+                let (g, lag) = self.predictive.response(f);
+                let h = self.predictive.latency_s + lag / w;
                 let a_cos = (xh - x0 * (w * big_h).cos()) / (w * big_h).sin();
                 (x0 * (w * h).cos() + a_cos * (w * h).sin(), g)
             } else {
-                let h = self.ours.latency_s;
+                let h = self.predictive.latency_s;
                 (x0 + (xh - x0) * h / big_h, 1.0)
             };
             let x = x / g.max(0.1);
@@ -1168,7 +1170,7 @@ mod tests {
         assert_eq!(r.header.seq, 300);
     }
 
-    /// Intent and state of sample `k` (sample time `k` periods) that `ours` can act on.
+    /// Intent and state of sample `k` (sample time `k` periods) that `predictive` can act on.
     fn pair(k: u64) -> (IntentSample, StateSample) {
         let i = intent(k, [0.0; 3]);
         let s = StateSample {
@@ -1479,7 +1481,7 @@ mod tests {
         let t_s = 1.0 / FS;
         let cfg = ControllerConfig {
             ki_per_s: 0.0,
-            ours: OursConfig {
+            predictive: PredictiveConfig {
                 latency_s: t_s,
                 natural_freq_hz: 0.0,
                 damping_ratio: 0.0,
@@ -1495,9 +1497,9 @@ mod tests {
         // divided by the gain: on this ideal plant, the residual is the model's own phase
         // and gain, |1 − e^{−jωΔ}/|G||, Δ = lag/ω.
         let mut cfg2 = cfg.clone();
-        cfg2.ours.natural_freq_hz = 120.0;
-        cfg2.ours.damping_ratio = 0.2;
-        let (g, lag) = cfg2.ours.response(10.0);
+        cfg2.predictive.natural_freq_hz = 120.0;
+        cfg2.predictive.damping_ratio = 0.2;
+        let (g, lag) = cfg2.predictive.response(10.0);
         let want = cabs((1.0 - lag.cos() / g, lag.sin() / g));
         let got = residual_ratio(&cfg2, 10.0, Some(0.002));
         assert!((got - want).abs() < 1e-3 * want, "{got} vs {want}");

@@ -78,16 +78,16 @@ fn python_mcap_reads_our_logs() {
     assert_eq!(v["health/sensing"]["seq_max"], 5);
     assert_eq!(HealthSample::TYPE_NAME, "steadytip.HealthSample");
 
-    // A truncated copy (killed writer): Python's linear reader gets the same messages as ours.
+    // A truncated copy (killed writer): Python's linear reader gets the same messages as the Rust reader.
     let bytes = std::fs::read(&path).unwrap();
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
-    let ours = read_messages(&cut)
+    let rust_n = read_messages(&cut)
         .unwrap()
         .filter(|m| m.as_ref().unwrap().topic == "raw")
         .count();
-    assert!(ours > 0 && ours < 300, "{ours}");
+    assert!(rust_n > 0 && rust_n < 300, "{rust_n}");
     let v = check(&cut);
-    assert_eq!(v["raw"]["count"], ours);
+    assert_eq!(v["raw"]["count"], rust_n);
     assert_eq!(v["raw"]["contiguous"], true);
 }

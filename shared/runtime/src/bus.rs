@@ -10,15 +10,16 @@ use iceoryx2::prelude::*;
 use std::time::Duration;
 use steadytip_contract::Payload;
 
-/// Samples a subscriber can hold: a 0.5 s host stall at 2 kHz is 1000 samples; twice that so a
-/// stall plus a slow consumer still loses nothing.
-pub const BUFFER_SAMPLES: usize = 2048;
+/// Samples a subscriber can hold: a 1 s stall of a stage (SIGSTOP, a host that stops a VM) at
+/// 2 kHz is 2000 samples; twice that so the stall plus the backlog it leaves downstream still
+/// loses nothing for the logger.
+pub const BUFFER_SAMPLES: usize = 4096;
 /// Samples the publisher keeps for late joiners: a restarted logger takes these back
 /// (zero-loss logging), a restarted stage asks for none.
 pub const HISTORY_SAMPLES: usize = 2048;
 /// Subscribers per channel: the stage, the logger, tools and outside clients.
 pub const MAX_SUBSCRIBERS: usize = 8;
-/// Publishers per channel: ours plus spare slots (see [`Qos::max_publishers`]).
+/// Publishers per channel: the owner's plus spare slots (see [`Qos::max_publishers`]).
 pub const MAX_PUBLISHERS: usize = 4;
 /// Nodes per service: all processes of a pipeline plus tools and restarts in flight.
 pub const MAX_NODES: usize = 16;
@@ -28,9 +29,9 @@ pub const MAX_NODES: usize = 16;
 pub struct Qos {
     pub buffer: usize,
     pub history: usize,
-    /// Publishers a channel admits. One is ours; the others are slots an outside process can
+    /// Publishers a channel admits. One is the owner's; the others are slots an outside process can
     /// take without locking our restarted process out (with one slot, a stray publisher that
-    /// grabbed it when ours died kept ours from ever publishing again). What keeps outside
+    /// grabbed it when the owner died kept the restarted owner from ever publishing again). What keeps outside
     /// samples out of the control path is the owner table (`owners.rs`), not the slot count.
     pub max_publishers: usize,
     pub max_subscribers: usize,

@@ -7,7 +7,7 @@
 //! The threat this covers (docs/architecture.md, "Who may publish"): a stray local process of
 //! the same user on our channels — a tool left running, another run's process, a test client —
 //! that takes a channel's publisher slot, for example in the window a killed actuation leaves.
-//! It does not cover a hostile process of the same user: that one can ptrace ours or write the
+//! It does not cover a hostile process of the same user: that one can ptrace the pipeline's processes or write the
 //! shared memory directly. Other users cannot open the channels at all (owner-only modes).
 //!
 //! Format: one `<process> <pid>` per line. The file is small and read only when a sample

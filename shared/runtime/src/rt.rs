@@ -93,7 +93,7 @@ pub fn fifo_permitted(priority: u8) -> Result<(), String> {
 
 /// The CPUs this process may run on now (its affinity mask), in increasing order.
 pub fn allowed_cpus() -> Vec<usize> {
-    // SAFETY: the cpu_set_t is ours; sched_getaffinity fills at most its size.
+    // SAFETY: the cpu_set_t is a local; sched_getaffinity fills at most its size.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
@@ -120,7 +120,7 @@ pub fn cpu_count() -> usize {
 /// so the launcher, pinned off the chain's CPU, calls this between fork and exec.
 /// Async-signal-safe: one syscall on a stack value.
 pub fn unpin() -> std::io::Result<()> {
-    // SAFETY: the cpu_set_t is ours; CPU_SET stays below CPU_SETSIZE.
+    // SAFETY: the cpu_set_t is a local; CPU_SET stays below CPU_SETSIZE.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         let n =
@@ -143,7 +143,7 @@ pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
             cpu_count()
         ));
     }
-    // SAFETY: the cpu_set_t is ours and zeroed; CPU_SET is bounds-checked above.
+    // SAFETY: the cpu_set_t is a local and zeroed; CPU_SET is bounds-checked above.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         libc::CPU_SET(cpu, &mut set);

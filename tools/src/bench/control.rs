@@ -64,7 +64,7 @@ pub struct ControlArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Also run the same scenario through the multi-process pipeline (`steadytip run --clock
-    /// lockstep`, controller `ours`, this bench's hysteresis model) and compare its summary's
+    /// lockstep`, controller `predictive`, this bench's hysteresis model) and compare its summary's
     /// `tip_error_rms_um` with the in-process `rms` over the same span (after the summary's 3 s
     /// warm-up); beyond ±10 % apart is a failed check (exit 1). Takes
     /// the first task; the run config is this file with `[sim]` set to the task's preset.
@@ -547,7 +547,7 @@ fn vs_run(
     let io = |p: &std::path::Path, e: std::io::Error| CliError::Io(format!("{}: {e}", p.display()));
     std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
     let act = &mut cfg.actuation;
-    act.controller = ControllerKind::Ours;
+    act.controller = ControllerKind::Predictive;
     // The run must drive the stacks as the bench does: with the bench's model, or linearly
     // (not with a model the run config names).
     act.hysteresis_file = None;
@@ -610,7 +610,7 @@ fn vs_run(
     a.warmup = summary_warmup_s();
     let row = run_one(
         task,
-        ControllerKind::Ours,
+        ControllerKind::Predictive,
         &a,
         base,
         model,
@@ -634,7 +634,7 @@ fn summary_warmup_s() -> f64 {
     steadytip_launcher::summary::WARMUP_SAMPLES as f64 / steadytip_contract::RATE_HZ
 }
 
-/// The bound on the multi-process vs in-process disagreement, %.
+/// The largest multi-process vs in-process disagreement the bench accepts, %.
 pub const VS_RUN_TOLERANCE_PCT: f64 = 10.0;
 
 pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
@@ -821,7 +821,7 @@ fn print_report(args: &ControlArgs, r: &Report) -> Result<(), CliError> {
     }
     if let Some(v) = &r.vs_run {
         println!(
-            "multi-process vs in-process ({}, ours, after {} s): run {:.2} µm, bench {:.2} µm, difference {:+.1} % (vs intent alone, drift counted: run {:.2}, bench {:.2} µm)\n  {}",
+            "multi-process vs in-process ({}, predictive, after {} s): run {:.2} µm, bench {:.2} µm, difference {:+.1} % (vs intent alone, drift counted: run {:.2}, bench {:.2} µm)\n  {}",
             v.task, v.scored_after_s, v.run_tip_error_rms_um, v.bench_tip_error_rms_um, v.difference_pct,
             v.run_tip_error_vs_intent_rms_um, v.bench_rms_vs_intent_um, v.run_command
         );

@@ -16,7 +16,7 @@ pub enum BenchCmd {
     /// delay, voluntary distortion, cost; beside the published anchors.
     Tremor(tremor::TremorArgs),
     /// Closed-loop tremor cancellation in the simulator, lockstep in-process, for every
-    /// controller (none, feedback, feedback_ff, ours) on hold, pointing, tracing, the
+    /// controller (none, feedback, feedback_ff, predictive) on hold, pointing, tracing, the
     /// M2S2 replay and the clamped floor: tip RMS / max error, reductions, attenuation at 10 Hz.
     Control(control::ControlArgs),
     /// Estimation in the simulator against truth: orientation error of every filter

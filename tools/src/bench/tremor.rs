@@ -12,7 +12,7 @@
 //! One configuration per filter for all recordings: the defaults of `TremorConfig`, or the
 //! `[tremor]` section of `--config`; nothing is tuned per file. The causal least-squares FIR
 //! anchors are fitted here too — on all files, leave-one-out (the honest figure for unseen
-//! data) and per file (the oracle) — so ours and the anchors' figures come from one run.
+//! data) and per file (the oracle) — so steadytip's and the anchors' figures come from one run.
 
 // Per-sample code indexes several parallel series (axes, estimates, references) with one
 // index; zipping them would be harder to read.
