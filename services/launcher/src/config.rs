@@ -39,11 +39,12 @@ pub struct ProcessPolicy {
     pub restart: Restart,
     /// Restarts allowed in one run; one more death ends the run.
     pub max_restarts: u32,
-    /// Delay before the first restart; doubles with each restart of the same process.
+    /// The first death after a healthy life restarts at once; each further restart (a crash
+    /// loop: the process died before `healthy_after_s`) waits this long, doubling.
     pub backoff_ms: u64,
     pub backoff_max_ms: u64,
-    /// A process that ran this long before dying was healthy: its backoff starts again from
-    /// `backoff_ms` (a crash loop backs off, an isolated fault restarts at once).
+    /// A process that ran this long before dying was healthy: its backoff starts again (a
+    /// crash loop backs off, an isolated fault restarts at once).
     pub healthy_after_s: f64,
 }
 

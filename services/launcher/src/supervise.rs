@@ -164,6 +164,8 @@ pub struct Supervisor {
     /// Pids sent SIGKILL and not reaped yet: a second fault on one of them is skipped (it
     /// would be a kill without a death of its own; the 100-kill soak drew one).
     killed: Vec<i32>,
+    /// Processes dead since the last clean-up of dead nodes.
+    unburied: Vec<&'static str>,
 }
 
 impl Supervisor {
@@ -248,8 +250,12 @@ impl Supervisor {
             if lived >= p.policy.healthy_after_s {
                 p.backoff_level = 0;
             }
-            let backoff =
-                (p.policy.backoff_ms << p.backoff_level.min(20)).min(p.policy.backoff_max_ms);
+            // The first death after a healthy life restarts at once; each further one waits
+            // backoff_ms, doubling.
+            let backoff = match p.backoff_level {
+                0 => 0,
+                n => (p.policy.backoff_ms << (n - 1).min(20)).min(p.policy.backoff_max_ms),
+            };
             p.backoff_level += 1;
             p.restarts += 1;
             p.restart_at = Some(Instant::now() + Duration::from_millis(backoff));
@@ -276,14 +282,11 @@ impl Supervisor {
                 }
             }
         }
-        // What only the dead process (or the dead logger) still held, before its resources go.
-        if let Some(sb) = self.standby.as_mut() {
-            if let Err(e) = sb.on_death(name) {
-                self.log(&format!("standby recorder: {e}"));
-            }
-        }
-        // Its ports hold slots (the one publisher a channel allows): free them now.
-        bus::cleanup_dead_nodes();
+        // What only the dead process (or the dead logger) still held is kept, and its ports'
+        // slots and queues are freed, once the restart (if due now) is spawned: the
+        // replacement waits for neither (a channel has spare publisher slots, so both can
+        // exist for that moment).
+        self.unburied.push(name);
         self.deaths.push(Death {
             process: name.to_string(),
             pid,
@@ -321,19 +324,25 @@ impl Supervisor {
             while let Ok((pid, status)) = self.reaper.try_recv() {
                 fatal = fatal.or(self.on_exit(pid, status));
             }
+            // An isolated fault restarts at once: before the dead nodes' clean-up.
+            if let Err(e) = self.restart_due() {
+                fatal = fatal.or(Some(e.to_string()));
+            }
         }
         fatal
     }
 
-    /// How long the supervision loop may block: 10 ms, less when a fault or a continue is due
-    /// sooner, so faults land on time.
+    /// How long the supervision loop may block: 10 ms, less when a fault, a continue or a
+    /// restart is due sooner, so each lands on time (a restart waiting for the next 10 ms
+    /// tick added 5 ms to the mean recovery).
     fn next_wait(&self, since_up: Duration) -> Duration {
         let mut w = Duration::from_millis(10);
         if let Some(f) = self.faults.front() {
             w = w.min(Duration::from_secs_f64(f.at_s).saturating_sub(since_up));
         }
         let now = Instant::now();
-        for (when, _) in &self.to_continue {
+        let restarts = self.procs.iter().filter_map(|p| p.restart_at);
+        for when in self.to_continue.iter().map(|c| c.0).chain(restarts) {
             w = w.min(when.saturating_duration_since(now));
         }
         w
@@ -418,6 +427,7 @@ impl Supervisor {
         }
     }
 
+    /// Spawn the restarts that are due, then clean the dead processes' resources.
     fn restart_due(&mut self) -> Result<(), LaunchError> {
         let now = Instant::now();
         for i in 0..self.procs.len() {
@@ -431,7 +441,24 @@ impl Supervisor {
                 ));
             }
         }
+        self.clean_dead();
         Ok(())
+    }
+
+    /// Keep what the dead processes still held (standby recorder), then free their
+    /// resources.
+    fn clean_dead(&mut self) {
+        if self.unburied.is_empty() {
+            return;
+        }
+        for name in std::mem::take(&mut self.unburied) {
+            if let Some(sb) = self.standby.as_mut() {
+                if let Err(e) = sb.on_death(name) {
+                    self.log(&format!("standby recorder: {e}"));
+                }
+            }
+        }
+        bus::cleanup_dead_nodes();
     }
 
     /// Stop every running process in pipeline order, each after the previous one is gone, so
@@ -644,6 +671,7 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         verbose: opts.verbose,
         stopping: false,
         killed: Vec::new(),
+        unburied: Vec::new(),
         owners_path: owners_path.clone(),
         commands: match cfg.run.clock {
             steadytip_runtime::ClockMode::Realtime => {
