@@ -288,8 +288,10 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
     assert!(median.abs() < 40_000.0, "link delay {median} ns");
     // Overall p99 across the CPU crossing; measured 30–60 µs on the loaded VM.
     assert!(p99 < 120_000.0, "p99 {p99} ns");
+    // A 6 s run fills less than a third of the clock fit's 20 s window: on this shared host
+    // its drift estimate was off by 0.2–2.4 ppm whenever the least delay wandered.
     assert!(
-        (b.clock.device_drift_ppm - 80.0).abs() < 2.0,
+        (b.clock.device_drift_ppm - 80.0).abs() < 3.0,
         "{:?}",
         b.clock
     );
