@@ -18,7 +18,6 @@ pub enum ControllerKind {
     /// Feedforward of the predicted tremor with latency and actuator-dynamics compensation,
     /// plus integral feedback.
     #[default]
-    #[serde(alias = "ours")]
     Predictive,
 }
 
@@ -205,7 +204,6 @@ pub struct ControllerConfig {
     pub pid: PidConfig,
     /// Feedforward of `feedback_ff`.
     pub feedforward: FeedforwardConfig,
-    #[serde(alias = "ours")]
     pub predictive: PredictiveConfig,
     /// Hysteresis model of one stack (`HysteresisModelFile` TOML, µm and V), whose exact
     /// inverse turns extensions into drive voltages. Loaded by the shell (the stage does no
