@@ -21,7 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{bad, in_range, positive, SimError};
+use crate::validate::{bad, in_range, positive, SimError};
 
 /// Shape of the open-loop drive.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]

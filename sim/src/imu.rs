@@ -38,7 +38,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use steadytip_contract::ACCEL_AXES;
 
-use crate::config::{bad, in_range, positive, vec_in_range, SimError};
+use crate::validate::{bad, in_range, positive, vec_in_range, SimError};
 
 /// Standard gravity, m/s². One "g" of the accelerometer scale.
 pub const G_MPS2: f64 = 9.80665;

@@ -8,12 +8,13 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use steadytip_contract::{CommandSample, Header, RawSample, TruthSample, PERIOD_NS};
 
-use crate::config::{SimConfig, SimError};
+use crate::config::SimConfig;
 use crate::imu::{ImuModel, G_MPS2};
 use crate::manipulator::Manipulator;
 use crate::motion::{second_difference_of, HandMotion, HandPose};
 use crate::replay::Replay;
 use crate::tracker::Dropouts;
+use crate::validate::SimError;
 /// Step of the central difference that gives the accelerometers' true acceleration (see
 /// [`crate::motion::second_difference`] for the error budget).
 pub const ACCEL_FD_STEP_S: f64 = 1e-3;

@@ -51,6 +51,7 @@ pub mod piezo;
 pub mod replay;
 pub mod scenarios;
 pub mod tracker;
+pub mod validate;
 
 pub use config::{CalibrationConfig, JerkConfig, Scenario, SimConfig, SimError};
 pub use drive::{Drive, DriveConfig, Waveform};

@@ -22,12 +22,12 @@ use nalgebra::Vector3;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{bad, in_range, positive, SimError};
 use crate::drive::{Drive, DriveConfig};
 use crate::piezo::{
     AmplifierConfig, CreepConfig, DelayConfig, DynamicsConfig, HysteresisConfig, PiezoModel,
     StackState,
 };
+use crate::validate::{bad, in_range, positive, SimError};
 use steadytip_models::manipulator::{
     Manipulator as Kinematics, ManipulatorConfig as KinematicsConfig,
 };

@@ -44,7 +44,7 @@ use steadytip_models::manipulator::{
     Manipulator as Kinematics, ManipulatorConfig as KinematicsConfig,
 };
 
-use crate::config::{bad, positive, SimError};
+use crate::validate::{bad, positive, SimError};
 
 /// `[sim.motion_limit]`: the instrument's own limit on the tip's motion.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]

@@ -38,7 +38,7 @@ use std::f64::consts::TAU;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{bad, in_range, positive, SimError};
+use crate::validate::{bad, in_range, positive, SimError};
 
 /// Largest number of play operators, dead-zone operators and creep modes accepted (bounds the
 /// cost of a sub-step; the seed's fits use ~10 play operators).

@@ -68,7 +68,7 @@ use serde::{Deserialize, Serialize};
 use steadytip_datasets::m2s2;
 use steadytip_models::tremor::zerophase::Reference;
 
-use crate::config::{bad, in_range, positive, SimError};
+use crate::validate::{bad, in_range, positive, SimError};
 
 /// Sample rate of the recordings, Hz.
 pub const RATE_HZ: f64 = m2s2::RATE_HZ;

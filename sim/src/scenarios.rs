@@ -2,7 +2,7 @@
 //! `steadytip sim --scenario NAME` works from any directory. A preset is a `[sim]` table of
 //! the same schema as the run config's `[sim]` section; a path to such a file works too.
 
-use crate::config::SimError;
+use crate::validate::SimError;
 use std::path::Path;
 
 /// One built-in scenario file.

@@ -13,7 +13,7 @@ use rand_distr::{Distribution, Poisson};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{bad, in_range, SimError};
+use crate::validate::{bad, in_range, SimError};
 
 /// Longest configurable latency, samples (1 s at 2 kHz).
 pub const MAX_LATENCY_SAMPLES: u32 = 2000;
