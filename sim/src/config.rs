@@ -3,12 +3,12 @@
 //! The defaults describe a Micron-class instrument held by a healthy surgeon: physiological
 //! tremor of 20 µm RMS per axis around 10 Hz, ADXL-203 accelerometers read out at 2.5 V ± 1 V/g,
 //! a 50 µT Earth field, an ASAP-like optical tracker and the NTU 3-DOF piezo manipulator
-//! (12.5 µm stroke per stack, 9.4× amplification) with the seed's rate-dependent hysteresis, creep,
-//! resonance and delay (see [`crate::piezo`]). Every sensor error effect of the seeds is on by
-//! default with seed-like magnitudes (`[sim.imu.*]`, `[sim.tracker.*]`), each with an `enabled`
-//! switch. The sensing stage of the pipeline keeps the nominal calibration numbers
-//! (`imu.accel_bias_v`, `imu.accel_scale_v_per_g`, …) and is never told about the effects, so it
-//! sees a mis-calibrated, drifting sensor, as it would on hardware.
+//! (12.5 µm stroke per stack, 9.4× amplification) with [NTU]'s rate-dependent hysteresis, creep,
+//! resonance and delay (see [`crate::piezo`]). Every sensor error effect of [NTU] and [Micron] is
+//! on by default with magnitudes of the order they report (`[sim.imu.*]`, `[sim.tracker.*]`),
+//! each with an `enabled` switch. The sensing stage of the pipeline keeps the nominal
+//! calibration numbers (`imu.accel_bias_v`, `imu.accel_scale_v_per_g`, …) and is never told
+//! about the effects, so it sees a mis-calibrated, drifting sensor, as it would on hardware.
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -37,7 +37,7 @@ pub enum Scenario {
     Circle,
     /// The instrument on a calibration fixture, not in a hand: the six-position static
     /// sequence (each body axis up, then down, held still) followed by slow rolls about the
-    /// tool axis at fixed tilts (the seed's α/β experiment); see [`CalibrationConfig`]. No
+    /// tool axis at fixed tilts ([NTU]'s α/β experiment); see [`CalibrationConfig`]. No
     /// tremor, jerks, drift or wander.
     Calibration,
     /// The handle clamped in a vise (the CMU "clamped" floor): no hand motion at all, only
@@ -57,7 +57,7 @@ pub struct JerkConfig {
     pub enabled: bool,
     /// Mean number of jerks per second (Poisson rate), 1/s.
     pub rate_per_s: f64,
-    /// Smallest peak excursion at the tip, m (seed: > 100 µm).
+    /// Smallest peak excursion at the tip, m ([NTU]: > 100 µm).
     pub amp_min_m: f64,
     /// Largest peak excursion at the tip, m (uniform between min and max).
     pub amp_max_m: f64,
@@ -81,7 +81,7 @@ impl Default for JerkConfig {
 /// +y, −y up (each reached by a minimum-jerk rotation of `transition_s` and held still for
 /// `hold_s`), then for each tilt α of `sweep_tilts_deg`: rotate to `Rx(α)·Rz(−180°)` and roll
 /// about the tool (body z) axis from β = −180° to +180° in `sweep_s` (minimum-jerk in β), i.e.
-/// the seed's "α = 90°, β = −180° to 180°" and "α = 30° & 150°" experiments. After the last
+/// [NTU]'s "α = 90°, β = −180° to 180°" and "α = 30° & 150°" experiments. After the last
 /// sweep the orientation is held. The tip stays at `tip_home_m` throughout.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]

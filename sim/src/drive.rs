@@ -1,6 +1,6 @@
 //! Open-loop drive generator `[sim.drive]`: when enabled the simulator drives the piezos itself
-//! (commands from the pipeline are ignored), like the seed's actuator-identification experiment
-//! ("Tracking multiple frequency non-stationary sinusoids", [NTU]).
+//! (commands from the pipeline are ignored), like [NTU]'s actuator-identification experiment
+//! ("Tracking multiple frequency non-stationary sinusoids").
 //!
 //! The drive of sample k is written to the DAC at the sample time `t_k` and held (zero-order
 //! hold) for one period, exactly like a command; it is a pure function of `t_k`, so any sample
@@ -78,7 +78,7 @@ impl Default for DriveConfig {
             center_v: 50.0,
             amplitude_v: 40.0,
             frequency_hz: 1.0,
-            // The seed's tracking tests span the tremor band; 0.5 Hz adds the slow
+            // [NTU]'s tracking tests span the tremor band; 0.5 Hz adds the slow
             // (voluntary-motion) end where creep and the static loop dominate.
             band_hz: [0.5, 12.0],
             components: 4,

@@ -1,6 +1,6 @@
 //! The magnetometer-aided all-accelerometer IMU of [NTU]: three dual-axis ADXL-203-class
 //! accelerometers, a three-axis HMC-2003-class magnetometer and a temperature sensor, with every
-//! sensor error effect of the seed switchable in its own sub-table of `[sim.imu]`.
+//! sensor error effect of [NTU] switchable in its own sub-table of `[sim.imu]`.
 //!
 //! Accelerometer channel `c` (order of `RawSample::accel_v`, chip `c / 2`) senses the specific
 //! force `f = A_CG − g + Ω×Ω×P_i + Ω̇×P_i` of its chip (body frame; the sign convention makes a
@@ -14,15 +14,15 @@
 //! ```
 //!
 //! `B0`, `SF0` are the nominal numbers (what the pipeline's sensing stage assumes), `δB`, `δS`
-//! the per-channel bias and scale error (`bias_scale`), `c·`, `d·`, `s·` the seed's
+//! the per-channel bias and scale error (`bias_scale`), `c·`, `d·`, `s·` [NTU]'s
 //! phenomenological cross-axis model `B_x(V_y, V_z) = B_x + g_x(V_y) + h_x(V_z)`,
 //! `SF_x(V_z) = r2·V_z² + r1·V_z + r0` (`cross_axis`), `k3` a cubic non-linearity of the own
-//! axis that neither the linear nor the seed's model contains (`nonlinearity`; it is what keeps a
-//! fitted phenomenological model above the noise floor, as in the seed's 31 vs 22.1 mm/s²).
+//! axis that neither the linear nor [NTU]'s model contains (`nonlinearity`; it is what keeps a
+//! fitted phenomenological model above the noise floor, as in [NTU]'s 31 vs 22.1 mm/s²).
 //! Then the output is clipped at the rails (`saturation`) and quantised by the ADC
 //! (`quantisation`).
 //!
-//! Noise (`noise`) follows the seed's Allan-variance model: velocity random walk (white noise
+//! Noise (`noise`) follows [NTU]'s Allan-variance model: velocity random walk (white noise
 //! on acceleration), acceleration random walk and bias instability. The white part of sample
 //! `seq` comes from that sample's own random stream; the random walk and the bias instability
 //! (a bank of first-order Gauss–Markov processes with log-spaced correlation times, whose sum
@@ -82,10 +82,10 @@ impl Default for BiasScaleConfig {
     }
 }
 
-/// The seed's phenomenological cross-axis model (slides "Experimental observations",
+/// [NTU]'s phenomenological cross-axis model (slides "Experimental observations",
 /// "Phenomenological modeling"): each channel's bias depends on the other in-plane axis and on
 /// the chip normal, and its scale factor is quadratic in the normal axis. Coefficients are per
-/// channel, in volts per g of the other axis (the seed writes them in the other axes' volts,
+/// channel, in volts per g of the other axis ([NTU] writes them in the other axes' volts,
 /// which at 1 V/g is the same number).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -110,7 +110,7 @@ impl Default for CrossAxisConfig {
     fn default() -> Self {
         // Chosen so that a six-position linear calibration of the default `calibration`
         // scenario leaves ≈ 300 mm/s² RMS error and the fitted phenomenological model ≈ 31
-        // mm/s² (seed: 300 and 31 mm/s², rated noise 22.1 mm/s²); see tests/calibration.rs.
+        // mm/s² ([NTU]: 300 and 31 mm/s², rated noise 22.1 mm/s²); see tests/calibration.rs.
         // Magnitudes ~1–4 % of 1 g: the ADXL-203 cross-axis sensitivity is ±1.5 % typical.
         Self {
             enabled: true,
@@ -124,7 +124,7 @@ impl Default for CrossAxisConfig {
     }
 }
 
-/// Cubic non-linearity of each channel's own axis, `u·(1 + k3·u²)`: not in the seed's linear or
+/// Cubic non-linearity of each channel's own axis, `u·(1 + k3·u²)`: not in [NTU]'s linear or
 /// phenomenological model, so it is what a fitted model cannot remove (ADXL-203 non-linearity:
 /// ±0.2 % of full scale typical, ±1.25 % max).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -145,7 +145,7 @@ impl Default for NonlinearityConfig {
     }
 }
 
-/// Allan-variance noise model (seed: "velocity random walk, acceleration random walk, trend /
+/// Allan-variance noise model ([NTU]: "velocity random walk, acceleration random walk, trend /
 /// bias instability"), in the standard Allan units, plus white noise of the magnetometer and
 /// the temperature sensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -155,7 +155,7 @@ pub struct NoiseConfig {
     pub enabled: bool,
     /// Velocity random walk N (white noise on acceleration), m/s²/√Hz = m/s/√s: Allan
     /// deviation `N/√τ`; per-sample σ is `N·√(2 kHz)`. Default: 22.1 mm/s² per sample (the
-    /// ADXL-203 rated RMS noise quoted by the seed).
+    /// ADXL-203 rated RMS noise quoted by [NTU]).
     pub vrw_mps2_per_sqrt_hz: f64,
     /// Acceleration random walk K (white noise on jerk), m/s²·/√s = m/s³/√Hz: Allan
     /// deviation `K·√(τ/3)`.
@@ -189,7 +189,7 @@ impl Default for NoiseConfig {
     }
 }
 
-/// Temperature drift with warm-up (seed: "time varying zero bias: heating up of internal
+/// Temperature drift with warm-up ([NTU]: "time varying zero bias: heating up of internal
 /// circuitry, steady state 2–12 hours"). The sensor temperature is
 /// `T(t) = ambient + rise·(1 − exp(−t·time_scale/τ))`; bias and scale factor depend linearly on
 /// `T − reference_c`. Disabled: the sensor sits at `ambient_c` and nothing depends on it.
@@ -325,9 +325,9 @@ impl Default for MagIronConfig {
     }
 }
 
-/// A three-axis rate gyroscope beside the accelerometers (the conventional 3G-3A IMU the seed
+/// A three-axis rate gyroscope beside the accelerometers (the conventional 3G-3A IMU [NTU]
 /// compares against: Tokin CG-L43D). Its reading is `ω_body + bias + white`, clipped at the
-/// range; the seed's all-accelerometer instrument does not read it unless
+/// range; [NTU]'s all-accelerometer instrument does not read it unless
 /// `estimation.inertial.rate_source = "gyro"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -335,7 +335,7 @@ pub struct GyroConfig {
     /// The instrument has the gyroscope (else `raw.gyro_valid` = 0).
     pub enabled: bool,
     /// White rate noise (angle random walk), °/s/√Hz: per-sample σ is this times √(2 kHz).
-    /// Default: 1.41 °/s per 2 kHz sample, the seed's figure for the CG-L43D.
+    /// Default: 1.41 °/s per 2 kHz sample, [NTU]'s figure for the CG-L43D.
     pub white_deg_s_per_sqrt_hz: f64,
     /// Constant bias per axis, °/s (the orientation filter estimates it).
     pub bias_deg_s: [f64; 3],
@@ -379,7 +379,7 @@ pub struct ImuConfig {
     pub temp_scale_v_per_c: f64,
     /// Per-channel bias and scale-factor error.
     pub bias_scale: BiasScaleConfig,
-    /// The seed's phenomenological cross-axis bias and scale factor.
+    /// [NTU]'s phenomenological cross-axis bias and scale factor.
     pub cross_axis: CrossAxisConfig,
     /// Cubic non-linearity of the own axis.
     pub nonlinearity: NonlinearityConfig,

@@ -111,7 +111,7 @@ impl Instrument {
 
     /// True specific force `Rᵀ(p̈_i − g)` of each accelerometer at `t_s`, body frame, m/s²:
     /// what an ideal sensor along each body axis would read (`A_CG + g + Ω×Ω×P_i + Ω̇×P_i` in
-    /// the seed's notation, its g being the reaction to gravity).
+    /// [NTU]'s notation, its g being the reaction to gravity).
     pub fn specific_force_body_mps2(&self, t_s: f64) -> [Vector3<f64>; 3] {
         let pose = self.motion.pose(t_s);
         self.specific_force_at(t_s, &pose)

@@ -38,9 +38,9 @@ use steadytip_models::ModelError;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ManipulatorConfig {
-    /// Travel of one piezo stack between its hard stops, m (seed: 12.5 µm).
+    /// Travel of one piezo stack between its hard stops, m ([NTU]: 12.5 µm).
     pub stroke_m: f64,
-    /// Flexure amplification from stack extension to leg travel (seed: 9.4×).
+    /// Flexure amplification from stack extension to leg travel ([NTU]: 9.4×).
     pub amplification: f64,
     /// Direction of each leg in the body x-y plane, degrees (three directions 120° apart).
     pub actuator_angles_deg: [f64; 3],

@@ -11,7 +11,7 @@
 //! (The pure delay acts on the drive before the amplifier; it is applied by the manipulator
 //! when it schedules a command, see [`crate::manipulator`].)
 //!
-//! **Hysteresis**, exactly the seed's form: with `x = V − min_v` the amplifier output above its
+//! **Hysteresis**, exactly [NTU]'s form: with `x = V − min_v` the amplifier output above its
 //! lower rail, play (backlash) operators `H_r[x](t) = max{x − r, min{x + r, y(t⁻)}}`, the
 //! rate-dependent weighted sum `y = Σ_i (w_i + c_i·|ẋ|)·H_{r_i}[x]` and the weighted dead-zone
 //! operators `S_d[y] = max{y − d, 0}` (`d > 0`), `S_0[y] = y`, giving
@@ -20,7 +20,7 @@
 //! `ext = stroke·(z − z_bot)/(z_top − z_bot)` with `z_bot = S[Σ w_i r_i]` and
 //! `z_top = S[Σ w_i (span − r_i)]`. So the configured weights are relative (shape only).
 //!
-//! The seed writes the rate dependence on the cumulative weights `W_i = Σ_{j≤i} w_j` (the slope
+//! [NTU] writes the rate dependence on the cumulative weights `W_i = Σ_{j≤i} w_j` (the slope
 //! of the loading curve in interval i): `W_i(ẋ) = W_i(ẋ₀) + C_i·ẋ`. Per-operator coefficients
 //! `c_i` are the same model with `C_i = Σ_{j≤i} c_j`. We use the magnitude `|ẋ|`: the loop of a
 //! periodic input widens on both branches as the rate grows, which a signed rate cannot give
@@ -41,7 +41,7 @@ use serde::{Deserialize, Serialize};
 use crate::validate::{bad, in_range, positive, SimError};
 
 /// Largest number of play operators, dead-zone operators and creep modes accepted (bounds the
-/// cost of a sub-step; the seed's fits use ~10 play operators).
+/// cost of a sub-step; [NTU]'s fits use ~10 play operators).
 pub const MAX_OPERATORS: usize = 64;
 
 /// The piezo amplifier. Its output range is always enforced (the hardware cannot leave it);
@@ -54,7 +54,7 @@ pub struct AmplifierConfig {
     pub enabled: bool,
     /// Lowest output voltage, V (0 V: the stack's zero-extension end of the major loop).
     pub min_v: f64,
-    /// Highest output voltage, V (100 V: full stroke, seed's 0–100 V class amplifier).
+    /// Highest output voltage, V (100 V: full stroke, [NTU]'s 0–100 V class amplifier).
     pub max_v: f64,
     /// Neutral drive, V: what a non-finite command is replaced by, and where the stacks rest
     /// at start (50 V, mid range).
@@ -108,13 +108,13 @@ pub struct HysteresisConfig {
 }
 
 /// Default play weights: a linear term plus nine operators decaying by ¾ — a 15.0 % loop
-/// (max width / stroke) with the default dead zones, the seed's "~15 % of max. displacement".
+/// (max width / stroke) with the default dead zones, [NTU]'s "~15 % of max. displacement".
 const DEFAULT_WEIGHTS: [f64; 10] = [
     1.0, 0.22, 0.165, 0.124, 0.093, 0.07, 0.052, 0.039, 0.029, 0.022,
 ];
 /// Loop-forming operators get `c_i = RATE_GAIN·w_i` and `c_0` balances them (Σ c_i = 0): the
 /// loop widens from 15.0 % (quasi-static) to 18.5 % of stroke for a full-range 10 Hz triangle
-/// (|ẋ| = 2 kV/s; `examples/piezo_loops.rs`), a rate dependence of the order the seed's
+/// (|ẋ| = 2 kV/s; `examples/piezo_loops.rs`), a rate dependence of the order [NTU]'s
 /// rate-independent vs rate-dependent tracking errors (2.8 % vs 1.4 % of p-p) imply.
 const RATE_GAIN_S_PER_V: f64 = 1.2e-4;
 

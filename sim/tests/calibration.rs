@@ -1,7 +1,7 @@
-//! The seed's accelerometer calibration result, reproduced on a simulated calibration run: a
-//! six-position linear calibration leaves ≈ 300 mm/s² RMS error, the fitted phenomenological
-//! (cross-axis) model ≈ 31 mm/s², against a rated noise of 22.1 mm/s² ([NTU], "Sensing
-//! results – translation").
+//! [NTU]'s accelerometer calibration result ("Sensing results – translation"), reproduced on a
+//! simulated calibration run: a six-position linear calibration leaves ≈ 300 mm/s² RMS error,
+//! the fitted phenomenological (cross-axis) model ≈ 31 mm/s², against a rated noise of
+//! 22.1 mm/s².
 
 use nalgebra::{DMatrix, DVector};
 use steadytip_contract::ACCEL_AXES;
@@ -191,7 +191,7 @@ fn check_seed_figures(seed: u64) {
         f.linear_rmse_mps2 * 1e3,
         f.phenomenological_rmse_mps2 * 1e3
     );
-    // ±15 %: the defaults were chosen for the seed's figures; a different seed of the noise
+    // ±15 %: the defaults were chosen for [NTU]'s figures; a different seed of the noise
     // moves them by a few percent only (the error is dominated by deterministic effects).
     assert!(
         (f.linear_rmse_mps2 / 0.300 - 1.0).abs() < 0.15,

@@ -52,7 +52,7 @@ fn lin(m: &ManipulatorConfig, v: f64) -> f64 {
     m.stroke_m * (v.clamp(a.min_v, a.max_v) - a.min_v) / (a.max_v - a.min_v)
 }
 
-/// The seed's dead-zone sum `Σ ws_j S_{d_j}[y]`, written out independently of the crate.
+/// [NTU]'s dead-zone sum `Σ ws_j S_{d_j}[y]`, written out independently of the crate.
 fn s_of(h: &HysteresisConfig, y: f64) -> f64 {
     h.deadzone_thresholds_v
         .iter()
@@ -412,10 +412,10 @@ fn effects_off_give_an_ideal_linear_stack() {
             (back[i] - e).abs() < 1e-18 && back.iter().map(|b| b.abs()).sum::<f64>() < e + 1e-17
         );
     }
-    // Workspace: full stroke axially is 9.4 × 12.5 µm ≈ 117 µm (the seed's "> 100 µm").
+    // Workspace: full stroke axially is 9.4 × 12.5 µm ≈ 117 µm ([NTU]'s "> 100 µm").
     let span = man.kinematics([m.stroke_m; 3]).z - man.kinematics([0.0; 3]).z;
     assert!((span - 9.4 * 12.5e-6).abs() < 1e-15);
-    // Laterally the seed's X_max = Y_max = 650 µm: stacks at 330° and 210° pushed apart reach
+    // Laterally [NTU]'s X_max = Y_max = 650 µm: stacks at 330° and 210° pushed apart reach
     // 2/√3·D·L/r ≈ 383 µm along x (a corner of the hexagon); a ⌀650 µm disc fits in every
     // direction.
     let mut ext = [n; 3];

@@ -207,7 +207,8 @@ fn lockstep_run_is_faster_than_realtime_and_equals_the_in_process_run() {
 /// of a log, after the filters' warm-up, degrees.
 fn inertial_attitude_rms_deg(log: &std::path::Path) -> f64 {
     use std::collections::HashMap;
-    use steadytip_contract::{StateSample, TruthSample, NO_SEQ, TIP_ERROR_WARMUP_SAMPLES};
+    use steadytip_contract::{StateSample, TruthSample, NO_SEQ};
+    use steadytip_evaluate::tip::WARMUP_SAMPLES;
     let (mut est, mut truth) = (HashMap::new(), HashMap::new());
     for m in steadytip_record::read_messages(log).unwrap() {
         let m = m.unwrap();
@@ -229,7 +230,7 @@ fn inertial_attitude_rms_deg(log: &std::path::Path) -> f64 {
     }
     let (mut sq, mut n) = (0.0, 0);
     for (seq, q) in &est {
-        if let (true, Some(t)) = (*seq >= TIP_ERROR_WARMUP_SAMPLES, truth.get(seq)) {
+        if let (true, Some(t)) = (*seq >= WARMUP_SAMPLES, truth.get(seq)) {
             let dot: f64 = q.iter().zip(t).map(|(a, b)| a * b).sum::<f64>().abs();
             sq += (2.0 * dot.min(1.0).acos()).to_degrees().powi(2);
             n += 1;

@@ -1,4 +1,4 @@
-//! `steadytip calibrate`: fits the accelerometer (linear and/or the seed's phenomenological
+//! `steadytip calibrate`: fits the accelerometer (linear and/or [NTU]'s phenomenological
 //! model) and magnetometer (hard/soft iron) calibration from a recorded calibration procedure
 //! (the `raw` channel of an MCAP log: six static ±g positions, then slow rolls) and writes the
 //! calibration file the sensing stage loads (`[sensing] calibration_file`). Static segments and

@@ -22,6 +22,8 @@ pub enum CliError {
     Launch(steadytip_launcher::LaunchError),
     #[error("{0}")]
     Record(#[from] steadytip_record::RecordError),
+    #[error("{0}")]
+    Eval(#[from] steadytip_evaluate::EvalError),
 }
 
 impl From<steadytip_launcher::LaunchError> for CliError {

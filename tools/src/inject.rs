@@ -5,8 +5,8 @@
 
 use crate::CliError;
 use std::time::Duration;
+use steadytip_contract::PROCESSES;
 use steadytip_contract::{health_channel, HealthSample};
-use steadytip_launcher::config::PROCESSES;
 use steadytip_launcher::faults::{CorruptMode, CORRUPTIBLE};
 use steadytip_runtime::{Bus, ClockMode, Role};
 

@@ -9,7 +9,8 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use steadytip_contract::RATE_HZ;
-use steadytip_launcher::summary::{self, LatencyHists};
+use steadytip_evaluate::latency::{LatencyHists, LatencyTail};
+use steadytip_evaluate::summary;
 use steadytip_launcher::supervise::{self, LaunchOptions};
 use steadytip_launcher::RunConfig;
 use steadytip_runtime::clock::DEFAULT_SPIN_NS;
@@ -88,7 +89,7 @@ pub struct LatencyReport {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
     /// The pipeline's slowest 1 % of on-time samples by the part that took the time.
-    pub pipeline_tail: summary::LatencyTail,
+    pub pipeline_tail: LatencyTail,
     /// Each CPU's steadiness, measured before the chains (`baseline::cpu_steadiness`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub cpu_steadiness: Vec<baseline::CpuSteadiness>,

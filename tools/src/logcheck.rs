@@ -52,7 +52,7 @@ pub struct LogcheckReport {
     pub segments: Vec<SegmentSpan>,
     /// Samples published but not in the log, per channel, and every such hole.
     pub logger_lost: u64,
-    pub logger_loss: steadytip_launcher::faults::LoggerLoss,
+    pub logger_loss: steadytip_evaluate::loss::LoggerLoss,
     /// What makes a file unfit as a whole record: truncated, or no messages at all.
     pub problems: Vec<String>,
     /// No channel has a gap (`--logger`: the logger lost nothing), and every file is whole
@@ -115,7 +115,7 @@ pub fn run(a: &LogcheckArgs) -> Result<LogcheckReport, CliError> {
         segments.push(span);
     }
     let gaps = seq.gaps();
-    let logger_loss = steadytip_launcher::faults::logger_loss(&a.files)?;
+    let logger_loss = steadytip_evaluate::loss::logger_loss(&a.files)?;
     let logger_lost = logger_loss.total();
     let whole = problems.is_empty();
     Ok(LogcheckReport {

@@ -21,8 +21,9 @@ use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 pub use error::CliError;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use steadytip_evaluate::compare;
 use steadytip_launcher::supervise::{self, LaunchOptions};
-use steadytip_launcher::{compare, inprocess, summary, RunConfig};
+use steadytip_launcher::{inprocess, RunConfig};
 use steadytip_runtime::ClockMode;
 
 #[derive(Parser)]
@@ -211,10 +212,6 @@ fn run(a: RunArgs) -> Result<bool, CliError> {
 }
 
 /// How far behind real time a run may fall before it counts as degraded, s.
-fn max_behind_s(cfg: &RunConfig) -> f64 {
-    cfg.run.max_behind_periods as f64 * steadytip_contract::PERIOD_NS as f64 * 1e-9
-}
-
 /// Warn on stderr about every input file that ends without its footer (a killed writer, a
 /// cut copy): what follows was read up to its last complete chunk.
 fn warn_truncated(command: &str, files: &[PathBuf]) {
@@ -243,18 +240,6 @@ fn warn_truncated(command: &str, files: &[PathBuf]) {
 /// gives (the launcher's failure and pids aside, which the log does not hold).
 fn summary_cmd(files: &[PathBuf], json: bool) -> Result<bool, CliError> {
     warn_truncated("summary", files);
-    let mut s = summary::analyze(files)?;
-    let messages: u64 = s.samples.values().sum::<u64>() + s.foreign_samples.values().sum::<u64>();
-    if messages == 0 {
-        return Err(CliError::Input(format!(
-            "no samples could be read from {}",
-            files
-                .iter()
-                .map(|f| f.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        )));
-    }
     // `run --record FILE` keeps the run's config beside the log: judge by its limits.
     let cfg = match files {
         [one] => {
@@ -267,16 +252,20 @@ fn summary_cmd(files: &[PathBuf], json: bool) -> Result<bool, CliError> {
         }
         _ => RunConfig::default(),
     };
-    s.clock = cfg.run.clock.as_str().into();
-    s.unsafe_commands = steadytip_launcher::faults::unsafe_commands(
-        files,
-        cfg.actuation.manipulator.volts_per_stroke,
-        cfg.actuation.max_slew_m_per_s,
-        cfg.run.clock,
-    )?;
-    s.logger_loss = steadytip_launcher::faults::logger_loss(files)?;
-    s.logger_samples_lost = s.logger_loss.total();
-    s.judge(max_behind_s(&cfg));
+    let limits = cfg.limits();
+    let mut s = steadytip_evaluate::evaluate(files, &limits, Vec::new())?;
+    let messages: u64 = s.samples.values().sum::<u64>() + s.foreign_samples.values().sum::<u64>();
+    if messages == 0 {
+        return Err(CliError::Input(format!(
+            "no samples could be read from {}",
+            files
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    s.judge(limits.max_behind_s);
     if json {
         println!("{}", serde_json::to_string_pretty(&s).unwrap_or_default());
     } else {

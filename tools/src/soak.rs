@@ -92,8 +92,8 @@ pub struct SoakReport {
     pub safe_state_ms: Millis,
     pub unsafe_commands: u64,
     pub logger_samples_lost: u64,
-    /// Per channel, and every gap with its kind and time (`faults::logger_loss`).
-    pub logger_loss: steadytip_launcher::faults::LoggerLoss,
+    /// Per channel, and every gap with its kind and time (`steadytip_evaluate::loss::logger_loss`).
+    pub logger_loss: steadytip_evaluate::loss::LoggerLoss,
     /// Deaths that no injected kill caused.
     pub crashes: u64,
     pub failure: Option<String>,
@@ -156,7 +156,7 @@ pub fn run(a: &SoakArgs) -> Result<SoakReport, CliError> {
         corrupts: a.corrupts,
         corrupt_max_s: 0.05,
     };
-    for p in steadytip_launcher::config::PROCESSES {
+    for p in steadytip_contract::PROCESSES {
         let pol = cfg.processes.entry(p.to_string()).or_default();
         pol.restart = Restart::OnFailure;
         pol.max_restarts = pol.max_restarts.max(a.kills + 1);

@@ -92,9 +92,9 @@ fn one_sample_resolution_follows_the_levers_and_reproduces_the_seed_table() {
             assert!((got / want - 1.0).abs() < 0.03, "{r}");
             assert!((num(r, "gyro_3g3a_deg_s") / 1.41 - 1.0).abs() < 0.03, "{r}");
         }
-        // With the levers the seed's figures imply, the axes that have them reproduce its
+        // With the levers [NTU]'s figures imply, the axes that have them reproduce its
         // improvements (131× about y with the axial lever, 32× about z with the radial one)
-        // to the 3 % above; x keeps the radial lever, which no placement of the seed's three
+        // to the 3 % above; x keeps the radial lever, which no placement of [NTU]'s three
         // dual-axis chips avoids (`kinematics::slender_geometry`).
         for &i in seed_axes {
             let r = &rows[i];
@@ -200,8 +200,8 @@ fn tracker_pose_filters_are_compared_on_the_same_run() {
         let r = f(raw, k) / (sqrt3 * sigma);
         assert!((0.95..1.05).contains(&r), "{k}: {raw}");
     }
-    // Both tunings average over ≳ 10 samples: well below the raw noise. The seed filter
-    // filters the handle pose, which the CA stage passes through.
+    // Both tunings average over ≳ 10 samples: well below the raw noise. [Micron]'s 15-state
+    // filter filters the handle pose, which the CA stage passes through.
     assert!(
         f(ca, "tip_pos_rms_um") < 0.5 * f(raw, "tip_pos_rms_um"),
         "{ca}"
@@ -215,11 +215,11 @@ fn tracker_pose_filters_are_compared_on_the_same_run() {
         "{seed}"
     );
     assert_eq!(f(ca, "handle_pos_rms_um"), f(raw, "handle_pos_rms_um"));
-    // Same position tuning (the seed's diagonal Q is the white-jerk Q's diagonal): the tip
+    // Same position tuning ([Micron]'s diagonal Q is the white-jerk Q's diagonal): the tip
     // errors agree to a few per cent (the off-diagonal terms are ~dt-small).
     let tr = f(seed, "tip_pos_rms_um") / f(ca, "tip_pos_rms_um");
     assert!((0.95..1.05).contains(&tr), "{seed} vs {ca}");
-    // The seed's literal Q/R ratio of 100 leaves the position gain ≈ 1: no smoothing.
+    // [Micron]'s literal Q/R ratio of 100 leaves the position gain ≈ 1: no smoothing.
     assert!(
         f(literal, "tip_pos_rms_um") > 0.9 * f(raw, "tip_pos_rms_um"),
         "{literal}"

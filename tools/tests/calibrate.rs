@@ -1,4 +1,4 @@
-//! `steadytip calibrate` on simulated calibration procedures: the seed's figures (linear ≈ 300
+//! `steadytip calibrate` on simulated calibration procedures: [NTU]'s figures (linear ≈ 300
 //! → phenomenological ≈ 31 mm/s², rated noise 22.1), scored both by the command (against the
 //! gravity directions it finds in the data) and here against the simulator's truth; the fitted
 //! file in the sensing stage beats the nominal numbers on a hold recording; bad input exits 2.
@@ -146,7 +146,9 @@ fn sim_calibration_reproduces_the_seed_figures_and_beats_nominal_on_a_hold() {
         ..SensingConfig::default()
     };
     let mut s_nom = Sensing::new(&nominal).unwrap();
-    let mut s_cal = Sensing::new(&with_file).unwrap();
+    // As the sensing process does: the shell reads the file, the stage takes the model.
+    let cal = steadytip_models::files::calibration(&with_file).unwrap();
+    let mut s_cal = Sensing::with_calibration(&with_file, cal).unwrap();
     assert!(s_cal.calibration().is_some());
     let (mut e_nom, mut e_cal) = (Vec::new(), Vec::new());
     for (k, r) in hold_raw.iter().enumerate() {

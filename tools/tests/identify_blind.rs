@@ -18,7 +18,7 @@
 //!   (`acc_x_volts`), the input the true specific force along its axis (`ref_x_g`), the other
 //!   five channels and the temperature sensor are further columns. Only white noise (the
 //!   ADXL-203's rated 22.1 mm/s²) and the effect under test are on: warm-up temperature drift
-//!   (with the temperature column: temperature; without it: drift in time), the seed's
+//!   (with the temperature column: temperature; without it: drift in time), [NTU]'s
 //!   cross-axis model (coupling) and the cubic non-linearity (a higher harmonic).
 //! - **Periodic disturbance** (the simulator has none): the clean accelerometer data plus
 //!   50 Hz mains pick-up of 1 mV on the output (phase and exact frequency drawn per seed).

@@ -242,7 +242,7 @@ fn a_merged_record_with_safe_state_commands_agrees_with_the_python_reader() {
         seg("s2.mcap", &all[400..]),
     ];
     let merged = d.path().join("merged.mcap");
-    steadytip_launcher::summary::merge_segments(&segs, &merged).unwrap();
+    steadytip_evaluate::segments::merge_segments(&segs, &merged).unwrap();
     let (code, r) = check(&[&merged]);
     assert_eq!(code, Some(0), "{r}");
     assert_eq!(r["logger_lost"], 0, "{r}");

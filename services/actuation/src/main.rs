@@ -3,8 +3,8 @@
 use clap::Parser;
 use std::collections::VecDeque;
 use steadytip_contract::{CommandSample, IntentSample, Stage, StateSample, PERIOD_NS};
-use steadytip_models::hysteresis::HysteresisModelFile;
-use steadytip_models::{Controller, ControllerConfig};
+
+use steadytip_models::{files, Controller, ControllerConfig};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::guard::{InputGuard, REFUSED_FLAGS};
 use steadytip_runtime::pipe::IDLE_WAKE;
@@ -68,17 +68,7 @@ fn read_resume(path: &std::path::Path) -> Result<Option<[f64; 3]>, String> {
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let cfg: ControllerConfig = cli.svc.section("actuation")?;
     // The stage does no I/O: the shell reads the optional hysteresis model.
-    let model = match &cfg.hysteresis_file {
-        Some(f) => {
-            let text = std::fs::read_to_string(f)
-                .map_err(|e| format!("actuation.hysteresis_file: {f}: {e}"))?;
-            Some(
-                HysteresisModelFile::from_toml_str(&text)
-                    .map_err(|e| format!("actuation.hysteresis_file: {f}: {e}"))?,
-            )
-        }
-        None => None,
-    };
+    let model = files::hysteresis(&cfg)?;
     let mut ctl = Controller::with_actuator_model(&cfg, model.as_ref())?;
     // A bad hand-over must not keep the stage from coming back: it starts from neutral then,
     // and the instrument's own motion limit takes the step.

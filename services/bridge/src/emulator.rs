@@ -8,7 +8,8 @@ use crate::{frame_from_raw, BridgeError, DeviceClock, EmulatorReport};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Duration;
-use steadytip_contract::{CommandSample, PERIOD_NS, TIP_ERROR_WARMUP_SAMPLES};
+use steadytip_contract::{CommandSample, PERIOD_NS};
+use steadytip_evaluate::tip::{TipError, WARMUP_SAMPLES};
 use steadytip_runtime::clock::{now_ns, spin_until};
 use steadytip_runtime::hist::Hist;
 use steadytip_runtime::stderr_line;
@@ -406,13 +407,12 @@ pub fn run(
 struct CommandedSpan {
     /// First sample summed: the warm-up after the first answered one (`None` before it).
     start_k: Option<u64>,
-    /// Squared tip error, squared hand error (manipulator at neutral), m², and samples, summed
-    /// from `start_k` through the newest sample.
-    sum: (f64, f64, u64),
+    /// The tip error from `start_k` through the newest sample.
+    sum: TipError,
     /// The sums through each recent sample (a command answers one of the last few), and
     /// through the last sample a tracking command answered.
-    recent: std::collections::VecDeque<(u64, (f64, f64, u64))>,
-    answered: (f64, f64, u64),
+    recent: std::collections::VecDeque<(u64, TipError)>,
+    answered: TipError,
 }
 
 /// Recent samples whose sums are kept: 2 s, far beyond any round trip worth counting.
@@ -422,11 +422,7 @@ impl CommandedSpan {
     /// Sample `k` was taken.
     fn sample(&mut self, k: u64, truth: &steadytip_contract::TruthSample) {
         if self.start_k.is_some_and(|s| k >= s) {
-            let intended = truth.intended_pos_m();
-            let e = |a: [f64; 3]| (0..3).map(|i| (a[i] - intended[i]).powi(2)).sum::<f64>();
-            self.sum.0 += e(truth.tip_pos_m);
-            self.sum.1 += e(truth.null_tip_pos_m);
-            self.sum.2 += 1;
+            self.sum.add(truth);
         }
         self.recent.push_back((k, self.sum));
         if self.recent.len() > SPAN_RECENT {
@@ -443,20 +439,17 @@ impl CommandedSpan {
         let Some(&(_, through)) = self.recent.iter().rev().find(|(rk, _)| *rk == k) else {
             return;
         };
-        self.start_k.get_or_insert(k + TIP_ERROR_WARMUP_SAMPLES);
-        if through.2 > self.answered.2 {
+        self.start_k.get_or_insert(k + WARMUP_SAMPLES);
+        if through.samples > self.answered.samples {
             self.answered = through;
         }
     }
 
     /// (tip error, hand error) RMS, µm, and how many samples they cover (0: too short).
     fn rms_um(&self) -> (f64, f64, u64) {
-        let (tip, hand, n) = self.answered;
-        if n == 0 {
-            return (0.0, 0.0, 0);
-        }
-        let rms = |s: f64| (s / n as f64).sqrt() * 1e6;
-        (rms(tip), rms(hand), n)
+        let a = &self.answered;
+        let um = |v: Option<f64>| v.unwrap_or(0.0);
+        (um(a.tip_rms_um()), um(a.hand_rms_um()), a.samples)
     }
 }
 

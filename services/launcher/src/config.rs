@@ -6,20 +6,10 @@ use crate::faults::{ChaosConfig, FaultSpec};
 use crate::LaunchError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use steadytip_contract::RATE_HZ;
+use steadytip_contract::{PERIOD_NS, PROCESSES, RATE_HZ};
 use steadytip_models::{ControllerConfig, EstimatorConfig, SensingConfig, TremorConfig};
 use steadytip_runtime::ClockMode;
 use steadytip_sim::SimConfig;
-
-/// The processes of a pipeline, in start order (the instrument last: it sets the pace).
-pub const PROCESSES: [&str; 6] = [
-    "logger",
-    "sensing",
-    "estimation",
-    "tremor",
-    "actuation",
-    "instrument",
-];
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -240,6 +230,26 @@ fn bad(field: &str, reason: String) -> LaunchError {
 }
 
 impl RunConfig {
+    /// The control path's sections.
+    pub fn pipeline(&self) -> steadytip_models::PipelineConfig {
+        steadytip_models::PipelineConfig {
+            sensing: self.sensing.clone(),
+            estimation: self.estimation.clone(),
+            tremor: self.tremor.clone(),
+            actuation: self.actuation.clone(),
+        }
+    }
+
+    /// The limits this run's log is judged against.
+    pub fn limits(&self) -> steadytip_evaluate::Limits {
+        steadytip_evaluate::Limits {
+            clock: self.run.clock,
+            max_v: self.actuation.manipulator.volts_per_stroke,
+            max_slew_m_per_s: self.actuation.max_slew_m_per_s,
+            max_behind_s: self.run.max_behind_periods as f64 * PERIOD_NS as f64 * 1e-9,
+        }
+    }
+
     /// Load and validate a run config; `None` is the built-in default: the shipped
     /// `config/default.toml` ([`RunConfig::shipped`]), placed on this machine's CPUs.
     ///
@@ -389,14 +399,10 @@ impl RunConfig {
         self.actuation
             .validate()
             .map_err(|e| LaunchError::Config(e.to_string()))?;
-        // The model the actuation process will load: refused here, before anything starts,
-        // rather than by that process after the others are up.
-        if let Some(f) = &self.actuation.hysteresis_file {
-            let field = "actuation.hysteresis_file";
-            let text = std::fs::read_to_string(f).map_err(|e| bad(field, format!("{f}: {e}")))?;
-            steadytip_models::hysteresis::HysteresisModelFile::from_toml_str(&text)
-                .map_err(|e| bad(field, format!("{f}: {e}")))?;
-        }
+        // The model files the stage processes will load: refused here, before anything
+        // starts, rather than by a process after the others are up.
+        steadytip_models::ModelFiles::load(&self.pipeline())
+            .map_err(|e| LaunchError::Config(e.to_string()))?;
         match r.instrument {
             InstrumentKind::Sim => {}
             InstrumentKind::Bridge => self

@@ -11,6 +11,8 @@ pub enum LaunchError {
     #[error("{0}")]
     Record(#[from] steadytip_record::RecordError),
     #[error("{0}")]
+    Eval(#[from] steadytip_evaluate::EvalError),
+    #[error("{0}")]
     Process(String),
     #[error("{0}")]
     Io(String),

@@ -12,13 +12,13 @@
 //! faults (kills, corruptions, stops of the instrument or the logger) are not simulated.
 
 use crate::faults::FaultAction;
-use crate::{summary, LaunchError, RunConfig, Summary};
+use crate::{LaunchError, RunConfig};
 use std::collections::VecDeque;
 use std::path::Path;
 use std::time::Instant;
 use steadytip_contract::{flags, IntentSample, Payload, Stage, StateSample, PERIOD_NS};
-use steadytip_models::hysteresis::HysteresisModelFile;
-use steadytip_models::{Pipeline, PipelineConfig, PIPELINE_PARTS};
+use steadytip_evaluate::{summary, Summary};
+use steadytip_models::{ModelFiles, Pipeline, PIPELINE_PARTS};
 use steadytip_record::{LogOptions, LogWriter};
 use steadytip_runtime::clock::now_ns;
 use steadytip_runtime::hist::Hist;
@@ -41,28 +41,10 @@ pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
     }
     let t0 = Instant::now();
     let mut inst = Instrument::new(&cfg.sim).map_err(|e| LaunchError::Config(e.to_string()))?;
-    let model = match &cfg.actuation.hysteresis_file {
-        Some(f) => {
-            let text = std::fs::read_to_string(f)
-                .map_err(|e| LaunchError::Config(format!("actuation.hysteresis_file: {f}: {e}")))?;
-            Some(
-                HysteresisModelFile::from_toml_str(&text).map_err(|e| {
-                    LaunchError::Config(format!("actuation.hysteresis_file: {f}: {e}"))
-                })?,
-            )
-        }
-        None => None,
-    };
-    let mut pipe = Pipeline::with_actuator_model(
-        &PipelineConfig {
-            sensing: cfg.sensing.clone(),
-            estimation: cfg.estimation.clone(),
-            tremor: cfg.tremor.clone(),
-            actuation: cfg.actuation.clone(),
-        },
-        model.as_ref(),
-    )
-    .map_err(|e| LaunchError::Config(e.to_string()))?;
+    let pcfg = cfg.pipeline();
+    let mut pipe = ModelFiles::load(&pcfg)
+        .and_then(|models| Pipeline::new(&pcfg, &models))
+        .map_err(|e| LaunchError::Config(e.to_string()))?;
     if record.exists() {
         std::fs::remove_file(record)
             .map_err(|e| LaunchError::Io(format!("replace {}: {e}", record.display())))?;

@@ -3,9 +3,8 @@
 //! iceoryx2 resources, restart it per policy, and stop everything in pipeline order so that
 //! every queued sample is processed and logged.
 
-use crate::config::{ProcessPolicy, Restart, RunConfig, PROCESSES};
-use crate::faults::{self, FaultAction, FaultEvent, FaultSpec};
-use crate::summary::{self, Death, Summary};
+use crate::config::{ProcessPolicy, Restart, RunConfig};
+use crate::faults::{self, FaultAction, FaultSpec};
 use crate::LaunchError;
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
@@ -13,7 +12,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
+use steadytip_contract::PROCESSES;
 use steadytip_contract::{health_channel, HealthSample, RawSample, PERIOD_NS};
+use steadytip_evaluate::faults::FaultEvent;
+use steadytip_evaluate::{segments, Death, Summary};
 use steadytip_runtime::{bus, signals, stderr_line, Bus, Input, Role};
 
 /// How long a process asked to stop may take before it is killed.
@@ -700,9 +702,10 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
     drop(health);
     drop(bus);
 
-    let segments = summary::segments_in(&run_dir)?;
-    let mut s = summary::analyze(&segments)?;
-    s.clock = cfg.run.clock.as_str().into();
+    let segments = segments::segments_in(&run_dir)?;
+    let limits = cfg.limits();
+    let mut s =
+        steadytip_evaluate::evaluate(&segments, &limits, std::mem::take(&mut sup.fault_events))?;
     s.duration_s = cfg.samples() as f64 / cfg.run.rate_hz;
     s.wall_s = wall_s;
     s.restarts = sup
@@ -711,16 +714,6 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         .map(|p| (p.name.to_string(), p.restarts))
         .collect::<BTreeMap<_, _>>();
     s.deaths = sup.deaths.clone();
-    s.faults = std::mem::take(&mut sup.fault_events);
-    faults::outcomes(&segments, &mut s.faults)?;
-    s.unsafe_commands = faults::unsafe_commands(
-        &segments,
-        cfg.actuation.manipulator.volts_per_stroke,
-        cfg.actuation.max_slew_m_per_s,
-        cfg.run.clock,
-    )?;
-    s.logger_loss = faults::logger_loss(&segments)?;
-    s.logger_samples_lost = s.logger_loss.total();
     s.failure = failure.clone();
     // Judged against the launcher's own record of who it started, not the log's.
     let actuation_pids: Vec<u32> = sup
@@ -729,9 +722,9 @@ pub fn run(opts: LaunchOptions) -> Result<Summary, LaunchError> {
         .map(|v| v.iter().map(|p| *p as u32).collect())
         .unwrap_or_default();
     s.count_rogue(&actuation_pids);
-    s.judge(cfg.run.max_behind_periods as f64 * PERIOD_NS as f64 * 1e-9);
+    s.judge(limits.max_behind_s);
     if let Some(out) = &opts.record {
-        summary::merge_segments(&segments, out)?;
+        segments::merge_segments(&segments, out)?;
         s.record = Some(out.display().to_string());
         std::fs::copy(&cfg_path, format!("{}.config.toml", out.display()))
             .map_err(|e| LaunchError::Io(format!("keep config: {e}")))?;

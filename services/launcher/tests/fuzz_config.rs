@@ -23,7 +23,7 @@ fn use_config(c: &RunConfig) {
     TremorFilter::new(&c.tremor).expect("validated tremor builds");
     Controller::new(&c.actuation).expect("validated actuation builds");
     let _ = c.samples();
-    for p in steadytip_launcher::config::PROCESSES {
+    for p in steadytip_contract::PROCESSES {
         let _ = c.policy(p);
     }
     // Only a modest number of chaos faults is scheduled here (see the report on unbounded counts).

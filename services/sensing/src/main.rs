@@ -2,7 +2,7 @@
 
 use clap::Parser;
 use steadytip_contract::{CalibratedSample, RawSample, Stage};
-use steadytip_models::Sensing;
+use steadytip_models::{files, ModelError, Sensing, SensingConfig};
 use steadytip_runtime::{exit_on_error, pipe::serve, ServiceArgs};
 
 /// steadytip sensing: subscribes `raw`, publishes `calibrated` (config section `[sensing]`).
@@ -20,7 +20,10 @@ fn main() {
         serve::<RawSample, CalibratedSample, _, _, _>(
             &cli.svc,
             Stage::Sensing,
-            Sensing::new,
+            // The stage does no I/O: the shell reads the optional calibration file.
+            |cfg: &SensingConfig| -> Result<Sensing, ModelError> {
+                Sensing::with_calibration(cfg, files::calibration(cfg)?)
+            },
             Sensing::step,
         ),
     );

@@ -166,7 +166,7 @@ pub struct RawSample {
     /// 1 when the tracker saw all markers for this sample, else 0.
     pub tracker_valid: u32,
     /// 1 when the instrument has a rate gyroscope and `gyro_rad_s` holds its reading for this
-    /// sample, else 0 (the seed's all-accelerometer instrument has none).
+    /// sample, else 0 ([NTU]'s all-accelerometer instrument has none).
     pub gyro_valid: u32,
     /// Three-axis rate gyroscope, body x, y, z, rad/s (appended last: the fields before it keep
     /// their offsets from the gyro-less layout).
@@ -206,7 +206,7 @@ payload!(CalibratedSample, "calibrated", "steadytip.CalibratedSample");
 /// [`CalibratedSample::valid_mask`] bits beyond the six accelerometer axes.
 pub const VALID_MAG: u32 = 1 << 8;
 pub const VALID_TRACKER: u32 = 1 << 9;
-/// Every channel of the seed's instrument (which has no gyroscope).
+/// Every channel of [NTU]'s instrument (which has no gyroscope).
 pub const VALID_ALL: u32 = 0x3f | VALID_MAG | VALID_TRACKER;
 /// The gyroscope's reading is valid (instruments that have one).
 pub const VALID_GYRO: u32 = 1 << 10;
@@ -316,11 +316,6 @@ pub struct TruthSample {
 }
 payload!(TruthSample, "truth", "steadytip.TruthSample");
 
-/// Samples left out at the start of every tip-error figure (run summary, `bench control`,
-/// device emulator): the filters' start-up (the tremor stage's 2 s warm-up and the
-/// estimators' convergence), so that the figures compare.
-pub const TIP_ERROR_WARMUP_SAMPLES: u64 = 6000;
-
 impl TruthSample {
     /// Where the tip should be: the null tip without its tremor — the intent plus the hand's
     /// slow drift, which the surgeon corrects by eye and a tremor canceller must not fight.
@@ -357,6 +352,16 @@ pub struct HealthSample {
     pub motion_limited: u64,
 }
 payload!(HealthSample, "health", "steadytip.HealthSample");
+
+/// The processes of a pipeline, in start order (the instrument last: it sets the pace).
+pub const PROCESSES: [&str; 6] = [
+    "logger",
+    "sensing",
+    "estimation",
+    "tremor",
+    "actuation",
+    "instrument",
+];
 
 /// The channels of the control path and the simulator, in process-graph order.
 pub const CHANNELS: [&str; 6] = ["raw", "calibrated", "state", "intent", "command", "truth"];

@@ -1,8 +1,8 @@
-//! The seed's augmented-state Kalman filter ([NTU], "Augmented State Kalman Filtering"), one
+//! [NTU]'s augmented-state Kalman filter ("Augmented State Kalman Filtering"), one
 //! per world axis: the accelerometer-derived motion and the accelerometer's drifting bias in one
 //! state, so that the bias is estimated instead of integrated.
 //!
-//! State `[u, a, ȧ, b_u, b_a]` with the seed's transition
+//! State `[u, a, ȧ, b_u, b_a]` with [NTU]'s transition
 //!
 //! ```text
 //! u[k+1]   = u + T a + T²/2 ȧ            a  : acceleration, ȧ : jerk, u : velocity
@@ -34,13 +34,13 @@ type V5 = SVector<f64, 5>;
 #[serde(deny_unknown_fields, default)]
 pub struct AugmentedKfConfig {
     /// White acceleration measurement noise per sample, m/s². Default 0.0156: the ADXL-203's
-    /// 22.1 mm/s² with two accelerometers per direction (seed: σ_A = σ_Ai/√2).
+    /// 22.1 mm/s² with two accelerometers per direction ([NTU]: σ_A = σ_Ai/√2).
     pub accel_noise_mps2: f64,
     /// Spectral density of the acceleration state's random walk (ξ_vrw), m/s²/√s: how fast the
     /// hand's acceleration may change. Default 20: a 0.2 m/s², 10 Hz tremor changes its
     /// acceleration at 2π·10·0.2 ≈ 13 m/s³.
     pub accel_rw_mps2_sqrt_s: f64,
-    /// Spectral density of the jerk random walk (ξ_arw), m/s³/√s. Default 0 (the seed's third
+    /// Spectral density of the jerk random walk (ξ_arw), m/s³/√s. Default 0 ([NTU]'s third
     /// motion state, kept for the transition, driven only through `a`).
     pub jerk_rw_mps3_sqrt_s: f64,
     /// Accelerometer bias random walk β (the Allan acceleration random walk), m/s²/√s.
@@ -190,7 +190,7 @@ mod tests {
     #[test]
     fn tremor_recovered_under_quadratic_bias_drift() {
         // 10 Hz, 50 µm tremor (acceleration amplitude 50e-6·(2π·10)² ≈ 0.197 m/s²) measured
-        // with a bias drifting 0.02 + 0.01 t + 0.002 t² m/s² and the seed's white noise.
+        // with a bias drifting 0.02 + 0.01 t + 0.002 t² m/s² and [NTU]'s white noise.
         // Naive integration of the measurement: the bias alone gives ½·0.02·t² = 0.25 m of
         // displacement after 5 s. The filter must keep the velocity error far below the
         // tremor's own velocity amplitude (2π·10·50 µm = 3.1 mm/s) and track the bias.

@@ -2,7 +2,7 @@
 //! configured source (differential accelerometers or a gyroscope), quaternion propagation fused
 //! with TRIAD of gravity and magnetic north in the quaternion Kalman filter, gravity removal in
 //! the world frame, the augmented-state KF per world axis and the tip displacement
-//! `Δp_tip = v T + ^W C_B (Ω × P_tip) T` (the seed's tip-displacement equation, its rotation
+//! `Δp_tip = v T + ^W C_B (Ω × P_tip) T` ([NTU]'s tip-displacement equation, its rotation
 //! term per step), kept in the tremor band by a first-order leak.
 
 use crate::askf::{AugmentedKf, AugmentedKfConfig};
@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RateSource {
-    /// The seed's instrument: integrated angular acceleration of the accelerometer array.
+    /// [NTU]'s instrument: integrated angular acceleration of the accelerometer array.
     Differential,
     /// A rate gyroscope (common IMUs).
     Gyro,
@@ -53,7 +53,7 @@ pub fn differential_orientation_defaults() -> OrientationKfConfig {
         gyro_bias_rw_rad_s_sqrt_s: 0.07,
         // The integration starts from rest: the initial rate is known to the hand's stillness.
         gyro_bias_init_rad_s: 0.05,
-        // Seed figure: σ_A = 22.1/√2 mm/s² for the origin's specific force (two chips per axis).
+        // [NTU]'s figure: σ_A = 22.1/√2 mm/s² for the origin's specific force (two chips per axis).
         accel_noise_mps2: 0.0156,
         // Hand-held tremor and slow motion: ~0.3 m/s² of specific force that is not gravity.
         accel_motion_mps2: 0.3,

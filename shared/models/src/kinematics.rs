@@ -12,19 +12,19 @@
 //!
 //! Six channels, six linear unknowns `[A, Ω̇]` and a quadratic term in `Ω`. Two solutions:
 //!
-//! * **analytic** (the seed's "assume Ω² ≈ 0, solve for Ω̇ analytically"): `[A, Ω̇] = H⁻¹ f`
+//! * **analytic** ([NTU]'s "assume Ω² ≈ 0, solve for Ω̇ analytically"): `[A, Ω̇] = H⁻¹ f`
 //!   with the constant 6 × 6 matrix `H` inverted once; `Ω` is the trapezoidal integral of `Ω̇`.
 //!   Cheap and linear, but the neglected centripetal term is a rate-squared error in `Ω̇` that
 //!   integrates into `Ω`.
-//! * **full** (the seed's Gauss–Newton / Levenberg–Marquardt solve of the nonlinear equations):
+//! * **full** ([NTU]'s Gauss–Newton / Levenberg–Marquardt solve of the nonlinear equations):
 //!   unknowns `[A, Ω_k]` with `Ω̇ = (Ω_k − Ω_{k−1})/T`, the six equations solved by
 //!   Gauss–Newton (square system: Newton steps) or Levenberg–Marquardt (damped, adaptive λ),
 //!   starting from the previous rate. The `1/T` term makes the Jacobian well conditioned at any
 //!   rate, so both converge in one or two steps; the literal three-equation form in `Ω` alone
-//!   (centripetal only) is singular at `Ω = 0` — the seed's "numerical instability".
+//!   (centripetal only) is singular at `Ω = 0` — [NTU]'s "numerical instability".
 //!
 //! Either way `Ω` is an integral of measured `Ω̇` and drifts as a random walk: "high
-//! resolution, drifting" (source 1 of the seed's quaternion filter), which the orientation
+//! resolution, drifting" (source 1 of [NTU]'s quaternion filter), which the orientation
 //! filter's bias state absorbs.
 
 use crate::error::{finite, path, ModelError};
@@ -72,7 +72,7 @@ pub struct KinematicsConfig {
 }
 
 /// Default chip positions: chip 0 (x, z) at the origin, chip 1 (y, z) and chip 2 (x, y) 50 mm
-/// along the instrument axis and 10 mm off it — the slender-instrument constraint of the seed
+/// along the instrument axis and 10 mm off it — [NTU]'s slender-instrument constraint
 /// ("maximized P_ij"): the differential matrix is `diag(r, L, r)`, so the rate about body y has
 /// the 50 mm lever and those about x and z the 10 mm one.
 pub const DEFAULT_ACCEL_POS_BODY_M: [[f64; 3]; 3] = slender_geometry(0.05, 0.01);
@@ -80,7 +80,7 @@ pub const DEFAULT_ACCEL_POS_BODY_M: [[f64; 3]; 3] = slender_geometry(0.05, 0.01)
 /// The default layout with other levers: chip 0 at the origin, chips 1 and 2 `axial_m` along
 /// the instrument axis and `radial_m` off it (on y and on x). The differential matrix is
 /// `diag(r, L, r)`: the rate about body y gets the axial lever, those about x and z the radial
-/// one. With the seed's channel layout (chips sensing x,z / y,z / x,y) no placement gives
+/// one. With [NTU]'s channel layout (chips sensing x,z / y,z / x,y) no placement gives
 /// both transverse axes the axial lever: eliminating the specific force leaves
 /// `Δx = a·Ω̇y − b·Ω̇z`, `Δy = −c·Ω̇x + d·Ω̇z`, `Δz = e·Ω̇x − f·Ω̇y` (a, c axial; b, d, e, f
 /// radial), whose inverse has `a·d/det` in the Ω̇x row and `b·c/det` in the Ω̇y row with
@@ -222,7 +222,7 @@ impl DifferentialKinematics {
         })
     }
 
-    /// The seed's resolution analysis: the 1σ error of `[A, Ω̇]` per sample for white channel
+    /// [NTU]'s resolution analysis: the 1σ error of `[A, Ω̇]` per sample for white channel
     /// noise `sigma_mps2` (covariance `σ² H⁻¹ H⁻ᵀ`), and of the rate `Ω` after `t_s` of
     /// integration (random walk: `σ_Ω̇ · √(t·T)`).
     pub fn resolution(&self, sigma_mps2: f64, t_s: f64) -> ([f64; 3], [f64; 3], [f64; 3]) {
@@ -541,7 +541,7 @@ mod tests {
 
     #[test]
     fn free_running_full_solve_is_unstable_at_high_rate() {
-        // The seed's "numerical instability": solving the full equations on the solver's own
+        // [NTU]'s "numerical instability": solving the full equations on the solver's own
         // integrated rate feeds every rate error δΩ back through the centripetal term, an
         // Ω̇ error of (2|Ω||P|/lever)·δΩ ≈ 2·1.4·0.05/0.01 ≈ 14/s · δΩ: the error grows
         // exponentially (up to ×e^{3.5} from 0.25 s to 0.5 s) instead of linearly as the

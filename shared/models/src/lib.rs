@@ -15,6 +15,7 @@ pub mod calibration;
 pub mod control;
 pub mod error;
 pub mod estimation;
+pub mod files;
 pub mod filters;
 pub mod hysteresis;
 pub mod inertial;
@@ -32,6 +33,7 @@ mod testutil;
 pub use control::{ActuatorModel, Controller, ControllerConfig, ControllerKind};
 pub use error::ModelError;
 pub use estimation::{Estimator, EstimatorConfig};
+pub use files::ModelFiles;
 pub use filters::Butterworth2;
 pub use kalman::CaKalman1;
 pub use manipulator::{Manipulator, ManipulatorConfig};
@@ -87,27 +89,18 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
-    pub fn new(cfg: &PipelineConfig) -> Result<Self, ModelError> {
+    /// With the models of the files `cfg` names, parsed by the caller
+    /// ([`ModelFiles::load`]; `ModelFiles::default()` for a config that names none).
+    pub fn new(cfg: &PipelineConfig, models: &ModelFiles) -> Result<Self, ModelError> {
         cfg.validate()?;
         Ok(Self {
-            sensing: Sensing::new(&cfg.sensing)?,
+            sensing: Sensing::with_calibration(&cfg.sensing, models.calibration.clone())?,
             estimator: Estimator::new(&cfg.estimation)?,
             tremor: TremorFilter::new(&cfg.tremor)?,
-            controller: Controller::new(&cfg.actuation)?,
-        })
-    }
-
-    /// As [`Self::new`], with the parsed `actuation.hysteresis_file` (the caller reads it).
-    pub fn with_actuator_model(
-        cfg: &PipelineConfig,
-        model: Option<&hysteresis::HysteresisModelFile>,
-    ) -> Result<Self, ModelError> {
-        cfg.validate()?;
-        Ok(Self {
-            sensing: Sensing::new(&cfg.sensing)?,
-            estimator: Estimator::new(&cfg.estimation)?,
-            tremor: TremorFilter::new(&cfg.tremor)?,
-            controller: Controller::with_actuator_model(&cfg.actuation, model)?,
+            controller: Controller::with_actuator_model(
+                &cfg.actuation,
+                models.hysteresis.as_ref(),
+            )?,
         })
     }
 
@@ -189,8 +182,8 @@ mod tests {
     #[test]
     fn pipeline_runs_and_is_deterministic() {
         let cfg = PipelineConfig::default();
-        let mut a = Pipeline::new(&cfg).unwrap();
-        let mut b = Pipeline::new(&cfg).unwrap();
+        let mut a = Pipeline::new(&cfg, &ModelFiles::default()).unwrap();
+        let mut b = Pipeline::new(&cfg, &ModelFiles::default()).unwrap();
         for k in 0..3000 {
             let r = raw(k);
             let (ca, sa, ia, ma) = a.step(&r);
@@ -216,17 +209,19 @@ mod tests {
         assert!(toml::from_str::<PipelineConfig>("[tremor]\ncutof_hz = 3.0\n").is_err());
         let cfg: PipelineConfig = toml::from_str("[tremor]\ncutoff_hz = -1.0\n").unwrap();
         assert_eq!(
-            Pipeline::new(&cfg).unwrap_err().to_string(),
+            Pipeline::new(&cfg, &ModelFiles::default())
+                .unwrap_err()
+                .to_string(),
             "tremor.cutoff_hz: must be > 0 and below the Nyquist rate (got -1)"
         );
         let cfg: PipelineConfig =
             toml::from_str("[actuation.manipulator]\nstroke_m = -1.0\n").unwrap();
-        assert!(Pipeline::new(&cfg)
+        assert!(Pipeline::new(&cfg, &ModelFiles::default())
             .unwrap_err()
             .to_string()
             .starts_with("actuation.manipulator.stroke_m:"));
         let cfg: PipelineConfig = toml::from_str("[tremor]\nrate_hz = 1000.0\n").unwrap();
-        assert!(Pipeline::new(&cfg)
+        assert!(Pipeline::new(&cfg, &ModelFiles::default())
             .unwrap_err()
             .to_string()
             .starts_with("tremor.rate_hz:"));

@@ -3,8 +3,8 @@
 //! [NTU] ("Manipulator Design", "Manipulator Kinematics", "Workspace Analysis"): one piezo
 //! stack per leg, 12.5 µm stroke, 9.4× motion amplification (leg travel > 100 µm), modelled as
 //! a Lee & Shah RS-type parallel mechanism with a closed-form inverse and no internal
-//! singularity; workspace X_max = Y_max = 650 µm, Z_max = 100 µm, tremor space ⌀50 µm. The
-//! seed gives no dimensions, so this is the mechanism in its simplest exact form:
+//! singularity; workspace X_max = Y_max = 650 µm, Z_max = 100 µm, tremor space ⌀50 µm.
+//! [NTU] gives no dimensions, so this is the mechanism in its simplest exact form:
 //!
 //! - leg `i` (direction `θ_i` around the tool axis, 120° apart) carries a joint at radius
 //!   `r = joint_radius_m` that moves along the tool axis by `d_i = A·e_i` (`e_i` the stack's
@@ -21,8 +21,8 @@
 //! `d_i = c + r(p cos θ_i + q sin θ_i)`.
 //!
 //! Tilting multiplies leg travel by `L/r` at the tip, so the lateral workspace is far larger
-//! than the axial one. The defaults (r = 8 mm, L = 45.15 mm, inside the seed's ⌀22 × 58 mm
-//! body) make the lateral workspace at neutral height contain a ⌀650 µm disc (the seed's
+//! than the axial one. The defaults (r = 8 mm, L = 45.15 mm, inside [NTU]'s ⌀22 × 58 mm
+//! body) make the lateral workspace at neutral height contain a ⌀650 µm disc ([NTU]'s
 //! X_max = Y_max = 650 µm, read as the extent, like its Z_max = 100 µm, which is the 117.5 µm
 //! leg travel) and the axial travel 117.5 µm.
 
@@ -34,9 +34,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ManipulatorConfig {
-    /// Flexure amplification from stack extension to leg travel (seed: 9.4×).
+    /// Flexure amplification from stack extension to leg travel ([NTU]: 9.4×).
     pub amplification: f64,
-    /// Full stroke of one piezo stack over the whole drive range, m (seed: 12.5 µm).
+    /// Full stroke of one piezo stack over the whole drive range, m ([NTU]: 12.5 µm).
     pub stroke_m: f64,
     /// Drive voltage that produces the full stroke; the drive range is `0..volts_per_stroke`.
     pub volts_per_stroke: f64,

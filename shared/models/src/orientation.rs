@@ -5,7 +5,7 @@
 //!
 //! Conventions (used everywhere in this module):
 //! * a quaternion is `[w, x, y, z]`, Hamilton product, unit norm, and rotates **body → world**
-//!   (`v_world = q ⊗ v_body ⊗ q*`), i.e. it is the seed's `^W C_B`;
+//!   (`v_world = q ⊗ v_body ⊗ q*`), i.e. it is [NTU]'s `^W C_B`;
 //! * the world frame of TRIAD is North-West-Up: z opposite to gravity, x towards the horizontal
 //!   component of the magnetic field (magnetic north), y = z × x;
 //! * the accelerometer reports specific force, which at rest points **up** (+g along world z).
@@ -90,7 +90,7 @@ pub fn quat_angle_between(a: &Quat, b: &Quat) -> f64 {
     norm3(&quat_to_rotvec(&quat_mul(&quat_conj(a), b)))
 }
 
-/// The seed's quaternion propagation over one step with constant body rate:
+/// [NTU]'s quaternion propagation over one step with constant body rate:
 /// `q[k+1] = F[k] q[k]`, `F = cos(|θ|/2) I + sin(|θ|/2)/|θ| Θ̃`, `θ = Ω T`, which is the same as
 /// `q ⊗ exp(θ/2)` with the body-frame increment on the right.
 pub fn propagate(q: &Quat, omega_body_rad_s: &[f64; 3], dt_s: f64) -> Quat {
@@ -103,7 +103,7 @@ pub fn propagate(q: &Quat, omega_body_rad_s: &[f64; 3], dt_s: f64) -> Quat {
     quat_normalize(&p).unwrap_or(*q)
 }
 
-/// Direction-cosine matrix `^W C_B` of `q` (the seed's matrix), row-major: `v_w = C v_b`.
+/// Direction-cosine matrix `^W C_B` of `q` ([NTU]'s matrix), row-major: `v_w = C v_b`.
 pub fn quat_to_dcm(q: &Quat) -> [[f64; 3]; 3] {
     let [w, x, y, z] = *q;
     [
@@ -170,7 +170,7 @@ pub fn dcm_to_quat(c: &[[f64; 3]; 3]) -> Quat {
     }
 }
 
-/// The seed's TRIAD: attitude from two non-collinear vectors measured in the body frame, the
+/// [NTU]'s TRIAD: attitude from two non-collinear vectors measured in the body frame, the
 /// specific force (gravity reaction, points up at rest) and the magnetic field.
 ///
 /// `z_B = f/|f|` (up), `y_B = z_B × N_B / |z_B × N_B|` (west), `x_B = y_B × z_B` (north); the
@@ -352,7 +352,7 @@ pub struct OrientationOutput {
     pub flags: u32,
 }
 
-/// The seed's quaternion Kalman filter: gyro rate drives the quaternion (source 1, high
+/// [NTU]'s quaternion Kalman filter: gyro rate drives the quaternion (source 1, high
 /// resolution, drifting), the TRIAD attitude from gravity and magnetic north corrects it
 /// (source 2, noisy, non-drifting).
 ///
@@ -540,7 +540,7 @@ impl OrientationKf {
         // The gravity model is wrong by the motion's own specific force; |f| − g is its part
         // along gravity, seen sample by sample.
         // Rotation about a point a lever arm r away adds centripetal |ω|²r and tangential |ω̇|r
-        // (seed: "rotation-induced accelerations"); ω̇ from the last two gyro samples.
+        // ([NTU]: "rotation-induced accelerations"); ω̇ from the last two gyro samples.
         let w = Vector3::from(self.last_gyro_rad_s) - self.bias_rad_s;
         let w_dot = self.prev_gyro_rad_s.map_or(0.0, |p| {
             (Vector3::from(self.last_gyro_rad_s) - Vector3::from(p)).norm() / dt_s.max(1e-6)

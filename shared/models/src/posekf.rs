@@ -8,7 +8,7 @@
 //! is rotated into the world frame by the current handle orientation estimate.
 //!
 //! **Why six small filters are the 15-state filter, exactly.** A is block-diagonal, H picks one
-//! state of each block, and the seed's R and Q are diagonal (`R = diag(r)`, `Q = 10⁻¹·I`). Then
+//! state of each block, and [Micron]'s R and Q are diagonal (`R = diag(r)`, `Q = 10⁻¹·I`). Then
 //! a block-diagonal prior covariance stays block-diagonal through prediction (`A P Aᵀ + Q`) and
 //! through the update (`S = H P Hᵀ + R` is diagonal, so `K = P Hᵀ S⁻¹` has one non-zero row
 //! block per column, and `(I − K H) P` keeps the blocks apart): the 15×15 recursion is six
@@ -16,10 +16,10 @@
 //! test `per_axis_split_equals_full_15_state_form` runs both side by side. A missing
 //! measurement component is a removed row of H, which in the split form is one axis coasting.
 //!
-//! **Euler angles.** As in the seed, world-frame angles `R = Rz(θ_z)·Ry(θ_y)·Rx(θ_x)`
+//! **Euler angles.** As in [Micron], world-frame angles `R = Rz(θ_z)·Ry(θ_y)·Rx(θ_x)`
 //! (nalgebra's roll–pitch–yaw). The innovation is wrapped to (−π, π] and the angle state kept
 //! there, so a measurement crossing ±π is a small step, not a 2π one. The representation is
-//! singular at θ_y = ±90°; the seed accepts that because the instrument only tilts 10–20°
+//! singular at θ_y = ±90°; [Micron] accepts that because the instrument only tilts 10–20°
 //! during an operation.
 //!
 //! Units: positions m, angles rad; the process variances are per step, so they are tied to
@@ -33,15 +33,15 @@ use std::f64::consts::PI;
 
 /// Noise model of one 15-state filter (`[estimation.pose_kf]`).
 ///
-/// The seed sets `Q = 10⁻¹·I₁₅` and `R = diag(10⁻³, 10⁻³, 10⁻², 10⁻³, 10⁻³, 10⁻²)` (OCR of
+/// [Micron] sets `Q = 10⁻¹·I₁₅` and `R = diag(10⁻³, 10⁻³, 10⁻², 10⁻³, 10⁻³, 10⁻²)` (OCR of
 /// "[103,10% 102,103,103 10?]": the third and sixth exponents are not legible with certainty)
 /// in the units of its tracker output, which the paper does not state (ASAP reports mm).
 /// Read in mm and rad, the position entries make `Q_pp / R = 100`: the position gain is ≈ 1
-/// and the filter passes the tracker noise through untouched. So the defaults keep the
-/// seed's *structure* (diagonal Q and R) and take the values from this instrument: R from the
+/// and the filter passes the tracker noise through untouched. So the defaults keep
+/// [Micron]'s *structure* (diagonal Q and R) and take the values from this instrument: R from the
 /// tracker's noise, Q from the diagonal of the white-jerk (position) and white-angular-
-/// acceleration (orientation) models at 2 kHz. [`PoseKfConfig::seed_literal`] is the
-/// seed's numbers in mm/rad, for comparison.
+/// acceleration (orientation) models at 2 kHz. [`PoseKfConfig::seed_literal`] is
+/// [Micron]'s numbers in mm/rad, for comparison.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PoseKfConfig {
@@ -74,7 +74,7 @@ impl Default for PoseKfConfig {
 }
 
 impl PoseKfConfig {
-    /// The seed's Q = 10⁻¹·I and R = 10⁻³ (positions, read in mm², and angles, read in rad²)
+    /// [Micron]'s Q = 10⁻¹·I and R = 10⁻³ (positions, read in mm², and angles, read in rad²)
     /// converted to m and rad. The legible exponents are used for all axes: 10⁻³.
     pub fn seed_literal() -> Self {
         let mm2 = 1e-6;

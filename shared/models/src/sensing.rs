@@ -95,27 +95,7 @@ impl SensingConfig {
         non_zero(&path(s, "temp_scale_v_per_c"), self.temp_scale_v_per_c)?;
         positive(&path(s, "accel_range_mps2"), self.accel_range_mps2)?;
         positive(&path(s, "gyro_range_rad_s"), self.gyro_range_rad_s)?;
-        if self.calibration_file.is_some() {
-            self.load_calibration_in(s)?;
-        }
         Ok(())
-    }
-
-    /// Reads and checks `calibration_file` (`None` when it is not set).
-    pub fn load_calibration(&self) -> Result<Option<Calibration>, ModelError> {
-        self.load_calibration_in("sensing")
-    }
-
-    fn load_calibration_in(&self, s: &str) -> Result<Option<Calibration>, ModelError> {
-        let Some(f) = &self.calibration_file else {
-            return Ok(None);
-        };
-        let field = path(s, "calibration_file");
-        let text = std::fs::read_to_string(f)
-            .map_err(|e| ModelError::invalid(&field, format!("cannot read {f}: {e}")))?;
-        Calibration::from_toml(f, &text)
-            .map(Some)
-            .map_err(|e| ModelError::invalid(&field, e.to_string()))
     }
 }
 
@@ -130,15 +110,20 @@ pub struct Sensing {
 }
 
 impl Sensing {
-    /// Builds the stage; reads `cfg.calibration_file` if set (the only I/O, once, here).
+    /// With the nominal numbers of `cfg`. Refuses a config naming a `calibration_file`: the
+    /// shell must load it ([`crate::files::calibration`]) and call [`Self::with_calibration`].
     pub fn new(cfg: &SensingConfig) -> Result<Self, ModelError> {
-        cfg.validate()?;
-        let cal = cfg.load_calibration()?;
-        Self::with_calibration(cfg, cal)
+        if let Some(f) = &cfg.calibration_file {
+            return Err(ModelError::invalid(
+                "sensing.calibration_file",
+                format!("{f}: the file must be loaded by the caller (Sensing::with_calibration)"),
+            ));
+        }
+        Self::with_calibration(cfg, None)
     }
 
-    /// Builds the stage with an already loaded calibration (`None`: the nominal numbers of
-    /// `cfg`); `cfg.calibration_file` is ignored.
+    /// With the parsed `calibration_file` (`None`: the nominal numbers of `cfg`); the file name
+    /// itself is not used.
     pub fn with_calibration(
         cfg: &SensingConfig,
         cal: Option<Calibration>,

@@ -8,8 +8,8 @@ use steadytip_contract::{
     flags, CalibratedSample, Header, IntentSample, RawSample, StateSample, STAGES,
 };
 use steadytip_models::{
-    Controller, ControllerConfig, Estimator, EstimatorConfig, FilterKind, Pipeline, PipelineConfig,
-    Sensing, SensingConfig, TremorConfig, TremorFilter,
+    Controller, ControllerConfig, Estimator, EstimatorConfig, FilterKind, ModelFiles, Pipeline,
+    PipelineConfig, Sensing, SensingConfig, TremorConfig, TremorFilter,
 };
 
 const BAD: u32 = flags::INVALID_INPUT | flags::STALE_INPUT;
@@ -290,7 +290,7 @@ proptest! {
     ) {
         let mut cfg = PipelineConfig::default();
         cfg.tremor.filter = kind;
-        let mut p = Pipeline::new(&cfg).unwrap();
+        let mut p = Pipeline::new(&cfg, &ModelFiles::default()).unwrap();
         for k in 0..50 {
             p.step(&good_raw(k));
         }

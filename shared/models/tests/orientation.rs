@@ -75,7 +75,7 @@ fn quaternion_algebra_round_trips() {
         assert!((a - b).abs() < 1e-12, "{back:?}");
     }
     assert!(quat_angle_between(&dcm_to_quat(&quat_to_dcm(&q)), &q) < 1e-12);
-    // Seed's propagation: constant rate for 1 s in 100 steps = one rotation by ω·1 s.
+    // [NTU]'s propagation: constant rate for 1 s in 100 steps = one rotation by ω·1 s.
     let w = [0.2, 0.5, -0.7];
     let mut p = q;
     for _ in 0..100 {

@@ -25,10 +25,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::PathBuf;
-use steadytip_contract::TruthSample;
+use steadytip_contract::{TruthSample, RATE_HZ};
+use steadytip_evaluate::tip::{warmup_s, TipError, WARMUP_SAMPLES};
 use steadytip_fit::{fit, FitOptions};
 use steadytip_models::hysteresis::{ErrorStats, HysteresisModelFile, ModelKind};
-use steadytip_models::{ControllerKind, Pipeline, PipelineConfig};
+use steadytip_models::{ControllerKind, ModelFiles, Pipeline, PipelineConfig};
 use steadytip_sim::{scenarios, Instrument, SimConfig};
 
 #[derive(clap::Args, Clone)]
@@ -39,8 +40,9 @@ pub struct ControlArgs {
     /// Seconds simulated per task and controller (2 kHz), warm-up included.
     #[arg(long, default_value_t = 20.0)]
     pub duration: f64,
-    /// Seconds excluded from scoring at the start (filters converge; tremor warm-up is 2 s).
-    #[arg(long, default_value_t = 3.0)]
+    /// Seconds excluded from scoring at the start (filters converge; tremor warm-up is 2 s);
+    /// the default is the run summary's warm-up, so that the figures compare.
+    #[arg(long, default_value_t = WARMUP_SAMPLES as f64 / RATE_HZ)]
     pub warmup: f64,
     /// Seed of the simulator (hand motion, noise), the same for every controller.
     #[arg(long, default_value_t = 1)]
@@ -252,7 +254,7 @@ pub struct Report {
     /// `--vs-run`: the multi-process run of the first task against the in-process bench.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub vs_run: Option<VsRun>,
-    /// Clamped task with feedback only: the seed's "clamped (no tremor)" floor (1.4 µm).
+    /// Clamped task with feedback only: [Micron]'s "clamped (no tremor)" floor (1.4 µm).
     pub floor_rms_um: Option<f64>,
     /// Identification of the simulated stack: RMSE of the fitted model on held-back data, µm.
     pub hysteresis: String,
@@ -405,10 +407,7 @@ pub fn fit_stack(
 }
 
 struct Acc {
-    err2: f64,
-    err_int2: f64,
-    max: f64,
-    n: usize,
+    tip: TipError,
     sat: usize,
     err_seg: [Vec<f64>; 3],
     hand_seg: [Vec<f64>; 3],
@@ -420,10 +419,7 @@ struct Acc {
 impl Acc {
     fn new() -> Self {
         Self {
-            err2: 0.0,
-            err_int2: 0.0,
-            max: 0.0,
-            n: 0,
+            tip: TipError::default(),
             sat: 0,
             err_seg: Default::default(),
             hand_seg: Default::default(),
@@ -434,17 +430,11 @@ impl Acc {
     }
 
     fn add(&mut self, t: &TruthSample, saturated: bool) {
-        let mut e2 = 0.0;
+        self.tip.add(t);
         for (a, intended) in t.intended_pos_m().into_iter().enumerate() {
-            let e = t.tip_pos_m[a] - intended;
-            e2 += e * e;
-            self.err_int2 += (t.tip_pos_m[a] - t.intent_pos_m[a]).powi(2);
-            self.err_seg[a].push(e);
+            self.err_seg[a].push(t.tip_pos_m[a] - intended);
             self.hand_seg[a].push(t.tremor_m[a]);
         }
-        self.err2 += e2;
-        self.max = self.max.max(e2.sqrt());
-        self.n += 1;
         self.sat += usize::from(saturated);
         if self.err_seg[0].len() == SEG {
             for a in 0..3 {
@@ -484,8 +474,12 @@ fn run_one(
     let mut cfg = base.clone();
     cfg.actuation.controller = kind;
     cfg.actuation.hysteresis_file = None;
-    let mut pipe =
-        Pipeline::with_actuator_model(&cfg, model).map_err(|e| CliError::Usage(e.to_string()))?;
+    let models = ModelFiles {
+        calibration: steadytip_models::files::calibration(&cfg.sensing)
+            .map_err(|e| CliError::Usage(e.to_string()))?,
+        hysteresis: model.cloned(),
+    };
+    let mut pipe = Pipeline::new(&cfg, &models).map_err(|e| CliError::Usage(e.to_string()))?;
     let n = (args.duration * 2000.0).round() as u64;
     let warm = (args.warmup * 2000.0).round() as u64;
     let mut acc = Acc::new();
@@ -507,18 +501,18 @@ fn run_one(
             pb.inc(2000);
         }
     }
-    let m = acc.n.max(1) as f64;
+    let m = acc.tip.samples.max(1) as f64;
     let atten =
         (acc.segs > 0 && acc.p_hand > 1e-30).then(|| 10.0 * (acc.p_err / acc.p_hand).log10());
     Ok(Row {
         task: task.to_string(),
         controller: kind.name().to_string(),
-        rms_um: (acc.err2 / m).sqrt() * 1e6,
-        max_um: acc.max * 1e6,
+        rms_um: acc.tip.tip_rms_um().unwrap_or(0.0),
+        max_um: acc.tip.max_m * 1e6,
         reduction_vs_uncompensated_pct: None,
         reduction_vs_feedback_pct: None,
         attenuation_10hz_db: atten,
-        rms_vs_intent_um: (acc.err_int2 / m).sqrt() * 1e6,
+        rms_vs_intent_um: acc.tip.tip_vs_intent_rms_um().unwrap_or(0.0),
         saturated_pct: 100.0 * acc.sat as f64 / m,
         breakdown: bd.map(|b| b.finish()),
     })
@@ -599,7 +593,7 @@ fn vs_run(
             CliError::Failed(format!(
                 "{}: no {name} (is the run shorter than the summary's {} s warm-up?)",
                 summary.display(),
-                summary_warmup_s()
+                warmup_s()
             ))
         })
     };
@@ -607,7 +601,7 @@ fn vs_run(
     let run_vs_intent = field("tip_error_vs_intent_rms_um")?;
     // The summary scores after its warm-up; score the bench the same way.
     let mut a = args.clone();
-    a.warmup = summary_warmup_s();
+    a.warmup = warmup_s();
     let row = run_one(
         task,
         ControllerKind::Predictive,
@@ -629,11 +623,6 @@ fn vs_run(
     })
 }
 
-/// The run summary's warm-up (its tip-error figures start there), s.
-fn summary_warmup_s() -> f64 {
-    steadytip_launcher::summary::WARMUP_SAMPLES as f64 / steadytip_contract::RATE_HZ
-}
-
 /// The largest multi-process vs in-process disagreement the bench accepts, %.
 pub const VS_RUN_TOLERANCE_PCT: f64 = 10.0;
 
@@ -644,10 +633,10 @@ pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
             args.warmup, args.duration
         )));
     }
-    if args.vs_run && args.duration <= summary_warmup_s() + 1.0 {
+    if args.vs_run && args.duration <= warmup_s() + 1.0 {
         return Err(CliError::Usage(format!(
             "--vs-run: --duration must exceed the run summary's warm-up ({} s) by at least 1 s (got {})",
-            summary_warmup_s(),
+            warmup_s(),
             args.duration
         )));
     }

@@ -4,7 +4,7 @@
 //! (open loop: the manipulator stays at neutral, which does not change the handle's motion),
 //! one seed, so every filter sees the same samples. Beside the stage, the same samples feed
 //! the inertial chain with each differential solver (analytic Ω² ≈ 0, Gauss–Newton,
-//! Levenberg–Marquardt) and with the simulator's rate gyroscope (the seed's conventional 3G-3A
+//! Levenberg–Marquardt) and with the simulator's rate gyroscope ([NTU]'s conventional 3G-3A
 //! IMU: `sim.imu.gyro`, its white noise set by `--gyro-noise-deg-s`, read through the sensing
 //! stage like every other channel), and the plain alternatives:
 //! TRIAD alone, pure integration of the differential rate from the true initial attitude, the
@@ -18,7 +18,7 @@
 //! Without `--calibration` the simulator's deterministic sensor errors that a calibration
 //! removes (bias/scale, cross-axis, non-linearity, misalignment, hard/soft iron) are switched
 //! off and the sensing stage uses the nominal numbers: the figures are then those of a
-//! calibrated instrument with the seed's stochastic errors (white noise, random walk, bias
+//! calibrated instrument with [NTU]'s stochastic errors (white noise, random walk, bias
 //! instability), temperature drift and quantisation. With `--calibration FILE` every effect
 //! is on and the sensing stage loads the file (`steadytip calibrate`).
 
@@ -38,7 +38,7 @@ use steadytip_models::orientation::{
 use steadytip_models::posekf::{
     actuator_input_world, input_matrix, measurement, PoseKf, PoseKfConfig,
 };
-use steadytip_models::{Estimator, Manipulator, Pipeline, PipelineConfig, Sensing};
+use steadytip_models::{Estimator, Manipulator, ModelFiles, Pipeline, PipelineConfig, Sensing};
 use steadytip_sim::{scenarios, Instrument, SimConfig};
 
 #[derive(clap::Args)]
@@ -58,7 +58,7 @@ pub struct EstimationArgs {
     /// Scenario (hold, pointing, tracing, clamped, …).
     #[arg(long, default_value = "hold")]
     pub scenario: String,
-    /// White noise of the conventional IMU's rate gyros, °/s per 2 kHz sample (seed: Tokin
+    /// White noise of the conventional IMU's rate gyros, °/s per 2 kHz sample ([NTU]: Tokin
     /// CG-L43D in the 3G-3A IMU, 1.41 °/s).
     #[arg(long, default_value_t = 1.41)]
     pub gyro_noise_deg_s: f64,
@@ -80,8 +80,8 @@ pub struct EstimationArgs {
     pub ideal_piezo: bool,
     /// Accelerometer levers in mm, for the simulator and the stage alike (chips at the origin
     /// and AXIAL along the instrument axis, RADIAL off it; default 50 10): the geometry of the
-    /// resolution table. `82.9 20.3` are the levers the seed's table implies (its "seed
-    /// lever" column).
+    /// resolution table. `82.9 20.3` are the levers [NTU]'s table implies (the output's
+    /// "seed lever" column).
     #[arg(long, num_args = 2, value_names = ["AXIAL", "RADIAL"])]
     pub levers_mm: Option<Vec<f64>>,
 }
@@ -145,7 +145,7 @@ pub struct ResolutionRow {
     pub seed_3g3a_deg_s: f64,
     pub seed_6a_deg_s: f64,
     pub seed_improvement: f64,
-    /// The lever that gives the seed's 6A figure with this noise and rate (√2·σ_A·T/σ), m.
+    /// The lever that gives [NTU]'s 6A figure with this noise and rate (√2·σ_A·T/σ), m.
     pub seed_lever_m: f64,
 }
 
@@ -392,7 +392,8 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
             handle_rate_rms_deg_s: 0.0,
         }
     };
-    let mut sensing = Sensing::new(&pcfg.sensing).map_err(|e| e.to_string())?;
+    let cal = steadytip_models::files::calibration(&pcfg.sensing).map_err(|e| e.to_string())?;
+    let mut sensing = Sensing::with_calibration(&pcfg.sensing, cal).map_err(|e| e.to_string())?;
     let mut stage = Estimator::new(&pcfg.estimation).map_err(|e| e.to_string())?;
     let rate_hz = pcfg.estimation.rate_hz;
     let tip_body = pcfg.estimation.tip_offset_body_m;
@@ -588,7 +589,7 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     };
     let (_, ang_sigma, _) = kin.resolution(white, 1.0);
 
-    // The seed's table compares the two IMUs' angular sensing resolution: what one sample
+    // [NTU]'s table compares the two IMUs' angular sensing resolution: what one sample
     // resolves. A gyro reads the rate itself, to its white noise; the all-accelerometer IMU
     // reads Ω̇, whose integration resolves a rate change over one sample to σ_Ω̇·T (it then
     // walks: the fused rate error is the body-rate table above). Measured: the std of each
@@ -773,8 +774,8 @@ struct PoseFigures {
 
 /// The closed-loop tracker-pose comparison: the pipeline (its configured stage drives the
 /// controller) on the simulator, and beside it, on the same calibrated samples, the CA stage,
-/// the seed-15-state stage (u = 0), the seed filters with eq. 13's actuator input, and the
-/// seed's literal Q and R.
+/// [Micron]'s 15-state stage (u = 0), the same filters with eq. 13's actuator input, and
+/// [Micron]'s literal Q and R.
 ///
 /// Truth is that of the sample the tracker saw (`sim.tracker.latency_samples` back), so the
 /// figures are the filters' own errors, not the tracker's age. Velocities: central
@@ -797,7 +798,8 @@ fn pose_figures(
     let n = (args.pose_duration * rate_hz).round() as u64;
     let warm = (args.warmup * rate_hz).round() as u64;
     let mut inst = Instrument::new(sim).map_err(|e| e.to_string())?;
-    let mut pipe = Pipeline::new(pcfg).map_err(|e| e.to_string())?;
+    let mut pipe = Pipeline::new(pcfg, &ModelFiles::load(pcfg).map_err(|e| e.to_string())?)
+        .map_err(|e| e.to_string())?;
     let with = |f: TrackerFilter| {
         let mut c = pcfg.estimation.clone();
         c.tracker_filter = f;
@@ -807,7 +809,7 @@ fn pose_figures(
     let mut seed_stage = with(TrackerFilter::Seed15State)?;
     let kf = |c: &PoseKfConfig| PoseKf::new(dt, c, "bench.pose_kf").map_err(|e| e.to_string());
     let literal = PoseKfConfig::seed_literal();
-    // (tip, handle) pairs driven with the actuator input: the stage's tuning, the seed's.
+    // (tip, handle) pairs driven with the actuator input: the stage's tuning, [Micron]'s.
     let mut with_u = [
         (kf(&pcfg.estimation.pose_kf)?, kf(&pcfg.estimation.pose_kf)?),
         (kf(&literal)?, kf(&literal)?),

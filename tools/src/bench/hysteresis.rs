@@ -12,16 +12,16 @@
 //!    (`control::identification_record`, `control::fit_stack`): linear, mpi (rate
 //!    independent) and rdpi (rate dependent), fitted on the first 3/4, validated on the last.
 //! 2. **Tracking**: a desired extension that is not the training drive nor shaped like it —
-//!    four sinusoids whose frequencies wander (1, 4, 7 and 10 Hz; the 10 Hz one across the
-//!    seed's 8–12 Hz tremor band) and whose amplitudes swell and fade, centred in the
+//!    four sinusoids whose frequencies wander (1, 4, 7 and 10 Hz; the 10 Hz one across
+//!    [NTU]'s 8–12 Hz tremor band) and whose amplitudes swell and fade, centred in the
 //!    extension range the training record covered and spanning 80 % of it (6.8 µm p-p on the
-//!    default stack; the seed's 11.1 µm — its 1.02 µm rmse is 9.2 % of p-p — would run the
+//!    default stack; [NTU]'s 11.1 µm — its 1.02 µm rmse is 9.2 % of p-p — would run the
 //!    12.5 µm stack into its hard stop), faded in from the rest extension.
 //!    Each model's inverse computes the drive from the target (looking ahead by the model's
 //!    delay), the drive goes through the plant, and the extension is scored against the
 //!    target after a 1 s settle: rmse and max error, µm and % of the target's p-p.
 //!
-//! "No model" is the fitted linear gain's inverse (the seed's "without model").
+//! "No model" is the fitted linear gain's inverse ([NTU]'s "without model").
 
 use crate::bench::control::{fit_stack, identification_record, sim_config};
 use crate::CliError;
@@ -97,7 +97,7 @@ pub struct Report {
     pub creep: bool,
     /// Peak-to-peak of the desired extension over the scored span, µm.
     pub target_pp_um: f64,
-    /// The seed's (its no-model rmse over its percentage), µm.
+    /// [NTU]'s peak-to-peak (its no-model rmse over its percentage), µm.
     pub seed_pp_um: f64,
     pub lines: Vec<Line>,
 }
@@ -108,10 +108,10 @@ const SEED: [(&str, f64, f64, f64, f64); 3] = [
     ("rate-independent", 0.31, 2.8, 0.89, 8.0),
     ("rate-dependent", 0.15, 1.4, 0.59, 5.3),
 ];
-/// The seed's peak-to-peak, from its no-model line: 1.02 µm is 9.2 % of it (11.1 µm).
+/// [NTU]'s peak-to-peak, from its no-model line: 1.02 µm is 9.2 % of it (11.1 µm).
 pub const SEED_PP_UM: f64 = 1.02 / 0.092;
 /// Fraction of the extension range the identification record covered that the test spans:
-/// the seed's 11.1 µm would run the 12.5 µm stack into its hard stops and beyond what the
+/// [NTU]'s 11.1 µm would run the 12.5 µm stack into its hard stops and beyond what the
 /// training record taught any model; the percentages of p-p are what compares.
 const TEST_SPAN_OF_TRAINED: f64 = 0.8;
 const RATE_HZ: f64 = 2000.0;

@@ -21,12 +21,12 @@ pub enum BenchCmd {
     Control(control::ControlArgs),
     /// Estimation in the simulator against truth: orientation error of every filter
     /// (quaternion KF on differential or 3-gyro rate, TRIAD, pure integration, tracker), body
-    /// rate per source, the seed's angular-resolution table (6A vs 3G-3A), tip displacement.
+    /// rate per source, [NTU]'s angular-resolution table (6A vs 3G-3A), tip displacement.
     Estimation(estimation::EstimationArgs),
     /// [NTU]'s hysteresis tracking table on the simulator's piezo stack: identify a
     /// rate-independent (mpi) and a rate-dependent (rdpi) model open loop, then track
     /// multi-frequency non-stationary sinusoids with no model, each inverse; rmse and max
-    /// error in µm and % of p-p beside the seed's.
+    /// error in µm and % of p-p beside [NTU]'s.
     Hysteresis(hysteresis::HysteresisArgs),
 }
 

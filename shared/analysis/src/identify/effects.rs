@@ -324,7 +324,7 @@ pub fn drift(ctx: &Context) -> Candidate {
 
 /// Another column `z` (a temperature, another axis or channel): `z`, its curvature
 /// `(z − z̄)²` and its products with each input `(z − z̄)·u` — an offset and a gain that depend
-/// on `z`, as temperature changes a sensor's bias and scale factor and as the seed's
+/// on `z`, as temperature changes a sensor's bias and scale factor and as [NTU]'s
 /// phenomenological cross-axis model makes bias quadratic in the other axes and the scale
 /// factor depend on the normal axis.
 pub fn coupling(ctx: &Context, name: &str, x: &[f64], inputs: &[(&str, &[f64])]) -> Candidate {

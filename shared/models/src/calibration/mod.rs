@@ -14,7 +14,7 @@
 //! bias_v = [6 × V]                 # B  = (V₊g + V₋g)/2
 //! scale_v_per_g = [6 × V/g]        # SF = (V₊g − V₋g)/2
 //!
-//! [phenomenological]               # optional: seed's cross-axis model, per channel c
+//! [phenomenological]               # optional: [NTU]'s cross-axis model, per channel c
 //! bias_v = [6]                     # B_c
 //! inplane_v_per_g = [6]            # g_c(u_o) = inplane_v_per_g·u_o + inplane_v_per_g2·u_o²
 //! inplane_v_per_g2 = [6]
@@ -39,7 +39,7 @@
 //! The phenomenological model of channel `c` is
 //! `A_c = (V_c − B_c − g_c(u_o) − h_c(u_n)) / SF_c(u_n) · g`, where `u_o` is the other in-plane
 //! axis of the same chip and `u_n` the chip normal, both in g from the **linear** calibration
-//! (the seed writes them in the other axes' volts; at ≈ 1 V/g that is the same number): `u_o`
+//! ([NTU] writes them in the other axes' volts; at ≈ 1 V/g that is the same number): `u_o`
 //! is the linear value of the chip's sibling channel (`c ^ 1`), `u_n` the mean of the two
 //! channels (on the other chips) that sense the normal axis. If an input channel is invalid its
 //! partner sensing the same axis is used; with none, the channel is invalid.
@@ -74,7 +74,7 @@ pub struct LinearCal {
     pub scale_v_per_g: [f64; 6],
 }
 
-/// The seed's phenomenological model, per channel (see the module docs).
+/// [NTU]'s phenomenological model, per channel (see the module docs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct PhenCal {

@@ -80,7 +80,7 @@ pub struct FeedforwardConfig {
     pub kp_s: f64,
     pub ki: f64,
     pub kd_s2: f64,
-    /// Aggressiveness α of eq. 18: `d = d_fb + α·d_ff`. The seed leaves it to the operator;
+    /// Aggressiveness α of eq. 18: `d = d_fb + α·d_ff`. [Micron] leaves it to the operator;
     /// default 0.75: on `steadytip bench control` the feedback + feedforward error is lowest
     /// at α = 0.7–0.8 on every seed (1–3) and task (hold, pointing, tracing) tried, 15–20 %
     /// below α = 1 (the feedback already answers part of what the feedforward cancels).

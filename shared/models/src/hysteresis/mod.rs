@@ -17,7 +17,7 @@
 //!   below and above the operating point give the asymmetry a symmetric play superposition
 //!   cannot.
 //! - **rate-dependent PI** (`rdpi`): the play weights are linear in the actuation rate,
-//!   `w_i(ρ) = w_i + c_i ρ`, `ρ = |u̇|` in V/s (the seed writes it for the cumulative weights
+//!   `w_i(ρ) = w_i + c_i ρ`, `ρ = |u̇|` in V/s ([NTU] writes it for the cumulative weights
 //!   `W_i = Σ_{j≤i} w_j`, which is the same family), then the rate-independent dead-zones as
 //!   in `mpi` ("assume saturation is rate independent"). `ρ` is the rate up to the *previous*
 //!   sample, first-order filtered (`rate_filter_s`, see [`PlaySection`] for why), clamped to `[0, max_rate_v_per_s]` (the range the fit saw): with the
@@ -32,7 +32,7 @@
 //!   operator with thresholds `r'_i = Σ_{j≤i} w_j (r_i − r_j)`, weights `w'_0 = 1/w_0`,
 //!   `w'_i = −w_i / (W_i W_{i−1})` and initial states
 //!   `p'_i = Σ_{j≤i} w_j p_i + Σ_{j>i} w_j p_j`.
-//! - [`DeadZone::inverse`] is the seed's inverse dead-zone: thresholds `d'_j = S(d_j)`,
+//! - [`DeadZone::inverse`] is [NTU]'s inverse dead-zone: thresholds `d'_j = S(d_j)`,
 //!   weights `s'_0 = 1/s_0`, `s'_j = −s_j / (σ_j σ_{j−1})`.
 //! - [`InverseHysteresis`] works for all three models: `y = S⁻¹[z − offset]`, then the drive
 //!   `u` with `Σ w_i(ρ) H_{r_i}[u] = y` is found exactly by walking the breakpoints of that
@@ -337,7 +337,7 @@ impl DeadZone {
         }
         z
     }
-    /// The seed's inverse dead-zone operator (formulas in the module doc).
+    /// [NTU]'s inverse dead-zone operator (formulas in the module doc).
     pub fn inverse(&self) -> DeadZone {
         let s = &self.weights;
         let mut sigma_prev = s[0];

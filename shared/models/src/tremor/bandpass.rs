@@ -1,5 +1,5 @@
 //! Band-pass tremor estimators: the classical causal Butterworth band-pass (the baseline whose
-//! phase lag the seed's "Filter Phase Characteristics" slide shows), and the seed's adaptive
+//! phase lag [NTU]'s "Filter Phase Characteristics" slide shows), and [NTU]'s adaptive
 //! phase-compensating band-pass.
 //!
 //! The adaptive one cascades a low-pass and a high-pass with equal and opposite phase at the
@@ -7,60 +7,22 @@
 //! the high-pass H(ω_h/s) have phases φ(Ω/ω_l) and −φ(ω_h/Ω) at Ω, so choosing
 //! ω_l = a·Ω_f and ω_h = Ω_f/a makes the pair exactly zero-phase at f, for any prototype, and
 //! (with Ω the bilinear-prewarped frequency) in the digital domain too. The filters' roots are
-//! the prototype's roots times a constant times Ω_f — linear in frequency, as the seed
+//! the prototype's roots times a constant times Ω_f — linear in frequency, as [NTU]
 //! models them — so the pair is re-designed every sample at negligible cost. The prototype is
-//! the seed's 2nd-order elliptic low-pass. The cascade is divided by its gain at f, so the
+//! [NTU]'s 2nd-order elliptic low-pass. The cascade is divided by its gain at f, so the
 //! tremor at f passes with unit gain and no phase error.
 
 use super::common::{
     extrapolate_sinusoid, AmpTracker, AxisEstimate, FreqTracker, HighPass, Prefilter,
 };
 use super::flc::{Wflc, WflcConfig};
-use super::zerophase::{butter_bandpass, Tf};
+use super::zerophase::{butter_bandpass, Iir, Tf};
 use crate::error::{path, positive, ModelError};
 use nalgebra::Complex;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 type C = Complex<f64>;
-
-/// A causal IIR in transposed direct form II with up to 4th order.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Iir {
-    b: [f64; 5],
-    a: [f64; 5],
-    z: [f64; 4],
-    n: usize,
-}
-
-impl Iir {
-    pub(crate) fn new(tf: &Tf) -> Self {
-        let mut s = Self {
-            b: [0.0; 5],
-            a: [0.0; 5],
-            z: [0.0; 4],
-            n: tf.a.len().max(tf.b.len()),
-        };
-        s.set(&tf.b, &tf.a);
-        s
-    }
-
-    fn set(&mut self, b: &[f64], a: &[f64]) {
-        self.b = [0.0; 5];
-        self.a = [0.0; 5];
-        self.b[..b.len()].copy_from_slice(b);
-        self.a[..a.len()].copy_from_slice(a);
-    }
-
-    pub(crate) fn step(&mut self, x: f64) -> f64 {
-        let y = self.b[0] * x + self.z[0];
-        for i in 1..self.n {
-            let next = if i < self.n - 1 { self.z[i] } else { 0.0 };
-            self.z[i - 1] = self.b[i] * x + next - self.a[i] * y;
-        }
-        y
-    }
-}
 
 /// Classical causal band-pass.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -141,7 +103,7 @@ impl BandPass {
     }
 }
 
-/// The seed's adaptive phase-compensating band-pass.
+/// [NTU]'s adaptive phase-compensating band-pass.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ApcbpConfig {

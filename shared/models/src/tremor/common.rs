@@ -28,7 +28,7 @@ pub struct AxisEstimate {
 #[derive(Debug, Clone, PartialEq)]
 pub struct HighPass {
     lp: Butterworth2,
-    bp: Option<super::bandpass::Iir>,
+    bp: Option<super::zerophase::Iir>,
     started: bool,
 }
 
@@ -48,7 +48,7 @@ impl HighPass {
         rate_hz: f64,
     ) -> Result<Self, crate::ModelError> {
         let tf = super::zerophase::butter_bandpass(1, band_hz[0], band_hz[1], rate_hz)?;
-        self.bp = Some(super::bandpass::Iir::new(&tf));
+        self.bp = Some(super::zerophase::Iir::new(&tf));
         Ok(self)
     }
 

@@ -1,11 +1,11 @@
-//! The Fourier-linear-combiner family (seed: "Fourier Linear Combiner", "Weighted-frequency
+//! The Fourier-linear-combiner family ([NTU]: "Fourier Linear Combiner", "Weighted-frequency
 //! Fourier Linear Combiner"; Riviere et al. 1998; BMFLC: Veluvolu et al. 2007).
 //!
 //! All three model the (high-passed) tremor as a truncated Fourier series whose coefficients
 //! are tracked by LMS; they differ in where the frequencies come from: FLC — one known
 //! frequency and its harmonics; WFLC — one frequency, itself adapted by a second LMS; BMFLC — a
 //! fixed grid over the band. The estimate of a Fourier series has no phase lag at its own
-//! frequencies (the seed's "zero-phase notch"), and the series extrapolates in time by rotating
+//! frequencies ([NTU]'s "zero-phase notch"), and the series extrapolates in time by rotating
 //! each term, which is the prediction over the actuation latency.
 //!
 //! Adaptation gains are given as time constants in seconds so that one configuration behaves the
@@ -243,10 +243,10 @@ impl WflcConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Wflc {
     hp: HighPass,
-    /// Band-pass over the band: the frequency loop runs on it (the seed's "band-pass filter
+    /// Band-pass over the band: the frequency loop runs on it ([NTU]'s "band-pass filter
     /// to select the band of interest"), so voluntary motion left by the high-pass cannot
     /// drag the frequency; its phase lag does not matter for a frequency lock.
-    bp: super::bandpass::Iir,
+    bp: super::zerophase::Iir,
     /// The WFLC proper, on the band-passed input: drives the frequency.
     hf: Harmonics,
     /// The estimate, on the high-passed input with the WFLC's phase: zero phase.
@@ -282,7 +282,7 @@ impl Wflc {
         let to_w = 2.0 * PI / rate_hz;
         Ok(Self {
             hp: pre.build(rate_hz)?,
-            bp: super::bandpass::Iir::new(&super::zerophase::butter_bandpass(
+            bp: super::zerophase::Iir::new(&super::zerophase::butter_bandpass(
                 1,
                 cfg.band_hz[0],
                 cfg.band_hz[1],

@@ -2,7 +2,7 @@
 //! tremor over the actuation latency.
 //!
 //! One filter per axis, chosen by `[tremor] filter = "…"`; each is a pure scalar state machine
-//! in its own module (seed `000_ca09d11054bbfd15.txt`, "Zero Phase Filtering" onwards):
+//! in its own module ([NTU], "Zero Phase Filtering" onwards):
 //!
 //! | `filter`   | module       | what                                                         |
 //! |------------|--------------|--------------------------------------------------------------|

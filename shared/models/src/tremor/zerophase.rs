@@ -101,6 +101,44 @@ pub fn butter_bandpass(n: usize, lo_hz: f64, hi_hz: f64, rate_hz: f64) -> Result
     Ok(bilinear(&z, &p, bw.powi(n as i32), rate_hz))
 }
 
+/// A causal IIR in transposed direct form II with up to 4th order.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Iir {
+    b: [f64; 5],
+    a: [f64; 5],
+    z: [f64; 4],
+    n: usize,
+}
+
+impl Iir {
+    pub(crate) fn new(tf: &Tf) -> Self {
+        let mut s = Self {
+            b: [0.0; 5],
+            a: [0.0; 5],
+            z: [0.0; 4],
+            n: tf.a.len().max(tf.b.len()),
+        };
+        s.set(&tf.b, &tf.a);
+        s
+    }
+
+    pub(crate) fn set(&mut self, b: &[f64], a: &[f64]) {
+        self.b = [0.0; 5];
+        self.a = [0.0; 5];
+        self.b[..b.len()].copy_from_slice(b);
+        self.a[..a.len()].copy_from_slice(a);
+    }
+
+    pub(crate) fn step(&mut self, x: f64) -> f64 {
+        let y = self.b[0] * x + self.z[0];
+        for i in 1..self.n {
+            let next = if i < self.n - 1 { self.z[i] } else { 0.0 };
+            self.z[i - 1] = self.b[i] * x + next - self.a[i] * y;
+        }
+        y
+    }
+}
+
 /// Causal filtering with initial state `zi` (transposed direct form II, SciPy `lfilter`).
 pub fn lfilter(tf: &Tf, x: &[f64], zi: Option<&[f64]>) -> Vec<f64> {
     let n = tf.a.len().max(tf.b.len());

@@ -2,7 +2,7 @@
 //! fields (`header.t_sample_ns`, `header.t_pub_ns`), which no two runs share, and the
 //! transport's `header.pub_count` (an in-process run has no bus).
 
-use crate::LaunchError;
+use crate::EvalError;
 use serde::Serialize;
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -25,7 +25,7 @@ pub struct Comparison {
     pub channels: BTreeMap<String, ChannelDiff>,
 }
 
-fn load(path: &Path) -> Result<BTreeMap<String, BTreeMap<u64, Value>>, LaunchError> {
+fn load(path: &Path) -> Result<BTreeMap<String, BTreeMap<u64, Value>>, EvalError> {
     let mut out: BTreeMap<String, BTreeMap<u64, Value>> = BTreeMap::new();
     for m in read_messages(path)? {
         let m = m?;
@@ -50,7 +50,7 @@ fn load(path: &Path) -> Result<BTreeMap<String, BTreeMap<u64, Value>>, LaunchErr
 
 /// Compare two logs channel by channel. JSON numbers round-trip f64 exactly (serde_json's
 /// shortest representation), so equal JSON means bit-identical values.
-pub fn compare(left: &Path, right: &Path) -> Result<Comparison, LaunchError> {
+pub fn compare(left: &Path, right: &Path) -> Result<Comparison, EvalError> {
     let (a, b) = (load(left)?, load(right)?);
     let mut c = Comparison {
         identical: true,
