@@ -62,7 +62,9 @@ pub use motion::{
     calibration_schedule, second_difference, second_difference_of, CalMotion, CalSegment,
     HandMotion, HandPose,
 };
-pub use motion_limit::{CommandGate, Limited, MotionLimit, MotionLimitConfig, Verdict};
+pub use motion_limit::{
+    CommandGate, Limited, MotionLimit, MotionLimitConfig, Verdict, MAX_COMMAND_AGE_NS,
+};
 pub use piezo::{
     AmplifierConfig, CreepConfig, DelayConfig, DynamicsConfig, HysteresisConfig, PiezoModel,
     StackState,

@@ -269,10 +269,19 @@ pub enum Verdict {
         piezo_v: [f64; 3],
         /// Whether the motion limit cut it.
         cut: bool,
+        /// Whether the cut was on the way back from the instrument's own drive (the drive it
+        /// started with, or one set by [`CommandGate::own_drive`]): a rejoin, not a command
+        /// asking for too much motion. Until a command passes uncut, every cut is one.
+        rejoining: bool,
     },
     /// A tracking command computed from a sample older than the deadline: the drive holds.
     RefusedStale,
 }
+
+/// A tracking command answering a sample older than this on arrival is refused: the actuation
+/// stage's own deadline (two periods), which it must never exceed. Used by every instrument
+/// that takes commands (the simulator process, the hardware bridge).
+pub const MAX_COMMAND_AGE_NS: u64 = 2 * steadytip_contract::PERIOD_NS;
 
 /// The instrument's checks on each command from the channel's owner, in order: a tracking
 /// command (not flagged `STALE_INPUT`) answering a sample older than `max_age_ns` on arrival is
@@ -280,25 +289,39 @@ pub enum Verdict {
 /// command (hold, ramp to neutral: flagged `STALE_INPUT`, already slew-limited by the
 /// controller) is always let through; then the motion limit. Counts what it did and remembers
 /// the publisher of the last command applied. A pure struct: ages and times come in.
+///
+/// The instrument starts at a drive of its own (the simulator at neutral, the bridge's device
+/// at its safe drive), and may take its own drive again (the bridge's safe output on a host
+/// timeout): the cuts on the way back to the commands are counted as rejoins
+/// ([`Self::rejoin_cuts`]), every other cut as the motion limit acting
+/// ([`Self::motion_limited`], a command that asked for too much motion).
 #[derive(Debug, Clone)]
 pub struct CommandGate {
     limit: Option<MotionLimit>,
     max_age_ns: Option<u64>,
     motion_limited: u64,
+    rejoin_cuts: u64,
     stale_refused: u64,
     command_pid: u32,
+    rejoining: bool,
+    /// The drive let through last, V (NaN before the first, without a limit).
+    drive_v: [f64; 3],
 }
 
 impl CommandGate {
     /// A gate with `limit` (none: drives pass as commanded) refusing tracking commands older
     /// than `max_age_ns` (none: no age check).
     pub fn new(limit: Option<MotionLimit>, max_age_ns: Option<u64>) -> Self {
+        let drive_v = limit.as_ref().map_or([f64::NAN; 3], MotionLimit::drive_v);
         Self {
+            drive_v,
             limit,
             max_age_ns,
             motion_limited: 0,
+            rejoin_cuts: 0,
             stale_refused: 0,
             command_pid: 0,
+            rejoining: true,
         }
     }
 
@@ -317,25 +340,57 @@ impl CommandGate {
             return Verdict::RefusedStale;
         }
         self.command_pid = pid;
-        match &mut self.limit {
-            None => Verdict::Apply {
-                piezo_v: cmd.piezo_v,
-                cut: false,
-            },
+        let (piezo_v, cut) = match &mut self.limit {
+            None => (cmd.piezo_v, false),
             Some(l) => {
                 let r = l.limit(&cmd.piezo_v, t_s);
-                self.motion_limited += u64::from(r.cut);
-                Verdict::Apply {
-                    piezo_v: r.drive_v,
-                    cut: r.cut,
-                }
+                (r.drive_v, r.cut)
             }
+        };
+        self.drive_v = piezo_v;
+        self.rejoining &= cut;
+        if self.rejoining {
+            self.rejoin_cuts += 1;
+        } else {
+            self.motion_limited += u64::from(cut);
+        }
+        Verdict::Apply {
+            piezo_v,
+            cut,
+            rejoining: self.rejoining,
         }
     }
 
-    /// Commands the motion limit cut so far.
+    /// The instrument's own drive `piezo_v` about to go out at `t_s` (a safe output, a
+    /// shutdown ramp): through the motion limit, taken as applied; the commands after it
+    /// rejoin.
+    pub fn own_drive(&mut self, piezo_v: &[f64; 3], t_s: f64) -> [f64; 3] {
+        self.rejoining = true;
+        self.drive_v = match &mut self.limit {
+            None => *piezo_v,
+            Some(l) => l.limit(piezo_v, t_s).drive_v,
+        };
+        self.drive_v
+    }
+
+    /// The drive let through last, V (NaN before the first, for a gate without a limit).
+    pub fn drive_v(&self) -> [f64; 3] {
+        self.drive_v
+    }
+
+    /// The motion limit, if the gate has one.
+    pub fn motion_limit(&self) -> Option<&MotionLimit> {
+        self.limit.as_ref()
+    }
+
+    /// Commands the motion limit cut so far, rejoins aside.
     pub fn motion_limited(&self) -> u64 {
         self.motion_limited
+    }
+
+    /// Commands cut on the way back from the instrument's own drive so far.
+    pub fn rejoin_cuts(&self) -> u64 {
+        self.rejoin_cuts
     }
 
     /// Tracking commands refused as stale so far.
@@ -592,7 +647,8 @@ mod tests {
             g.admit(&safe, 8, 1_000_000_000, 2.0 * T_S),
             Verdict::Apply {
                 piezo_v: [50.4; 3],
-                cut: false
+                cut: false,
+                rejoining: false
             }
         );
         assert_eq!((g.stale_refused(), g.command_pid()), (1, 8));
@@ -606,7 +662,8 @@ mod tests {
             open.admit(&cmd(99.0, 0), 9, u64::MAX, 0.0),
             Verdict::Apply {
                 piezo_v: [99.0; 3],
-                cut: false
+                cut: false,
+                rejoining: false
             }
         );
     }

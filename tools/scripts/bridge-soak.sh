@@ -17,7 +17,7 @@
 # spins only 30 µs before each sampling instant (its default 100 µs took a third of the
 # logger's CPU).
 # Both runs use `[run] realtime_priority` = RT_PRIORITY (default 10, SCHED_FIFO along the
-# chain, as the loaded runs did; RT_PRIORITY=0: the normal scheduler, where the misses
+# chain, as the loaded runs of docs/performance.md did; RT_PRIORITY=0: the normal scheduler, where the misses
 # follow the host's load, the simulator pipeline's as much as the bridge's).
 # Environment: SIM_TIP_UM=X uses X as the simulator figure instead of measuring it; KEEP=1
 # keeps the work folder.

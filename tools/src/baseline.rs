@@ -166,6 +166,19 @@ fn io(what: &str, e: std::io::Error) -> CliError {
 }
 
 /// One hop process: receive on `listen`, stamp stage `stage`, send to `forward`, yield.
+/// The hop binary, `steadytip-hop`, installed beside this executable.
+fn hop_exe() -> Result<std::path::PathBuf, CliError> {
+    let exe = std::env::current_exe().map_err(|e| io("current_exe", e))?;
+    let hop = exe.with_file_name("steadytip-hop");
+    if !hop.exists() {
+        return Err(CliError::Io(format!(
+            "{}: not found (it is built with steadytip: `cargo build --release -p steadytip`)",
+            hop.display()
+        )));
+    }
+    Ok(hop)
+}
+
 pub fn hop(listen: &str, forward: &str, stage: usize, cpu: Option<usize>) -> Result<(), CliError> {
     steadytip_runtime::rt::setup(cpu, false);
     let s = UdpSocket::bind(listen).map_err(|e| io(listen, e))?;
@@ -220,12 +233,12 @@ pub fn udp_chain(samples: u64, cpu: Option<usize>, spin_ns: u64) -> Result<Chain
         ports.push(s.local_addr().map_err(|e| io("addr", e))?.to_string());
     }
     let sink_addr = sink.local_addr().map_err(|e| io("addr", e))?.to_string();
-    let exe = std::env::current_exe().map_err(|e| io("current_exe", e))?;
+    let exe = hop_exe()?;
     let mut hops = Hops(Vec::new());
     for i in 0..4 {
         let forward = if i == 3 { &sink_addr } else { &ports[i + 1] };
         let mut c = Command::new(&exe);
-        c.args(["udp-hop", "--listen", &ports[i], "--forward", forward])
+        c.args(["udp", "--listen", &ports[i], "--forward", forward])
             .args(["--stage", &(i + 1).to_string()])
             .stdout(Stdio::null());
         if let Some(cpu) = cpu {
@@ -367,11 +380,11 @@ pub fn ipc_chain(samples: u64, cpu: Option<usize>, spin_ns: u64) -> Result<Chain
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
     let instance = format!("ipcbaseline{}", std::process::id());
-    let exe = std::env::current_exe().map_err(|e| io("current_exe", e))?;
+    let exe = hop_exe()?;
     let mut hops = Hops(Vec::new());
     for stage in 1..STAGES {
         let mut c = Command::new(&exe);
-        c.args(["ipc-hop", "--instance", &instance])
+        c.args(["ipc", "--instance", &instance])
             .args(["--stage", &stage.to_string()])
             .stdout(Stdio::null());
         if let Some(cpu) = cpu {

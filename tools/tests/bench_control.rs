@@ -1,4 +1,4 @@
-//! `steadytip bench control`: a short closed-loop run has the issue's JSON shape, every
+//! `steadytip bench control`: a short closed-loop run has the documented JSON shape, every
 //! controller on every task, sane figures (the predictive and the feedback controllers beat the
 //! uncompensated tip on hold-still), and bad arguments fail cleanly.
 
@@ -71,7 +71,7 @@ fn short_run_has_the_issue_shape() {
 
 /// The multi-process lockstep pipeline runs the same stages on the same simulated hand, so
 /// its summary must agree with the in-process figure (bit-identical stages: to rounding of
-/// the logged JSON, far inside the issue's 10 %).
+/// the logged JSON, far inside the 10 % bound of `--vs-run`).
 #[test]
 fn multi_process_run_agrees_with_the_bench() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");

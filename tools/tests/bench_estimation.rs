@@ -1,5 +1,5 @@
 //! `steadytip bench estimation`: the quaternion KF does not drift over a 10-minute simulated
-//! run while pure integration of the same differential rate does; the figures have the issue's
+//! run while pure integration of the same differential rate does; the figures have the documented
 //! shape; bad arguments are refused (exit 2).
 
 mod common;

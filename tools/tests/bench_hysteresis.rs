@@ -1,7 +1,7 @@
 //! `steadytip bench hysteresis`: [NTU]'s tracking table on the simulator's stack, short
 //! signals.
 //!
-//! Bounds: the issue's ≤ 1.0 % of p-p for the rate-dependent inverse, and [NTU]'s ordering
+//! Bounds: the target of ≤ 1.0 % of p-p for the rate-dependent inverse, and [NTU]'s ordering
 //! (none > rate-independent > rate-dependent). The simulated loop is ~15 % of the stroke
 //! wide, which a linear drive leaves as error (several % of p-p) and an inverse of the
 //! identified loop removes: ≥ 3× less error is asserted (measured ≈ 10×); the rate-dependent

@@ -1,4 +1,4 @@
-//! `steadytip bench tremor`: the JSON shape on a CSV it has never seen, and clear
+//! `steadytip bench tremor`: the documented JSON shape on a CSV it has never seen, and clear
 //! errors (exit code 2, the file named, no panic) for bad input.
 
 mod common;
@@ -76,7 +76,7 @@ fn json_has_every_filter_on_an_unseen_file() {
         assert_eq!(
             r.as_object().unwrap().len(),
             6,
-            "exactly the issue's fields: {r}"
+            "exactly the documented fields: {r}"
         );
     }
     // A clean 10 Hz tremor in the middle of the band is easy: the default filter removes most

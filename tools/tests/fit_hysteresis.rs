@@ -1,6 +1,6 @@
 //! `steadytip fit-hysteresis` on the real PICMA P-885 records, and its refusals.
 //!
-//! The real-data bounds are the issue's: the validation RMSE of the best model must meet the
+//! The real-data bounds are the targets: the validation RMSE of the best model must meet the
 //! ≤ 0.2 µm goal, and every hysteresis model must beat the linear one by the margin hysteresis
 //! (~15 % of the stroke, [NTU]) leaves to gain.
 

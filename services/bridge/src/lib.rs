@@ -9,7 +9,6 @@
 
 pub mod config;
 pub mod emulator;
-pub mod gate;
 pub mod replay;
 
 pub use config::{BridgeConfig, BridgeError, ReplayConfig, Transport};

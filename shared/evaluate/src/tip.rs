@@ -76,11 +76,13 @@ mod tests {
     /// along z, is 12 µm off the intended position and 13 µm off the intent with 5 µm drift.
     #[test]
     fn errors_are_3d_norms_against_the_intended_position() {
-        let mut t = TruthSample::default();
-        t.intent_pos_m = [0.0, 0.0, 0.0];
-        t.tremor_m = [0.0, 0.0, 12e-6];
-        t.null_tip_pos_m = [5e-6, 0.0, 12e-6];
-        t.tip_pos_m = [5e-6 + 3e-6, 4e-6, 0.0];
+        let t = TruthSample {
+            intent_pos_m: [0.0, 0.0, 0.0],
+            tremor_m: [0.0, 0.0, 12e-6],
+            null_tip_pos_m: [5e-6, 0.0, 12e-6],
+            tip_pos_m: [5e-6 + 3e-6, 4e-6, 0.0],
+            ..Default::default()
+        };
         let mut e = TipError::default();
         assert_eq!(e.tip_rms_um(), None);
         e.add(&t);

@@ -26,14 +26,11 @@ use steadytip_runtime::{
     exit_on_error, owners, signals, wait_loop, ClockMode, Input, InstrumentArgs, Output, Role,
     RuntimeError, ServiceArgs, Shell, Wake,
 };
-use steadytip_sim::{CommandGate, Instrument, MotionLimit, SimConfig, Verdict};
+use steadytip_sim::{CommandGate, Instrument, MotionLimit, SimConfig, Verdict, MAX_COMMAND_AGE_NS};
 
 /// In lockstep, how long to wait for command k before producing k+1 anyway (a dead actuation
 /// must not hang the run; the log shows the miss).
 const LOCKSTEP_WAIT_NS: u64 = 1_000_000_000;
-/// Realtime: a tracking command answering a sample older than this on arrival is refused (the
-/// actuation stage's own deadline, which it must never exceed).
-const MAX_COMMAND_AGE_NS: u64 = 2 * PERIOD_NS;
 
 /// steadytip-sim: the simulated instrument (config section `[sim]`).
 ///

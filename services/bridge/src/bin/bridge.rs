@@ -9,7 +9,6 @@
 
 use clap::Parser;
 use std::time::Duration;
-use steadytip_bridge::gate::{CommandGate, Gated};
 use steadytip_bridge::{
     raw_from_frame, BridgeConfig, BridgeError, BridgeReport, DriveRamp, Transport,
 };
@@ -20,6 +19,7 @@ use steadytip_runtime::stderr_line;
 use steadytip_runtime::{
     exit_on_error, signals, Input, InstrumentArgs, Output, Role, ServiceArgs, Shell,
 };
+use steadytip_sim::{CommandGate, MotionLimit, Verdict, MAX_COMMAND_AGE_NS};
 use steadytip_wire::frame::command_status;
 use steadytip_wire::{
     poll_readable, receive_datagram, ClockSync, CommandFrame, Frame, FrameError, Link, RxCounters,
@@ -166,7 +166,7 @@ impl Bridge {
     /// the count is of commands that asked for too much motion, and this drive is the
     /// bridge's own, paced by the limit itself.
     fn limited(&mut self, target_v: &[f64; 3], now: u64) -> [f64; 3] {
-        let v = self.gate.drive(target_v, now);
+        let v = self.gate.own_drive(target_v, now as f64 * 1e-9);
         self.drive.sent(v);
         v
     }
@@ -297,16 +297,19 @@ impl Bridge {
         // emit one, and if it did the safe drive goes out instead.
         let finite = c.piezo_v.iter().all(|v| v.is_finite());
         let v = if finite {
-            match self.gate.command(c, t_sample, now) {
+            match self
+                .gate
+                .admit(c, 0, now.saturating_sub(t_sample), now as f64 * 1e-9)
+            {
                 // Not an answer either: its sample stays unanswered, so a host side that
                 // keeps answering too late meets the host timeout (safe output).
-                Gated::Stale { .. } => {
+                Verdict::RefusedStale => {
                     self.report.stale_refused += 1;
                     self.unreported.0 += 1;
                     return Ok(());
                 }
-                Gated::Send {
-                    drive_v,
+                Verdict::Apply {
+                    piezo_v: drive_v,
                     cut,
                     rejoining,
                 } => {
@@ -504,8 +507,16 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         cfg.safe_slew_v_per_s * PERIOD_NS as f64 * 1e-9,
     );
     let sim: steadytip_sim::SimConfig = cli.svc.section("sim")?;
-    let gate = CommandGate::new(&cfg.motion_limit, &sim.manipulator, cfg.safe_piezo_v)
-        .map_err(|e| BridgeError::Config(format!("bridge.motion_limit: {e}")))?;
+    // The device starts at the safe drive: the instrument's own, until a command passes.
+    let amp = &sim.manipulator.amplifier;
+    let limit = MotionLimit::new(
+        &cfg.motion_limit,
+        &sim.manipulator.kinematics_config(),
+        [amp.min_v, amp.max_v],
+        cfg.safe_piezo_v,
+    )
+    .map_err(|e| BridgeError::Config(format!("bridge.motion_limit: {e}")))?;
+    let gate = CommandGate::new(Some(limit), Some(MAX_COMMAND_AGE_NS));
     let mut b = Bridge {
         drive,
         gate,

@@ -8,7 +8,7 @@
 //! and at t + h, and updates, by exponentially-weighted RLS, the FIR that maps the position
 //! window ending at t to each of them (h = prediction horizon). It then applies both FIRs to
 //! the window ending at k. A causal FIR fitted to a whole recording is the best linear
-//! estimator for that recording (the per-file "oracle"); fitting it online with a
+//! estimator for that recording (the per-file "oracle" of the tremor bench's scoring); fitting it online with a
 //! forgetting time of some seconds gets there within seconds and follows changes of the
 //! tremor's spectrum within a recording, so one configuration serves every hand.
 //!

@@ -1,5 +1,5 @@
 //! Kalman-filter tremor estimator: a bank of resonators over the tremor band plus an
-//! integrated-random-walk model of the voluntary motion (the Kalman anchor; a
+//! integrated-random-walk model of the voluntary motion (the tremor bench's Kalman anchor; a
 //! state-space form of BMFLC-KF, Veluvolu & Ang 2011).
 //!
 //! State `[p, v, c₁, s₁, …, c_n, s_n]`: voluntary position and velocity (white jerk-free

@@ -3,6 +3,7 @@
 //! chain over UDP and over iceoryx2 without stages, measured in the same invocation, and the
 //! ratios.
 
+use super::{Execute, Outcome};
 use crate::baseline::{self, ChainHists};
 use crate::CliError;
 use serde::Serialize;
@@ -34,9 +35,6 @@ pub struct LatencyArgs {
     /// ratios (so figures hold on a noisy machine).
     #[arg(long)]
     pub baseline: bool,
-    /// Print JSON instead of the table.
-    #[arg(long)]
-    pub json: bool,
     /// Write latency histograms (SVG) into this folder.
     #[arg(long)]
     pub plot: Option<PathBuf>,
@@ -135,7 +133,7 @@ fn from_log(s: &summary::Summary) -> ChainReport {
     )
 }
 
-pub fn run(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliError> {
+fn measure(a: &LatencyArgs) -> Result<(LatencyReport, Vec<(String, Hist)>), CliError> {
     if a.live != a.files.is_empty() {
         return Err(CliError::Usage(
             "give either log files or --live (not both, not neither)".into(),
@@ -355,4 +353,16 @@ pub fn plot(dir: &Path, series: &[(String, Hist)]) -> Result<Vec<PathBuf>, CliEr
         out.push(path);
     }
     Ok(out)
+}
+
+impl Execute for LatencyArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let (rep, series) = measure(&self)?;
+        if let Some(dir) = &self.plot {
+            for p in plot(dir, &series)? {
+                eprintln!("wrote {}", p.display());
+            }
+        }
+        Ok(Outcome::report(&rep, rep.table()))
+    }
 }

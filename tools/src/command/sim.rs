@@ -7,6 +7,7 @@
 //! effects that made it; the sidecar makes the run reproducible
 //! (`steadytip sim --scenario FILE.sim.toml`).
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
@@ -99,18 +100,27 @@ pub fn resolve(a: &SimArgs) -> Result<SimConfig, CliError> {
     Ok(cfg)
 }
 
-pub fn run(a: &SimArgs) -> Result<SimReport, CliError> {
-    let cfg = resolve(a)?;
-    if a.print_config {
-        let text = toml::to_string(&cfg).map_err(|e| CliError::Io(e.to_string()))?;
-        print!("[sim]\n{text}");
-        return Ok(SimReport {
-            samples: 0,
-            sim_s: 0.0,
-            wall_s: 0.0,
-            record: None,
-        });
+impl Execute for SimArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        if self.print_config {
+            let cfg = resolve(&self)?;
+            let text = toml::to_string(&cfg).map_err(|e| CliError::Io(e.to_string()))?;
+            return Ok(Outcome::text(format!("[sim]\n{text}")));
+        }
+        let r = simulate(&self)?;
+        let text = match &r.record {
+            Some(rec) => format!(
+                "{} samples ({:.1} s simulated) in {:.2} s wall -> {rec}\n",
+                r.samples, r.sim_s, r.wall_s
+            ),
+            None => String::new(),
+        };
+        Ok(Outcome::report(&r, text))
     }
+}
+
+pub fn simulate(a: &SimArgs) -> Result<SimReport, CliError> {
+    let cfg = resolve(a)?;
     if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 86_400.0) {
         return Err(CliError::Usage(format!(
             "--duration {}: must be > 0 and at most a day",

@@ -7,6 +7,7 @@
 //! together in order; a sample whose `seq` is not above the last one written (the overlap a
 //! restarted logger leaves) is skipped, so each `seq` appears once.
 
+use super::{warn_truncated, Execute, Outcome};
 use crate::CliError;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -28,7 +29,7 @@ pub struct ExportArgs {
 }
 
 /// What an export wrote.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct ExportReport {
     pub rows: u64,
     pub columns: usize,
@@ -132,5 +133,25 @@ fn write_csv(files: &[PathBuf], channel: &str, out: &Path) -> Result<ExportRepor
                 .join(", "),
             seen_topics.into_iter().collect::<Vec<_>>().join(", ")
         ))),
+    }
+}
+
+impl Execute for ExportArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        warn_truncated("export", &self.files);
+        let r = export(&self)?;
+        // The CSV is the product; the count goes to stderr, so stdout stays empty for a pipe.
+        eprintln!(
+            "{} rows x {} columns -> {}{}",
+            r.rows,
+            r.columns,
+            self.csv.display(),
+            if r.duplicates > 0 {
+                format!(" ({} overlapping samples skipped)", r.duplicates)
+            } else {
+                String::new()
+            }
+        );
+        Ok(Outcome::report(&r, String::new()))
     }
 }

@@ -1,21 +1,42 @@
-//! The bridge's command gate as a pure struct: which commands reach the device, and how far a
-//! burst of them can move the tip (the figures the `safety` test checks on the process).
+//! The instruments' command gate as a pure struct, on a host clock (the hardware bridge's
+//! use): which commands reach the device, how far a burst of them can move the tip, and how a
+//! cut on the way back from the instrument's own drive is told from a violation.
 
-use steadytip_bridge::gate::{CommandGate, Gated, MAX_COMMAND_AGE_NS};
 use steadytip_contract::{flags, CommandSample, Header, PERIOD_NS};
-use steadytip_sim::{ManipulatorConfig, MotionLimitConfig};
+use steadytip_sim::{
+    CommandGate, ManipulatorConfig, MotionLimit, MotionLimitConfig, Verdict, MAX_COMMAND_AGE_NS,
+};
 
 /// Host time of the first sample in these tests (a CLOCK_MONOTONIC of an hour's uptime: the
 /// limit must keep ns resolution there).
 const T0_NS: u64 = 3_600_000_000_000;
 
-fn gate() -> CommandGate {
-    CommandGate::new(
+/// A gate with the default limit for the default manipulator, the device holding `start_v`.
+fn gate_at(start_v: [f64; 3]) -> CommandGate {
+    let m = ManipulatorConfig::default();
+    let a = &m.amplifier;
+    let limit = MotionLimit::new(
         &MotionLimitConfig::default(),
-        &ManipulatorConfig::default(),
-        [50.0; 3],
+        &m.kinematics_config(),
+        [a.min_v, a.max_v],
+        start_v,
     )
-    .unwrap()
+    .unwrap();
+    CommandGate::new(Some(limit), Some(MAX_COMMAND_AGE_NS))
+}
+
+fn gate() -> CommandGate {
+    gate_at([50.0; 3])
+}
+
+/// Command `c` answering a sample taken at `t_sample_ns`, about to go out at `now_ns`.
+fn send(g: &mut CommandGate, c: &CommandSample, t_sample_ns: u64, now_ns: u64) -> Verdict {
+    g.admit(
+        c,
+        0,
+        now_ns.saturating_sub(t_sample_ns),
+        now_ns as f64 * 1e-9,
+    )
 }
 
 fn cmd(seq: u64, t_sample_ns: u64, v: f64, flags: u32) -> CommandSample {
@@ -32,7 +53,10 @@ fn cmd(seq: u64, t_sample_ns: u64, v: f64, flags: u32) -> CommandSample {
 }
 
 fn max_travel_m(g: &CommandGate, a: [f64; 3], b: [f64; 3]) -> f64 {
-    let d = g.tip_change_m(&std::array::from_fn(|i| b[i] - a[i]));
+    let d = g
+        .motion_limit()
+        .unwrap()
+        .tip_change_m(&std::array::from_fn(|i| b[i] - a[i]));
     d.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
@@ -41,36 +65,40 @@ fn a_tracking_command_older_than_two_periods_is_refused_and_leaves_no_trace() {
     let mut g = gate();
     let t = T0_NS;
     // At the deadline exactly: sent.
-    let at = g.command(&cmd(0, t, 50.1, 0), t, t + MAX_COMMAND_AGE_NS);
+    let at = send(&mut g, &cmd(0, t, 50.1, 0), t, t + MAX_COMMAND_AGE_NS);
     assert_eq!(
         at,
-        Gated::Send {
-            drive_v: [50.1; 3],
+        Verdict::Apply {
+            piezo_v: [50.1; 3],
             cut: false,
             rejoining: false
         }
     );
     // One ns later: refused, whatever it asks.
     let t1 = t + PERIOD_NS;
-    let late = g.command(&cmd(1, t1, 99.0, 0), t1, t1 + MAX_COMMAND_AGE_NS + 1);
-    assert_eq!(
-        late,
-        Gated::Stale {
-            age_ns: MAX_COMMAND_AGE_NS + 1
-        }
+    let late = send(
+        &mut g,
+        &cmd(1, t1, 99.0, 0),
+        t1,
+        t1 + MAX_COMMAND_AGE_NS + 1,
     );
+    assert_eq!(late, Verdict::RefusedStale);
     assert_eq!(
         g.drive_v(),
         [50.1; 3],
         "a refused command must not move the drive"
     );
     // Actuation's safe state (STALE_INPUT, an old header on purpose) passes at any age.
-    let hold = g.command(
+    let hold = send(
+        &mut g,
         &cmd(1, t1, 50.1, flags::STALE_INPUT | flags::HOLD),
         t1,
         t1 + 100 * PERIOD_NS,
     );
-    assert!(matches!(hold, Gated::Send { cut: false, .. }), "{hold:?}");
+    assert!(
+        matches!(hold, Verdict::Apply { cut: false, .. }),
+        "{hold:?}"
+    );
 }
 
 #[test]
@@ -88,11 +116,16 @@ fn a_2khz_tremor_stream_passes_untouched() {
         let jitter_ns = (rng >> 33) % 200_000;
         let tip_m = 40e-6 * (2.0 * std::f64::consts::PI * 12.0 * k as f64 * 5e-4).sin();
         let v = 50.0 + tip_m / m_per_v;
-        let r = g.command(&cmd(k, t_sample, v, 0), t_sample, t_sample + jitter_ns);
+        let r = send(
+            &mut g,
+            &cmd(k, t_sample, v, 0),
+            t_sample,
+            t_sample + jitter_ns,
+        );
         assert_eq!(
             r,
-            Gated::Send {
-                drive_v: [v; 3],
+            Verdict::Apply {
+                piezo_v: [v; 3],
                 cut: false,
                 rejoining: false
             },
@@ -108,15 +141,15 @@ fn a_burst_of_fresh_commands_moves_the_tip_at_most_the_limit_speed() {
     let cfg = MotionLimitConfig::default();
     let mut g = gate();
     let t = T0_NS;
-    g.command(&cmd(0, t, 50.0, 0), t, t + 100_000);
+    send(&mut g, &cmd(0, t, 50.0, 0), t, t + 100_000);
     let start = g.drive_v();
     let mut cuts = 0;
     let burst_ns = 50_000;
     for k in 1..=100u64 {
         let now = t + PERIOD_NS + k * burst_ns / 100;
-        match g.command(&cmd(k, now - 50_000, 99.0, 0), now - 50_000, now) {
-            Gated::Send { cut, .. } => cuts += u32::from(cut),
-            Gated::Stale { .. } => panic!("fresh command {k} refused"),
+        match send(&mut g, &cmd(k, now - 50_000, 99.0, 0), now - 50_000, now) {
+            Verdict::Apply { cut, .. } => cuts += u32::from(cut),
+            Verdict::RefusedStale => panic!("fresh command {k} refused"),
         }
     }
     assert!(cuts >= 99, "{cuts} cuts");
@@ -129,24 +162,19 @@ fn a_burst_of_fresh_commands_moves_the_tip_at_most_the_limit_speed() {
 }
 
 #[test]
-fn cuts_on_the_way_back_from_the_bridges_own_drive_are_a_rejoin_not_a_violation() {
+fn cuts_on_the_way_back_from_the_instruments_own_drive_are_a_rejoin_not_a_violation() {
     // The device starts at the 0 V safe drive; actuation commands neutral (50 V, ~50 µm of
     // tip on every axis at once: more than one window's budget).
-    let mut g = CommandGate::new(
-        &MotionLimitConfig::default(),
-        &ManipulatorConfig::default(),
-        [0.0; 3],
-    )
-    .unwrap();
+    let mut g = gate_at([0.0; 3]);
     let mut t = T0_NS;
-    let send = |g: &mut CommandGate, t: u64, v: f64| match g.command(&cmd(0, t, v, 0), t, t) {
-        Gated::Send { cut, rejoining, .. } => (cut, rejoining),
-        Gated::Stale { .. } => panic!("a fresh command refused"),
+    let track = |g: &mut CommandGate, t: u64, v: f64| match send(g, &cmd(0, t, v, 0), t, t) {
+        Verdict::Apply { cut, rejoining, .. } => (cut, rejoining),
+        Verdict::RefusedStale => panic!("a fresh command refused"),
     };
     let mut rejoin_cuts = 0;
     loop {
         t += PERIOD_NS;
-        let (cut, rejoining) = send(&mut g, t, 50.0);
+        let (cut, rejoining) = track(&mut g, t, 50.0);
         assert_eq!(
             cut, rejoining,
             "a cut while rejoining is a rejoin, nothing else"
@@ -158,13 +186,14 @@ fn cuts_on_the_way_back_from_the_bridges_own_drive_are_a_rejoin_not_a_violation(
         assert!(rejoin_cuts < 100, "the drive never reached the commands");
     }
     assert!(rejoin_cuts >= 1, "50 V from 0 V in one period must be cut");
+    assert_eq!((g.rejoin_cuts(), g.motion_limited()), (rejoin_cuts, 0));
     assert_eq!(g.drive_v(), [50.0; 3]);
     // Tracking again: a jump the commands ask for themselves is a violation.
     t += PERIOD_NS;
-    assert_eq!(send(&mut g, t, 99.0), (true, false));
-    // The bridge's own safe output moves the drive away; the way back is a rejoin again.
+    assert_eq!(track(&mut g, t, 99.0), (true, false));
+    // The instrument's own safe output moves the drive away; the way back is a rejoin again.
     t += PERIOD_NS;
-    g.drive(&[0.0; 3], t);
+    g.own_drive(&[0.0; 3], t as f64 * 1e-9);
     t += PERIOD_NS;
-    assert_eq!(send(&mut g, t, 99.0), (true, true));
+    assert_eq!(track(&mut g, t, 99.0), (true, true));
 }

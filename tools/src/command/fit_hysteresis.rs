@@ -2,12 +2,13 @@
 //! record, report its error on held-back data, write the model file the actuation stage
 //! loads, and optionally track a desired trajectory with the inverse.
 //!
-//! The split is the issue's: fit on the first half of the record, validate on the second
+//! The split is the bench's rule: fit on the first half of the record, validate on the second
 //! half. The model runs over the whole record (its play states at the start of the second
 //! half come from the first), and only the second half is scored. Every structural choice
 //! (operators, dead-zones, delay) is made inside the first half (see
 //! `steadytip_fit::hysteresis`).
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -49,9 +50,6 @@ pub struct Args {
     /// Write the fitted model here (TOML, format in its header comment).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Print JSON instead of tables.
-    #[arg(long)]
-    pub json: bool,
     /// Also track the desired trajectory of this test record (`Test_Vi_Do_Di.dat`) with the
     /// inverse, simulated through the fitted forward model.
     #[arg(long)]
@@ -113,80 +111,78 @@ fn cfg_err(e: impl std::fmt::Display) -> CliError {
     CliError::Usage(e.to_string())
 }
 
-pub fn run(a: Args) -> Result<bool, CliError> {
-    let operators = match a.operators.as_str() {
-        "auto" => None,
-        s => Some(s.parse::<usize>().ok().filter(|&n| n >= 1).ok_or_else(|| {
-            cfg_err(format!(
-                "--operators: expected `auto` or an integer >= 1 (got {s:?})"
-            ))
-        })?),
-    };
-    let rec = piezo::read(&a.data).map_err(cfg_err)?;
-    let n_fit = rec.drive_v.len() / 2;
-    let mut runs: Vec<(ModelKind, Option<usize>, bool, Option<f64>)> = vec![];
-    if a.compare {
-        runs.push((ModelKind::Linear, None, false, Some(3.34)));
-        runs.push((ModelKind::Pi, Some(25), false, Some(0.41)));
-        runs.push((ModelKind::Pi, operators, false, None));
-        runs.push((ModelKind::Mpi, operators, false, Some(0.29)));
-        runs.push((ModelKind::Rdpi, operators, false, None));
-        runs.push((ModelKind::Mpi, operators, true, None));
-        runs.push((ModelKind::Rdpi, operators, true, None));
-    } else {
-        runs.push((a.model.into(), operators, a.creep, None));
-    }
-    let mut models = vec![];
-    let mut chosen: Option<HysteresisModelFile> = None;
-    for (kind, ops, creep, anchor) in runs {
-        let spec = FitSpec {
-            kind,
-            operators: ops,
-            creep,
-            max_delay: a.max_delay,
-            pre_drive_v: a.pre_drive_v,
+impl Execute for Args {
+    fn run(self) -> Result<Outcome, CliError> {
+        let a = self;
+        let operators = match a.operators.as_str() {
+            "auto" => None,
+            s => Some(s.parse::<usize>().ok().filter(|&n| n >= 1).ok_or_else(|| {
+                cfg_err(format!(
+                    "--operators: expected `auto` or an integer >= 1 (got {s:?})"
+                ))
+            })?),
         };
-        let (m, r) = fit_one(&rec, n_fit, &spec, anchor)?;
-        // The written model is the requested one.
-        if kind == ModelKind::from(a.model) && ops == operators && creep == a.creep {
-            chosen = Some(m);
+        let rec = piezo::read(&a.data).map_err(cfg_err)?;
+        let n_fit = rec.drive_v.len() / 2;
+        let mut runs: Vec<(ModelKind, Option<usize>, bool, Option<f64>)> = vec![];
+        if a.compare {
+            runs.push((ModelKind::Linear, None, false, Some(3.34)));
+            runs.push((ModelKind::Pi, Some(25), false, Some(0.41)));
+            runs.push((ModelKind::Pi, operators, false, None));
+            runs.push((ModelKind::Mpi, operators, false, Some(0.29)));
+            runs.push((ModelKind::Rdpi, operators, false, None));
+            runs.push((ModelKind::Mpi, operators, true, None));
+            runs.push((ModelKind::Rdpi, operators, true, None));
+        } else {
+            runs.push((a.model.into(), operators, a.creep, None));
         }
-        models.push(r);
-    }
-    let chosen = chosen.ok_or_else(|| cfg_err("internal: the requested model was not fitted"))?;
-    let tracking = match &a.track {
-        Some(p) => track(&chosen, p, a.pre_drive_v)?,
-        None => vec![],
-    };
-    let report = Report {
-        data: a.data.display().to_string(),
-        fit_samples: n_fit,
-        validation_samples: rec.drive_v.len() - n_fit,
-        models,
-        tracking,
-    };
-    if let Some(p) = &a.residuals {
-        let pred = simulate_from(&chosen, a.pre_drive_v, &rec.drive_v).map_err(cfg_err)?;
-        let mut text = String::from("sample,drive_v,measured_um,predicted_um,residual_um\n");
-        for (k, ((x, z), p)) in rec.drive_v.iter().zip(&rec.disp_um).zip(&pred).enumerate() {
-            text.push_str(&format!("{k},{x},{z},{p},{}\n", z - p));
+        let mut models = vec![];
+        let mut chosen: Option<HysteresisModelFile> = None;
+        for (kind, ops, creep, anchor) in runs {
+            let spec = FitSpec {
+                kind,
+                operators: ops,
+                creep,
+                max_delay: a.max_delay,
+                pre_drive_v: a.pre_drive_v,
+            };
+            let (m, r) = fit_one(&rec, n_fit, &spec, anchor)?;
+            // The written model is the requested one.
+            if kind == ModelKind::from(a.model) && ops == operators && creep == a.creep {
+                chosen = Some(m);
+            }
+            models.push(r);
         }
-        std::fs::write(p, text).map_err(|e| CliError::Io(format!("write {}: {e}", p.display())))?;
+        let chosen =
+            chosen.ok_or_else(|| cfg_err("internal: the requested model was not fitted"))?;
+        let tracking = match &a.track {
+            Some(p) => track(&chosen, p, a.pre_drive_v)?,
+            None => vec![],
+        };
+        let report = Report {
+            data: a.data.display().to_string(),
+            fit_samples: n_fit,
+            validation_samples: rec.drive_v.len() - n_fit,
+            models,
+            tracking,
+        };
+        if let Some(p) = &a.residuals {
+            let pred = simulate_from(&chosen, a.pre_drive_v, &rec.drive_v).map_err(cfg_err)?;
+            let mut text = String::from("sample,drive_v,measured_um,predicted_um,residual_um\n");
+            for (k, ((x, z), p)) in rec.drive_v.iter().zip(&rec.disp_um).zip(&pred).enumerate() {
+                text.push_str(&format!("{k},{x},{z},{p},{}\n", z - p));
+            }
+            std::fs::write(p, text)
+                .map_err(|e| CliError::Io(format!("write {}: {e}", p.display())))?;
+        }
+        if let Some(out) = &a.out {
+            let text = chosen.to_toml_string().map_err(cfg_err)?;
+            std::fs::write(out, text)
+                .map_err(|e| CliError::Io(format!("write {}: {e}", out.display())))?;
+        }
+        let text = print_report(&report, a.out.as_deref());
+        Ok(Outcome::report(&report, text))
     }
-    if let Some(out) = &a.out {
-        let text = chosen.to_toml_string().map_err(cfg_err)?;
-        std::fs::write(out, text)
-            .map_err(|e| CliError::Io(format!("write {}: {e}", out.display())))?;
-    }
-    if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| CliError::Io(e.to_string()))?
-        );
-    } else {
-        print_report(&report, a.out.as_deref());
-    }
-    Ok(true)
 }
 
 struct FitSpec {
@@ -387,20 +383,33 @@ fn track(
     Ok(out)
 }
 
-fn print_report(r: &Report, out: Option<&Path>) {
-    println!(
+fn print_report(r: &Report, out: Option<&Path>) -> String {
+    let mut o = String::new();
+    outln!(
+        o,
         "{}: fit on samples 0..{}, validate on {}..{} (200 Hz)",
         r.data,
         r.fit_samples,
         r.fit_samples,
         r.fit_samples + r.validation_samples
     );
-    println!(
+    outln!(
+        o,
         "{:<10} {:>4} {:>3} {:>5} {:>9} {:>9} {:>7} {:>9} {:>7} {:>9}",
-        "model", "ops", "dz", "delay", "fit_um", "val_um", "%pp", "max_um", "%pp", "anchor_um"
+        "model",
+        "ops",
+        "dz",
+        "delay",
+        "fit_um",
+        "val_um",
+        "%pp",
+        "max_um",
+        "%pp",
+        "anchor_um"
     );
     for m in &r.models {
-        println!(
+        outln!(
+            o,
             "{:<10} {:>4} {:>3} {:>5} {:>9.3} {:>9.3} {:>7.2} {:>9.3} {:>7.2} {:>9}",
             m.model,
             m.operators,
@@ -417,13 +426,23 @@ fn print_report(r: &Report, out: Option<&Path>) {
         );
     }
     if !r.tracking.is_empty() {
-        println!("\ntracking of the desired trajectory (segment means removed):");
-        println!(
+        outln!(
+            o,
+            "\ntracking of the desired trajectory (segment means removed):"
+        );
+        outln!(
+            o,
             "{:<56} {:>8} {:>7} {:>8} {:>7} {:>9}",
-            "", "rmse_um", "%pp", "max_um", "%pp", "anchor_um"
+            "",
+            "rmse_um",
+            "%pp",
+            "max_um",
+            "%pp",
+            "anchor_um"
         );
         for t in &r.tracking {
-            println!(
+            outln!(
+                o,
                 "{:<56} {:>8.3} {:>7.2} {:>8.3} {:>7.2} {:>9}",
                 t.what,
                 t.rmse_um,
@@ -437,6 +456,7 @@ fn print_report(r: &Report, out: Option<&Path>) {
         }
     }
     if let Some(p) = out {
-        println!("\nwrote {}", p.display());
+        outln!(o, "\nwrote {}", p.display());
     }
+    o
 }

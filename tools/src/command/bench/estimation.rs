@@ -22,6 +22,9 @@
 //! instability), temperature drift and quantisation. With `--calibration FILE` every effect
 //! is on and the sensing stage loads the file (`steadytip calibrate`).
 
+use super::super::{Execute, Outcome};
+use super::SimSpan;
+use crate::CliError;
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -43,18 +46,8 @@ use steadytip_sim::{scenarios, Instrument, SimConfig};
 
 #[derive(clap::Args)]
 pub struct EstimationArgs {
-    /// Print JSON instead of tables.
-    #[arg(long)]
-    pub json: bool,
-    /// Seconds simulated (2 kHz), warm-up included.
-    #[arg(long, default_value_t = 20.0)]
-    pub duration: f64,
-    /// Seconds excluded from scoring at the start (filters converge).
-    #[arg(long, default_value_t = 3.0)]
-    pub warmup: f64,
-    /// Seed of the simulator (hand motion, noise).
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub span: SimSpan,
     /// Scenario (hold, pointing, tracing, clamped, …).
     #[arg(long, default_value = "hold")]
     pub scenario: String,
@@ -188,7 +181,7 @@ pub struct Report {
 
 fn sim_config(args: &EstimationArgs) -> Result<SimConfig, String> {
     let mut t = scenarios::load(&args.scenario).map_err(|e| e.to_string())?;
-    t.insert("seed".into(), toml::Value::Integer(args.seed as i64));
+    t.insert("seed".into(), toml::Value::Integer(args.span.seed as i64));
     let mut cfg: SimConfig = toml::Value::Table(t)
         .try_into()
         .map_err(|e| format!("scenario {}: {e}", args.scenario))?;
@@ -344,10 +337,13 @@ fn quat_of(q: &nalgebra::UnitQuaternion<f64>) -> Quat {
 }
 
 pub fn report(args: &EstimationArgs) -> Result<Report, String> {
-    if !(args.duration.is_finite() && args.warmup >= 0.0 && args.duration > args.warmup + 1.0) {
+    if !(args.span.duration.is_finite()
+        && args.span.warmup >= 0.0
+        && args.span.duration > args.span.warmup + 1.0)
+    {
         return Err(format!(
             "--duration must exceed --warmup + 1 s (got {} and {})",
-            args.duration, args.warmup
+            args.span.duration, args.span.warmup
         ));
     }
     if !(args.gyro_noise_deg_s.is_finite() && args.gyro_noise_deg_s > 0.0) {
@@ -357,11 +353,11 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         ));
     }
     if !(args.pose_duration == 0.0
-        || (args.pose_duration.is_finite() && args.pose_duration > args.warmup + 1.0))
+        || (args.pose_duration.is_finite() && args.pose_duration > args.span.warmup + 1.0))
     {
         return Err(format!(
             "--pose-duration must be 0 or exceed --warmup + 1 s (got {} and {})",
-            args.pose_duration, args.warmup
+            args.pose_duration, args.span.warmup
         ));
     }
     let sim = sim_config(args)?;
@@ -436,8 +432,8 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     let mut gyro_est =
         InertialEstimator::new(&gyro_cfg, tip_body, rate_hz, "bench").map_err(|e| e.to_string())?;
 
-    let n = (args.duration * rate_hz).round() as u64;
-    let warm = (args.warmup * rate_hz).round() as u64;
+    let n = (args.span.duration * rate_hz).round() as u64;
+    let warm = (args.span.warmup * rate_hz).round() as u64;
     let scored = n - warm;
     // "First" / "last" windows: one minute, or a sixth of the scored run if shorter.
     let window = ((60.0 * rate_hz) as u64).min(scored / 6).max(1);
@@ -621,9 +617,9 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
 
     Ok(Report {
         scenario: args.scenario.clone(),
-        seed: args.seed,
-        duration_s: args.duration,
-        warmup_s: args.warmup,
+        seed: args.span.seed,
+        duration_s: args.span.duration,
+        warmup_s: args.span.warmup,
         noise: NoiseFigures {
             accel_white_mps2_per_sample: white,
             accel_random_walk_mps2_sqrt_s: noise_cfg.arw_mps2_per_sqrt_s,
@@ -796,7 +792,7 @@ fn pose_figures(
     let rate_hz = pcfg.estimation.rate_hz;
     let dt = 1.0 / rate_hz;
     let n = (args.pose_duration * rate_hz).round() as u64;
-    let warm = (args.warmup * rate_hz).round() as u64;
+    let warm = (args.span.warmup * rate_hz).round() as u64;
     let mut inst = Instrument::new(sim).map_err(|e| e.to_string())?;
     let mut pipe = Pipeline::new(pcfg, &ModelFiles::load(pcfg).map_err(|e| e.to_string())?)
         .map_err(|e| e.to_string())?;
@@ -947,18 +943,17 @@ fn pose_figures(
     })
 }
 
-pub fn run(args: &EstimationArgs) -> Result<(), String> {
-    let r = report(args)?;
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?
-        );
-        return Ok(());
+impl Execute for EstimationArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let r = report(&self).map_err(CliError::Input)?;
+        Ok(Outcome::report(&r, text(&r)))
     }
+}
+
+fn text(r: &Report) -> String {
+    let mut txt = String::new();
     let nz = &r.noise;
-    println!(
-        "estimation in the simulator: scenario {}, seed {}, {} s at 2 kHz (first {} s not scored), {}",
+    outln!(txt, "estimation in the simulator: scenario {}, seed {}, {} s at 2 kHz (first {} s not scored), {}",
         r.scenario,
         r.seed,
         r.duration_s,
@@ -969,8 +964,7 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
             "every sensor error on, sensing with the calibration file"
         }
     );
-    println!(
-        "noise: accelerometers {:.1} mm/s² white per sample, random walk {:.1e} m/s²/√s, bias instability {:.1e} m/s²; gyros (3G-3A) {:.2} °/s; magnetometer {:.2} µT; tracker {:.0} µm / {:.1e} rad",
+    outln!(txt, "noise: accelerometers {:.1} mm/s² white per sample, random walk {:.1e} m/s²/√s, bias instability {:.1e} m/s²; gyros (3G-3A) {:.2} °/s; magnetometer {:.2} µT; tracker {:.0} µm / {:.1e} rad",
         nz.accel_white_mps2_per_sample * 1e3,
         nz.accel_random_walk_mps2_sqrt_s,
         nz.accel_bias_instability_mps2,
@@ -979,32 +973,51 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
         nz.tracker_pos_m * 1e6,
         nz.tracker_rot_rad
     );
-    println!(
+    outln!(
+        txt,
         "accelerometer chips at {:?} m; predicted Ω̇ σ per sample {:.3?} rad/s²",
-        nz.accel_pos_body_m, nz.predicted_ang_acc_sigma_rad_s2
+        nz.accel_pos_body_m,
+        nz.predicted_ang_acc_sigma_rad_s2
     );
-    println!("\norientation error vs truth (°)");
-    println!(
+    outln!(txt, "\norientation error vs truth (°)");
+    outln!(
+        txt,
         "{:<50} {:>8} {:>8} {:>10} {:>10}",
-        "filter", "rms", "max", "rms first", "rms last"
+        "filter",
+        "rms",
+        "max",
+        "rms first",
+        "rms last"
     );
     for o in &r.orientation {
-        println!(
+        outln!(
+            txt,
             "{:<50} {:>8.3} {:>8.3} {:>10.3} {:>10.3}",
-            o.filter, o.rms_deg, o.max_deg, o.rms_first_deg, o.rms_last_deg
+            o.filter,
+            o.rms_deg,
+            o.max_deg,
+            o.rms_first_deg,
+            o.rms_last_deg
         );
     }
-    println!("\nbody-rate error vs truth, std per axis x / y / z (°/s)");
-    for x in &r.rate {
-        println!(
-            "{:<50} {:>9.4} {:>9.4} {:>9.4}",
-            x.source, x.std_deg_s[0], x.std_deg_s[1], x.std_deg_s[2]
-        );
-    }
-    println!(
-        "\nangular resolution per sample, all-accelerometer (6A) vs conventional (3G-3A) IMU ([NTU] table)"
+    outln!(
+        txt,
+        "\nbody-rate error vs truth, std per axis x / y / z (°/s)"
     );
-    println!(
+    for x in &r.rate {
+        outln!(
+            txt,
+            "{:<50} {:>9.4} {:>9.4} {:>9.4}",
+            x.source,
+            x.std_deg_s[0],
+            x.std_deg_s[1],
+            x.std_deg_s[2]
+        );
+    }
+    outln!(txt, "\nangular resolution per sample, all-accelerometer (6A) vs conventional (3G-3A) IMU ([NTU] table)"
+    );
+    outln!(
+        txt,
         "{:<5} {:>10} {:>10} {:>10} {:>8} {:>9} | {:>9} {:>9} {:>7} {:>10}",
         "axis",
         "3G-3A °/s",
@@ -1018,8 +1031,7 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
         "seed lever"
     );
     for x in &r.resolution {
-        println!(
-            "{:<5} {:>10.4} {:>10.5} {:>10.5} {:>5.1} mm {:>8.1}× | {:>9.2} {:>9.2e} {:>6.0}× {:>7.1} mm",
+        outln!(txt, "{:<5} {:>10.4} {:>10.5} {:>10.5} {:>5.1} mm {:>8.1}× | {:>9.2} {:>9.2e} {:>6.0}× {:>7.1} mm",
             x.axis,
             x.gyro_3g3a_deg_s,
             x.accel_6a_deg_s,
@@ -1032,20 +1044,25 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
             x.seed_lever_m * 1e3
         );
     }
-    println!(
-        "\ntip displacement in the tremor band (leak {} s), error vs truth (µm); truth band RMS {:.2} µm",
+    outln!(txt, "\ntip displacement in the tremor band (leak {} s), error vs truth (µm); truth band RMS {:.2} µm",
         steadytip_models::inertial::InertialConfig::default().displacement_leak_s,
         r.tip_band_signal_rms_um
     );
     for x in &r.tip {
-        println!("{:<50} {:>10.2} {:>10.2}", x.estimate, x.rms_um, x.max_um);
+        outln!(
+            txt,
+            "{:<50} {:>10.2} {:>10.2}",
+            x.estimate,
+            x.rms_um,
+            x.max_um
+        );
     }
     if !r.tracker_pose.is_empty() {
-        println!(
-            "\ntracker pose, closed loop, {} s (first {} s not scored), 3-D RMS error vs truth of the sample the tracker saw; true tip speed RMS {:.2} mm/s, handle rate RMS {:.2} °/s",
+        outln!(txt, "\ntracker pose, closed loop, {} s (first {} s not scored), 3-D RMS error vs truth of the sample the tracker saw; true tip speed RMS {:.2} mm/s, handle rate RMS {:.2} °/s",
             r.pose_duration_s, r.warmup_s, r.pose_tip_speed_rms_mm_s, r.pose_handle_rate_rms_deg_s
         );
-        println!(
+        outln!(
+            txt,
             "{:<72} {:>7} {:>8} {:>7} {:>8} {:>8} {:>8} {:>7} {:>9}",
             "filter",
             "tip µm",
@@ -1059,7 +1076,8 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
         );
         let o = |v: Option<f64>| v.map_or("—".to_string(), |x| format!("{x:.4}"));
         for x in &r.tracker_pose {
-            println!(
+            outln!(
+                txt,
                 "{:<72} {:>7.3} {:>8} {:>7.3} {:>8} {:>8.3} {:>8} {:>7.3} {:>9}",
                 x.filter,
                 x.tip_pos_rms_um,
@@ -1073,5 +1091,5 @@ pub fn run(args: &EstimationArgs) -> Result<(), String> {
             );
         }
     }
-    Ok(())
+    txt
 }

@@ -20,13 +20,15 @@
 //! one would on the bench with a new instrument); `--hysteresis none` drives linearly,
 //! `--hysteresis FILE` loads a `HysteresisModelFile` of this instrument's stacks.
 
+use super::super::{Execute, Outcome};
+use super::{IdentifiedModel, SimSpan};
 use crate::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::PathBuf;
-use steadytip_contract::{TruthSample, RATE_HZ};
-use steadytip_evaluate::tip::{warmup_s, TipError, WARMUP_SAMPLES};
+use steadytip_contract::TruthSample;
+use steadytip_evaluate::tip::{warmup_s, TipError};
 use steadytip_fit::{fit, FitOptions};
 use steadytip_models::hysteresis::{ErrorStats, HysteresisModelFile, ModelKind};
 use steadytip_models::{ControllerKind, ModelFiles, Pipeline, PipelineConfig};
@@ -34,27 +36,16 @@ use steadytip_sim::{scenarios, Instrument, SimConfig};
 
 #[derive(clap::Args, Clone)]
 pub struct ControlArgs {
-    /// Print JSON instead of a table.
-    #[arg(long)]
-    pub json: bool,
-    /// Seconds simulated per task and controller (2 kHz), warm-up included.
-    #[arg(long, default_value_t = 20.0)]
-    pub duration: f64,
-    /// Seconds excluded from scoring at the start (filters converge; tremor warm-up is 2 s);
-    /// the default is the run summary's warm-up, so that the figures compare.
-    #[arg(long, default_value_t = WARMUP_SAMPLES as f64 / RATE_HZ)]
-    pub warmup: f64,
-    /// Seed of the simulator (hand motion, noise), the same for every controller.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub span: SimSpan,
     /// Hysteresis model for the inverse: `identify` (fit the simulated stack first), `none`,
     /// or a model file (TOML, `steadytip fit-hysteresis` format) of this instrument's stacks.
-    #[arg(long, default_value = "identify")]
-    pub hysteresis: String,
+    #[arg(long, default_value = "identify", value_parser = HysteresisSource::parse)]
+    pub hysteresis: HysteresisSource,
     /// Model kind identified when `--hysteresis identify`: mpi or rdpi (rate-dependent, the
     /// simulated stack's own structure).
-    #[arg(long, default_value = "mpi")]
-    pub identify_model: String,
+    #[arg(long, value_enum, default_value_t = IdentifiedModel::Mpi)]
+    pub identify_model: IdentifiedModel,
     /// Play operators of the identified model (dead zones: a third of it, at least 3).
     #[arg(long, default_value_t = IDENTIFY_OPERATORS)]
     pub identify_operators: usize,
@@ -469,7 +460,7 @@ fn run_one(
     model: Option<&HysteresisModelFile>,
     pb: &ProgressBar,
 ) -> Result<Row, CliError> {
-    let sim = sim_config(task, args.seed)?;
+    let sim = sim_config(task, args.span.seed)?;
     let mut inst = Instrument::new(&sim).map_err(|e| CliError::Usage(format!("{task}: {e}")))?;
     let mut cfg = base.clone();
     cfg.actuation.controller = kind;
@@ -480,8 +471,8 @@ fn run_one(
         hysteresis: model.cloned(),
     };
     let mut pipe = Pipeline::new(&cfg, &models).map_err(|e| CliError::Usage(e.to_string()))?;
-    let n = (args.duration * 2000.0).round() as u64;
-    let warm = (args.warmup * 2000.0).round() as u64;
+    let n = (args.span.duration * 2000.0).round() as u64;
+    let warm = (args.span.warmup * 2000.0).round() as u64;
     let mut acc = Acc::new();
     let mut bd = args.breakdown.then(BreakdownAcc::default);
     let mut saturated = false;
@@ -518,6 +509,37 @@ fn run_one(
     })
 }
 
+/// Where `bench control` takes the hysteresis model of its inverse from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HysteresisSource {
+    /// Identify the simulated stack open loop first.
+    Identify,
+    /// No inverse: the linear drive.
+    None,
+    /// A model file (`steadytip fit-hysteresis` format) of this instrument's stacks.
+    File(PathBuf),
+}
+
+impl HysteresisSource {
+    fn parse(s: &str) -> Result<Self, std::convert::Infallible> {
+        Ok(match s {
+            "identify" => Self::Identify,
+            "none" => Self::None,
+            path => Self::File(PathBuf::from(path)),
+        })
+    }
+}
+
+impl std::fmt::Display for HysteresisSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Identify => f.write_str("identify"),
+            Self::None => f.write_str("none"),
+            Self::File(p) => write!(f, "{}", p.display()),
+        }
+    }
+}
+
 /// The `--vs-run` comparison (see [`ControlArgs::vs_run`]).
 fn vs_run(
     task: &str,
@@ -533,7 +555,7 @@ fn vs_run(
     // written to a temporary folder below still finds them.
     let mut cfg = steadytip_launcher::RunConfig::load(Some(rc_str)).map_err(|e| usage(&e))?;
     let mut sim = scenarios::load(task).map_err(|e| CliError::Usage(e.to_string()))?;
-    sim.insert("seed".into(), toml::Value::Integer(args.seed as i64));
+    sim.insert("seed".into(), toml::Value::Integer(args.span.seed as i64));
     cfg.sim = toml::Value::Table(sim)
         .try_into()
         .map_err(|e| CliError::Usage(format!("scenario {task}: {e}")))?;
@@ -567,7 +589,7 @@ fn vs_run(
         "--clock".into(),
         "lockstep".into(),
         "--duration".into(),
-        format!("{}", args.duration),
+        format!("{}", args.span.duration),
         "--instance".into(),
         instance,
         "--quiet".into(),
@@ -601,7 +623,7 @@ fn vs_run(
     let run_vs_intent = field("tip_error_vs_intent_rms_um")?;
     // The summary scores after its warm-up; score the bench the same way.
     let mut a = args.clone();
-    a.warmup = warmup_s();
+    a.span.warmup = warmup_s();
     let row = run_one(
         task,
         ControllerKind::Predictive,
@@ -619,7 +641,7 @@ fn vs_run(
         difference_pct: 100.0 * (run_rms - bench) / bench,
         run_tip_error_vs_intent_rms_um: run_vs_intent,
         bench_rms_vs_intent_um: row.rms_vs_intent_um,
-        scored_after_s: a.warmup,
+        scored_after_s: a.span.warmup,
     })
 }
 
@@ -627,17 +649,17 @@ fn vs_run(
 pub const VS_RUN_TOLERANCE_PCT: f64 = 10.0;
 
 pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
-    if !(args.duration > args.warmup + 1.0 && args.duration.is_finite()) {
+    if !(args.span.duration > args.span.warmup + 1.0 && args.span.duration.is_finite()) {
         return Err(CliError::Usage(format!(
             "--duration must exceed --warmup ({} s) by at least 1 s (got {})",
-            args.warmup, args.duration
+            args.span.warmup, args.span.duration
         )));
     }
-    if args.vs_run && args.duration <= warmup_s() + 1.0 {
+    if args.vs_run && args.span.duration <= warmup_s() + 1.0 {
         return Err(CliError::Usage(format!(
             "--vs-run: --duration must exceed the run summary's warm-up ({} s) by at least 1 s (got {})",
             warmup_s(),
-            args.duration
+            args.span.duration
         )));
     }
     let base = pipeline_config(args)?;
@@ -647,20 +669,12 @@ pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
         args.tasks.clone()
     };
     let mut notes = vec![];
-    let (model, val) = match args.hysteresis.as_str() {
-        "none" => (None, None),
-        "identify" => {
-            let kind = match args.identify_model.as_str() {
-                "mpi" => ModelKind::Mpi,
-                "rdpi" => ModelKind::Rdpi,
-                other => {
-                    return Err(CliError::Usage(format!(
-                        "--identify-model: mpi or rdpi (got {other})"
-                    )))
-                }
-            };
+    let (model, val) = match &args.hysteresis {
+        HysteresisSource::None => (None, None),
+        HysteresisSource::Identify => {
+            let kind = ModelKind::from(args.identify_model);
             let (m, r) = identify(
-                args.seed,
+                args.span.seed,
                 kind,
                 args.identify_operators,
                 args.identify_creep,
@@ -671,16 +685,18 @@ pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
             ));
             (Some(m), Some(r))
         }
-        path => {
-            let text = std::fs::read_to_string(path)
+        HysteresisSource::File(path) => {
+            let path = path.display();
+            let text = std::fs::read_to_string(path.to_string())
                 .map_err(|e| CliError::Usage(format!("--hysteresis {path}: {e}")))?;
             let m = HysteresisModelFile::from_toml_str(&text)
                 .map_err(|e| CliError::Usage(format!("--hysteresis {path}: {e}")))?;
             (Some(m), None)
         }
     };
-    let total = (tasks.len() * ControllerKind::ALL.len()) as u64 * (args.duration * 2000.0) as u64;
-    let pb = if args.json || total < 400_000 {
+    let total =
+        (tasks.len() * ControllerKind::ALL.len()) as u64 * (args.span.duration * 2000.0) as u64;
+    let pb = if total < 400_000 {
         ProgressBar::hidden()
     } else {
         ProgressBar::new(total)
@@ -719,51 +735,58 @@ pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
         tasks: rows,
         vs_run: vs,
         floor_rms_um: floor,
-        hysteresis: args.hysteresis.clone(),
+        hysteresis: args.hysteresis.to_string(),
         hysteresis_validation_rmse_um: val,
         notes,
     })
 }
 
-/// Prints the report; a `--vs-run` disagreement beyond [`VS_RUN_TOLERANCE_PCT`] is a failed
-/// check (exit 1), reported after the figures.
-pub fn run(args: &ControlArgs) -> Result<(), CliError> {
-    let r = report(args)?;
-    print_report(args, &r)?;
-    match &r.vs_run {
-        // A NaN difference (a zero bench figure) is a disagreement too.
-        Some(v) if v.difference_pct.abs() > VS_RUN_TOLERANCE_PCT || v.difference_pct.is_nan() => {
-            Err(CliError::Failed(format!(
-                "--vs-run: the multi-process run ({:.2} µm) and the in-process bench ({:.2} µm) disagree by {:+.1} % (bound ±{VS_RUN_TOLERANCE_PCT} %)",
-                v.run_tip_error_rms_um, v.bench_tip_error_rms_um, v.difference_pct
-            )))
-        }
-        _ => Ok(()),
+/// The report; a `--vs-run` disagreement beyond [`VS_RUN_TOLERANCE_PCT`] is a failed check
+/// (exit 1), reported after the figures.
+impl Execute for ControlArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let r = report(&self)?;
+        let out = Outcome::report(&r, text(&self, &r));
+        Ok(match &r.vs_run {
+            // A NaN difference (a zero bench figure) is a disagreement too.
+            Some(v)
+                if v.difference_pct.abs() > VS_RUN_TOLERANCE_PCT || v.difference_pct.is_nan() =>
+            {
+                out.failed(format!(
+                    "--vs-run: the multi-process run ({:.2} µm) and the in-process bench ({:.2} µm) disagree by {:+.1} % (bound ±{VS_RUN_TOLERANCE_PCT} %)",
+                    v.run_tip_error_rms_um, v.bench_tip_error_rms_um, v.difference_pct
+                ))
+            }
+            _ => out,
+        })
     }
 }
 
-fn print_report(args: &ControlArgs, r: &Report) -> Result<(), CliError> {
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(r).map_err(|e| CliError::Io(e.to_string()))?
-        );
-        return Ok(());
-    }
+fn text(args: &ControlArgs, r: &Report) -> String {
+    let mut o = String::new();
     let opt = |v: Option<f64>, w: usize| match v {
         Some(v) => format!("{v:>w$.1}"),
         None => format!("{:>w$}", "—"),
     };
-    println!(
-        "closed loop, lockstep in-process, seed {}, {} s per run (first {} s not scored); errors vs intended position (intent + drift), µm",
-        args.seed, args.duration, args.warmup
+    outln!(o, "closed loop, lockstep in-process, seed {}, {} s per run (first {} s not scored); errors vs intended position (intent + drift), µm",
+        args.span.seed, args.span.duration, args.span.warmup
     );
-    println!(
+    outln!(
+        o,
         "{:<9} {:<12} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10} {:>6}",
-        "task", "controller", "rms", "max", "red.unc%", "red.fb%", "att10dB", "rms_intent", "sat%"
+        "task",
+        "controller",
+        "rms",
+        "max",
+        "red.unc%",
+        "red.fb%",
+        "att10dB",
+        "rms_intent",
+        "sat%"
     );
     for x in &r.tasks {
-        println!(
+        outln!(
+            o,
             "{:<9} {:<12} {:>8.2} {:>8.2} {} {} {} {:>10.2} {:>6.2}",
             x.task,
             x.controller,
@@ -777,10 +800,10 @@ fn print_report(args: &ControlArgs, r: &Report) -> Result<(), CliError> {
         );
     }
     if args.breakdown {
-        println!(
-            "\nbreakdown (µm, 3-D RMS; see `Breakdown`): tip error = coherent (gain, lag vs the tremor) + incoherent (noise, unpredicted tremor, actuator nonlinearity)"
+        outln!(o, "\nbreakdown (µm, 3-D RMS; see `Breakdown`): tip error = coherent (gain, lag vs the tremor) + incoherent (noise, unpredicted tremor, actuator nonlinearity)"
         );
-        println!(
+        outln!(
+            o,
             "{:<9} {:<12} {:>8} {:>8} {:>7} {:>7} {:>8} {:>8} {:>8} {:>8} {:>8}",
             "task",
             "controller",
@@ -796,8 +819,7 @@ fn print_report(args: &ControlArgs, r: &Report) -> Result<(), CliError> {
         );
         for x in &r.tasks {
             if let Some(b) = &x.breakdown {
-                println!(
-                    "{:<9} {:<12} {:>8.2} {:>8.2} {:>7.1} {:>7.3} {:>8.2} {:>8.3} {:>8.2} {:>8.2} {:>8.2}",
+                outln!(o, "{:<9} {:<12} {:>8.2} {:>8.2} {:>7.1} {:>7.3} {:>8.2} {:>8.3} {:>8.2} {:>8.2} {:>8.2}",
                     x.task, x.controller, b.coherent_um, b.incoherent_um, b.gain_err_pct,
                     b.lag_ms, b.actuator_nonlin_um, b.actuator_lag_ms, b.integral_um,
                     b.null_est_um, b.tremor_est_um
@@ -806,19 +828,18 @@ fn print_report(args: &ControlArgs, r: &Report) -> Result<(), CliError> {
         }
     }
     if let Some(f) = r.floor_rms_um {
-        println!("clamped floor (feedback): {f:.2} µm ([Micron]: 1.4 µm); [Micron] hold-still: feedback 7.9 µm, feedback+feedforward 3.4 µm (−56.7 %)");
+        outln!(o, "clamped floor (feedback): {f:.2} µm ([Micron]: 1.4 µm); [Micron] hold-still: feedback 7.9 µm, feedback+feedforward 3.4 µm (−56.7 %)");
     }
     if let Some(v) = &r.vs_run {
-        println!(
-            "multi-process vs in-process ({}, predictive, after {} s): run {:.2} µm, bench {:.2} µm, difference {:+.1} % (vs intent alone, drift counted: run {:.2}, bench {:.2} µm)\n  {}",
+        outln!(o, "multi-process vs in-process ({}, predictive, after {} s): run {:.2} µm, bench {:.2} µm, difference {:+.1} % (vs intent alone, drift counted: run {:.2}, bench {:.2} µm)\n  {}",
             v.task, v.scored_after_s, v.run_tip_error_rms_um, v.bench_tip_error_rms_um, v.difference_pct,
             v.run_tip_error_vs_intent_rms_um, v.bench_rms_vs_intent_um, v.run_command
         );
     }
     for n in &r.notes {
-        println!("note: {n}");
+        outln!(o, "note: {n}");
     }
-    Ok(())
+    o
 }
 
 #[cfg(test)]

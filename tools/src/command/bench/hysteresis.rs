@@ -23,7 +23,9 @@
 //!
 //! "No model" is the fitted linear gain's inverse ([NTU]'s "without model").
 
-use crate::bench::control::{fit_stack, identification_record, sim_config};
+use super::super::{Execute, Outcome};
+use super::IdentifiedModel;
+use crate::command::bench::control::{fit_stack, identification_record, sim_config};
 use crate::CliError;
 use serde::Serialize;
 use std::f64::consts::TAU;
@@ -33,9 +35,6 @@ use steadytip_sim::{period_s, DriveConfig, Manipulator};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct HysteresisArgs {
-    /// Print JSON instead of a table.
-    #[arg(long)]
-    pub json: bool,
     /// Seconds of the open-loop identification record (2 kHz; fit on the first 3/4).
     #[arg(long, default_value_t = 20.0)]
     pub train_s: f64,
@@ -52,7 +51,7 @@ pub struct HysteresisArgs {
     pub scenario: String,
     /// Play operators of the identified models (dead zones: a third of it, at least 3), as
     /// `bench control` identifies.
-    #[arg(long, default_value_t = crate::bench::control::IDENTIFY_OPERATORS)]
+    #[arg(long, default_value_t = crate::command::bench::control::IDENTIFY_OPERATORS)]
     pub operators: usize,
     /// Identify a creep term too (first-order lags of the drive).
     #[arg(long)]
@@ -63,8 +62,8 @@ pub struct HysteresisArgs {
     pub out: Option<PathBuf>,
     /// Which identified model `--out` writes: mpi (what `bench control` identifies by
     /// default) or rdpi.
-    #[arg(long, default_value = "mpi")]
-    pub out_model: String,
+    #[arg(long, value_enum, default_value_t = IdentifiedModel::Mpi)]
+    pub out_model: IdentifiedModel,
 }
 
 /// One line of the table.
@@ -216,11 +215,7 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
     if !(3..=40).contains(&a.operators) {
         return Err(bad(&format!("--operators: 3..40 (got {})", a.operators)));
     }
-    let out_kind = match a.out_model.as_str() {
-        "mpi" => ModelKind::Mpi,
-        "rdpi" => ModelKind::Rdpi,
-        o => return Err(bad(&format!("--out-model: mpi or rdpi (got {o})"))),
-    };
+    let out_kind = ModelKind::from(a.out_model);
     let (drive, ext) =
         identification_record(&a.scenario, a.seed, (a.train_s * RATE_HZ).round() as u64)?;
     let mut models = vec![];
@@ -335,17 +330,16 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
     })
 }
 
-pub fn run(a: &HysteresisArgs) -> Result<(), CliError> {
-    let r = report(a)?;
-    if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&r).map_err(|e| CliError::Io(e.to_string()))?
-        );
-        return Ok(());
+impl Execute for HysteresisArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let r = report(&self)?;
+        Ok(Outcome::report(&r, text(&self, &r)))
     }
-    println!(
-        "hysteresis tracking on the simulated stack (seed {}): identified on {} s open loop ({} operators{}), \
+}
+
+fn text(a: &HysteresisArgs, r: &Report) -> String {
+    let mut o = String::new();
+    outln!(o, "hysteresis tracking on the simulated stack (seed {}): identified on {} s open loop ({} operators{}), \
          tracking {} s of multi-frequency non-stationary sinusoids, p-p {:.2} µm (seed: {:.1} µm), scored after {SETTLE_S} s",
         r.seed,
         r.train_s,
@@ -355,7 +349,8 @@ pub fn run(a: &HysteresisArgs) -> Result<(), CliError> {
         r.target_pp_um,
         r.seed_pp_um
     );
-    println!(
+    outln!(
+        o,
         "{:<17} {:<6} {:>8} {:>8} {:>7} {:>8} {:>7} {:>8} | {:>7} {:>5} {:>7} {:>5}",
         "",
         "model",
@@ -371,8 +366,7 @@ pub fn run(a: &HysteresisArgs) -> Result<(), CliError> {
         "%pp"
     );
     for l in &r.lines {
-        println!(
-            "{:<17} {:<6} {:>8.4} {:>8.3} {:>7.2} {:>8.3} {:>7.2} {:>8} | {:>7.2} {:>5.1} {:>7.2} {:>5.1}",
+        outln!(o, "{:<17} {:<6} {:>8.4} {:>8.3} {:>7.2} {:>8.3} {:>7.2} {:>8} | {:>7.2} {:>5.1} {:>7.2} {:>5.1}",
             l.what,
             l.model,
             l.identification_validation_rmse_um,
@@ -388,7 +382,7 @@ pub fn run(a: &HysteresisArgs) -> Result<(), CliError> {
         );
     }
     if let Some(p) = &a.out {
-        println!("wrote {}", p.display());
+        outln!(o, "wrote {}", p.display());
     }
-    Ok(())
+    o
 }

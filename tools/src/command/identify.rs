@@ -4,6 +4,7 @@
 //! row, whitespace/tab/comma separated, or an MCAP log joined by `seq`), sets the family
 //! defaults, prints, writes the report and the extended model.
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -84,9 +85,6 @@ pub struct IdentifyArgs {
     /// Write a markdown report with SVG plots into this directory.
     #[arg(long)]
     pub report: Option<PathBuf>,
-    /// Print JSON.
-    #[arg(long)]
-    pub json: bool,
     /// Write the extended model (actuator: the hysteresis model file the actuation stage
     /// loads; otherwise a TOML of the effects and terms).
     #[arg(long)]
@@ -355,7 +353,7 @@ struct JsonOut<'a> {
     elapsed_s: f64,
 }
 
-fn json(id: &Identification, elapsed: f64) -> String {
+fn json(id: &Identification, elapsed: f64) -> serde_json::Value {
     let j = JsonOut {
         model: &id.model,
         output: &id.output,
@@ -382,7 +380,7 @@ fn json(id: &Identification, elapsed: f64) -> String {
         ljung_box_p: id.final_diagnostics.ljung_box_p,
         elapsed_s: elapsed,
     };
-    serde_json::to_string_pretty(&j).unwrap_or_default()
+    serde_json::to_value(&j).expect("plain data")
 }
 
 pub fn text(id: &Identification) -> String {
@@ -649,58 +647,55 @@ fn process_cpu_s() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-pub fn run(a: IdentifyArgs) -> Result<bool, CliError> {
-    // Every candidate allocates and frees columns of the record's length (9.6 MB for ten
-    // minutes at 2 kHz). glibc serves blocks that large with mmap and returns them at once, so
-    // each one is faulted in and zeroed again by the kernel (a quarter of the CPU time of
-    // `--bench`); from the heap, freed blocks are reused.
-    // SAFETY: mallopt only changes allocator tuning parameters; no memory is touched.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
-    }
-    let (table, spec, label) = if a.bench {
-        let t = bench_table();
-        let spec = Spec {
-            model: "generic".into(),
-            output: "y".into(),
-            inputs: (0..5).map(|k| format!("u{k}")).collect(),
-            autoregressive: false,
-        };
-        (t, spec, "bench (synthetic)".to_string())
-    } else {
-        let path = a
-            .data
-            .as_ref()
-            .ok_or_else(|| CliError::Usage("give DATA (a CSV or MCAP file), or --bench".into()))?;
-        let t = load(&a, path)?;
-        let spec = spec_of(&a, &t)?;
-        (t, spec, path.display().to_string())
-    };
-    let pb = progress_bar(a.quiet || table.rows() < 100_000);
-    let t0 = Instant::now();
-    let cpu0 = process_cpu_s();
-    let mut cb = |step: usize, done: usize, total: usize, what: &str| {
-        if let Some(pb) = &pb {
-            pb.set_prefix(format!("step {step}"));
-            pb.set_length(total as u64);
-            pb.set_position(done as u64);
-            pb.set_message(what.to_string());
+impl Execute for IdentifyArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let a = self;
+        // Every candidate allocates and frees columns of the record's length (9.6 MB for ten
+        // minutes at 2 kHz). glibc serves blocks that large with mmap and returns them at once, so
+        // each one is faulted in and zeroed again by the kernel (a quarter of the CPU time of
+        // `--bench`); from the heap, freed blocks are reused.
+        // SAFETY: mallopt only changes allocator tuning parameters; no memory is touched.
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
         }
-    };
-    let id = identify::identify(&table, &spec, &Options::default(), &mut cb).map_err(input_err)?;
-    let elapsed = t0.elapsed().as_secs_f64();
-    let cpu_s = process_cpu_s() - cpu0;
-    if let Some(pb) = &pb {
-        pb.finish_and_clear();
-    }
-    if a.json {
-        println!("{}", json(&id, elapsed));
-    } else {
-        print!("{}", text(&id));
-    }
-    if a.bench {
-        eprintln!(
+        let (table, spec, label) = if a.bench {
+            let t = bench_table();
+            let spec = Spec {
+                model: "generic".into(),
+                output: "y".into(),
+                inputs: (0..5).map(|k| format!("u{k}")).collect(),
+                autoregressive: false,
+            };
+            (t, spec, "bench (synthetic)".to_string())
+        } else {
+            let path = a.data.as_ref().ok_or_else(|| {
+                CliError::Usage("give DATA (a CSV or MCAP file), or --bench".into())
+            })?;
+            let t = load(&a, path)?;
+            let spec = spec_of(&a, &t)?;
+            (t, spec, path.display().to_string())
+        };
+        let pb = progress_bar(a.quiet || table.rows() < 100_000);
+        let t0 = Instant::now();
+        let cpu0 = process_cpu_s();
+        let mut cb = |step: usize, done: usize, total: usize, what: &str| {
+            if let Some(pb) = &pb {
+                pb.set_prefix(format!("step {step}"));
+                pb.set_length(total as u64);
+                pb.set_position(done as u64);
+                pb.set_message(what.to_string());
+            }
+        };
+        let id =
+            identify::identify(&table, &spec, &Options::default(), &mut cb).map_err(input_err)?;
+        let elapsed = t0.elapsed().as_secs_f64();
+        let cpu_s = process_cpu_s() - cpu0;
+        if let Some(pb) = &pb {
+            pb.finish_and_clear();
+        }
+        if a.bench {
+            eprintln!(
             "bench: {} samples x {} inputs ({:.0} s at {} Hz): identify in {elapsed:.2} s wall, {cpu_s:.2} s CPU (wall exceeds CPU only when the machine is shared), {} step(s): {}",
             table.rows(),
             spec.inputs.len(),
@@ -709,14 +704,19 @@ pub fn run(a: IdentifyArgs) -> Result<bool, CliError> {
             id.steps.len(),
             id.steps.iter().map(|s| s.effect.as_str()).collect::<Vec<_>>().join(", ")
         );
+        }
+        if let Some(dir) = &a.report {
+            report(dir, &id, &label)?;
+            eprintln!("wrote {}", dir.join("report.md").display());
+        }
+        if let Some(out) = &a.out {
+            write_model(out, &a, &table, &id)?;
+            eprintln!("wrote {}", out.display());
+        }
+        Ok(Outcome {
+            text: text(&id),
+            report: Some(json(&id, elapsed)),
+            ..Outcome::text(String::new())
+        })
     }
-    if let Some(dir) = &a.report {
-        report(dir, &id, &label)?;
-        eprintln!("wrote {}", dir.join("report.md").display());
-    }
-    if let Some(out) = &a.out {
-        write_model(out, &a, &table, &id)?;
-        eprintln!("wrote {}", out.display());
-    }
-    Ok(true)
 }

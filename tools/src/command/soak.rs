@@ -3,6 +3,7 @@
 //! commands, commands that acted on corrupt input, samples the logger lost, crashes of
 //! processes nobody killed.
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use serde::Serialize;
 use std::os::unix::process::CommandExt;
@@ -39,8 +40,6 @@ pub struct SoakArgs {
     /// Keep the run's log here (MCAP).
     #[arg(long)]
     pub record: Option<PathBuf>,
-    #[arg(long)]
-    pub json: bool,
     /// Write every fault (with its outcome), death and logger-loss gap here as JSON, to trace
     /// a loss or a slow recovery to the fault that caused it.
     #[arg(long)]
@@ -137,7 +136,7 @@ fn millis(v: &[f64]) -> Millis {
     }
 }
 
-pub fn run(a: &SoakArgs) -> Result<SoakReport, CliError> {
+fn soak(a: &SoakArgs) -> Result<SoakReport, CliError> {
     let mut cfg = RunConfig::load(a.config.as_deref())?;
     cfg.run.duration_s = a.duration;
     cfg.run.clock = steadytip_runtime::ClockMode::Realtime;
@@ -465,6 +464,13 @@ impl SoakReport {
             && self.crashes == 0
             && self.unrecovered == 0
             && self.restarts_accounted
+    }
+}
+
+impl Execute for SoakArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let r = soak(&self)?;
+        Ok(Outcome::report(&r, r.table()).passed(r.passed()))
     }
 }
 

@@ -3,6 +3,7 @@
 //! pid file and works on any instance; the launcher, the target's parent, then sees the death
 //! and restarts it per policy.
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use std::time::Duration;
 use steadytip_contract::PROCESSES;
@@ -14,19 +15,19 @@ use steadytip_runtime::{Bus, ClockMode, Role};
 #[command(group(clap::ArgGroup::new("fault").required(true).args(["kill", "stop", "corrupt"])))]
 pub struct InjectArgs {
     /// SIGKILL this process.
-    #[arg(long, value_name = "PROCESS")]
+    #[arg(long, value_name = "PROCESS", value_parser = clap::builder::PossibleValuesParser::new(PROCESSES))]
     pub kill: Option<String>,
     /// SIGSTOP this process, SIGCONT after --for.
-    #[arg(long, value_name = "PROCESS")]
+    #[arg(long, value_name = "PROCESS", value_parser = clap::builder::PossibleValuesParser::new(PROCESSES))]
     pub stop: Option<String>,
     /// Make this process (instrument, sensing, estimation or tremor) publish corrupted output
     /// for --for seconds, the way given by --mode. Delivered as a queued signal
     /// (SIGRTMIN+2, mode and length in its value) that the process's shell honours.
-    #[arg(long, value_name = "PROCESS")]
+    #[arg(long, value_name = "PROCESS", value_parser = clap::builder::PossibleValuesParser::new(CORRUPTIBLE))]
     pub corrupt: Option<String>,
     /// How --corrupt corrupts: nan | out_of_range | seq_jump | time_backwards.
-    #[arg(long, default_value = "nan")]
-    pub mode: String,
+    #[arg(long, default_value = "nan", value_parser = CorruptMode::parse)]
+    pub mode: CorruptMode,
     /// Wait this long first, s.
     #[arg(long, default_value_t = 0.0)]
     pub at: f64,
@@ -75,7 +76,7 @@ fn pid_of(instance: &str, process: &str) -> Result<i32, CliError> {
     Ok(pid)
 }
 
-pub fn run(a: &InjectArgs) -> Result<String, CliError> {
+fn inject(a: &InjectArgs) -> Result<String, CliError> {
     let (process, sig) = match (&a.kill, &a.stop, &a.corrupt) {
         (Some(p), None, None) => (p, libc::SIGKILL),
         (None, Some(p), None) => (p, libc::SIGSTOP),
@@ -86,7 +87,7 @@ pub fn run(a: &InjectArgs) -> Result<String, CliError> {
             ))
         }
     };
-    let mode = CorruptMode::parse(&a.mode).map_err(|e| CliError::Usage(format!("--mode: {e}")))?;
+    let mode = a.mode;
     if a.corrupt.is_some() && !CORRUPTIBLE.contains(&process.as_str()) {
         return Err(CliError::Usage(format!(
             "--corrupt {process}: expected one of {} (actuation is the last line of defence, \
@@ -142,4 +143,10 @@ pub fn run(a: &InjectArgs) -> Result<String, CliError> {
         ));
     }
     Ok(format!("killed {process} (pid {pid}) at {t_ns} ns"))
+}
+
+impl Execute for InjectArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        inject(&self).map(|m| Outcome::text(m + "\n"))
+    }
 }

@@ -18,6 +18,8 @@
 // index; zipping them would be harder to read.
 #![allow(clippy::needless_range_loop)]
 
+use super::super::{Execute, Outcome};
+use crate::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
@@ -38,9 +40,6 @@ pub struct TremorArgs {
     /// Actuation latency the tremor is predicted over, ms.
     #[arg(long, default_value_t = 2.0)]
     pub latency_ms: f64,
-    /// Print JSON instead of tables.
-    #[arg(long)]
-    pub json: bool,
     /// TOML file whose `[tremor]` section sets the filters' parameters (else the defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -353,7 +352,7 @@ fn fir_apply(w: &DVector<f64>, x: &[f64], h: usize) -> Vec<f64> {
         .collect()
 }
 
-pub fn run(args: &TremorArgs) -> Result<(), String> {
+fn run_bench(args: &TremorArgs) -> Result<Outcome, String> {
     if !(args.latency_ms.is_finite() && (0.0..=50.0).contains(&args.latency_ms)) {
         return Err(format!(
             "--latency-ms must be in 0..=50 (got {})",
@@ -575,15 +574,14 @@ pub fn run(args: &TremorArgs) -> Result<(), String> {
         summary,
         sim_summary,
     };
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
-        );
-    } else {
-        print!("{}", table(&report, &recs, rate, args));
+    let text = table(&report, &recs, rate, args);
+    Ok(Outcome::report(&report, text))
+}
+
+impl Execute for TremorArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        run_bench(&self).map_err(CliError::Input)
     }
-    Ok(())
 }
 
 fn push_rows(

@@ -5,6 +5,7 @@
 //! their gravity directions are found in the voltages themselves; nothing else of the log (no
 //! truth, no sim config) is read. See `steadytip_fit::calibration`.
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -32,9 +33,6 @@ pub struct CalibrateArgs {
     /// Channel holding the raw voltages.
     #[arg(long, default_value = "raw")]
     pub channel: String,
-    /// Print the report as JSON.
-    #[arg(long)]
-    pub json: bool,
 }
 
 fn num(v: &Value, path: &[&str], i: Option<usize>) -> f64 {
@@ -106,53 +104,51 @@ pub fn read_raw(
     Ok(out)
 }
 
-pub fn run(a: CalibrateArgs) -> Result<bool, CliError> {
-    let nominal = SensingConfig::default();
-    let samples = read_raw(&a.recording, &a.channel, &nominal)?;
-    let opt = FitOptions {
-        phenomenological: a.model != ModelArg::Linear,
-        rail_v: nominal.accel_rail_v,
-        gravity_mps2: nominal.gravity_mps2,
-        ..FitOptions::default()
-    };
-    let r = fit_procedure(&samples, &opt)
-        .map_err(|e| CliError::Input(format!("{}: {e}", a.recording.display())))?;
-    let mut cal = Calibration::linear(r.linear.bias_v, r.linear.scale_v_per_g);
-    cal.gravity_mps2 = opt.gravity_mps2;
-    if let Some(p) = &r.phenomenological {
-        cal.model = AccelModel::Phenomenological;
-        cal.phenomenological = Some(p.clone());
-    }
-    cal.mag = r.mag.clone();
-    cal.fit = Some(FitInfo {
-        source: a.recording.display().to_string(),
-        static_segments: r.segments.len(),
-        linear_rmse_mps2: Some(r.linear_score.held_out_rmse_mps2),
-        phenomenological_rmse_mps2: r
-            .phenomenological_score
-            .as_ref()
-            .map(|s| s.held_out_rmse_mps2),
-        note: format!(
-            "RMSE per sample on the static segments vs g·(gravity direction found in the \
+impl Execute for CalibrateArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let a = self;
+        let nominal = SensingConfig::default();
+        let samples = read_raw(&a.recording, &a.channel, &nominal)?;
+        let opt = FitOptions {
+            phenomenological: a.model != ModelArg::Linear,
+            rail_v: nominal.accel_rail_v,
+            gravity_mps2: nominal.gravity_mps2,
+            ..FitOptions::default()
+        };
+        let r = fit_procedure(&samples, &opt)
+            .map_err(|e| CliError::Input(format!("{}: {e}", a.recording.display())))?;
+        let mut cal = Calibration::linear(r.linear.bias_v, r.linear.scale_v_per_g);
+        cal.gravity_mps2 = opt.gravity_mps2;
+        if let Some(p) = &r.phenomenological {
+            cal.model = AccelModel::Phenomenological;
+            cal.phenomenological = Some(p.clone());
+        }
+        cal.mag = r.mag.clone();
+        cal.fit = Some(FitInfo {
+            source: a.recording.display().to_string(),
+            static_segments: r.segments.len(),
+            linear_rmse_mps2: Some(r.linear_score.held_out_rmse_mps2),
+            phenomenological_rmse_mps2: r
+                .phenomenological_score
+                .as_ref()
+                .map(|s| s.held_out_rmse_mps2),
+            note: format!(
+                "RMSE per sample on the static segments vs g·(gravity direction found in the \
              data); phenomenological leave-one-segment-out. Temperature span {:.2} °C: no \
              temperature coefficients fitted.",
-            r.temperature_span_c
-        ),
-    });
-    cal.validate()
-        .map_err(|e| CliError::Input(format!("fitted calibration is not usable: {e}")))?;
-    std::fs::write(&a.out, cal.to_toml())
-        .map_err(|e| CliError::Io(format!("write {}: {e}", a.out.display())))?;
+                r.temperature_span_c
+            ),
+        });
+        cal.validate()
+            .map_err(|e| CliError::Input(format!("fitted calibration is not usable: {e}")))?;
+        std::fs::write(&a.out, cal.to_toml())
+            .map_err(|e| CliError::Io(format!("write {}: {e}", a.out.display())))?;
 
-    if a.json {
         let mut v = serde_json::to_value(&r).unwrap_or_default();
         v["out"] = Value::String(a.out.display().to_string());
-        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-        return Ok(true);
-    }
-    let holds = r.segments.iter().filter(|s| s.position.is_some()).count();
-    println!(
-        "{}: {} samples, {} static segments ({} at ±g positions, {} rolls/tilted), {} static samples",
+        let mut o = String::new();
+        let holds = r.segments.iter().filter(|s| s.position.is_some()).count();
+        outln!(o, "{}: {} samples, {} static segments ({} at ±g positions, {} rolls/tilted), {} static samples",
         a.recording.display(),
         samples.len(),
         r.segments.len(),
@@ -160,50 +156,65 @@ pub fn run(a: CalibrateArgs) -> Result<bool, CliError> {
         r.segments.len() - holds,
         r.static_samples
     );
-    println!("accelerometer RMSE per sample, mm/s² (rated noise ADXL-203: 22.1):");
-    println!("  model              held-out   in-sample   per channel (held-out)");
-    let line = |name: &str, s: &steadytip_fit::calibration::Score| {
-        println!(
-            "  {name:<18} {:>8.1}   {:>9.1}   {}",
-            s.held_out_rmse_mps2 * 1e3,
-            s.in_sample_rmse_mps2 * 1e3,
-            s.per_channel_held_out_mps2
-                .iter()
-                .map(|x| format!("{:.1}", x * 1e3))
-                .collect::<Vec<_>>()
-                .join(" ")
-        )
-    };
-    line("linear", &r.linear_score);
-    if let Some(s) = &r.phenomenological_score {
-        line("phenomenological", s);
-        println!(
-            "  reduction: {:.1} % (seed: 300 → 31 mm/s², 89.7 %)",
-            100.0 * (1.0 - s.held_out_rmse_mps2 / r.linear_score.held_out_rmse_mps2)
+        outln!(
+            o,
+            "accelerometer RMSE per sample, mm/s² (rated noise ADXL-203: 22.1):"
         );
-    }
-    match &r.mag {
-        Some(m) => println!(
-            "magnetometer: hard iron [{:.2}, {:.2}, {:.2}] µT, soft iron fitted",
-            m.hard_iron_ut[0], m.hard_iron_ut[1], m.hard_iron_ut[2]
-        ),
-        None => println!(
-            "magnetometer: not fitted ({})",
-            r.mag_note.as_deref().unwrap_or("")
-        ),
-    }
-    println!(
-        "temperature span {:.2} °C: too small for temperature coefficients (none written)",
-        r.temperature_span_c
-    );
-    println!(
-        "wrote {} (model = {})",
-        a.out.display(),
-        if cal.model == AccelModel::Phenomenological {
-            "phenomenological"
-        } else {
-            "linear"
+        outln!(
+            o,
+            "  model              held-out   in-sample   per channel (held-out)"
+        );
+        let line = |o: &mut String, name: &str, s: &steadytip_fit::calibration::Score| {
+            outln!(
+                o,
+                "  {name:<18} {:>8.1}   {:>9.1}   {}",
+                s.held_out_rmse_mps2 * 1e3,
+                s.in_sample_rmse_mps2 * 1e3,
+                s.per_channel_held_out_mps2
+                    .iter()
+                    .map(|x| format!("{:.1}", x * 1e3))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            )
+        };
+        line(&mut o, "linear", &r.linear_score);
+        if let Some(s) = &r.phenomenological_score {
+            line(&mut o, "phenomenological", s);
+            outln!(
+                o,
+                "  reduction: {:.1} % ([NTU]: 300 → 31 mm/s², 89.7 %)",
+                100.0 * (1.0 - s.held_out_rmse_mps2 / r.linear_score.held_out_rmse_mps2)
+            );
         }
-    );
-    Ok(true)
+        match &r.mag {
+            Some(m) => outln!(
+                o,
+                "magnetometer: hard iron [{:.2}, {:.2}, {:.2}] µT, soft iron fitted",
+                m.hard_iron_ut[0],
+                m.hard_iron_ut[1],
+                m.hard_iron_ut[2]
+            ),
+            None => outln!(
+                o,
+                "magnetometer: not fitted ({})",
+                r.mag_note.as_deref().unwrap_or("")
+            ),
+        }
+        outln!(
+            o,
+            "temperature span {:.2} °C: too small for temperature coefficients (none written)",
+            r.temperature_span_c
+        );
+        outln!(
+            o,
+            "wrote {} (model = {})",
+            a.out.display(),
+            if cal.model == AccelModel::Phenomenological {
+                "phenomenological"
+            } else {
+                "linear"
+            }
+        );
+        Ok(Outcome::report(&v, o))
+    }
 }

@@ -3,6 +3,7 @@
 //! gap listed, and each segment's span, so a loss can be traced to the segment boundary (or the
 //! stall) where it happened.
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -17,9 +18,6 @@ pub struct LogcheckArgs {
     /// Also check the health channels (each process numbers its own; a restart starts again).
     #[arg(long)]
     pub health: bool,
-    /// Print JSON instead of the table.
-    #[arg(long)]
-    pub json: bool,
     /// Judge only what the logger lost (holes in a publisher's own `pub_count`, and samples
     /// the next stage's logged output proves were published): the `seq` gaps that restarted
     /// stages leave by design (a killed stage's samples were never published) are still
@@ -60,7 +58,7 @@ pub struct LogcheckReport {
     pub ok: bool,
 }
 
-pub fn run(a: &LogcheckArgs) -> Result<LogcheckReport, CliError> {
+fn check(a: &LogcheckArgs) -> Result<LogcheckReport, CliError> {
     let mut seq = SeqTracker::new();
     let mut segments = Vec::new();
     let mut problems = Vec::new();
@@ -183,5 +181,12 @@ impl LogcheckReport {
             "GAPS FOUND\n"
         };
         s
+    }
+}
+
+impl Execute for LogcheckArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let r = check(&self)?;
+        Ok(Outcome::report(&r, r.table()).passed(r.ok))
     }
 }

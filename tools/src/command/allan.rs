@@ -1,6 +1,7 @@
 //! `steadytip allan`: overlapping Allan deviation of recorded channels with the IEEE-952 noise
 //! terms, as a table, JSON and an SVG plot.
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -62,9 +63,6 @@ pub struct AllanArgs {
     /// Write the log-log plot here (SVG).
     #[arg(long)]
     pub plot: Option<PathBuf>,
-    /// Print JSON instead of the table.
-    #[arg(long)]
-    pub json: bool,
 }
 
 /// The result for one channel.
@@ -347,58 +345,55 @@ fn fmt_opt(v: Option<f64>) -> String {
     v.map_or_else(|| "—".to_string(), |v| format!("{v:.4e}"))
 }
 
-pub fn run(a: AllanArgs) -> Result<bool, CliError> {
-    let results = analyse(&a)?;
-    if let Some(p) = &a.plot {
-        let curves: Vec<AllanCurve<'_>> = results
-            .iter()
-            .map(|r| AllanCurve {
-                label: &r.channel,
-                points: &r.points,
-                terms: Some(r.terms),
-            })
-            .collect();
-        let title = format!(
-            "Overlapping Allan deviation: {}",
-            a.file.file_name().and_then(|n| n.to_str()).unwrap_or("")
-        );
-        plot_allan(p, &title, "Allan deviation", &curves)
-            .map_err(|e| CliError::Io(e.to_string()))?;
-    }
-    use std::fmt::Write as _;
-    let mut text = String::new();
-    if a.json {
-        text = serde_json::to_string_pretty(&results).unwrap_or_default();
-        text.push('\n');
-        return write_stdout(&text);
-    }
-    for r in &results {
-        let _ = writeln!(
-            text,
-            "{}: {} samples at {:.4} Hz (time base {:?}{})",
-            r.channel,
-            r.samples,
-            r.rate_hz,
-            r.time_base,
-            if r.empty_bins > 0 {
-                format!(", {} empty bins interpolated", r.empty_bins)
-            } else {
-                String::new()
-            }
-        );
-        let _ = writeln!(
-            text,
-            "  {:>12} {:>8} {:>12} {:>9}",
-            "tau_s", "m", "adev", "edf"
-        );
-        for p in &r.points {
+impl Execute for AllanArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let a = self;
+        let results = analyse(&a)?;
+        if let Some(p) = &a.plot {
+            let curves: Vec<AllanCurve<'_>> = results
+                .iter()
+                .map(|r| AllanCurve {
+                    label: &r.channel,
+                    points: &r.points,
+                    terms: Some(r.terms),
+                })
+                .collect();
+            let title = format!(
+                "Overlapping Allan deviation: {}",
+                a.file.file_name().and_then(|n| n.to_str()).unwrap_or("")
+            );
+            plot_allan(p, &title, "Allan deviation", &curves)
+                .map_err(|e| CliError::Io(e.to_string()))?;
+        }
+        use std::fmt::Write as _;
+        let mut text = String::new();
+        for r in &results {
             let _ = writeln!(
                 text,
-                "  {:>12.5} {:>8} {:>12.5e} {:>9.1}",
-                p.tau_s, p.m, p.adev, p.edf_white
+                "{}: {} samples at {:.4} Hz (time base {:?}{})",
+                r.channel,
+                r.samples,
+                r.rate_hz,
+                r.time_base,
+                if r.empty_bins > 0 {
+                    format!(", {} empty bins interpolated", r.empty_bins)
+                } else {
+                    String::new()
+                }
             );
-        }
-        let _ = writeln!(
+            let _ = writeln!(
+                text,
+                "  {:>12} {:>8} {:>12} {:>9}",
+                "tau_s", "m", "adev", "edf"
+            );
+            for p in &r.points {
+                let _ = writeln!(
+                    text,
+                    "  {:>12.5} {:>8} {:>12.5e} {:>9.1}",
+                    p.tau_s, p.m, p.adev, p.edf_white
+                );
+            }
+            let _ = writeln!(
             text,
             "  N (white, units*sqrt(s)) {}   B (bias instability) {} at tau {} s   K (rate random walk, units/sqrt(s)) {}",
             fmt_opt(r.terms.white_n),
@@ -408,16 +403,7 @@ pub fn run(a: AllanArgs) -> Result<bool, CliError> {
                 .map_or_else(|| "—".into(), |t| format!("{t:.1}")),
             fmt_opt(r.terms.rate_random_walk_k)
         );
-    }
-    write_stdout(&text)
-}
-
-/// Writes to standard output; a closed pipe (`| head`) is the reader's choice, not an error.
-pub fn write_stdout(text: &str) -> Result<bool, CliError> {
-    use std::io::Write;
-    match std::io::stdout().write_all(text.as_bytes()) {
-        Ok(()) => Ok(true),
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(true),
-        Err(e) => Err(CliError::Io(format!("stdout: {e}"))),
+        }
+        Ok(Outcome::report(&results, text))
     }
 }

@@ -1,6 +1,7 @@
 //! `steadytip estimate`: the orientation Kalman filter of `steadytip-models` run offline on a
 //! recorded IMU file, writing `t,qw,qx,qy,qz` so anyone can score it.
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use clap::ValueEnum;
 use std::path::{Path, PathBuf};
@@ -93,64 +94,68 @@ pub fn load(path: &Path, format: ImuFormat) -> Result<Vec<ImuSample>, CliError> 
     }
 }
 
-pub fn run(a: EstimateArgs) -> Result<bool, CliError> {
-    let cfg = match &a.config {
-        None => OrientationKfConfig::default(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| CliError::Usage(format!("{}: {e}", p.display())))?;
-            toml::from_str(&text).map_err(|e| CliError::Usage(format!("{}: {e}", p.display())))?
-        }
-    };
-    let mut kf = OrientationKf::new(&cfg).map_err(|e| CliError::Usage(e.to_string()))?;
-    let samples = load(&a.imu_csv, a.format)?;
-    if samples.is_empty() {
-        return Err(CliError::Usage(format!(
-            "{}: no samples",
-            a.imu_csv.display()
-        )));
-    }
-    let mut out = String::with_capacity(samples.len() * 64);
-    out.push_str("t,qw,qx,qy,qz\n");
-    let mut counts = [0usize; 6];
-    let mut last = None;
-    for s in &samples {
-        let o = kf.step(s);
-        for (bit, c) in counts.iter_mut().enumerate() {
-            if o.flags & (1 << bit) != 0 {
-                *c += 1;
+impl Execute for EstimateArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let a = self;
+        let cfg = match &a.config {
+            None => OrientationKfConfig::default(),
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .map_err(|e| CliError::Usage(format!("{}: {e}", p.display())))?;
+                toml::from_str(&text)
+                    .map_err(|e| CliError::Usage(format!("{}: {e}", p.display())))?
             }
+        };
+        let mut kf = OrientationKf::new(&cfg).map_err(|e| CliError::Usage(e.to_string()))?;
+        let samples = load(&a.imu_csv, a.format)?;
+        if samples.is_empty() {
+            return Err(CliError::Usage(format!(
+                "{}: no samples",
+                a.imu_csv.display()
+            )));
         }
-        let [w, x, y, z] = o.q;
-        out.push_str(&format!("{},{w:.9},{x:.9},{y:.9},{z:.9}\n", o.t_s));
-        last = Some(o);
-    }
-    match &a.out {
-        Some(p) => std::fs::write(p, out)
-            .map_err(|e| CliError::Io(format!("write {}: {e}", p.display())))?,
-        None => {
-            crate::allan::write_stdout(&out)?;
+        let mut out = String::with_capacity(samples.len() * 64);
+        out.push_str("t,qw,qx,qy,qz\n");
+        let mut counts = [0usize; 6];
+        let mut last = None;
+        for s in &samples {
+            let o = kf.step(s);
+            for (bit, c) in counts.iter_mut().enumerate() {
+                if o.flags & (1 << bit) != 0 {
+                    *c += 1;
+                }
+            }
+            let [w, x, y, z] = o.q;
+            out.push_str(&format!("{},{w:.9},{x:.9},{y:.9},{z:.9}\n", o.t_s));
+            last = Some(o);
         }
-    }
-    let names = [
-        (orientation_flags::UNINITIALISED, "uninitialised"),
-        (orientation_flags::GYRO_INVALID, "gyro invalid"),
-        (orientation_flags::ACCEL_REJECTED, "accel rejected"),
-        (orientation_flags::MAG_REJECTED, "mag rejected"),
-        (orientation_flags::TIME_GAP, "time gap"),
-        (orientation_flags::TIME_INVALID, "time invalid"),
-    ];
-    let flagged: Vec<String> = names
-        .iter()
-        .map(|(bit, n)| format!("{n} {}", counts[bit.trailing_zeros() as usize]))
-        .collect();
-    eprintln!(
-        "estimate: {} samples; flagged: {}",
-        samples.len(),
-        flagged.join(", ")
-    );
-    if let Some(o) = last {
+        let text = match &a.out {
+            Some(p) => {
+                std::fs::write(p, out)
+                    .map_err(|e| CliError::Io(format!("write {}: {e}", p.display())))?;
+                String::new()
+            }
+            None => out,
+        };
+        let names = [
+            (orientation_flags::UNINITIALISED, "uninitialised"),
+            (orientation_flags::GYRO_INVALID, "gyro invalid"),
+            (orientation_flags::ACCEL_REJECTED, "accel rejected"),
+            (orientation_flags::MAG_REJECTED, "mag rejected"),
+            (orientation_flags::TIME_GAP, "time gap"),
+            (orientation_flags::TIME_INVALID, "time invalid"),
+        ];
+        let flagged: Vec<String> = names
+            .iter()
+            .map(|(bit, n)| format!("{n} {}", counts[bit.trailing_zeros() as usize]))
+            .collect();
         eprintln!(
+            "estimate: {} samples; flagged: {}",
+            samples.len(),
+            flagged.join(", ")
+        );
+        if let Some(o) = last {
+            eprintln!(
             "estimate: final gyro bias [{:.5}, {:.5}, {:.5}] rad/s, attitude 1σ [{:.3}, {:.3}, {:.3}]°",
             o.gyro_bias_rad_s[0],
             o.gyro_bias_rad_s[1],
@@ -159,6 +164,7 @@ pub fn run(a: EstimateArgs) -> Result<bool, CliError> {
             o.attitude_sigma_rad[1].to_degrees(),
             o.attitude_sigma_rad[2].to_degrees()
         );
+        }
+        Ok(Outcome::text(text).passed(kf.is_initialised()))
     }
-    Ok(kf.is_initialised())
 }

@@ -1,6 +1,7 @@
 //! `steadytip device-emulator`: an instrument front end on the wire protocol, from the
 //! simulator's physics (steadytip_bridge::emulator), as its own process.
 
+use super::{Execute, Outcome};
 use crate::CliError;
 use std::io::Write;
 use steadytip_bridge::emulator::{self, EmulatorArgs};
@@ -8,7 +9,7 @@ use steadytip_bridge::BridgeError;
 
 /// Run the device; prints `pty PATH` or `udp ADDR` on stdout when the link is open (a test
 /// or the user points the bridge at it), and a summary on stderr at the end.
-pub fn run(a: &EmulatorArgs) -> Result<bool, CliError> {
+pub fn run(a: &EmulatorArgs) -> Result<Outcome, CliError> {
     let report = emulator::run(a, |where_| {
         let kind = if a.pty { "pty" } else { "udp" };
         println!("{kind} {where_}");
@@ -40,5 +41,11 @@ pub fn run(a: &EmulatorArgs) -> Result<bool, CliError> {
         report.tip_error_rms_um,
         report.hand_error_rms_um
     );
-    Ok(true)
+    Ok(Outcome::report(&report, String::new()))
+}
+
+impl Execute for EmulatorArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        run(&self)
+    }
 }
