@@ -8,7 +8,7 @@
 //! commands wait in a queue ordered by activation sub-step; two that fall on the same sub-step
 //! leave only the later, so the queue is bounded by the latency window.
 //!
-//! Kinematics: the tilt-and-heave parallel mechanism of [`steadytip_models::manipulator`]
+//! Kinematics: the tilt-and-heave parallel mechanism of [`steadytip_models::kinematics::manipulator`]
 //! ([NTU]'s 3-DOF parallel manipulator, closed-form inverse, workspace ⌀650 µm laterally and
 //! 117.5 µm axially with the defaults): the same struct the actuation stage inverts, here run
 //! forward on the stacks' extensions from their rest extension. The geometry fields below are
@@ -28,7 +28,7 @@ use crate::piezo::{
     StackState,
 };
 use crate::validate::{bad, in_range, positive, SimError};
-use steadytip_models::manipulator::{
+use steadytip_models::kinematics::manipulator::{
     Manipulator as Kinematics, ManipulatorConfig as KinematicsConfig,
 };
 use steadytip_models::ModelError;

@@ -40,7 +40,7 @@
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use steadytip_models::manipulator::{
+use steadytip_models::kinematics::manipulator::{
     Manipulator as Kinematics, ManipulatorConfig as KinematicsConfig,
 };
 

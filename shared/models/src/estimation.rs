@@ -1,15 +1,15 @@
 //! Estimation stage: Kalman-filtered motion of the tip and of the "null tip" from the optical
 //! tracker, and the [NTU] inertial chain (differential kinematics, quaternion KF with TRIAD,
 //! gravity removal, augmented-state KF, tip displacement) from the accelerometer array and the
-//! magnetometer ([`crate::inertial`]).
+//! magnetometer ([`crate::filters::inertial`]).
 
 use crate::error::{below_nyquist, finite, path, positive, ModelError};
-use crate::filters::Butterworth2;
-use crate::inertial::{
+use crate::filters::inertial::{
     inertial_flags, InertialConfig, InertialEstimator, InertialInput, InertialOutput,
 };
-use crate::kalman::CaKalman1;
-use crate::posekf::{measurement as pose_measurement, PoseKf, PoseKfConfig};
+use crate::filters::kalman::CaKalman1;
+use crate::filters::posekf::{measurement as pose_measurement, PoseKf, PoseKfConfig};
+use crate::filters::Butterworth2;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use steadytip_contract::{
@@ -26,7 +26,7 @@ pub enum TrackerFilter {
     /// null tip; the handle pose is passed through and its body rate is the low-passed
     /// quaternion difference.
     Ca,
-    /// [Micron], section III-A: the 15-state pose filters ([`crate::posekf`]), one on the tip
+    /// [Micron], section III-A: the 15-state pose filters ([`crate::filters::posekf`]), one on the tip
     /// and one on the handle; the null tip is the handle estimate carried along
     /// `tip_offset_body_m`. The stage receives no actuator command, so the tip filter runs
     /// with u = 0 here (eq. 13's input is available to callers of [`PoseKf`]).
@@ -707,10 +707,10 @@ mod tests {
     #[test]
     fn gyro_rate_source_reads_the_gyro_and_coasts_flagged_without_one() {
         let mut cfg = EstimatorConfig::default();
-        cfg.inertial.rate_source = crate::inertial::RateSource::Gyro;
+        cfg.inertial.rate_source = crate::filters::inertial::RateSource::Gyro;
         let mut est = Estimator::new(&cfg).unwrap();
         // A still, level instrument: the z channels read +1 g, the field dips north.
-        let g = crate::orientation::STANDARD_GRAVITY_MPS2;
+        let g = crate::filters::orientation::STANDARD_GRAVITY_MPS2;
         let still = |k: u64, gyro: Option<[f64; 3]>| {
             let mut c = sample(k, [0.0; 3], UnitQuaternion::identity(), [0.0, 0.0, 0.18]);
             c.accel_mps2 = [0.0, g, 0.0, g, 0.0, 0.0];

@@ -5,27 +5,33 @@
 //! around them, so the whole pipeline also runs in one process ([`Pipeline`]) and a lockstep
 //! multi-process run reproduces it bit for bit. Each stage copies the input header and only
 //! ORs in its own [`steadytip_contract::flags`]; publish times are the shell's business.
+//!
+//! Rooms by role: the stages ([`sensing`], [`estimation`], [`tremor`], [`control`], the last a
+//! folder with the control laws, the actuator model and the safety layer); the filters and
+//! estimators they are built from ([`filters`]: Butterworth, Kalman filters, the orientation
+//! KF, the 15-state pose KF, the augmented-state KF and the inertial chain); [`kinematics`]
+//! (the IMU's differential kinematics and the manipulator); [`hysteresis`] models and their
+//! inverses; the sensing [`calibration`]. Model files are read only through [`files`]; fitting
+//! lives in `steadytip-fit`, which no realtime service links.
 
 // Per-axis code indexes several parallel `[f64; 3]` arrays (measurement, filter, output
 // fields) with one index; zipping four iterators would be harder to read.
 #![allow(clippy::needless_range_loop)]
 
-pub mod askf;
-pub mod calibration;
+// The four stages: sensing → estimation → tremor → control (actuation).
 pub mod control;
-pub mod error;
 pub mod estimation;
-pub mod files;
-pub mod filters;
-pub mod hysteresis;
-pub mod inertial;
-pub mod kalman;
-pub mod kinematics;
-pub mod manipulator;
-pub mod orientation;
-pub mod posekf;
 pub mod sensing;
 pub mod tremor;
+
+// The models they are built from.
+pub mod calibration;
+pub mod filters;
+pub mod hysteresis;
+pub mod kinematics;
+
+pub mod error;
+pub mod files;
 
 #[cfg(test)]
 mod testutil;
@@ -34,10 +40,10 @@ pub use control::{ActuatorModel, Controller, ControllerConfig, ControllerKind};
 pub use error::ModelError;
 pub use estimation::{Estimator, EstimatorConfig};
 pub use files::ModelFiles;
+pub use filters::kalman::CaKalman1;
+pub use filters::orientation::{ImuSample, OrientationKf, OrientationKfConfig, OrientationOutput};
 pub use filters::Butterworth2;
-pub use kalman::CaKalman1;
-pub use manipulator::{Manipulator, ManipulatorConfig};
-pub use orientation::{ImuSample, OrientationKf, OrientationKfConfig, OrientationOutput};
+pub use kinematics::manipulator::{Manipulator, ManipulatorConfig};
 pub use sensing::{Sensing, SensingConfig};
 pub use tremor::{AxisFilter, FilterKind, TremorBank, TremorConfig, TremorFilter};
 

@@ -4,7 +4,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use steadytip_models::orientation::{
+use steadytip_models::filters::orientation::{
     dcm_to_quat, orientation_flags as fl, propagate, quat_angle_between, quat_conj,
     quat_from_rotvec, quat_mul, quat_to_dcm, quat_to_rotvec, triad, ImuSample, Quat,
     STANDARD_GRAVITY_MPS2,

@@ -6,7 +6,7 @@ use crate::CliError;
 use clap::ValueEnum;
 use std::path::{Path, PathBuf};
 use steadytip_datasets::{mpu6050, repoimu};
-use steadytip_models::orientation::{orientation_flags, ImuSample};
+use steadytip_models::filters::orientation::{orientation_flags, ImuSample};
 use steadytip_models::{OrientationKf, OrientationKfConfig};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

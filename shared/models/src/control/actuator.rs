@@ -2,7 +2,7 @@
 
 use crate::error::ModelError;
 use crate::hysteresis::{Hysteresis, HysteresisModelFile, InverseHysteresis};
-use crate::manipulator::ManipulatorConfig;
+use crate::kinematics::manipulator::ManipulatorConfig;
 
 /// The inverse hysteresis of the three stacks, with the unit mapping between the model file
 /// (µm, V of the fitted stack) and this instrument (m from neutral, `0..volts_per_stroke`).

@@ -1,7 +1,7 @@
 //! The `[actuation]` section: which control law, its gains and the safety layer's limits.
 
 use crate::error::{non_negative, path, positive, ModelError};
-use crate::manipulator::ManipulatorConfig;
+use crate::kinematics::manipulator::ManipulatorConfig;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 

@@ -40,7 +40,7 @@ use safety::{usable_pose, Freshness};
 use crate::error::ModelError;
 use crate::filters::Butterworth2;
 use crate::hysteresis::HysteresisModelFile;
-use crate::manipulator::Manipulator;
+use crate::kinematics::manipulator::Manipulator;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::f64::consts::PI;
 use steadytip_contract::{flags, CommandSample, Header, IntentSample, StateSample};

@@ -30,17 +30,17 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use steadytip_contract::{StateSample, RATE_HZ, VALID_GYRO, VALID_MAG, VALID_TRACKER};
 use steadytip_models::estimation::TrackerFilter;
-use steadytip_models::inertial::{
+use steadytip_models::filters::inertial::{
     differential_orientation_defaults, gyro_orientation_defaults, InertialConfig,
     InertialEstimator, InertialInput, RateSource,
 };
-use steadytip_models::kinematics::{slender_geometry, DifferentialKinematics, KinematicsSolver};
-use steadytip_models::orientation::{
+use steadytip_models::filters::orientation::{
     dcm_to_quat, propagate, quat_angle_between, quat_to_rotvec, triad, Quat,
 };
-use steadytip_models::posekf::{
+use steadytip_models::filters::posekf::{
     actuator_input_world, input_matrix, measurement, PoseKf, PoseKfConfig,
 };
+use steadytip_models::kinematics::{slender_geometry, DifferentialKinematics, KinematicsSolver};
 use steadytip_models::{Estimator, Manipulator, ModelFiles, Pipeline, PipelineConfig, Sensing};
 use steadytip_sim::{scenarios, Instrument, SimConfig};
 
@@ -1045,7 +1045,7 @@ fn text(r: &Report) -> String {
         );
     }
     outln!(txt, "\ntip displacement in the tremor band (leak {} s), error vs truth (µm); truth band RMS {:.2} µm",
-        steadytip_models::inertial::InertialConfig::default().displacement_leak_s,
+        steadytip_models::filters::inertial::InertialConfig::default().displacement_leak_s,
         r.tip_band_signal_rms_um
     );
     for x in &r.tip {

@@ -26,7 +26,7 @@
 //! the sample period the filter is built with.
 
 use crate::error::{path, ModelError};
-use crate::manipulator::Manipulator;
+use crate::kinematics::manipulator::Manipulator;
 use nalgebra::{Matrix2, Matrix3, RowVector2, RowVector3, UnitQuaternion, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;

@@ -5,13 +5,13 @@
 //! `Δp_tip = v T + ^W C_B (Ω × P_tip) T` ([NTU]'s tip-displacement equation, its rotation
 //! term per step), kept in the tremor band by a first-order leak.
 
-use crate::askf::{AugmentedKf, AugmentedKfConfig};
 use crate::error::{path, positive, ModelError};
-use crate::kinematics::{DifferentialKinematics, KinematicsConfig};
-use crate::orientation::{
+use crate::filters::askf::{AugmentedKf, AugmentedKfConfig};
+use crate::filters::orientation::{
     orientation_flags, quat_to_dcm, ImuSample, OrientationKf, OrientationKfConfig, Quat,
     QUAT_IDENTITY, STANDARD_GRAVITY_MPS2,
 };
+use crate::kinematics::{DifferentialKinematics, KinematicsConfig};
 use serde::{Deserialize, Serialize};
 
 /// Where the angular rate comes from.
@@ -372,8 +372,8 @@ impl InertialEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::filters::orientation::{propagate, quat_angle_between, quat_conj, quat_mul};
     use crate::kinematics::DEFAULT_ACCEL_POS_BODY_M;
-    use crate::orientation::{propagate, quat_angle_between, quat_conj, quat_mul};
     use crate::testutil::Noise;
     use std::f64::consts::PI;
     use steadytip_contract::ACCEL_AXES;

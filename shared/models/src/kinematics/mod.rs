@@ -26,6 +26,10 @@
 //! Either way `Ω` is an integral of measured `Ω̇` and drifts as a random walk: "high
 //! resolution, drifting" (source 1 of [NTU]'s quaternion filter), which the orientation
 //! filter's bias state absorbs.
+//!
+//! The manipulator's kinematics (three piezo stacks → tip) are [`manipulator`].
+
+pub mod manipulator;
 
 use crate::error::{finite, path, ModelError};
 use nalgebra::{Matrix6, Vector3, Vector6};

@@ -1,4 +1,13 @@
-//! Small linear filters shared by the stages.
+//! The filters and estimators the stages are built from: the Butterworth low-pass below,
+//! the constant-acceleration Kalman filter ([`kalman`]), the orientation KF with TRIAD
+//! ([`orientation`]), the 15-state pose KF of the tracker ([`posekf`]), the augmented-state KF
+//! with bias drift ([`askf`]) and the inertial chain that joins them ([`inertial`]).
+
+pub mod askf;
+pub mod inertial;
+pub mod kalman;
+pub mod orientation;
+pub mod posekf;
 
 use crate::error::{below_nyquist, positive, ModelError};
 
