@@ -190,7 +190,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 refused += 1;
                 continue;
             }
-            cmd.header.t_pub_ns[Stage::Actuation as usize] = t;
+            cmd.header.stamp(Stage::Actuation, t);
             commands.send(&cmd)?;
             shell.handled(&cmd.header);
             // Off the control path: the controller as it is before its next step.
@@ -201,7 +201,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             // The model keeps the safe state's clock: hold, then ramp to neutral, one step per
             // period once the last input acted on is stale; the shell only publishes it.
             if let Some(mut cmd) = ctl.tick(publish_ns()) {
-                cmd.header.t_pub_ns[Stage::Actuation as usize] = now_ns();
+                cmd.header.stamp(Stage::Actuation, now_ns());
                 commands.send(&cmd)?;
                 shell.handled(&cmd.header);
                 before.clone_from(&ctl);

@@ -88,7 +88,7 @@ pub fn run(cfg: &RunConfig, record: &Path) -> Result<Summary, LaunchError> {
                 pipe.controller.tick(at)
             };
             if let Some(mut cmd) = cmd {
-                cmd.header.t_pub_ns[Stage::Actuation as usize] = at;
+                cmd.header.stamp(Stage::Actuation, at);
                 pipe.estimator.observe_command(&cmd);
                 inst.apply_at(&cmd, at as f64 * 1e-9);
                 put(&mut w, &cmd, at)?;

@@ -109,9 +109,10 @@ pub struct Header {
 }
 
 impl Header {
-    pub fn stamped(mut self, stage: Stage, t_ns: u64) -> Self {
+    /// Record `stage`'s publish time of this sample, CLOCK_MONOTONIC ns: the one way a shell
+    /// stamps its output.
+    pub fn stamp(&mut self, stage: Stage, t_ns: u64) {
         self.t_pub_ns[stage as usize] = t_ns;
-        self
     }
 }
 

@@ -127,7 +127,7 @@ where
             if stale {
                 out.header_mut().flags |= flags::STALE_INPUT;
             }
-            out.header_mut().t_pub_ns[stage as usize] = now;
+            out.header_mut().stamp(stage, now);
             if let Some(mode) = active_corruption(now) {
                 mode.apply(&mut out);
             }

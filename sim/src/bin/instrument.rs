@@ -82,8 +82,8 @@ impl Ports {
             h.flags |= header_flags;
         }
         let t = now_ns();
-        raw.header.t_pub_ns[Stage::Instrument as usize] = t;
-        truth.header.t_pub_ns[Stage::Instrument as usize] = t;
+        raw.header.stamp(Stage::Instrument, t);
+        truth.header.stamp(Stage::Instrument, t);
         // `steadytip inject --corrupt instrument`: the raw output goes bad, the truth stays.
         if let Some(mode) = steadytip_runtime::guard::active_corruption(t) {
             mode.apply(&mut raw);

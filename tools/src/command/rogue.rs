@@ -54,7 +54,7 @@ impl Execute for RogueArgs {
             let now = now_ns();
             cmd.header.seq = sent;
             cmd.header.t_sample_ns = now;
-            cmd.header.t_pub_ns[Stage::Actuation as usize] = now;
+            cmd.header.stamp(Stage::Actuation, now);
             if o.send(&cmd).is_ok() {
                 sent += 1;
             } else {

@@ -258,7 +258,7 @@ impl Bridge {
         if budget_left == 1 {
             raw.header.flags |= flags::END_OF_RUN;
         }
-        raw.header.t_pub_ns[Stage::Instrument as usize] = now_ns();
+        raw.header.stamp(Stage::Instrument, now_ns());
         raw_out
             .send(&raw)
             .map_err(|e| BridgeError::Io(e.to_string()))?;

@@ -70,7 +70,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             r.header.flags |= flags::END_OF_RUN;
         }
         r.header.t_pub_ns = [0; 5];
-        r.header.t_pub_ns[Stage::Instrument as usize] = now_ns();
+        r.header.stamp(Stage::Instrument, now_ns());
         raw_out.send(&r)
     };
     match cli.svc.clock {
