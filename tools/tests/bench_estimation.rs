@@ -58,6 +58,15 @@ fn quaternion_kf_does_not_drift_over_ten_minutes() {
     // tracker noise in the tremor band.
     let tracker = row(&v, "tip", "tracker null tip");
     assert!(f(tracker, "rms_um") < 10.0, "{tracker}");
+    // The band-pass on the tip velocity keeps the slow errors (attitude error × g, the
+    // integrated rate's walk) out of the double integral: the inertial estimate stays within a
+    // few times the band's own motion (a leak alone let through 21 mm against 35 µm).
+    let inertial = row(&v, "tip", "inertial");
+    let signal = f(&v, "tip_band_signal_rms_um");
+    assert!(
+        f(inertial, "rms_um") < 3.0 * signal,
+        "{inertial} vs {signal} µm"
+    );
 }
 
 fn bench(args: &[&str]) -> serde_json::Value {

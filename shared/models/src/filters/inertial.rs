@@ -3,7 +3,7 @@
 //! with TRIAD of gravity and magnetic north in the quaternion Kalman filter, gravity removal in
 //! the world frame, the augmented-state KF per world axis and the tip displacement
 //! `Δp_tip = v T + ^W C_B (Ω × P_tip) T` ([NTU]'s tip-displacement equation, its rotation
-//! term per step), kept in the tremor band by a first-order leak.
+//! term per step), kept in the tremor band by a band-pass on the tip velocity ([`TremorBand`]).
 
 use crate::error::{path, positive, ModelError};
 use crate::filters::askf::{AugmentedKf, AugmentedKfConfig};
@@ -12,6 +12,7 @@ use crate::filters::orientation::{
     QUAT_IDENTITY, STANDARD_GRAVITY_MPS2,
 };
 use crate::kinematics::{DifferentialKinematics, KinematicsConfig};
+use crate::tremor::zerophase::{butter_bandpass, Iir};
 use serde::{Deserialize, Serialize};
 
 /// Where the angular rate comes from.
@@ -34,10 +35,15 @@ pub struct InertialConfig {
     /// source the integrated rate walks like a gyro bias (see the defaults).
     pub orientation: OrientationKfConfig,
     pub askf: AugmentedKfConfig,
-    /// Time constant of the leak that keeps the inertial displacement in the tremor band
-    /// (first-order high-pass, corner 1/(2πτ)), s. Default 0.5 (0.32 Hz: voluntary motion below
-    /// ~1 Hz is partly kept, drift removed).
+    /// Time constant of the leak on the integral of the band-passed velocity (first-order
+    /// high-pass, corner 1/(2πτ)), s: it only removes the integration constant, the band-pass
+    /// has removed the slow errors already. Default 0.5 (0.32 Hz, 1.8° of phase at 10 Hz).
     pub displacement_leak_s: f64,
+    /// The tremor band of the displacement, Hz: a causal Butterworth band-pass (2nd-order
+    /// prototype) on the tip velocity before it is integrated, so that neither the attitude
+    /// error × g nor the integrated rate's walk (both below ~1 Hz) reaches the double
+    /// integral. Default the tremor scoring band, 6–16 Hz.
+    pub displacement_band_hz: [f64; 2],
     /// Longest gap crossed by prediction, samples; a longer one restarts the filters.
     pub max_gap_samples: u32,
 }
@@ -94,6 +100,7 @@ impl Default for InertialConfig {
             orientation: differential_orientation_defaults(),
             askf: AugmentedKfConfig::default(),
             displacement_leak_s: 0.5,
+            displacement_band_hz: [6.0, 16.0],
             max_gap_samples: 2000,
         }
     }
@@ -105,6 +112,13 @@ impl InertialConfig {
         self.orientation.validate_in(&path(s, "orientation"))?;
         self.askf.validate_in(&path(s, "askf"))?;
         positive(&path(s, "displacement_leak_s"), self.displacement_leak_s)?;
+        let [lo, hi] = self.displacement_band_hz;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo < hi) {
+            return Err(ModelError::invalid(
+                path(s, "displacement_band_hz"),
+                format!("want 0 < low < high, finite (got [{lo}, {hi}])"),
+            ));
+        }
         if self.max_gap_samples == 0 {
             return Err(ModelError::invalid(
                 path(s, "max_gap_samples"),
@@ -184,8 +198,51 @@ pub struct InertialEstimator {
     bias_rad_s: [f64; 3],
     last_seq: Option<u64>,
     last_raw_rate: [f64; 3],
-    disp_m: [f64; 3],
+    band: TremorBand,
+}
+
+/// The tremor band of an inertial displacement: a causal Butterworth band-pass on each axis of
+/// a velocity, integrated with a leak. The bench runs the truth through the same filter, so an
+/// estimate and its truth are compared in one band.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TremorBand {
+    bp: [Iir; 3],
+    bp0: Iir,
     leak: f64,
+    dt_s: f64,
+    disp_m: [f64; 3],
+}
+
+impl TremorBand {
+    /// The band `band_hz` (2nd-order prototype), the leak `leak_s`, at `rate_hz`.
+    pub fn new(band_hz: [f64; 2], leak_s: f64, rate_hz: f64) -> Result<Self, ModelError> {
+        let bp0 = Iir::new(&butter_bandpass(2, band_hz[0], band_hz[1], rate_hz)?);
+        Ok(Self {
+            bp: [bp0.clone(), bp0.clone(), bp0.clone()],
+            bp0,
+            leak: (-1.0 / (leak_s * rate_hz)).exp(),
+            dt_s: 1.0 / rate_hz,
+            disp_m: [0.0; 3],
+        })
+    }
+
+    /// One sample's velocity, m/s: the displacement in the band, m.
+    pub fn step(&mut self, vel_mps: &[f64; 3]) -> [f64; 3] {
+        for i in 0..3 {
+            let v = self.bp[i].step(vel_mps[i]);
+            self.disp_m[i] = self.leak * self.disp_m[i] + self.dt_s * v;
+        }
+        self.disp_m
+    }
+
+    pub fn disp_m(&self) -> [f64; 3] {
+        self.disp_m
+    }
+
+    pub fn reset(&mut self) {
+        self.bp = [self.bp0.clone(), self.bp0.clone(), self.bp0.clone()];
+        self.disp_m = [0.0; 3];
+    }
 }
 
 impl InertialEstimator {
@@ -218,8 +275,7 @@ impl InertialEstimator {
             bias_rad_s: [0.0; 3],
             last_seq: None,
             last_raw_rate: [0.0; 3],
-            disp_m: [0.0; 3],
-            leak: (-1.0 / (cfg.displacement_leak_s * rate_hz)).exp(),
+            band: TremorBand::new(cfg.displacement_band_hz, cfg.displacement_leak_s, rate_hz)?,
         })
     }
 
@@ -228,7 +284,7 @@ impl InertialEstimator {
         self.qkf = self.qkf0.clone();
         self.askf = [self.askf0.clone(), self.askf0.clone(), self.askf0.clone()];
         self.bias_rad_s = [0.0; 3];
-        self.disp_m = [0.0; 3];
+        self.band.reset();
         self.last_raw_rate = [0.0; 3];
     }
 
@@ -250,7 +306,7 @@ impl InertialEstimator {
                     for kf in &mut self.askf {
                         kf.step(None);
                     }
-                    self.leak_step(&[0.0; 3]);
+                    self.band.step(&[0.0; 3]);
                 }
             }
         }
@@ -339,7 +395,7 @@ impl InertialEstimator {
             tip_vel[i] += c[i][0] * wxp[0] + c[i][1] * wxp[1] + c[i][2] * wxp[2];
         }
         if self.qkf.is_initialised() {
-            self.leak_step(&tip_vel);
+            self.band.step(&tip_vel);
         }
         InertialOutput {
             q: if self.qkf.is_initialised() {
@@ -354,17 +410,9 @@ impl InertialEstimator {
             accel_world_mps2: a_w.unwrap_or([0.0; 3]),
             velocity_mps: vel,
             accel_bias_mps2: bias,
-            tip_disp_m: self.disp_m,
+            tip_disp_m: self.band.disp_m(),
             flags,
             orientation_flags: o.flags & !orientation_flags::TIME_GAP,
-        }
-    }
-
-    /// `d ← λ d + T v`: the integral of velocity, leaking with `displacement_leak_s`.
-    fn leak_step(&mut self, vel_mps: &[f64; 3]) {
-        let t = 1.0 / self.rate_hz;
-        for i in 0..3 {
-            self.disp_m[i] = self.leak * self.disp_m[i] + t * vel_mps[i];
         }
     }
 }

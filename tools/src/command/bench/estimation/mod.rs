@@ -13,7 +13,7 @@
 //! Truth: `Instrument::hand_pose` (attitude; body rate by a ±0.1 ms central difference of the
 //! attitude, error ~1e-8 rad/s), `truth.null_tip_pos_m` (tip). Inertial displacement is
 //! scored in the band it estimates: truth and the tracker's null tip go through the same
-//! first-order leak (`estimation.inertial.displacement_leak_s`).
+//! band (`TremorBand`: `estimation.inertial.displacement_band_hz`, then the leak).
 //!
 //! Without `--calibration` the simulator's deterministic sensor errors that a calibration
 //! removes (bias/scale, cross-axis, non-linearity, misalignment, hard/soft iron) are switched
@@ -32,7 +32,7 @@ use steadytip_contract::{StateSample, RATE_HZ, VALID_GYRO, VALID_MAG, VALID_TRAC
 use steadytip_models::estimation::TrackerFilter;
 use steadytip_models::filters::inertial::{
     differential_orientation_defaults, gyro_orientation_defaults, InertialConfig,
-    InertialEstimator, InertialInput, RateSource,
+    InertialEstimator, InertialInput, RateSource, TremorBand,
 };
 use steadytip_models::filters::orientation::{
     dcm_to_quat, propagate, quat_angle_between, quat_to_rotvec, triad, Quat,
@@ -358,13 +358,19 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     let mut tip_acc: Vec<TipAcc> = (0..3).map(|_| TipAcc::default()).collect();
     let mut signal = TipAcc::default();
 
-    let leak = (-1.0 / (base.displacement_leak_s * rate_hz)).exp();
     let dt = 1.0 / rate_hz;
     let mut q_int: Option<Quat> = None;
     let mut prev_truth_null: Option<[f64; 3]> = None;
     let mut prev_tracker_null: Option<[f64; 3]> = None;
-    let (mut d_truth, mut d_tracker, mut d_naive, mut v_naive) =
-        ([0.0; 3], [0.0; 3], [0.0; 3], [0.0; 3]);
+    // Truth, the tracker's null tip and the naive double integral go through the stage's
+    // own band (the same filter), so each is compared with the truth in one band.
+    let band = || {
+        TremorBand::new(base.displacement_band_hz, base.displacement_leak_s, rate_hz)
+            .map_err(|e| e.to_string())
+    };
+    let (mut b_truth, mut b_tracker, mut b_naive) = (band()?, band()?, band()?);
+    let mut v_naive = [0.0; 3];
+    let (mut d_truth, mut d_tracker) = ([0.0; 3], [0.0; 3]);
 
     for k in 0..n {
         let (raw, truth) = inst.sample(k);
@@ -407,25 +413,21 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         // Inertial tremor-band truth and the tracker's null tip in the same band.
         let tn = truth.null_tip_pos_m;
         if let Some(p) = prev_truth_null {
-            for i in 0..3 {
-                d_truth[i] = leak * d_truth[i] + (tn[i] - p[i]);
-            }
+            d_truth = b_truth.step(&std::array::from_fn(|i| (tn[i] - p[i]) / dt));
         }
         prev_truth_null = Some(tn);
         if cal.valid_mask & VALID_TRACKER != 0 {
             let sn = state.null_tip_pos_m;
             if let Some(p) = prev_tracker_null {
-                for i in 0..3 {
-                    d_tracker[i] = leak * d_tracker[i] + (sn[i] - p[i]);
-                }
+                d_tracker = b_tracker.step(&std::array::from_fn(|i| (sn[i] - p[i]) / dt));
             }
             prev_tracker_null = Some(sn);
         }
-        // Naive: integrate the gravity-removed acceleration twice (same leak on position).
-        for i in 0..3 {
-            v_naive[i] += dt * gn.accel_world_mps2[i];
-            d_naive[i] = leak * d_naive[i] + dt * v_naive[i];
+        // Naive: integrate the gravity-removed acceleration once, then the same band.
+        for (v, a) in v_naive.iter_mut().zip(gn.accel_world_mps2) {
+            *v += dt * a;
         }
+        let d_naive = b_naive.step(&v_naive);
 
         if k < warm {
             continue;

@@ -96,8 +96,9 @@ pub(super) fn text(r: &Report) -> String {
             x.seed_lever_m * 1e3
         );
     }
-    outln!(txt, "\ntip displacement in the tremor band (leak {} s), error vs truth (µm); truth band RMS {:.2} µm",
-        steadytip_models::filters::inertial::InertialConfig::default().displacement_leak_s,
+    let band = steadytip_models::filters::inertial::InertialConfig::default();
+    outln!(txt, "\ntip displacement in the tremor band ({}–{} Hz, leak {} s), error vs truth (µm); truth band RMS {:.2} µm",
+        band.displacement_band_hz[0], band.displacement_band_hz[1], band.displacement_leak_s,
         r.tip_band_signal_rms_um
     );
     for x in &r.tip {
