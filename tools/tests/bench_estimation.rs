@@ -59,13 +59,20 @@ fn quaternion_kf_does_not_drift_over_ten_minutes() {
     let tracker = row(&v, "tip", "tracker null tip");
     assert!(f(tracker, "rms_um") < 10.0, "{tracker}");
     // The band-pass on the tip velocity keeps the slow errors (attitude error × g, the
-    // integrated rate's walk) out of the double integral: the inertial estimate stays within a
-    // few times the band's own motion (a leak alone let through 21 mm against 35 µm).
+    // integrated rate's walk) out of the double integral, and the rotation term uses the raw
+    // rate: what is left is the IMU's noise. Within 1.5× the noise bound computed from the
+    // simulated IMU's Allan terms (a leak alone let through 21 mm against 35 µm; the
+    // drift-corrected rate 2× the bound), and the bound itself is below the band's motion.
     let inertial = row(&v, "tip", "inertial");
     let signal = f(&v, "tip_band_signal_rms_um");
+    let bound = &v["tip_noise_bound"];
     assert!(
-        f(inertial, "rms_um") < 3.0 * signal,
-        "{inertial} vs {signal} µm"
+        f(inertial, "rms_um") <= 1.5 * f(bound, "total_um"),
+        "{inertial} vs {bound}"
+    );
+    assert!(
+        f(bound, "total_um") > 0.0 && f(bound, "total_um") < signal,
+        "{bound} vs {signal} µm"
     );
 }
 

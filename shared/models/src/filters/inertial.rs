@@ -44,6 +44,11 @@ pub struct InertialConfig {
     /// error × g nor the integrated rate's walk (both below ~1 Hz) reaches the double
     /// integral. Default the tremor scoring band, 6–16 Hz.
     pub displacement_band_hz: [f64; 2],
+    /// How many times the velocity goes through that band-pass (1–3). The noise that reaches
+    /// a displacement rises as f⁻⁴ below the band while one pass falls only as f², so with
+    /// one pass most of the noise is the skirt below 6 Hz; a second pass cuts the noise bound
+    /// by 30 % (`steadytip bench estimation`: 23.4 → 16.7 µm). Default 2.
+    pub displacement_band_passes: u32,
     /// Longest gap crossed by prediction, samples; a longer one restarts the filters.
     pub max_gap_samples: u32,
 }
@@ -101,6 +106,7 @@ impl Default for InertialConfig {
             askf: AugmentedKfConfig::default(),
             displacement_leak_s: 0.5,
             displacement_band_hz: [6.0, 16.0],
+            displacement_band_passes: 2,
             max_gap_samples: 2000,
         }
     }
@@ -117,6 +123,12 @@ impl InertialConfig {
             return Err(ModelError::invalid(
                 path(s, "displacement_band_hz"),
                 format!("want 0 < low < high, finite (got [{lo}, {hi}])"),
+            ));
+        }
+        if !(1..=3).contains(&self.displacement_band_passes) {
+            return Err(ModelError::invalid(
+                path(s, "displacement_band_passes"),
+                format!("must be 1, 2 or 3 (got {})", self.displacement_band_passes),
             ));
         }
         if self.max_gap_samples == 0 {
@@ -201,12 +213,13 @@ pub struct InertialEstimator {
     band: TremorBand,
 }
 
-/// The tremor band of an inertial displacement: a causal Butterworth band-pass on each axis of
-/// a velocity, integrated with a leak. The bench runs the truth through the same filter, so an
-/// estimate and its truth are compared in one band.
+/// The tremor band of an inertial displacement: a causal Butterworth band-pass, applied
+/// `passes` times on each axis of a velocity, integrated with a leak. The bench runs the truth
+/// through the same filter, so an estimate and its truth are compared in one band.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TremorBand {
-    bp: [Iir; 3],
+    /// `[axis][pass]`.
+    bp: Vec<[Iir; 3]>,
     bp0: Iir,
     leak: f64,
     dt_s: f64,
@@ -214,11 +227,17 @@ pub struct TremorBand {
 }
 
 impl TremorBand {
-    /// The band `band_hz` (2nd-order prototype), the leak `leak_s`, at `rate_hz`.
-    pub fn new(band_hz: [f64; 2], leak_s: f64, rate_hz: f64) -> Result<Self, ModelError> {
+    /// The band `band_hz` (2nd-order prototype) `passes` times, the leak `leak_s`, at
+    /// `rate_hz`.
+    pub fn new(
+        band_hz: [f64; 2],
+        passes: u32,
+        leak_s: f64,
+        rate_hz: f64,
+    ) -> Result<Self, ModelError> {
         let bp0 = Iir::new(&butter_bandpass(2, band_hz[0], band_hz[1], rate_hz)?);
         Ok(Self {
-            bp: [bp0.clone(), bp0.clone(), bp0.clone()],
+            bp: vec![[bp0.clone(), bp0.clone(), bp0.clone()]; passes.max(1) as usize],
             bp0,
             leak: (-1.0 / (leak_s * rate_hz)).exp(),
             dt_s: 1.0 / rate_hz,
@@ -226,13 +245,39 @@ impl TremorBand {
         })
     }
 
+    /// The band of configuration `cfg`.
+    pub fn of(cfg: &InertialConfig, rate_hz: f64) -> Result<Self, ModelError> {
+        Self::new(
+            cfg.displacement_band_hz,
+            cfg.displacement_band_passes,
+            cfg.displacement_leak_s,
+            rate_hz,
+        )
+    }
+
     /// One sample's velocity, m/s: the displacement in the band, m.
     pub fn step(&mut self, vel_mps: &[f64; 3]) -> [f64; 3] {
         for i in 0..3 {
-            let v = self.bp[i].step(vel_mps[i]);
+            let v = self
+                .bp
+                .iter_mut()
+                .fold(vel_mps[i], |v, pass| pass[i].step(v));
             self.disp_m[i] = self.leak * self.disp_m[i] + self.dt_s * v;
         }
         self.disp_m
+    }
+
+    /// Power gain from a velocity at `f_hz` to the band's displacement, s² (the band-pass
+    /// passes, then the leaky integral `d ← λ d + T v`).
+    pub fn power_gain(&self, f_hz: f64) -> f64 {
+        let rate_hz = 1.0 / self.dt_s;
+        let zi = nalgebra::Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * f_hz / rate_hz);
+        let leak = self.dt_s / (1.0 - self.leak * zi);
+        self.bp0
+            .response(f_hz, rate_hz)
+            .norm_sqr()
+            .powi(self.bp.len() as i32)
+            * leak.norm_sqr()
     }
 
     pub fn disp_m(&self) -> [f64; 3] {
@@ -240,12 +285,84 @@ impl TremorBand {
     }
 
     pub fn reset(&mut self) {
-        self.bp = [self.bp0.clone(), self.bp0.clone(), self.bp0.clone()];
+        for pass in &mut self.bp {
+            *pass = [self.bp0.clone(), self.bp0.clone(), self.bp0.clone()];
+        }
         self.disp_m = [0.0; 3];
     }
 }
 
+/// An IMU's noise as its Allan terms, per sensor channel.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ImuNoise {
+    /// Accelerometer white noise (velocity random walk N), m/s²/√Hz.
+    pub accel_white_mps2_sqrt_hz: f64,
+    /// Accelerometer bias random walk (Allan K), m/s²/√s.
+    pub accel_random_walk_mps2_sqrt_s: f64,
+    /// Gyroscope white noise (angle random walk N), rad/s/√Hz (the gyro rate source only).
+    pub gyro_white_rad_s_sqrt_hz: f64,
+}
+
+/// The tremor-band tip error that the sensor noise alone leaves in [`InertialEstimator`]'s
+/// displacement, 3-D RMS, m: the floor of an estimate of this structure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseBound {
+    /// The origin's specific-force noise, integrated twice.
+    pub translational_m: f64,
+    /// The rate noise (integrated Ω̇, or the gyro's) times the tip lever, integrated once.
+    pub angular_m: f64,
+    /// The tip's: with the differential source both parts come from the same six channels
+    /// and partly cancel (their correlation, [`DifferentialKinematics::point_accel_gain`]);
+    /// with a gyro they are independent.
+    pub total_m: f64,
+}
+
 impl InertialEstimator {
+    /// The noise bound of this configuration for an IMU with noise `n`: the velocity-error
+    /// spectrum each noise term leaves (one-sided PSDs: white `2N²`, random walk
+    /// `2K²/(2πf)²`, mapped through the array's solve), through the band's own power gain
+    /// ([`TremorBand::power_gain`]), integrated over 1 mHz … Nyquist. The tilt error's `g·δθ`
+    /// is left out: at the band's low edge it is `g/((2π·6 Hz)²·L) ≈ 4 %` of the lever term
+    /// for a 180 mm tip, under 0.2 % in variance.
+    pub fn noise_bound(&self, n: &ImuNoise) -> NoiseBound {
+        use std::f64::consts::PI;
+        let (acc_gain, ang_gain, _) = self.kin.resolution(1.0, 1.0);
+        let p = self.tip_body_m;
+        let p2: f64 = p.iter().map(|v| v * v).sum();
+        // The tip's squared lever about each body axis.
+        let lever2 = p.map(|v| p2 - v * v);
+        let acc2: f64 = acc_gain.iter().map(|a| a * a).sum();
+        let ang2: f64 = (0..3).map(|i| ang_gain[i].powi(2) * lever2[i]).sum();
+        let tip2 = self.kin.point_accel_gain(p).powi(2);
+        let gyro2 = 2.0 * n.gyro_white_rad_s_sqrt_hz.powi(2) * lever2.iter().sum::<f64>();
+        let (f0, f1, steps) = (1e-3f64, 0.5 * self.rate_hz, 4000);
+        let dlnf = (f1 / f0).ln() / steps as f64;
+        let (mut trans, mut ang, mut tip) = (0.0, 0.0, 0.0);
+        for k in 0..=steps {
+            let f = f0 * (k as f64 * dlnf).exp();
+            // Trapezoid in ln f: ∫ g df = ∫ g f d(ln f).
+            let w = if k == 0 || k == steps { 0.5 } else { 1.0 } * dlnf * f;
+            let g = w * self.band.power_gain(f);
+            let integral = (2.0 * PI * f).powi(-2);
+            let channel = 2.0 * n.accel_white_mps2_sqrt_hz.powi(2)
+                + 2.0 * n.accel_random_walk_mps2_sqrt_s.powi(2) * integral;
+            trans += g * integral * channel * acc2;
+            tip += g * integral * channel * tip2;
+            ang += g * match self.cfg.rate_source {
+                RateSource::Differential => integral * channel * ang2,
+                RateSource::Gyro => gyro2,
+            };
+        }
+        NoiseBound {
+            translational_m: trans.sqrt(),
+            angular_m: ang.sqrt(),
+            total_m: match self.cfg.rate_source {
+                RateSource::Differential => tip.sqrt(),
+                RateSource::Gyro => (trans + ang).sqrt(),
+            },
+        }
+    }
+
     /// `tip_body_m`: the tip relative to the body origin, body frame, m (must be finite);
     /// `section` names the config in errors (e.g. `estimation.inertial`).
     pub fn new(
@@ -275,7 +392,7 @@ impl InertialEstimator {
             bias_rad_s: [0.0; 3],
             last_seq: None,
             last_raw_rate: [0.0; 3],
-            band: TremorBand::new(cfg.displacement_band_hz, cfg.displacement_leak_s, rate_hz)?,
+            band: TremorBand::of(cfg, rate_hz)?,
         })
     }
 
@@ -383,12 +500,16 @@ impl InertialEstimator {
             vel[i] = st[0];
             bias[i] = st[4];
         }
-        // Tip velocity = origin velocity + ^W C_B (Ω × P_tip).
+        // Tip velocity = origin velocity + ^W C_B (Ω × P_tip), with the raw rate: the band
+        // removes its slow walk, while the filter's drift estimate moves in the band with every
+        // TRIAD correction (with the drift-corrected rate the stage's error was 2.0× its noise
+        // bound, with the raw one 1.0×: `steadytip bench estimation`).
+        let w = self.last_raw_rate;
         let p = self.tip_body_m;
         let wxp = [
-            rate[1] * p[2] - rate[2] * p[1],
-            rate[2] * p[0] - rate[0] * p[2],
-            rate[0] * p[1] - rate[1] * p[0],
+            w[1] * p[2] - w[2] * p[1],
+            w[2] * p[0] - w[0] * p[2],
+            w[0] * p[1] - w[1] * p[0],
         ];
         let mut tip_vel = vel;
         for i in 0..3 {
@@ -639,6 +760,83 @@ mod tests {
         );
     }
 
+    /// The band's power gain is the filter it runs: white acceleration integrated to a
+    /// velocity and put through the band leaves the RMS the gain predicts.
+    #[test]
+    fn band_power_gain_predicts_integrated_white_noise() {
+        let sigma = 0.0221;
+        let mut band = TremorBand::of(&InertialConfig::default(), FS).unwrap();
+        let mut rng = Noise::new(5);
+        let (mut v, mut sum2, mut n) = (0.0, 0.0, 0);
+        for k in 0..400_000 {
+            v += sigma * rng.gauss() / FS;
+            let d = band.step(&[v, 0.0, 0.0])[0];
+            if k > 20_000 {
+                sum2 += d * d;
+                n += 1;
+            }
+        }
+        let (f0, f1, steps) = (1e-3f64, 0.5 * FS, 4000);
+        let dlnf = (f1 / f0).ln() / steps as f64;
+        let var: f64 = (0..=steps)
+            .map(|k| {
+                let f = f0 * (k as f64 * dlnf).exp();
+                dlnf * f * band.power_gain(f) * 2.0 * sigma * sigma / FS / (2.0 * PI * f).powi(2)
+            })
+            .sum();
+        let (measured, predicted) = ((sum2 / n as f64).sqrt(), var.sqrt());
+        // 190 s of a ~10 Hz-wide band: ~4000 degrees of freedom, so the measured RMS is good
+        // to ~1 %; 5 % leaves room and still sees a PSD off by √2.
+        assert!(
+            (measured / predicted - 1.0).abs() < 0.05,
+            "measured {measured} predicted {predicted}"
+        );
+    }
+
+    #[test]
+    fn the_noise_bound_is_what_noise_alone_leaves_at_rest() {
+        // A still body with the ADXL-203-class white noise on every channel (N = σ/√fs) and
+        // no motion: the tip displacement is noise only, and its RMS is the bound up to what
+        // the augmented-state KF does differently from a pure integral (±30 %). A bound off by
+        // the PSD's factor 2 (√2) or one integration (×2π·10 Hz) falls outside.
+        let sigma = 0.0221;
+        let noise = ImuNoise {
+            accel_white_mps2_sqrt_hz: sigma / FS.sqrt(),
+            ..Default::default()
+        };
+        let mut e = est();
+        let bound = e.noise_bound(&noise);
+        let mut rng = Noise::new(11);
+        let f0 = [0.0, 0.0, STANDARD_GRAVITY_MPS2];
+        let mag = [25.0, 0.0, -43.3];
+        let (mut sum2, mut n) = (0.0, 0);
+        for k in 0..120_000u64 {
+            let ch = std::array::from_fn(|c| f0[ACCEL_AXES[c]] + sigma * rng.gauss());
+            let o = e.step(&InertialInput {
+                seq: k,
+                accel_mps2: Some(ch),
+                gyro_rad_s: None,
+                mag: Some(mag),
+            });
+            if k >= 20_000 {
+                sum2 += o.tip_disp_m.iter().map(|v| v * v).sum::<f64>();
+                n += 1;
+            }
+        }
+        let rms = (sum2 / n as f64).sqrt();
+        let ratio = rms / bound.total_m;
+        eprintln!("at rest: {rms:e} m vs bound {bound:?}: {ratio}");
+        assert!(bound.angular_m > bound.translational_m, "{bound:?}");
+        assert!((0.7..1.3).contains(&ratio), "{rms} vs {bound:?}");
+        // Linear in the noise, zero without it.
+        let twice = e.noise_bound(&ImuNoise {
+            accel_white_mps2_sqrt_hz: 2.0 * noise.accel_white_mps2_sqrt_hz,
+            ..noise
+        });
+        assert!((twice.total_m / bound.total_m - 2.0).abs() < 1e-9);
+        assert_eq!(e.noise_bound(&ImuNoise::default()).total_m, 0.0);
+    }
+
     #[test]
     fn gyro_source_uses_the_gyro() {
         let cfg = InertialConfig {
@@ -668,5 +866,13 @@ mod tests {
         assert!(err
             .to_string()
             .starts_with("estimation.inertial.displacement_leak_s"));
+        let cfg = InertialConfig {
+            displacement_band_passes: 0,
+            ..Default::default()
+        };
+        let err = InertialEstimator::new(&cfg, [0.0; 3], FS, "estimation.inertial").unwrap_err();
+        assert!(err
+            .to_string()
+            .starts_with("estimation.inertial.displacement_band_passes"));
     }
 }

@@ -238,6 +238,17 @@ impl DifferentialKinematics {
         (acc, ang, ang.map(|s| s * rw))
     }
 
+    /// The 3-D 1σ error of the acceleration of the body point `p_body_m`, `A + Ω̇ × p`, per
+    /// unit white channel noise: both come from the same six channels, so their errors are
+    /// correlated and this is not the root sum of the two (`σ² tr(M Mᵀ)`, `M = H⁻¹_A − [p×] H⁻¹_Ω̇`).
+    pub fn point_accel_gain(&self, p_body_m: [f64; 3]) -> f64 {
+        let p = Vector3::from(p_body_m);
+        let a = self.h_inv.fixed_rows::<3>(0).into_owned();
+        let w = self.h_inv.fixed_rows::<3>(3).into_owned();
+        let m = a - p.cross_matrix() * w;
+        (m * m.transpose()).trace().max(0.0).sqrt()
+    }
+
     /// Restart the integration at rate `rate_rad_s` (e.g. zero at rest).
     pub fn reset(&mut self, rate_rad_s: [f64; 3]) {
         self.rate = Vector3::from(rate_rad_s);

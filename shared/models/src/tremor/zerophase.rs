@@ -129,6 +129,17 @@ impl Iir {
         self.a[..a.len()].copy_from_slice(a);
     }
 
+    /// Complex gain at `f_hz` for sample rate `rate_hz`: `b(z)/a(z)` at `z = e^{j2πf/rate}`.
+    pub(crate) fn response(&self, f_hz: f64, rate_hz: f64) -> C {
+        let zi = C::from_polar(1.0, -2.0 * PI * f_hz / rate_hz);
+        let poly = |c: &[f64; 5]| {
+            c.iter()
+                .rev()
+                .fold(C::new(0.0, 0.0), |acc, &ck| acc * zi + ck)
+        };
+        poly(&self.b) / poly(&self.a)
+    }
+
     pub(crate) fn step(&mut self, x: f64) -> f64 {
         let y = self.b[0] * x + self.z[0];
         for i in 1..self.n {

@@ -31,7 +31,7 @@ use std::path::PathBuf;
 use steadytip_contract::{StateSample, RATE_HZ, VALID_GYRO, VALID_MAG, VALID_TRACKER};
 use steadytip_models::estimation::TrackerFilter;
 use steadytip_models::filters::inertial::{
-    differential_orientation_defaults, gyro_orientation_defaults, InertialConfig,
+    differential_orientation_defaults, gyro_orientation_defaults, ImuNoise, InertialConfig,
     InertialEstimator, InertialInput, RateSource, TremorBand,
 };
 use steadytip_models::filters::orientation::{
@@ -130,6 +130,15 @@ pub struct TipRow {
 }
 
 #[derive(Debug, Clone, Serialize)]
+pub struct TipBound {
+    pub translational_um: f64,
+    pub angular_um: f64,
+    pub total_um: f64,
+    /// The stage's inertial error over `total_um`.
+    pub stage_error_ratio: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
 pub struct ResolutionRow {
     pub axis: String,
     /// The simulated gyro's per-sample error std, °/s.
@@ -177,6 +186,13 @@ pub struct Report {
     pub resolution: Vec<ResolutionRow>,
     pub tip: Vec<TipRow>,
     pub tip_band_signal_rms_um: f64,
+    /// The band all tip rows are scored in: `TremorBand` of the stage's configuration.
+    pub tip_band_hz: [f64; 2],
+    pub tip_band_passes: u32,
+    pub tip_band_leak_s: f64,
+    /// The stage's tremor-band tip error that the simulated IMU's noise alone leaves
+    /// (`InertialEstimator::noise_bound` from the Allan terms in `noise`).
+    pub tip_noise_bound: TipBound,
     /// Closed-loop run of `pose_duration_s` (same scenario and seed, first `warmup_s` not
     /// scored): tip and handle from the tracker, each filter on the same samples.
     pub pose_duration_s: f64,
@@ -364,10 +380,7 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     let mut prev_tracker_null: Option<[f64; 3]> = None;
     // Truth, the tracker's null tip and the naive double integral go through the stage's
     // own band (the same filter), so each is compared with the truth in one band.
-    let band = || {
-        TremorBand::new(base.displacement_band_hz, base.displacement_leak_s, rate_hz)
-            .map_err(|e| e.to_string())
-    };
+    let band = || TremorBand::of(&base, rate_hz).map_err(|e| e.to_string());
     let (mut b_truth, mut b_tracker, mut b_naive) = (band()?, band()?, band()?);
     let mut v_naive = [0.0; 3];
     let (mut d_truth, mut d_tracker) = ([0.0; 3], [0.0; 3]);
@@ -490,6 +503,15 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         0.0
     };
     let (_, ang_sigma, _) = kin.resolution(white, 1.0);
+    let on = |v: f64| if noise_cfg.enabled { v } else { 0.0 };
+    let bound = InertialEstimator::new(&stage_cfg, tip_body, rate_hz, "estimation.inertial")
+        .map_err(|e| e.to_string())?
+        .noise_bound(&ImuNoise {
+            accel_white_mps2_sqrt_hz: on(noise_cfg.vrw_mps2_per_sqrt_hz),
+            accel_random_walk_mps2_sqrt_s: on(noise_cfg.arw_mps2_per_sqrt_s),
+            gyro_white_rad_s_sqrt_hz: args.gyro_noise_deg_s.to_radians() / rate_hz.sqrt(),
+        });
+    let stage_tip = tip_acc[0].row("inertial (augmented-state KF): the stage");
 
     // [NTU]'s table compares the two IMUs' angular sensing resolution: what one sample
     // resolves. A gyro reads the rate itself, to its white noise; the all-accelerometer IMU
@@ -541,8 +563,17 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         orientation,
         rate,
         resolution,
+        tip_band_hz: base.displacement_band_hz,
+        tip_band_passes: base.displacement_band_passes,
+        tip_band_leak_s: base.displacement_leak_s,
+        tip_noise_bound: TipBound {
+            translational_um: bound.translational_m * 1e6,
+            angular_um: bound.angular_m * 1e6,
+            total_um: bound.total_m * 1e6,
+            stage_error_ratio: stage_tip.rms_um / (bound.total_m * 1e6),
+        },
         tip: vec![
-            tip_acc[0].row("inertial (augmented-state KF): the stage"),
+            stage_tip,
             tip_acc[1].row("tracker null tip (CA KF), same band"),
             tip_acc[2].row("naive double integration, same band"),
         ],

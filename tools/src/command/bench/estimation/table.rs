@@ -96,9 +96,8 @@ pub(super) fn text(r: &Report) -> String {
             x.seed_lever_m * 1e3
         );
     }
-    let band = steadytip_models::filters::inertial::InertialConfig::default();
-    outln!(txt, "\ntip displacement in the tremor band ({}–{} Hz, leak {} s), error vs truth (µm); truth band RMS {:.2} µm",
-        band.displacement_band_hz[0], band.displacement_band_hz[1], band.displacement_leak_s,
+    outln!(txt, "\ntip displacement in the tremor band ({}–{} Hz × {}, leak {} s), error vs truth (µm); truth band RMS {:.2} µm",
+        r.tip_band_hz[0], r.tip_band_hz[1], r.tip_band_passes, r.tip_band_leak_s,
         r.tip_band_signal_rms_um
     );
     for x in &r.tip {
@@ -110,6 +109,10 @@ pub(super) fn text(r: &Report) -> String {
             x.max_um
         );
     }
+    let b = &r.tip_noise_bound;
+    outln!(txt, "noise bound of the stage's band from the IMU's Allan terms: {:.2} µm (translational alone {:.2}, angular alone {:.2}); the stage's error is {:.2}× it",
+        b.total_um, b.translational_um, b.angular_um, b.stage_error_ratio
+    );
     if !r.tracker_pose.is_empty() {
         outln!(txt, "\ntracker pose, closed loop, {} s (first {} s not scored), 3-D RMS error vs truth of the sample the tracker saw; true tip speed RMS {:.2} mm/s, handle rate RMS {:.2} °/s",
             r.pose_duration_s, r.warmup_s, r.pose_tip_speed_rms_mm_s, r.pose_handle_rate_rms_deg_s
