@@ -325,3 +325,41 @@ fn sigkill_of_every_process_is_survived() {
     let last = s["samples"]["raw"].as_u64().unwrap() + s["seq_gaps"]["raw"].as_u64().unwrap();
     assert!(last >= 17_000, "raw covered only {last} of 18000 seqs: {s}");
 }
+
+/// The NTU instrument (`config/itrem.toml`): the all-accelerometer IMU alone senses the hand and
+/// the stacks are driven open loop. Its tremor-band displacement is good to its noise bound
+/// (`bench estimation`: ~12 µm against ~35 µm of tremor), so the run must remove well over a
+/// third of the tremor (measured 57 % at 20 s); with the tracker read or no cancellation at all
+/// the ratio would be ~0.1 or ≥ 1.
+#[test]
+fn the_imu_alone_cancels_tremor_open_loop() {
+    let _one_at_a_time = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let sum = dir.path().join("s.json");
+    let cfg = repo_root().join("config/itrem.toml");
+    let inst = instance("itrem");
+    let o = steadytip(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--clock",
+        "lockstep",
+        "--duration",
+        "10",
+        "--instance",
+        &inst,
+        "-q",
+        "--summary-json",
+        sum.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let s = json(&sum);
+    let (tip, hand) = (
+        s["tip_error_rms_um"].as_f64().unwrap(),
+        s["hand_error_rms_um"].as_f64().unwrap(),
+    );
+    assert!(
+        tip < 0.6 * hand && tip > 0.2 * hand,
+        "tip {tip} µm, hand {hand} µm: {s}"
+    );
+}

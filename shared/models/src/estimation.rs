@@ -33,6 +33,20 @@ pub enum TrackerFilter {
     Seed15State,
 }
 
+/// What the state's null tip, the tremor stage's input, is measured with
+/// (`estimation.control_sensor`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlSensor {
+    /// The optical tracker's handle pose ([Micron]); the inertial chain runs off the path.
+    Tracker,
+    /// The inertial chain alone ([NTU]): the null tip is its tremor-band tip displacement
+    /// (zero-mean: the voluntary motion is not sensed), the handle attitude and rate are its
+    /// own, the tip is that plus the commanded displacement (no tip sensing), and the tracker
+    /// is not read. The chain runs before the state is published.
+    Imu,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorConfig {
@@ -59,6 +73,8 @@ pub struct EstimatorConfig {
     pub inertial: InertialConfig,
     /// The tip marker as a second look at the null tip (`[estimation.tip_fusion]`, CA path).
     pub tip_fusion: TipFusionConfig,
+    /// `"tracker"` (default) or `"imu"`: see [`ControlSensor`].
+    pub control_sensor: ControlSensor,
 }
 
 /// The tracker measures the tip marker and the handle with independent noise, and the tip is
@@ -125,6 +141,7 @@ impl Default for EstimatorConfig {
             pose_kf: PoseKfConfig::default(),
             inertial: InertialConfig::default(),
             tip_fusion: TipFusionConfig::default(),
+            control_sensor: ControlSensor::Tracker,
         }
     }
 }
@@ -179,6 +196,9 @@ pub struct Estimator {
     tip_weight: f64,
     /// Command delay in periods.
     command_delay: f64,
+    control_sensor: ControlSensor,
+    /// With [`ControlSensor::Imu`], the chain's output for the sample `step` ran it on.
+    on_path: Option<InertialOutput>,
     /// `(seq, body-frame displacement)` of the commands seen, at `seq % COMMAND_RING`.
     commands: Box<[(u64, [f64; 3]); COMMAND_RING]>,
 }
@@ -232,6 +252,8 @@ impl Estimator {
                 0.0
             },
             command_delay: cfg.tip_fusion.command_delay_s * cfg.rate_hz,
+            control_sensor: cfg.control_sensor,
+            on_path: None,
             commands: Box::new([(u64::MAX, [0.0; 3]); COMMAND_RING]),
         })
     }
@@ -281,7 +303,9 @@ impl Estimator {
         out.header = cal.header;
         let mut flag_bits = 0;
 
-        if self.pose.is_some() {
+        if self.control_sensor == ControlSensor::Imu {
+            self.step_imu(cal, &mut out, &mut flag_bits);
+        } else if self.pose.is_some() {
             self.step_pose(cal, &mut out, &mut flag_bits);
         } else {
             self.step_ca(cal, &mut out, &mut flag_bits);
@@ -306,7 +330,16 @@ impl Estimator {
     /// sooner, README "Latency"). Its result goes into the next state's `imu_*` fields and is
     /// returned.
     /// A non-finite result is not kept (the chain's own guards make one unreachable).
+    /// With [`ControlSensor::Imu`] `step` has run it on this sample already, and this returns
+    /// that result.
     pub fn step_inertial(&mut self, cal: &CalibratedSample) -> InertialOutput {
+        if let Some(o) = self.on_path.take() {
+            return o;
+        }
+        self.run_inertial(cal)
+    }
+
+    fn run_inertial(&mut self, cal: &CalibratedSample) -> InertialOutput {
         let input = InertialInput {
             seq: cal.header.seq,
             accel_mps2: (cal.valid_mask & 0x3f == 0x3f).then_some(cal.accel_mps2),
@@ -331,6 +364,43 @@ impl Estimator {
             self.imu_invalid = true;
         }
         o
+    }
+
+    /// The [`ControlSensor::Imu`] path: the inertial chain on this sample.
+    fn step_imu(&mut self, cal: &CalibratedSample, out: &mut StateSample, flag_bits: &mut u32) {
+        let o = self.run_inertial(cal);
+        self.on_path = Some(o);
+        let (prev_pos, prev_vel) = (out.null_tip_pos_m, out.null_tip_vel_mps);
+        if !self.imu_invalid {
+            let q = UnitQuaternion::from_quaternion(Quaternion::new(
+                self.last.imu_quat[0],
+                self.last.imu_quat[1],
+                self.last.imu_quat[2],
+                self.last.imu_quat[3],
+            ));
+            let at = cal.header.seq as f64 - self.command_delay;
+            let d = q * self.command_at(at);
+            for i in 0..3 {
+                let p = self.last.imu_tip_disp_m[i];
+                let v = (p - prev_pos[i]) / self.dt_s;
+                out.null_tip_pos_m[i] = p;
+                out.null_tip_vel_mps[i] = v;
+                out.null_tip_acc_mps2[i] = (v - prev_vel[i]) / self.dt_s;
+                out.tip_pos_m[i] = p + d[i];
+                out.tip_vel_mps[i] = v;
+                out.tip_acc_mps2[i] = out.null_tip_acc_mps2[i];
+            }
+            out.handle_quat = self.last.imu_quat;
+            out.handle_rate_rad_s = self.last.imu_rate_rad_s;
+        }
+        // The chain's own flags reach this very state (below, through `imu_invalid`).
+        out.imu_quat = self.last.imu_quat;
+        out.imu_rate_rad_s = self.last.imu_rate_rad_s;
+        out.imu_tip_disp_m = self.last.imu_tip_disp_m;
+        out.imu_seq = self.last.imu_seq;
+        if o.flags & inertial_flags::UNINITIALISED != 0 {
+            *flag_bits |= flags::WARMING_UP;
+        }
     }
 
     /// The `TrackerFilter::Ca` path: per-axis CA filters on tip and measured null tip.
@@ -763,6 +833,47 @@ mod tests {
             assert_ne!(s.header.flags & flags::INVALID_INPUT, 0);
             assert!(state_is_finite(&s));
         }
+    }
+
+    #[test]
+    fn imu_control_sensor_runs_the_chain_on_the_path_and_ignores_the_tracker() {
+        let cfg = EstimatorConfig {
+            control_sensor: ControlSensor::Imu,
+            ..Default::default()
+        };
+        let mut est = Estimator::new(&cfg).unwrap();
+        let g = crate::filters::orientation::STANDARD_GRAVITY_MPS2;
+        let mut noise = Noise::new(4);
+        let mut last = None;
+        for k in 0..6000u64 {
+            // A still instrument whose tracker is lost the whole time (no tracker bits).
+            let mut c = sample(k, [0.0; 3], UnitQuaternion::identity(), [0.0; 3]);
+            c.valid_mask &= !VALID_TRACKER;
+            c.accel_mps2 = [0.0, g, 0.0, g, 0.0, 0.0].map(|v| v + 0.02 * noise.gauss());
+            c.mag_ut = [25.0, 0.0, -43.3];
+            let s = est.step(&c);
+            let o = est.step_inertial(&c);
+            // The state carries this very sample's result, and asking again does not step
+            // the chain a second time (its output is the one the state holds).
+            assert_eq!(s.imu_seq, k, "{s:?}");
+            assert_eq!(s.null_tip_pos_m, o.tip_disp_m);
+            assert_eq!(s.handle_quat, o.q);
+            last = Some(s);
+        }
+        let s = last.unwrap();
+        assert_eq!(
+            s.header.flags & flags::INVALID_INPUT,
+            0,
+            "{:#x}",
+            s.header.flags
+        );
+        // Noise only: the band's displacement is micrometres, not the tracker's lost pose.
+        assert!(s.null_tip_pos_m.iter().all(|v| v.abs() < 1e-4), "{s:?}");
+        // A coasting chain flags the same sample, not the next.
+        let mut c = sample(6000, [0.0; 3], UnitQuaternion::identity(), [0.0; 3]);
+        c.valid_mask &= !0x3f;
+        let s = est.step(&c);
+        assert_ne!(s.header.flags & flags::INVALID_INPUT, 0);
     }
 
     #[test]
