@@ -12,9 +12,11 @@ use steadytip_tests::{exclusive, instance, json, repo_root, steadytip, text};
 /// Actuation's deadline: an input older than two periods is stale.
 const STALE_NS: u64 = 2 * PERIOD_NS;
 /// How soon after SIGCONT tracking must be back: the backlog of a 1 s stall is 2000 samples
-/// per stage, stepped at ~1–3 µs each without a wake-up per sample (measured here: a few
-/// ms), plus the scheduler's delays on a loaded 2-core machine.
-const RESUME_WITHIN_NS: u64 = 100_000_000;
+/// per stage, stepped at ~1–3 µs each without a wake-up per sample, plus the scheduler's
+/// delays on a loaded 2-core machine. Measured on the 2-core VM over nine runs: 5–38 ms after
+/// a tremor or actuation stall, 33–149 ms after a sensing or estimation stall. Working off the
+/// backlog in real time instead would take the stall's whole second.
+const RESUME_WITHIN_NS: u64 = 250_000_000;
 const STALLED: [&str; 4] = ["sensing", "estimation", "tremor", "actuation"];
 
 /// `config/default.toml` with its model files made absolute (the copy lives elsewhere) and
