@@ -328,7 +328,7 @@ fn sigkill_of_every_process_is_survived() {
 
 /// The NTU instrument (`config/itrem.toml`): the all-accelerometer IMU alone senses the hand and
 /// the stacks are driven open loop. Its tremor-band displacement is good to its noise bound
-/// (`bench estimation`: ~12 µm against ~35 µm of tremor), so the run must remove well over a
+/// (`bench estimation`: 13–21 µm against ~35 µm of tremor), so the run must remove well over a
 /// third of the tremor (measured 57 % at 20 s); with the tracker read or no cancellation at all
 /// the ratio would be ~0.1 or ≥ 1.
 #[test]
