@@ -197,8 +197,8 @@ pub struct Estimator {
     /// Command delay in periods.
     command_delay: f64,
     control_sensor: ControlSensor,
-    /// With [`ControlSensor::Imu`], the chain's output for the sample `step` ran it on.
-    on_path: Option<InertialOutput>,
+    /// With [`ControlSensor::Imu`], `(seq, output)` of the chain on the sample `step` ran it on.
+    on_path: Option<(u64, InertialOutput)>,
     /// `(seq, body-frame displacement)` of the commands seen, at `seq % COMMAND_RING`.
     commands: Box<[(u64, [f64; 3]); COMMAND_RING]>,
 }
@@ -333,10 +333,10 @@ impl Estimator {
     /// With [`ControlSensor::Imu`] `step` has run it on this sample already, and this returns
     /// that result.
     pub fn step_inertial(&mut self, cal: &CalibratedSample) -> InertialOutput {
-        if let Some(o) = self.on_path.take() {
-            return o;
+        match self.on_path.take() {
+            Some((seq, o)) if seq == cal.header.seq => o,
+            _ => self.run_inertial(cal),
         }
-        self.run_inertial(cal)
     }
 
     fn run_inertial(&mut self, cal: &CalibratedSample) -> InertialOutput {
@@ -369,7 +369,7 @@ impl Estimator {
     /// The [`ControlSensor::Imu`] path: the inertial chain on this sample.
     fn step_imu(&mut self, cal: &CalibratedSample, out: &mut StateSample, flag_bits: &mut u32) {
         let o = self.run_inertial(cal);
-        self.on_path = Some(o);
+        self.on_path = Some((cal.header.seq, o));
         let (prev_pos, prev_vel) = (out.null_tip_pos_m, out.null_tip_vel_mps);
         if !self.imu_invalid {
             let q = UnitQuaternion::from_quaternion(Quaternion::new(
