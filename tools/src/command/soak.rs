@@ -500,12 +500,16 @@ mod tests {
         assert!(orphans_of(&name).is_empty());
         let mut child = spawn("steadytip-sensing");
         let pid = child.id() as i32;
-        // exec happens a moment after spawn returns.
+        // exec happens a moment after spawn returns, and every 0.1 s the shell forks a child
+        // that carries its command line until it execs `sleep`: wait for a moment with only
+        // the shell, and assert on what that look saw.
         let t0 = std::time::Instant::now();
-        while !orphans_of(&name).contains(&pid) && t0.elapsed().as_secs() < 5 {
+        let mut seen = orphans_of(&name);
+        while seen != vec![pid] && t0.elapsed().as_secs() < 5 {
             std::thread::sleep(std::time::Duration::from_millis(10));
+            seen = orphans_of(&name);
         }
-        assert_eq!(orphans_of(&name), vec![pid]);
+        assert_eq!(seen, vec![pid]);
         for c in [&mut child, &mut wrapper] {
             c.kill().unwrap();
             c.wait().unwrap();
