@@ -366,6 +366,11 @@ impl Estimator {
         o
     }
 
+    /// The inertial chain this stage runs.
+    pub fn inertial(&self) -> &InertialEstimator {
+        &self.inertial
+    }
+
     /// The [`ControlSensor::Imu`] path: the inertial chain on this sample.
     fn step_imu(&mut self, cal: &CalibratedSample, out: &mut StateSample, flag_bits: &mut u32) {
         let o = self.run_inertial(cal);

@@ -280,6 +280,21 @@ impl TremorBand {
             * leak.norm_sqr()
     }
 
+    /// Variance of the band's displacement for a velocity of one-sided PSD `vel_psd(f)`,
+    /// m²: `∫ vel_psd · power_gain df` over 1 mHz … Nyquist (trapezoid on a log grid).
+    pub fn displacement_variance(&self, vel_psd: impl Fn(f64) -> f64) -> f64 {
+        let (f0, f1, steps) = (1e-3f64, 0.5 / self.dt_s, 4000);
+        let dlnf = (f1 / f0).ln() / steps as f64;
+        (0..=steps)
+            .map(|k| {
+                let f = f0 * (k as f64 * dlnf).exp();
+                // ∫ g df = ∫ g f d(ln f).
+                let w = if k == 0 || k == steps { 0.5 } else { 1.0 } * dlnf * f;
+                w * self.power_gain(f) * vel_psd(f)
+            })
+            .sum()
+    }
+
     pub fn disp_m(&self) -> [f64; 3] {
         self.disp_m
     }
@@ -321,7 +336,7 @@ impl InertialEstimator {
     /// The noise bound of this configuration for an IMU with noise `n`: the velocity-error
     /// spectrum each noise term leaves (one-sided PSDs: white `2N²`, random walk
     /// `2K²/(2πf)²`, mapped through the array's solve), through the band's own power gain
-    /// ([`TremorBand::power_gain`]), integrated over 1 mHz … Nyquist. The tilt error's `g·δθ`
+    /// ([`TremorBand::displacement_variance`]). The tilt error's `g·δθ`
     /// is left out: at the band's low edge it is `g/((2π·6 Hz)²·L) ≈ 4 %` of the lever term
     /// for a 180 mm tip, under 0.2 % in variance.
     pub fn noise_bound(&self, n: &ImuNoise) -> NoiseBound {
@@ -335,24 +350,20 @@ impl InertialEstimator {
         let ang2: f64 = (0..3).map(|i| ang_gain[i].powi(2) * lever2[i]).sum();
         let tip2 = self.kin.point_accel_gain(p).powi(2);
         let gyro2 = 2.0 * n.gyro_white_rad_s_sqrt_hz.powi(2) * lever2.iter().sum::<f64>();
-        let (f0, f1, steps) = (1e-3f64, 0.5 * self.rate_hz, 4000);
-        let dlnf = (f1 / f0).ln() / steps as f64;
-        let (mut trans, mut ang, mut tip) = (0.0, 0.0, 0.0);
-        for k in 0..=steps {
-            let f = f0 * (k as f64 * dlnf).exp();
-            // Trapezoid in ln f: ∫ g df = ∫ g f d(ln f).
-            let w = if k == 0 || k == steps { 0.5 } else { 1.0 } * dlnf * f;
-            let g = w * self.band.power_gain(f);
-            let integral = (2.0 * PI * f).powi(-2);
-            let channel = 2.0 * n.accel_white_mps2_sqrt_hz.powi(2)
-                + 2.0 * n.accel_random_walk_mps2_sqrt_s.powi(2) * integral;
-            trans += g * integral * channel * acc2;
-            tip += g * integral * channel * tip2;
-            ang += g * match self.cfg.rate_source {
-                RateSource::Differential => integral * channel * ang2,
-                RateSource::Gyro => gyro2,
-            };
-        }
+        let integral = |f: f64| (2.0 * PI * f).powi(-2);
+        // One channel's acceleration noise, integrated once to a velocity.
+        let channel = |f: f64| {
+            integral(f)
+                * (2.0 * n.accel_white_mps2_sqrt_hz.powi(2)
+                    + 2.0 * n.accel_random_walk_mps2_sqrt_s.powi(2) * integral(f))
+        };
+        let band = &self.band;
+        let trans = band.displacement_variance(|f| acc2 * channel(f));
+        let tip = band.displacement_variance(|f| tip2 * channel(f));
+        let ang = match self.cfg.rate_source {
+            RateSource::Differential => band.displacement_variance(|f| ang2 * channel(f)),
+            RateSource::Gyro => band.displacement_variance(|_| gyro2),
+        };
         NoiseBound {
             translational_m: trans.sqrt(),
             angular_m: ang.sqrt(),
@@ -776,14 +787,7 @@ mod tests {
                 n += 1;
             }
         }
-        let (f0, f1, steps) = (1e-3f64, 0.5 * FS, 4000);
-        let dlnf = (f1 / f0).ln() / steps as f64;
-        let var: f64 = (0..=steps)
-            .map(|k| {
-                let f = f0 * (k as f64 * dlnf).exp();
-                dlnf * f * band.power_gain(f) * 2.0 * sigma * sigma / FS / (2.0 * PI * f).powi(2)
-            })
-            .sum();
+        let var = band.displacement_variance(|f| 2.0 * sigma * sigma / FS / (2.0 * PI * f).powi(2));
         let (measured, predicted) = ((sum2 / n as f64).sqrt(), var.sqrt());
         // 190 s of a ~10 Hz-wide band: ~4000 degrees of freedom, so the measured RMS is good
         // to ~1 %; 5 % leaves room and still sees a PSD off by √2.

@@ -504,13 +504,11 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     };
     let (_, ang_sigma, _) = kin.resolution(white, 1.0);
     let on = |v: f64| if noise_cfg.enabled { v } else { 0.0 };
-    let bound = InertialEstimator::new(&stage_cfg, tip_body, rate_hz, "estimation.inertial")
-        .map_err(|e| e.to_string())?
-        .noise_bound(&ImuNoise {
-            accel_white_mps2_sqrt_hz: on(noise_cfg.vrw_mps2_per_sqrt_hz),
-            accel_random_walk_mps2_sqrt_s: on(noise_cfg.arw_mps2_per_sqrt_s),
-            gyro_white_rad_s_sqrt_hz: args.gyro_noise_deg_s.to_radians() / rate_hz.sqrt(),
-        });
+    let bound = stage.inertial().noise_bound(&ImuNoise {
+        accel_white_mps2_sqrt_hz: on(noise_cfg.vrw_mps2_per_sqrt_hz),
+        accel_random_walk_mps2_sqrt_s: on(noise_cfg.arw_mps2_per_sqrt_s),
+        gyro_white_rad_s_sqrt_hz: args.gyro_noise_deg_s.to_radians() / rate_hz.sqrt(),
+    });
     let stage_tip = tip_acc[0].row("inertial (augmented-state KF): the stage");
 
     // [NTU]'s table compares the two IMUs' angular sensing resolution: what one sample
