@@ -6,8 +6,8 @@
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use steadytip_bridge::{BridgeReport, EmulatorReport};
-use steadytip_contract::{flags, RawSample};
+use steadytip_bridge::{BridgeConfig, BridgeReport, EmulatorReport};
+use steadytip_contract::{flags, RawSample, PERIOD_NS};
 use steadytip_tests::*;
 
 /// A free UDP port on loopback (bound, read, released).
@@ -288,11 +288,17 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
     assert!(median.abs() < 40_000.0, "link delay {median} ns");
     // Overall p99 across the CPU crossing; measured 30–60 µs on the loaded VM.
     assert!(p99 < 120_000.0, "p99 {p99} ns");
-    // A 6 s run fills less than a third of the clock fit's 20 s window: on this shared host
-    // its drift estimate was off by 0.2–2.4 ppm whenever the least delay wandered.
+    // A 6 s run fills less than a third of the clock fit's 20 s window, so the slope rests on
+    // a short span T. The lower envelope's two support points lie about T/2 apart and each may
+    // sit up to the least delay's wander σ (the fit's RMS) above the true floor: the slope is
+    // known to 2σ/T. A quiet host measured 0.2–2.4 ppm (σ a few µs; floor 3 ppm); a loaded
+    // CI host σ = 19.6 µs over 6 s, 3.4 ppm off. Ignoring the drift would be 80 ppm off.
+    let window_s = BridgeConfig::default().clock_window_frames as f64 * PERIOD_NS as f64 * 1e-9;
+    let span_s = b.clock.fit_points as f64 * window_s;
+    let drift_tol_ppm = (2.0 * b.clock.fit_rms_ns * 1e-9 / span_s * 1e6).max(3.0);
     assert!(
-        (b.clock.device_drift_ppm - 80.0).abs() < 3.0,
-        "{:?}",
+        (b.clock.device_drift_ppm - 80.0).abs() < drift_tol_ppm,
+        "drift within {drift_tol_ppm:.1} ppm: {:?}",
         b.clock
     );
     // Closed loop over the link: commands reached the device and cancelled tremor.
