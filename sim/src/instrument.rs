@@ -201,7 +201,7 @@ impl Instrument {
         let rate_body =
             (before.orientation.inverse() * after.orientation).scaled_axis() / (2.0 * h);
         let accel_v = self.imu.accel_v(seq, t_s, &specific_force_body, &mut gauss);
-        let mag_v = self.imu.mag_v(&r_inv, &mut gauss);
+        let mag_v = self.imu.mag_v(t_s, &r_inv, &mut gauss);
         let temp_v = self.imu.temp_v(t_s, &mut gauss);
 
         let tip_pos_m = pose.null_tip_pos_m + r * self.manipulator.displacement_body_m();

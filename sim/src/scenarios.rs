@@ -25,6 +25,7 @@ macro_rules! preset {
 /// Every built-in scenario, in the order `--help` lists them.
 pub const PRESETS: &[Preset] = &[
     preset!("hold"),
+    preset!("ferrous-tool"),
     preset!("pointing"),
     preset!("tracing"),
     preset!("calibration"),

@@ -279,6 +279,36 @@ fn magnetometer_sees_earth_field_through_hard_and_soft_iron() {
     assert!(((-bw.z / bw.norm()).asin() - inc).abs() < 1e-9);
 }
 
+/// A ferrous tool passing 0.1–0.3 s: the magnetometer reads the Earth's field before and
+/// after, the tool's whole field added at closest approach (0.2 s), half of it a quarter of the
+/// way in; the field in the world frame, so it turns with the handle like the Earth's.
+#[test]
+fn a_passing_ferrous_tool_adds_its_field_only_while_it_passes() {
+    let mut cfg = clamped();
+    let f = &mut cfg.imu.ferrous_pass;
+    (f.enabled, f.start_s, f.duration_s) = (true, 0.1, 0.2);
+    let tool = Vector3::from(f.field_ut);
+    let out = run(&cfg, 800);
+    let clean = run(&clamped(), 800);
+    let field = |r: &RawSample| Vector3::from_fn(|j, _| (r.mag_v[j] - 2.5) / 0.01);
+    let at = |t_s: f64| (t_s / period_s()).round() as usize;
+    for (k, ((r, t), (c, _))) in out.iter().zip(&clean).enumerate() {
+        let h = t.handle_quat;
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(h[0], h[1], h[2], h[3]));
+        let added_world = q * (field(r) - field(c));
+        let want = match sample_time_s(k as u64) {
+            t if !(0.1..=0.3).contains(&t) => 0.0,
+            _ if k == at(0.2) => 1.0,
+            _ if k == at(0.15) || k == at(0.25) => 0.5,
+            _ => continue,
+        };
+        assert!(
+            (added_world - want * tool).norm() < 1e-9,
+            "sample {k}: {added_world:?} vs {want} × {tool:?}"
+        );
+    }
+}
+
 #[test]
 fn quantisation_and_saturation_do_what_an_adc_and_rails_do() {
     let mut cfg = all_off(SimConfig::default());
@@ -469,6 +499,11 @@ fn effects() -> Vec<(&'static str, Edit, Edit)> {
             "mag_iron",
             |c| c.imu.mag_iron.enabled = true,
             |c| c.imu.mag_iron.hard_iron_ut = [10.0; 3],
+        ),
+        (
+            "ferrous_pass",
+            |c| c.imu.ferrous_pass.enabled = true,
+            |c| (c.imu.ferrous_pass.start_s, c.imu.ferrous_pass.duration_s) = (0.1, 0.2),
         ),
         (
             "gyro",

@@ -341,3 +341,121 @@ fn starts_without_a_field_and_finds_heading_later() {
     println!("heading found: error {err}°, 1σ {sigma}°");
     assert!(err < 3.0 * sigma && err < 5.0, "error {err}° (1σ {sigma}°)");
 }
+
+/// Raised-cosine envelope of a disturbance from 10 s to 14 s.
+fn pass_envelope(t_s: f64) -> f64 {
+    let u = (t_s - 10.0) / 4.0;
+    if (0.0..=1.0).contains(&u) {
+        0.5 * (1.0 - (2.0 * std::f64::consts::PI * u).cos())
+    } else {
+        0.0
+    }
+}
+
+/// The filter, trusting its magnetometer as the pipeline's does (3 mrad per 1 s correlation
+/// time), on a slowly waving body in the world field `field(t)`: the worst attitude error over
+/// 10–16 s and the times flagged `MAG_DISTURBED`.
+fn through_a_disturbed_field(gates_open: bool, field: impl Fn(f64) -> [f64; 3]) -> (f64, Vec<f64>) {
+    let mut cfg = OrientationKfConfig {
+        mag_disturbance_rad: 0.003,
+        mag_disturbance_corr_s: 1.0,
+        ..OrientationKfConfig::default()
+    };
+    if gates_open {
+        (cfg.mag_gate_fraction, cfg.mag_dip_gate_rad) = (1e9, 1e9);
+    }
+    let mut syn = Synth::new(5, [0.01, 0.0, -0.01]);
+    let mut kf = OrientationKf::new(&cfg).unwrap();
+    let mut q_true = quat_from_rotvec(&[0.1, 0.2, 0.3]);
+    let dt = 1.0 / RATE_HZ;
+    let (mut worst_rad, mut flagged) = (0.0f64, Vec::new());
+    for k in 0..(25.0 * RATE_HZ) as usize {
+        let t = k as f64 * dt;
+        let w = [0.0, 0.0, 0.2 * (0.5 * t).sin()];
+        if k > 0 {
+            q_true = propagate(&q_true, &w, dt);
+        }
+        let mut s = syn.sample(t, &q_true, &w);
+        let f = field(t);
+        let d = rotate(
+            &quat_conj(&q_true),
+            &[
+                f[0] - MAG_WORLD[0],
+                f[1] - MAG_WORLD[1],
+                f[2] - MAG_WORLD[2],
+            ],
+        );
+        for (m, d) in s.mag.iter_mut().zip(d) {
+            *m += d;
+        }
+        let o = kf.step(&s);
+        if (10.0..16.0).contains(&t) {
+            worst_rad = worst_rad.max(quat_angle_between(&o.q, &q_true));
+        }
+        if o.flags & fl::MAG_DISTURBED != 0 {
+            flagged.push(t);
+        }
+    }
+    (worst_rad, flagged)
+}
+
+/// A steel tool carried past the sensor, 10–14 s: its field (half the Earth's) makes the
+/// field 1.33× as large at closest approach and turns north by 44°. The size gate sees it, the
+/// heading coasts on the gyro, and the field is used again before and after. (The size-led
+/// de-weighting alone already holds the heading here: the gates must not do worse.)
+#[test]
+fn a_passing_ferrous_tool_is_seen_in_the_fields_size() {
+    let field = |t: f64| {
+        let e = pass_envelope(t);
+        [MAG_WORLD[0], MAG_WORLD[1] + 0.4 * e, MAG_WORLD[2] - 0.3 * e]
+    };
+    let (worst, flagged) = through_a_disturbed_field(false, field);
+    let (worst_open, flagged_open) = through_a_disturbed_field(true, field);
+    println!(
+        "size-changing pass: worst {:.3}°, gates open {:.3}°; flagged {:.2}–{:.2} s",
+        deg(worst),
+        deg(worst_open),
+        flagged[0],
+        flagged[flagged.len() - 1],
+    );
+    assert!(flagged_open.is_empty());
+    // The 7 % size gate opens where the envelope passes ~0.2 and closes where it falls back.
+    assert!(flagged.contains(&12.0), "not flagged at closest approach");
+    assert!(
+        flagged.iter().all(|t| (10.0..14.0).contains(t)),
+        "flagged outside the pass: {flagged:?}"
+    );
+    assert!(
+        worst <= worst_open * 1.05 && deg(worst) < 1.0,
+        "{}°",
+        deg(worst)
+    );
+}
+
+/// A disturbance that turns the field by up to 30° about north, keeping its size: the
+/// size-led de-weighting cannot see it, north turns by up to 53°, and only the dip gate holds
+/// the heading: under half the error with the gates opened.
+#[test]
+fn a_field_turned_at_constant_size_is_seen_in_its_dip() {
+    let field = |t: f64| {
+        let a = 30f64.to_radians() * pass_envelope(t);
+        let (c, s) = (a.cos(), a.sin());
+        [MAG_WORLD[0], -MAG_WORLD[2] * s, MAG_WORLD[2] * c]
+    };
+    let (worst, flagged) = through_a_disturbed_field(false, field);
+    let (worst_open, _) = through_a_disturbed_field(true, field);
+    println!(
+        "dip-changing turn: worst {:.3}°, gates open {:.3}°; flagged {} samples",
+        deg(worst),
+        deg(worst_open),
+        flagged.len()
+    );
+    assert!(flagged.contains(&12.0), "not flagged at the largest turn");
+    assert!(flagged.iter().all(|t| (10.0..14.0).contains(t)));
+    assert!(
+        worst < 0.5 * worst_open,
+        "{}° vs {}°",
+        deg(worst),
+        deg(worst_open)
+    );
+}

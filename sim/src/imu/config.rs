@@ -3,7 +3,7 @@
 
 use super::MIN_BIAS_TAU_S;
 use crate::validate::{bad, in_range, positive, vec_in_range, SimError};
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Vector3};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -272,6 +272,48 @@ impl Default for MagIronConfig {
     }
 }
 
+/// A ferrous tool (forceps, a steel speculum) carried past the handle: its induced field adds
+/// to the Earth's at the magnetometer for a while, changing the field's size and direction
+/// together. The added field is `field_ut` (world frame) under a raised-cosine envelope from
+/// `start_s` for `duration_s`; outside that window it is zero.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct FerrousPassConfig {
+    /// The effect is on.
+    pub enabled: bool,
+    /// When the tool starts to approach, s.
+    pub start_s: f64,
+    /// How long it stays near (envelope 0 → 1 → 0), s.
+    pub duration_s: f64,
+    /// Added field at closest approach, world frame (x north, z up), µT.
+    pub field_ut: [f64; 3],
+}
+
+impl Default for FerrousPassConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            start_s: 5.0,
+            duration_s: 4.0,
+            // 25 µT, half the Earth's 50 µT (60° dip): a steel instrument a few cm from the
+            // sensor. At closest approach the field is 1.33× its size and north turns by 39°.
+            field_ut: [0.0, 20.0, -15.0],
+        }
+    }
+}
+
+impl FerrousPassConfig {
+    /// The tool's field at `t_s`, world frame, µT.
+    pub fn field_at_ut(&self, t_s: f64) -> Vector3<f64> {
+        let u = (t_s - self.start_s) / self.duration_s;
+        if !self.enabled || !(0.0..=1.0).contains(&u) {
+            return Vector3::zeros();
+        }
+        let envelope = 0.5 * (1.0 - (2.0 * std::f64::consts::PI * u).cos());
+        Vector3::from(self.field_ut) * envelope
+    }
+}
+
 /// A three-axis rate gyroscope beside the accelerometers (the conventional 3G-3A IMU [NTU]
 /// compares against: Tokin CG-L43D). Its reading is `ω_body + bias + white`, clipped at the
 /// range; [NTU]'s all-accelerometer instrument does not read it unless
@@ -342,6 +384,8 @@ pub struct ImuConfig {
     pub saturation: SaturationConfig,
     /// Magnetometer hard and soft iron.
     pub mag_iron: MagIronConfig,
+    /// A ferrous tool passing near the handle (off by default).
+    pub ferrous_pass: FerrousPassConfig,
     /// The rate gyroscope.
     pub gyro: GyroConfig,
 }
@@ -368,6 +412,7 @@ impl Default for ImuConfig {
             quantisation: QuantisationConfig::default(),
             saturation: SaturationConfig::default(),
             mag_iron: MagIronConfig::default(),
+            ferrous_pass: FerrousPassConfig::default(),
             gyro: GyroConfig::default(),
         }
     }
@@ -524,6 +569,10 @@ impl ImuConfig {
         for (i, row) in m.soft_iron.iter().enumerate() {
             vec_in_range(&format!("imu.mag_iron.soft_iron[{i}]"), row, -10.0, 10.0)?;
         }
+        let f = &self.ferrous_pass;
+        in_range("imu.ferrous_pass.start_s", f.start_s, 0.0, 1e7)?;
+        positive("imu.ferrous_pass.duration_s", f.duration_s, 1e7)?;
+        vec_in_range("imu.ferrous_pass.field_ut", &f.field_ut, -1e3, 1e3)?;
         let g = &self.gyro;
         in_range(
             "imu.gyro.white_deg_s_per_sqrt_hz",

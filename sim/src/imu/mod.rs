@@ -247,15 +247,17 @@ impl ImuModel {
         })
     }
 
-    /// Magnetometer outputs, V, for the handle orientation `world_from_body` (three white-noise
-    /// draws always taken).
+    /// Magnetometer outputs, V, at `t_s` for the handle orientation `body_from_world` (three
+    /// white-noise draws always taken).
     pub fn mag_v(
         &self,
+        t_s: f64,
         body_from_world: &nalgebra::UnitQuaternion<f64>,
         gauss: &mut impl FnMut() -> f64,
     ) -> [f64; 3] {
         let c = &self.cfg;
-        let b = self.soft_iron * (body_from_world * self.mag_world_ut) + self.hard_iron_ut;
+        let world = self.mag_world_ut + c.ferrous_pass.field_at_ut(t_s);
+        let b = self.soft_iron * (body_from_world * world) + self.hard_iron_ut;
         let sd = if c.noise.enabled {
             c.noise.mag_white_ut
         } else {

@@ -116,7 +116,7 @@ impl Execute for EstimateArgs {
         }
         let mut out = String::with_capacity(samples.len() * 64);
         out.push_str("t,qw,qx,qy,qz\n");
-        let mut counts = [0usize; 6];
+        let mut counts = [0usize; 7];
         let mut last = None;
         for s in &samples {
             let o = kf.step(s);
@@ -142,6 +142,7 @@ impl Execute for EstimateArgs {
             (orientation_flags::GYRO_INVALID, "gyro invalid"),
             (orientation_flags::ACCEL_REJECTED, "accel rejected"),
             (orientation_flags::MAG_REJECTED, "mag rejected"),
+            (orientation_flags::MAG_DISTURBED, "mag disturbed"),
             (orientation_flags::TIME_GAP, "time gap"),
             (orientation_flags::TIME_INVALID, "time invalid"),
         ];

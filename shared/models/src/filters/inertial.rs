@@ -78,8 +78,7 @@ pub fn differential_orientation_defaults() -> OrientationKfConfig {
         // (`steadytip bench estimation`: > 100° vs 0.9° RMS).
         mag_disturbance_rad: 0.003,
         mag_disturbance_corr_s: 1.0,
-        max_dt_s: 0.05,
-        accel_gate_fraction: 0.5,
+        ..OrientationKfConfig::default()
     }
 }
 

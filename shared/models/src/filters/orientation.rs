@@ -245,6 +245,21 @@ pub struct OrientationKfConfig {
     /// is weighted as white noise of variance σ²·τ/dt, which gives the same information per
     /// correlation time as one independent measurement. Default 30 s.
     pub mag_disturbance_corr_s: f64,
+    /// A field whose size differs from the reference by more than this fraction is disturbed
+    /// (a ferrous tool, a motor nearby): the magnetometer is dropped from TRIAD while it
+    /// lasts and the heading coasts on the rate. Default 0.07: twice the largest deviation
+    /// from the reference on a clean indoor recording ([RepoIMU], 3.5 %; none at all on the
+    /// static [MPU6050] log).
+    pub mag_gate_fraction: f64,
+    /// A field whose dip below the horizon (seen with the filter's own attitude, not one
+    /// accelerometer sample) differs from the reference by more than this is disturbed, rad.
+    /// Default 0.07 (4°: twice [RepoIMU]'s largest, 2°). A disturbance at right angles to north in the horizontal plane
+    /// changes neither size nor dip to first order and is seen by neither gate.
+    pub mag_dip_gate_rad: f64,
+    /// Time constant with which the size and dip references follow the field, s: long against
+    /// a disturbance's passing (a tool carried by, seconds), short against a walk to another
+    /// part of the room. Default 60.
+    pub mag_reference_s: f64,
     /// Steps longer than this are flagged as a gap (the state coasts on the last rate), s.
     pub max_dt_s: f64,
     /// Accelerometer magnitudes outside `[1 − f, 1 + f]·g` carry no usable tilt (free fall,
@@ -264,6 +279,9 @@ impl Default for OrientationKfConfig {
             mag_noise: 0.005,
             mag_disturbance_rad: 0.05,
             mag_disturbance_corr_s: 30.0,
+            mag_gate_fraction: 0.07,
+            mag_dip_gate_rad: 0.07,
+            mag_reference_s: 60.0,
             max_dt_s: 0.05,
             accel_gate_fraction: 0.5,
         }
@@ -296,6 +314,9 @@ impl OrientationKfConfig {
             &path(s, "mag_disturbance_corr_s"),
             self.mag_disturbance_corr_s,
         )?;
+        positive(&path(s, "mag_gate_fraction"), self.mag_gate_fraction)?;
+        positive(&path(s, "mag_dip_gate_rad"), self.mag_dip_gate_rad)?;
+        positive(&path(s, "mag_reference_s"), self.mag_reference_s)?;
         positive(&path(s, "max_dt_s"), self.max_dt_s)?;
         let f = self.accel_gate_fraction;
         if !(f.is_finite() && f > 0.0 && f < 1.0) {
@@ -336,6 +357,8 @@ pub mod orientation_flags {
     pub const TIME_GAP: u32 = 1 << 4;
     /// Time stamp non-finite or not increasing: not propagated.
     pub const TIME_INVALID: u32 = 1 << 5;
+    /// Field size or dip outside the gates about the reference: no heading update.
+    pub const MAG_DISTURBED: u32 = 1 << 6;
 }
 
 /// What [`OrientationKf::step`] returns for each sample.
@@ -372,9 +395,16 @@ pub struct OrientationKf {
     /// The valid gyro sample before `last_gyro_rad_s` (None until there are two, and after a
     /// bad one), for the angular acceleration.
     prev_gyro_rad_s: Option<[f64; 3]>,
-    /// Field magnitude at initialisation (0 = no field seen yet): a later field of another
-    /// size is disturbed.
+    /// The undisturbed field's size and dip (0 = no field seen yet): a field of another size
+    /// or dip is disturbed.
     mag_ref: f64,
+    dip_ref_rad: f64,
+    /// The first field's size: the soft weighting of a smaller disturbance measures from it,
+    /// the field the heading started on (on [RepoIMU], measured from the following reference
+    /// instead: 1.23° RMS instead of 1.13°).
+    mag_start: f64,
+    /// Field samples in the references so far: their mean until that spans the time constant.
+    mag_ref_samples: f64,
     /// Length of the last valid step, s: the magnetometer's correlated-disturbance weighting
     /// depends on how many samples share one correlation time.
     dt_s: f64,
@@ -393,6 +423,9 @@ impl OrientationKf {
             last_gyro_rad_s: [0.0; 3],
             prev_gyro_rad_s: None,
             mag_ref: 0.0,
+            dip_ref_rad: 0.0,
+            mag_start: 0.0,
+            mag_ref_samples: 0.0,
             dt_s: 0.01,
             initialised: false,
         })
@@ -423,13 +456,16 @@ impl OrientationKf {
         if !accel_ok {
             flags |= orientation_flags::ACCEL_REJECTED;
         }
-        let mag_triad = if accel_ok {
+        let mut mag_triad = if accel_ok {
             triad(&s.accel_mps2, &s.mag).ok()
         } else {
             None
         };
         if mag_triad.is_none() {
             flags |= orientation_flags::MAG_REJECTED;
+        } else if self.initialised && self.mag_disturbed(&s.mag) {
+            mag_triad = None;
+            flags |= orientation_flags::MAG_DISTURBED;
         }
 
         if !self.initialised {
@@ -476,7 +512,11 @@ impl OrientationKf {
 
     fn initialise(&mut self, s: &ImuSample, c: &[[f64; 3]; 3], heading_known: bool) {
         self.q = dcm_to_quat(c);
-        self.mag_ref = if heading_known { norm3(&s.mag) } else { 0.0 };
+        self.mag_ref = 0.0;
+        self.mag_ref_samples = 0.0;
+        if heading_known {
+            self.mag_disturbed(&s.mag);
+        }
         // One TRIAD is good to a few degrees (accelerometer noise, field disturbance): start
         // at 0.1 rad (6°) about every axis, and let the first samples average it down. An
         // unknown heading gets π about world z, so the first field measurement sets it.
@@ -533,6 +573,33 @@ impl OrientationKf {
         flags
     }
 
+    /// Whether the field `mag` (finite, not parallel to gravity) is outside the size and dip
+    /// gates about the reference, which it then updates. The first field seen starts the
+    /// references; they are the mean of the fields seen until that spans `mag_reference_s`,
+    /// then follow with that time constant. They follow every field, disturbed or not: a pass
+    /// of a few seconds moves them little, and a wrong start or a new room cannot lock the
+    /// magnetometer out for good.
+    fn mag_disturbed(&mut self, mag: &[f64; 3]) -> bool {
+        let m = Vector3::from(*mag);
+        let n = m.norm();
+        // World up in the body frame: the last row of ^W C_B.
+        let up = Vector3::from(quat_to_dcm(&self.q)[2]);
+        let dip = (m.dot(&up) / n).clamp(-1.0, 1.0).asin();
+        let disturbed = self.mag_ref > 0.0
+            && ((n / self.mag_ref - 1.0).abs() > self.cfg.mag_gate_fraction
+                || (dip - self.dip_ref_rad).abs() > self.cfg.mag_dip_gate_rad);
+        self.mag_ref_samples += 1.0;
+        let span = (self.cfg.mag_reference_s / self.dt_s.max(1e-6)).max(1.0);
+        let w = 1.0 / self.mag_ref_samples.min(span);
+        if self.mag_ref == 0.0 {
+            (self.mag_ref, self.dip_ref_rad, self.mag_start) = (n, dip, n);
+        } else {
+            self.mag_ref += w * (n - self.mag_ref);
+            self.dip_ref_rad += w * (dip - self.dip_ref_rad);
+        }
+        disturbed
+    }
+
     /// Measurement covariance of the TRIAD attitude about the world axes (x, y tilt; z heading).
     fn world_meas_cov(&self, s: &ImuSample, dt_s: f64) -> Matrix3<f64> {
         let g = STANDARD_GRAVITY_MPS2;
@@ -559,7 +626,7 @@ impl OrientationKf {
             // A disturbing field changes the magnitude as well as the direction: a change of
             // |Δ| from the reference can turn the horizontal component by up to |Δ|/|m_h| rad,
             // so that bounds the disturbance from below. It is as correlated as the nominal one.
-            let seen = (m.norm() - self.mag_ref).abs() / m_h;
+            let seen = (m.norm() - self.mag_start).abs() / m_h;
             let dist = self.cfg.mag_disturbance_rad.max(seen);
             let corr = dist * dist * self.cfg.mag_disturbance_corr_s / dt_s.max(1e-6);
             white * white + corr
@@ -585,13 +652,7 @@ impl OrientationKf {
         // Without a usable field the second TRIAD vector is the predicted north, so the
         // measurement carries tilt only and its heading part is given no weight.
         let (c, heading_known) = match mag_triad {
-            Some(c) => {
-                if self.mag_ref == 0.0 {
-                    // First field after an accelerometer-only start: its size is the reference.
-                    self.mag_ref = norm3(&s.mag);
-                }
-                (*c, true)
-            }
+            Some(c) => (*c, true),
             None => {
                 let dcm = quat_to_dcm(&self.q);
                 // Predicted north in the body frame = first row of ^W C_B.
