@@ -1,7 +1,7 @@
 //! `steadytip-sim`: a simple but physically consistent simulated Micron-class instrument.
 //!
 //! The simulator stands in for the hardware at the `raw` / `command` boundary of the pipeline
-//! (ARCHITECTURE.md): [`Instrument::sample`] returns what the sensors measure
+//! (docs/architecture.md): [`Instrument::sample`] returns what the sensors measure
 //! ([`RawSample`](steadytip_contract::RawSample), in volts and tracker units) together with what
 //! really happened ([`TruthSample`](steadytip_contract::TruthSample)), and
 //! [`Instrument::apply`] takes the piezo drive voltages of a

@@ -24,32 +24,35 @@ fn short_run_has_the_issue_shape() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rows = v["tasks"].as_array().unwrap();
-    assert_eq!(rows.len(), 20, "{v}");
-    for task in ["hold", "pointing", "tracing", "replay", "clamped"] {
-        for c in ["none", "feedback", "feedback_ff", "predictive"] {
-            let r = rows
-                .iter()
-                .find(|r| r["task"] == task && r["controller"] == c)
-                .unwrap_or_else(|| panic!("no row {task}/{c}: {v}"));
-            for k in [
-                "rms_um",
-                "max_um",
-                "reduction_vs_uncompensated_pct",
-                "reduction_vs_feedback_pct",
-                "attenuation_10hz_db",
-            ] {
-                assert!(r.get(k).is_some(), "{task}/{c} lacks {k}");
-            }
-            let rms = r["rms_um"].as_f64().unwrap();
-            assert!(rms.is_finite() && rms >= 0.0 && r["max_um"].as_f64().unwrap() >= rms);
+    assert_eq!(rows.len(), 40, "{v}");
+    for (task, sensing, c) in ["hold", "pointing", "tracing", "replay", "clamped"]
+        .into_iter()
+        .flat_map(|t| ["tracker", "imu"].map(|s| (t, s)))
+        .flat_map(|(t, s)| ["none", "feedback", "feedback_ff", "predictive"].map(|c| (t, s, c)))
+    {
+        let r = rows
+            .iter()
+            .find(|r| r["task"] == task && r["sensing"] == sensing && r["controller"] == c)
+            .unwrap_or_else(|| panic!("no row {task}/{sensing}/{c}: {v}"));
+        for k in [
+            "rms_um",
+            "max_um",
+            "reduction_vs_uncompensated_pct",
+            "reduction_vs_feedback_pct",
+            "attenuation_10hz_db",
+        ] {
+            assert!(r.get(k).is_some(), "{task}/{c} lacks {k}");
         }
+        let rms = r["rms_um"].as_f64().unwrap();
+        assert!(rms.is_finite() && rms >= 0.0 && r["max_um"].as_f64().unwrap() >= rms);
     }
-    let get = |t: &str, c: &str, k: &str| {
+    let get_in = |t: &str, s: &str, c: &str, k: &str| {
         rows.iter()
-            .find(|r| r["task"] == t && r["controller"] == c)
+            .find(|r| r["task"] == t && r["sensing"] == s && r["controller"] == c)
             .unwrap()[k]
             .as_f64()
     };
+    let get = |t: &str, c: &str, k: &str| get_in(t, "tracker", c, k);
     let none = get("hold", "none", "rms_um").unwrap();
     assert!(none > 10.0, "hold-still tremor {none} µm");
     for c in ["feedback", "feedback_ff", "predictive"] {
@@ -58,6 +61,11 @@ fn short_run_has_the_issue_shape() {
         assert!(get("hold", c, "attenuation_10hz_db").unwrap() < -3.0, "{c}");
     }
     assert!(get("hold", "predictive", "rms_um") < get("hold", "feedback", "rms_um"));
+    // The IMU alone cancels tremor open loop, but not below its own noise, which the tracker
+    // does not have (the noise bound of the tremor band is ~12 µm, `bench estimation`).
+    let imu = get_in("hold", "imu", "predictive", "rms_um").unwrap();
+    assert!(imu < 0.8 * none, "IMU-only {imu} vs uncompensated {none}");
+    assert!(imu > get("hold", "predictive", "rms_um").unwrap(), "{imu}");
     // The clamped floor: no hand motion, so no attenuation figure and nothing to reduce.
     assert_eq!(get("clamped", "none", "rms_um"), Some(0.0));
     assert!(get("clamped", "predictive", "attenuation_10hz_db").is_none());

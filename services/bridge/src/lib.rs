@@ -1,5 +1,5 @@
 //! Instruments other than the simulator process, all speaking the `raw` / `command`
-//! contract like it does (ARCHITECTURE.md: nothing downstream knows which one runs):
+//! contract like it does (docs/architecture.md: nothing downstream knows which one runs):
 //!
 //! - `steadytip-bridge` (`instrument = "bridge"`): a hardware front end over the wire
 //!   protocol (`steadytip-wire`, docs/wire-protocol.md) on UDP or a serial line;

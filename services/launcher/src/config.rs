@@ -87,7 +87,7 @@ pub struct RunSection {
     /// Sample rate; fixed by the contract (`PERIOD_NS`), stated here so a config says it.
     pub rate_hz: f64,
     /// CPU for the whole control chain (instrument → actuation). Measured here: a chain that
-    /// shares one CPU has the lowest latency (ARCHITECTURE.md). None = not pinned.
+    /// shares one CPU has the lowest latency (docs/architecture.md). None = not pinned.
     pub chain_cpu: Option<usize>,
     /// CPU for the logger and the launcher (keep them off the chain's CPU).
     pub logger_cpu: Option<usize>,
@@ -170,7 +170,7 @@ pub const SHIPPED_MODELS: [(&str, &str); 2] = [
 ];
 
 /// Where the chain and the logger go on a machine whose usable CPUs are `cpus` (increasing):
-/// the chain alone on the last, the logger and the launcher on the first (ARCHITECTURE.md:
+/// the chain alone on the last, the logger and the launcher on the first (docs/architecture.md:
 /// a chain that shares one CPU, with nothing else on it, has the lowest latency). With one
 /// CPU there is nothing to separate.
 pub fn placement(cpus: &[usize]) -> (Option<usize>, Option<usize>) {

@@ -1,4 +1,4 @@
-//! Realtime process setup. Measured here (ARCHITECTURE.md): 1 ns timer slack and a chain that
+//! Realtime process setup. Measured here (docs/architecture.md): 1 ns timer slack and a chain that
 //! shares one CPU give the lowest latency. SCHED_FIFO was worse than the normal scheduler on a
 //! quiet VM, but it is what keeps the chain at 2 kHz once another process wants the chain's CPU
 //! (README "RT setup"), so the shipped default uses it where it is permitted.

@@ -38,6 +38,35 @@ pub enum IdentifiedModel {
     Rdpi,
 }
 
+/// What a bench's pipeline senses the hand with (`estimation.control_sensor`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensingChoice {
+    /// The optical tracker ([Micron]'s instrument).
+    Tracker,
+    /// The all-accelerometer IMU alone ([NTU]'s instrument), the stacks driven open loop.
+    Imu,
+}
+
+impl std::fmt::Display for SensingChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // Every variant has a value (none is skipped).
+        match clap::ValueEnum::to_possible_value(self) {
+            Some(v) => f.write_str(v.get_name()),
+            None => Err(std::fmt::Error),
+        }
+    }
+}
+
+impl From<SensingChoice> for steadytip_models::estimation::ControlSensor {
+    fn from(s: SensingChoice) -> Self {
+        match s {
+            SensingChoice::Tracker => Self::Tracker,
+            SensingChoice::Imu => Self::Imu,
+        }
+    }
+}
+
 impl From<IdentifiedModel> for ModelKind {
     fn from(m: IdentifiedModel) -> Self {
         match m {

@@ -21,7 +21,7 @@
 //! `--hysteresis FILE` loads a `HysteresisModelFile` of this instrument's stacks.
 
 use super::super::{Execute, Outcome};
-use super::{IdentifiedModel, SimSpan};
+use super::{IdentifiedModel, SensingChoice, SimSpan};
 use crate::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -81,11 +81,18 @@ pub struct ControlArgs {
     /// replay is the M2S2 recording of `config/scenarios/replay.toml`).
     #[arg(long, num_args = 1..)]
     pub tasks: Vec<String>,
+    /// What senses the hand, one set of rows each: `tracker` ([Micron]'s optical tracker) and
+    /// `imu` ([NTU]'s all-accelerometer IMU alone: no tip sensing, the stacks open loop
+    /// through the inverse). The rest of the stages as `--config` sets them
+    /// (`config/itrem.toml` holds the NTU instrument's tuning).
+    #[arg(long, value_enum, num_args = 1.., default_values_t = [SensingChoice::Tracker, SensingChoice::Imu])]
+    pub sensing: Vec<SensingChoice>,
 }
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
     pub task: String,
+    pub sensing: SensingChoice,
     pub controller: String,
     pub rms_um: f64,
     pub max_um: f64,
@@ -142,30 +149,20 @@ pub(crate) fn sim_config(task: &str, seed: u64) -> Result<SimConfig, CliError> {
         .map_err(|e| CliError::Usage(format!("scenario {task}: {e}")))
 }
 
+/// The stages of `--config`, else of the shipped `config/default.toml` (with its calibration
+/// of the simulated IMU), read by the run's own loader (model files relative to the config's
+/// folder).
 fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, CliError> {
-    let mut cfg = PipelineConfig::default();
-    let Some(p) = &args.config else {
-        return Ok(cfg);
+    let path = match &args.config {
+        Some(p) => Some(
+            p.to_str()
+                .ok_or_else(|| CliError::Usage(format!("--config {}: not UTF-8", p.display())))?,
+        ),
+        None => None,
     };
-    let text = std::fs::read_to_string(p)
-        .map_err(|e| CliError::Usage(format!("--config {}: {e}", p.display())))?;
-    let t: toml::Table = toml::from_str(&text)
-        .map_err(|e| CliError::Usage(format!("--config {}: {e}", p.display())))?;
-    let sec = |n: &str| t.get(n).cloned();
-    let err = |n: &str, e: toml::de::Error| CliError::Usage(format!("{}: [{n}]: {e}", p.display()));
-    if let Some(v) = sec("sensing") {
-        cfg.sensing = v.try_into().map_err(|e| err("sensing", e))?;
-    }
-    if let Some(v) = sec("estimation") {
-        cfg.estimation = v.try_into().map_err(|e| err("estimation", e))?;
-    }
-    if let Some(v) = sec("tremor") {
-        cfg.tremor = v.try_into().map_err(|e| err("tremor", e))?;
-    }
-    if let Some(v) = sec("actuation") {
-        cfg.actuation = v.try_into().map_err(|e| err("actuation", e))?;
-    }
-    Ok(cfg)
+    steadytip_launcher::RunConfig::load(path)
+        .map(|c| c.pipeline())
+        .map_err(|e| CliError::Usage(format!("--config: {e}")))
 }
 
 struct Acc {
@@ -225,6 +222,7 @@ fn bin_power(x: &[f64], f: f64) -> f64 {
 
 fn run_one(
     task: &str,
+    sensing: SensingChoice,
     kind: ControllerKind,
     args: &ControlArgs,
     base: &PipelineConfig,
@@ -234,6 +232,7 @@ fn run_one(
     let sim = sim_config(task, args.span.seed)?;
     let mut inst = Instrument::new(&sim).map_err(|e| CliError::Usage(format!("{task}: {e}")))?;
     let mut cfg = base.clone();
+    cfg.estimation.control_sensor = sensing.into();
     cfg.actuation.controller = kind;
     cfg.actuation.hysteresis_file = None;
     let models = ModelFiles {
@@ -268,6 +267,7 @@ fn run_one(
         (acc.segs > 0 && acc.p_hand > 1e-30).then(|| 10.0 * (acc.p_err / acc.p_hand).log10());
     Ok(Row {
         task: task.to_string(),
+        sensing,
         controller: kind.name().to_string(),
         rms_um: acc.tip.tip_rms_um().unwrap_or(0.0),
         max_um: acc.tip.max_m * 1e6,
@@ -397,6 +397,7 @@ fn vs_run(
     a.span.warmup = warmup_s();
     let row = run_one(
         task,
+        SensingChoice::Tracker,
         ControllerKind::Predictive,
         &a,
         base,
@@ -465,8 +466,13 @@ pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
             (Some(m), None)
         }
     };
-    let total =
-        (tasks.len() * ControllerKind::ALL.len()) as u64 * (args.span.duration * 2000.0) as u64;
+    if args.sensing.is_empty() {
+        return Err(CliError::Usage(
+            "--sensing: name tracker, imu or both".into(),
+        ));
+    }
+    let total = (tasks.len() * args.sensing.len() * ControllerKind::ALL.len()) as u64
+        * (args.span.duration * 2000.0) as u64;
     let pb = if total < 400_000 {
         ProgressBar::hidden()
     } else {
@@ -478,24 +484,36 @@ pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
     );
     let mut rows = vec![];
     for task in &tasks {
-        let mut task_rows = vec![];
-        for kind in ControllerKind::ALL {
-            pb.set_message(format!("{task} / {}", kind.name()));
-            task_rows.push(run_one(task, kind, args, &base, model.as_ref(), &pb)?);
+        for &sensing in &args.sensing {
+            let mut task_rows = vec![];
+            for kind in ControllerKind::ALL {
+                pb.set_message(format!("{task} / {sensing} / {}", kind.name()));
+                task_rows.push(run_one(
+                    task,
+                    sensing,
+                    kind,
+                    args,
+                    &base,
+                    model.as_ref(),
+                    &pb,
+                )?);
+            }
+            let none = task_rows[0].rms_um;
+            let fb = task_rows[1].rms_um;
+            for r in &mut task_rows {
+                let red = |b: f64| (b > 0.0).then(|| 100.0 * (1.0 - r.rms_um / b));
+                r.reduction_vs_uncompensated_pct = red(none);
+                r.reduction_vs_feedback_pct = red(fb);
+            }
+            rows.extend(task_rows);
         }
-        let none = task_rows[0].rms_um;
-        let fb = task_rows[1].rms_um;
-        for r in &mut task_rows {
-            let red = |b: f64| (b > 0.0).then(|| 100.0 * (1.0 - r.rms_um / b));
-            r.reduction_vs_uncompensated_pct = red(none);
-            r.reduction_vs_feedback_pct = red(fb);
-        }
-        rows.extend(task_rows);
     }
     pb.finish_and_clear();
     let floor = rows
         .iter()
-        .find(|r| r.task == "clamped" && r.controller == "feedback")
+        .find(|r| {
+            r.task == "clamped" && r.sensing == SensingChoice::Tracker && r.controller == "feedback"
+        })
         .map(|r| r.rms_um);
     let vs = if args.vs_run {
         Some(vs_run(&tasks[0], args, &base, model.as_ref())?)

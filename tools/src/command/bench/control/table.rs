@@ -13,8 +13,9 @@ pub(super) fn text(args: &ControlArgs, r: &Report) -> String {
     );
     outln!(
         o,
-        "{:<9} {:<12} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10} {:>6}",
+        "{:<9} {:<8} {:<12} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10} {:>6}",
         "task",
+        "sensing",
         "controller",
         "rms",
         "max",
@@ -27,8 +28,9 @@ pub(super) fn text(args: &ControlArgs, r: &Report) -> String {
     for x in &r.tasks {
         outln!(
             o,
-            "{:<9} {:<12} {:>8.2} {:>8.2} {} {} {} {:>10.2} {:>6.2}",
+            "{:<9} {:<8} {:<12} {:>8.2} {:>8.2} {} {} {} {:>10.2} {:>6.2}",
             x.task,
+            x.sensing,
             x.controller,
             x.rms_um,
             x.max_um,
@@ -44,8 +46,9 @@ pub(super) fn text(args: &ControlArgs, r: &Report) -> String {
         );
         outln!(
             o,
-            "{:<9} {:<12} {:>8} {:>8} {:>7} {:>7} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "{:<9} {:<8} {:<12} {:>8} {:>8} {:>7} {:>7} {:>8} {:>8} {:>8} {:>8} {:>8}",
             "task",
+            "sensing",
             "controller",
             "coher",
             "incoh",
@@ -59,8 +62,8 @@ pub(super) fn text(args: &ControlArgs, r: &Report) -> String {
         );
         for x in &r.tasks {
             if let Some(b) = &x.breakdown {
-                outln!(o, "{:<9} {:<12} {:>8.2} {:>8.2} {:>7.1} {:>7.3} {:>8.2} {:>8.3} {:>8.2} {:>8.2} {:>8.2}",
-                    x.task, x.controller, b.coherent_um, b.incoherent_um, b.gain_err_pct,
+                outln!(o, "{:<9} {:<8} {:<12} {:>8.2} {:>8.2} {:>7.1} {:>7.3} {:>8.2} {:>8.3} {:>8.2} {:>8.2} {:>8.2}",
+                    x.task, x.sensing, x.controller, b.coherent_um, b.incoherent_um, b.gain_err_pct,
                     b.lag_ms, b.actuator_nonlin_um, b.actuator_lag_ms, b.integral_um,
                     b.null_est_um, b.tremor_est_um
                 );

@@ -284,13 +284,13 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     let mut inst = Instrument::new(&sim).map_err(|e| e.to_string())?;
     let mut pcfg = PipelineConfig::default();
     if let Some(p) = &args.config {
-        let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-        let t: toml::Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
-        if let Some(v) = t.get("estimation").cloned() {
-            pcfg.estimation = v
-                .try_into()
-                .map_err(|e| format!("{}: [estimation]: {e}", p.display()))?;
-        }
+        // The run's own loader; only its `[estimation]` is taken.
+        let path = p
+            .to_str()
+            .ok_or_else(|| format!("{}: not UTF-8", p.display()))?;
+        pcfg.estimation = steadytip_launcher::RunConfig::load(Some(path))
+            .map_err(|e| format!("--config: {e}"))?
+            .estimation;
     }
     if let Some(p) = levers_m(args)? {
         pcfg.estimation.inertial.kinematics.accel_pos_body_m = p;
