@@ -40,6 +40,7 @@ estimation|$ST bench estimation --duration 600 --json
 estimation|$ST bench estimation --config config/sim-gyro.toml --pose-duration 0
 estimation|cargo test --release -p steadytip-models --lib kinematics -- --nocapture
 estimation|$ST bench estimation --pose-duration 0
+estimation|for sc in hold ferrous-tool; do $ST bench estimation --scenario $sc --duration 20 --pose-duration 0; $ST bench estimation --scenario $sc --duration 20 --pose-duration 0 --config config/sim-gyro.toml; done
 estimation|cargo bench -p steadytip-models --bench estimation -- --warm-up-time 1 --measurement-time 3
 tracker|$ST bench estimation
 identification|cargo test --release -p steadytip --test identify_blind -- --nocapture
@@ -64,6 +65,8 @@ control|$ST bench hysteresis
 control|$ST bench control --breakdown
 control|$ST bench control --tasks replay --breakdown
 control|$ST bench control --tasks hold --vs-run
+control|$ST bench control --config config/itrem.toml --sensing imu
+control|$ST bench experiments
 control|$ST run --config config/default.toml --clock lockstep --duration 20
 bridge|cargo test --release -p steadytip-bridge --test bridge -- --nocapture
 bridge|tools/scripts/bridge-soak.sh 60 udp

@@ -3,6 +3,7 @@
 
 pub mod control;
 pub mod estimation;
+pub mod experiments;
 pub mod hysteresis;
 pub mod tremor;
 
@@ -104,6 +105,10 @@ pub enum BenchCmd {
     /// multi-frequency non-stationary sinusoids with no model, each inverse; rmse and max
     /// error in µm and % of p-p beside [NTU]'s.
     Hysteresis(hysteresis::HysteresisArgs),
+    /// Every experiment of [Micron] and [NTU] with a published figure, run in the simulator
+    /// beside it: the document's set-up, ours, published, unit, `better`, and the simulator
+    /// defaults each depends on (`--list` shows them, `--only NAME` runs some).
+    Experiments(experiments::ExperimentsArgs),
 }
 
 /// The tremor and estimation benches report a message for the user (bad input, unreadable
@@ -115,6 +120,7 @@ impl Execute for BenchCmd {
             BenchCmd::Control(a) => a.run(),
             BenchCmd::Estimation(a) => a.run(),
             BenchCmd::Hysteresis(a) => a.run(),
+            BenchCmd::Experiments(a) => a.run(),
         }
     }
 }

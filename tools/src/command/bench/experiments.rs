@@ -1,0 +1,477 @@
+//! `steadytip bench experiments`: the experiments of [Micron] and [NTU] that publish a figure,
+//! each run as a simulator scenario beside that figure.
+//!
+//! A row states the document's set-up, what is scored, the published figure and its unit,
+//! which way is better, ours from this run, and the simulator defaults the figure depends on
+//! with where each came from (a datasheet, a document's parameter, a measured recording — never
+//! the figure being reproduced). Where ours is not `better`, the row's `note` gives the measured
+//! reason. The closed-loop rows are lockstep in-process runs (as `bench control`), under the
+//! shipped run config (the tracker instrument) or `--imu-config` (the IMU-only instrument),
+//! each with the model files its config names.
+
+use super::super::{Execute, Outcome};
+use super::control::{closed_loop, sim_config, Row};
+use super::{hysteresis, SimSpan};
+use crate::CliError;
+use indicatif::ProgressBar;
+use serde::Serialize;
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use steadytip_models::tremor::FilterKind;
+use steadytip_models::{ControllerKind, ModelFiles, PipelineConfig};
+use steadytip_sim::SimConfig;
+
+#[derive(clap::Args)]
+pub struct ExperimentsArgs {
+    #[command(flatten)]
+    pub span: SimSpan,
+    /// Run only the experiments whose name contains this (`--list` names them).
+    #[arg(long)]
+    pub only: Option<String>,
+    /// List the experiments with their set-up, run nothing.
+    #[arg(long)]
+    pub list: bool,
+    /// Run config of the IMU-only instrument's rows ([NTU]): its stages and model files.
+    #[arg(long, default_value = "config/itrem.toml")]
+    pub imu_config: PathBuf,
+}
+
+/// One experiment: what the document did and what it published.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Experiment {
+    pub name: &'static str,
+    /// The source document's key in docs/references.md.
+    pub document: &'static str,
+    /// The document's set-up: signal, amplitude, frequency, duration, sensor.
+    pub setup: &'static str,
+    /// What is scored, here and in the document.
+    pub scored: &'static str,
+    pub unit: &'static str,
+    pub published: f64,
+    pub lower_is_better: bool,
+    /// The simulator defaults the figure depends on, and where each came from.
+    pub depends_on: &'static [&'static str],
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ExperimentRow {
+    #[serde(flatten)]
+    pub experiment: Experiment,
+    pub ours: f64,
+    /// Ours at least as good as published, in the experiment's own sense.
+    pub better: bool,
+    /// Why ours is not better, from figures measured in this run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub seed: u64,
+    pub duration_s: f64,
+    pub rows: Vec<ExperimentRow>,
+}
+
+const HAND: &str = "sim tremor_amp_m = 20 µm RMS per axis at ~10 Hz (physiological tremor 8–12 Hz, up to 50 µm RMS; [Micron]: disturbances of 10–20 µm)";
+const TRACKER_NOISE: &str =
+    "sim.tracker.noise.pos_m = 10 µm per axis per sample ([Micron]: < 10 µm RMS)";
+const STACK_MODEL: &str = "the inverse's hysteresis model: the run config's file, identified open loop on the simulated stack (`steadytip bench hysteresis --out`)";
+const IMU_NOISE: &str = "sim.imu.noise: 22.1 mm/s² white per sample ([NTU]: ADXL-203 σ_A), accelerometer levers 50 / 10 mm";
+const STACK: &str = "sim.manipulator: rate-dependent hysteresis, creep, 120 Hz resonance, delay (a PICMA-class stack, [NTU]'s stroke)";
+
+pub const EXPERIMENTS: &[Experiment] = &[
+    Experiment {
+        name: "micron-table-i-feedback",
+        document: "Micron",
+        setup: "hold still at the home position, hand-held; optical tracker; PID on the tip position alone",
+        scored: "tip error RMS vs the intended position, after the warm-up (Table I, baseline feedback)",
+        unit: "µm",
+        published: 7.9,
+        lower_is_better: true,
+        depends_on: &[HAND, TRACKER_NOISE, STACK_MODEL],
+    },
+    Experiment {
+        name: "micron-table-i-feedforward",
+        document: "Micron",
+        setup: "as micron-table-i-feedback, with the Kalman-filter feedforward (eqs. 17–18) added",
+        scored: "tip error RMS (Table I, feedback + feedforward)",
+        unit: "µm",
+        published: 3.4,
+        lower_is_better: true,
+        depends_on: &[HAND, TRACKER_NOISE, STACK_MODEL],
+    },
+    Experiment {
+        name: "micron-table-i-improvement",
+        document: "Micron",
+        setup: "the runs of micron-table-i-feedback and micron-table-i-feedforward",
+        scored: "improvement of feedback + feedforward over feedback alone, % of RMS (Table I)",
+        unit: "%",
+        published: 56.7,
+        lower_is_better: false,
+        depends_on: &[HAND, TRACKER_NOISE],
+    },
+    Experiment {
+        name: "micron-table-i-clamped",
+        document: "Micron",
+        setup: "instrument clamped in a vise (no tremor); feedback alone",
+        scored: "tip error RMS (Table I, clamped: the best attainable)",
+        unit: "µm",
+        published: 1.4,
+        lower_is_better: true,
+        depends_on: &[TRACKER_NOISE, STACK_MODEL],
+    },
+    Experiment {
+        name: "micron-response-10hz",
+        document: "Micron",
+        setup: "hold still, feedback + feedforward ([Micron]: a chirp 1 Hz–1 kHz; here the hand's own tremor at ~10 Hz)",
+        scored: "tip error power over the hand's involuntary motion at 10 Hz (Hann 1 s spectra), dB",
+        unit: "dB",
+        published: -7.0,
+        lower_is_better: true,
+        depends_on: &[HAND, TRACKER_NOISE],
+    },
+    Experiment {
+        name: "micron-hand-tremor",
+        document: "NTU",
+        setup: "Micron cancelling hand tremor, hand-held; here the pipeline's default (optical tracker, predictive feedforward)",
+        scored: "reduction of the tip's RMS amplitude against the uncompensated tip, %",
+        unit: "%",
+        published: 47.0,
+        lower_is_better: false,
+        depends_on: &[HAND, TRACKER_NOISE, STACK_MODEL],
+    },
+    Experiment {
+        name: "ntu-wflc-hold",
+        document: "NTU",
+        setup: "1-DOF motion cancelling with the WFLC as the tremor filter; here the IMU-only instrument (`--imu-config`) with `tremor.filter = \"wflc\"` on the simulated hand holding still",
+        scored: "reduction of the tip's RMS tremor amplitude against the uncompensated tip, %",
+        unit: "%",
+        published: 69.0,
+        lower_is_better: false,
+        depends_on: &[HAND, IMU_NOISE, STACK_MODEL],
+    },
+    Experiment {
+        name: "ntu-translation-9hz",
+        document: "NTU",
+        setup: "motion generator, translation only: 9 Hz, 91 µm p-p per axis, no rotation; the IMU alone senses it, the stacks driven open loop (`--imu-config`)",
+        scored: "reduction of the tip's motion amplitude (p-p for a sinusoid = RMS), %",
+        unit: "%",
+        published: 34.3,
+        lower_is_better: false,
+        depends_on: &[IMU_NOISE, STACK, STACK_MODEL],
+    },
+    Experiment {
+        name: "ntu-tracking-rate-dependent",
+        document: "NTU",
+        setup: "one stack tracking multi-frequency non-stationary sinusoids open loop through the rate-dependent PI inverse, identified open loop (`bench hysteresis`)",
+        scored: "tracking RMSE, % of p-p (Dynamic Motion Tracking Results)",
+        unit: "% p-p",
+        published: 1.4,
+        lower_is_better: true,
+        depends_on: &[STACK],
+    },
+];
+
+/// The shipped pipeline (the tracker instrument) with `controller`.
+fn tracker_pipeline(controller: ControllerKind) -> Result<(PipelineConfig, ModelFiles), String> {
+    let run = steadytip_launcher::RunConfig::load(None).map_err(|e| e.to_string())?;
+    let mut cfg = run.pipeline();
+    cfg.actuation.controller = controller;
+    let models = ModelFiles::load(&cfg).map_err(|e| e.to_string())?;
+    Ok((cfg, models))
+}
+
+fn imu_pipeline(args: &ExperimentsArgs) -> Result<(PipelineConfig, ModelFiles), String> {
+    let p = args.imu_config.display().to_string();
+    let run = steadytip_launcher::RunConfig::load(Some(&p)).map_err(|e| {
+        format!("--imu-config: {e} (run from the repository root or name the file)")
+    })?;
+    let cfg = run.pipeline();
+    let models = ModelFiles::load(&cfg).map_err(|e| e.to_string())?;
+    Ok((cfg, models))
+}
+
+struct Runner<'a> {
+    args: &'a ExperimentsArgs,
+    pb: ProgressBar,
+    /// Tracker runs by (task, controller): several experiments score the same run.
+    runs: RefCell<HashMap<(String, &'static str), Row>>,
+}
+
+impl Runner<'_> {
+    fn tracker(&self, task: &str, controller: ControllerKind) -> Result<Row, String> {
+        let key = (task.to_string(), controller.name());
+        if let Some(r) = self.runs.borrow().get(&key) {
+            return Ok(r.clone());
+        }
+        let sim = sim_config(task, self.args.span.seed).map_err(|e| e.to_string())?;
+        let row = self.run(&sim, tracker_pipeline(controller)?)?;
+        self.runs.borrow_mut().insert(key, row.clone());
+        Ok(row)
+    }
+
+    fn run(
+        &self,
+        sim: &SimConfig,
+        (cfg, models): (PipelineConfig, ModelFiles),
+    ) -> Result<Row, String> {
+        self.pb.set_message(cfg.actuation.controller.name());
+        closed_loop(sim, &cfg, &models, &self.args.span, false, &self.pb)
+    }
+
+    /// Ours for `e`, and the measured figures behind it: the reason, when it is not better.
+    fn measure(&self, e: &Experiment) -> Result<(f64, String), String> {
+        let reduction = |r: &Row, base: &Row| 100.0 * (1.0 - r.rms_um / base.rms_um);
+        Ok(match e.name {
+            "micron-table-i-feedback" => {
+                let fb = self.tracker("hold", ControllerKind::Feedback)?;
+                let none = self.tracker("hold", ControllerKind::None)?;
+                (fb.rms_um, format!(
+                    "the simulated hand's involuntary motion is {:.1} µm RMS (3-D) and feedback removes {:.0} % of it; Table I gives no uncompensated figure for its hand, so the absolute error compares only as far as the hands do (micron-table-i-improvement is the comparable figure)",
+                    none.rms_um, reduction(&fb, &none)
+                ))
+            }
+            "micron-table-i-feedforward" => {
+                let ff = self.tracker("hold", ControllerKind::FeedbackFf)?;
+                let none = self.tracker("hold", ControllerKind::None)?;
+                (ff.rms_um, format!(
+                    "the simulated hand's involuntary motion is {:.1} µm RMS (3-D) and feedback + feedforward removes {:.0} % of it; as for micron-table-i-feedback, the absolute error compares only as far as the hands do",
+                    none.rms_um, reduction(&ff, &none)
+                ))
+            }
+            "micron-table-i-improvement" => {
+                let fb = self.tracker("hold", ControllerKind::Feedback)?;
+                let ff = self.tracker("hold", ControllerKind::FeedbackFf)?;
+                (reduction(&ff, &fb), format!(
+                    "feedback {:.2} µm, feedback + feedforward {:.2} µm; the feedforward's aggressiveness (0.75) was chosen as the lowest error on seeds 1–3, not to match this figure, and the ratio moves with the seed and the span scored",
+                    fb.rms_um, ff.rms_um
+                ))
+            }
+            "micron-table-i-clamped" => {
+                let fb = self.tracker("clamped", ControllerKind::Feedback)?;
+                let mut quiet =
+                    sim_config("clamped", self.args.span.seed).map_err(|e| e.to_string())?;
+                quiet.tracker.noise.enabled = false;
+                let q = self.run(&quiet, tracker_pipeline(ControllerKind::Feedback)?)?;
+                let pred = self.tracker("clamped", ControllerKind::Predictive)?;
+                (fb.rms_um, format!(
+                    "the floor is the tracker's noise through the PID: {:.2} µm with the simulated tracker's noise off; the pipeline's predictive controller reaches {:.2} µm with it on",
+                    q.rms_um, pred.rms_um
+                ))
+            }
+            "micron-response-10hz" => {
+                let ff = self.tracker("hold", ControllerKind::FeedbackFf)?;
+                let db = ff
+                    .attenuation_10hz_db
+                    .ok_or("no 10 Hz figure (run too short)")?;
+                (
+                    db,
+                    format!(
+                    "feedback + feedforward {:.2} µm RMS on the hand's tremor, {db:.1} dB at 10 Hz",
+                    ff.rms_um
+                ),
+                )
+            }
+            "micron-hand-tremor" => {
+                let p = self.tracker("hold", ControllerKind::Predictive)?;
+                let none = self.tracker("hold", ControllerKind::None)?;
+                (
+                    reduction(&p, &none),
+                    format!(
+                        "uncompensated {:.2} µm, predictive {:.2} µm RMS",
+                        none.rms_um, p.rms_um
+                    ),
+                )
+            }
+            "ntu-translation-9hz" => {
+                let mut sim = sim_config("hold", self.args.span.seed).map_err(|e| e.to_string())?;
+                sim.tremor_freq_hz = 9.0;
+                sim.tremor_freq_spread_hz = 0.0;
+                sim.tremor_amp_modulation = 0.0;
+                // 91 µm p-p of a sinusoid is 91/(2√2) µm RMS.
+                sim.tremor_amp_m = 91e-6 / (2.0 * 2f64.sqrt());
+                sim.angular_tremor_rad = 0.0;
+                sim.orientation_wander_rad = 0.0;
+                sim.drift_m = 0.0;
+                sim.jerks.enabled = false;
+                let (cfg, models) = imu_pipeline(self.args)?;
+                let ours = self.run(&sim, (cfg.clone(), models.clone()))?;
+                let mut off = cfg;
+                off.actuation.controller = ControllerKind::None;
+                let none = self.run(&sim, (off, models))?;
+                (
+                    reduction(&ours, &none),
+                    format!(
+                        "uncompensated {:.2} µm, compensated {:.2} µm RMS (3-D)",
+                        none.rms_um, ours.rms_um
+                    ),
+                )
+            }
+            "ntu-wflc-hold" => {
+                let sim = sim_config("hold", self.args.span.seed).map_err(|e| e.to_string())?;
+                let (mut cfg, models) = imu_pipeline(self.args)?;
+                cfg.tremor.filter = FilterKind::Wflc;
+                let ours = self.run(&sim, (cfg.clone(), models.clone()))?;
+                let mut awf = cfg.clone();
+                awf.tremor.filter = FilterKind::default();
+                let default = self.run(&sim, (awf, models.clone()))?;
+                let clamped =
+                    sim_config("clamped", self.args.span.seed).map_err(|e| e.to_string())?;
+                let floor = self.run(&clamped, (cfg.clone(), models.clone()))?;
+                cfg.actuation.controller = ControllerKind::None;
+                let none = self.run(&sim, (cfg, models))?;
+                (reduction(&ours, &none), format!(
+                    "the IMU-only instrument's floor is its own noise in the tremor band: {:.1} µm RMS clamped (no hand motion) with the WFLC; it removes {:.0} % of this hand's {:.1} µm with the WFLC and {:.0} % with the default filter ({}). [NTU] does not give the amplitude of its 1-DOF motion; on a larger one the same floor is a smaller part",
+                    floor.rms_um, reduction(&ours, &none), none.rms_um, reduction(&default, &none), FilterKind::default().name()
+                ))
+            }
+            "ntu-tracking-rate-dependent" => {
+                #[derive(clap::Parser)]
+                struct Defaults {
+                    #[command(flatten)]
+                    a: hysteresis::HysteresisArgs,
+                }
+                let d = <Defaults as clap::Parser>::try_parse_from([
+                    "hysteresis",
+                    "--seed",
+                    &self.args.span.seed.to_string(),
+                ])
+                .map_err(|e| e.to_string())?;
+                let r = hysteresis::report(&d.a).map_err(|e| e.to_string())?;
+                let l = r
+                    .lines
+                    .iter()
+                    .find(|l| l.what == "rate-dependent")
+                    .ok_or("no rate-dependent line")?;
+                (
+                    l.rmse_pct_pp,
+                    format!(
+                        "RMSE {:.3} µm of {:.2} µm p-p, max {:.2} % of p-p ([NTU]: {} %)",
+                        l.rmse_um, r.target_pp_um, l.max_pct_pp, l.seed_max_pct_pp
+                    ),
+                )
+            }
+            other => return Err(format!("{other}: no runner")),
+        })
+    }
+}
+
+pub fn report(args: &ExperimentsArgs) -> Result<Report, CliError> {
+    let chosen: Vec<&Experiment> = EXPERIMENTS
+        .iter()
+        .filter(|e| {
+            args.only
+                .as_ref()
+                .is_none_or(|o| e.name.contains(o.as_str()))
+        })
+        .collect();
+    if chosen.is_empty() {
+        return Err(CliError::Usage(format!(
+            "--only {}: no such experiment ({})",
+            args.only.as_deref().unwrap_or(""),
+            EXPERIMENTS
+                .iter()
+                .map(|e| e.name)
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    let pb = if args.list || chosen.len() < 2 {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new_spinner()
+    };
+    let runner = Runner {
+        args,
+        pb,
+        runs: RefCell::new(HashMap::new()),
+    };
+    let mut rows = vec![];
+    for e in chosen {
+        if args.list {
+            rows.push(ExperimentRow {
+                experiment: *e,
+                ours: f64::NAN,
+                better: false,
+                note: None,
+            });
+            continue;
+        }
+        runner.pb.set_prefix(e.name);
+        let (ours, why) = runner
+            .measure(e)
+            .map_err(|m| CliError::Failed(format!("{}: {m}", e.name)))?;
+        let better = if e.lower_is_better {
+            ours <= e.published
+        } else {
+            ours >= e.published
+        };
+        rows.push(ExperimentRow {
+            experiment: *e,
+            ours,
+            better,
+            note: (!better).then_some(why),
+        });
+    }
+    runner.pb.finish_and_clear();
+    Ok(Report {
+        seed: args.span.seed,
+        duration_s: args.span.duration,
+        rows,
+    })
+}
+
+fn text(args: &ExperimentsArgs, r: &Report) -> String {
+    let mut o = String::new();
+    if args.list {
+        for x in &r.rows {
+            let e = &x.experiment;
+            outln!(
+                o,
+                "{} [{}]: {}\n  scored: {}; published {} {}\n  depends on: {}",
+                e.name,
+                e.document,
+                e.setup,
+                e.scored,
+                e.published,
+                e.unit,
+                e.depends_on.join("; ")
+            );
+        }
+        return o;
+    }
+    outln!(o, "the experiments of [Micron] and [NTU] in the simulator, seed {}, {} s per closed-loop run (first {} s not scored)", r.seed, args.span.duration, args.span.warmup);
+    outln!(
+        o,
+        "{:<30} {:>10} {:>10} {:<6} {:<7}",
+        "experiment",
+        "published",
+        "ours",
+        "unit",
+        "better"
+    );
+    for x in &r.rows {
+        let e = &x.experiment;
+        outln!(
+            o,
+            "{:<30} {:>10.2} {:>10.2} {:<6} {:<7}",
+            e.name,
+            e.published,
+            x.ours,
+            e.unit,
+            if x.better { "yes" } else { "no" }
+        );
+        if let Some(n) = &x.note {
+            outln!(o, "  why: {n}");
+        }
+    }
+    o
+}
+
+impl Execute for ExperimentsArgs {
+    fn run(self) -> Result<Outcome, CliError> {
+        let r = report(&self)?;
+        Ok(Outcome::report(&r, text(&self, &r)))
+    }
+}
