@@ -292,7 +292,8 @@ pub const MAX_COMMAND_AGE_NS: u64 = 2 * steadytip_contract::PERIOD_NS;
 ///
 /// The instrument starts at a drive of its own (the simulator at neutral, the bridge's device
 /// at its safe drive), and may take its own drive again (the bridge's safe output on a host
-/// timeout): the cuts on the way back to the commands are counted as rejoins
+/// timeout, a hold while it refuses stale commands): the cuts on the way back to the commands
+/// are counted as rejoins
 /// ([`Self::rejoin_cuts`]), every other cut as the motion limit acting
 /// ([`Self::motion_limited`], a command that asked for too much motion).
 #[derive(Debug, Clone)]
@@ -337,6 +338,9 @@ impl CommandGate {
         let safe_state = cmd.header.flags & steadytip_contract::flags::STALE_INPUT != 0;
         if !safe_state && self.max_age_ns.is_some_and(|max| age_ns > max) {
             self.stale_refused += 1;
+            // The drive holds where the instrument left it while the commands move on: the way
+            // back to them is a rejoin, as from the instrument's own drive.
+            self.rejoining = true;
             return Verdict::RefusedStale;
         }
         self.command_pid = pid;

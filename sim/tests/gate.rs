@@ -197,3 +197,56 @@ fn cuts_on_the_way_back_from_the_instruments_own_drive_are_a_rejoin_not_a_violat
     t += PERIOD_NS;
     assert_eq!(track(&mut g, t, 99.0), (true, true));
 }
+
+/// Commands refused as stale leave the drive where it was while the controller's commands move
+/// on (a host stall): the cut on the way back to them is a rejoin, and a jump asked for once
+/// tracking again is still a violation. Seen on a loaded CI host: 225 stale refusals, then one
+/// cut that failed the run as a motion-limit violation.
+#[test]
+fn the_way_back_after_stale_commands_is_a_rejoin() {
+    let mut g = gate();
+    let mut t = T0_NS;
+    assert!(matches!(
+        send(&mut g, &cmd(0, t, 50.0, 0), t, t),
+        Verdict::Apply { cut: false, .. }
+    ));
+    // 20 periods of commands answered 3 periods late, the controller's drive ramping to 99 V.
+    for k in 1..=20u64 {
+        t += PERIOD_NS;
+        let v = 50.0 + 49.0 * k as f64 / 20.0;
+        let late = send(
+            &mut g,
+            &cmd(k, t - 3 * PERIOD_NS, v, 0),
+            t - 3 * PERIOD_NS,
+            t,
+        );
+        assert_eq!(late, Verdict::RefusedStale);
+    }
+    assert_eq!(g.drive_v(), [50.0; 3]);
+    let mut rejoin_cuts = 0;
+    loop {
+        t += PERIOD_NS;
+        match send(&mut g, &cmd(0, t, 99.0, 0), t, t) {
+            Verdict::Apply {
+                cut: true,
+                rejoining: true,
+                ..
+            } => rejoin_cuts += 1,
+            Verdict::Apply { cut: false, .. } => break,
+            v => panic!("{v:?}"),
+        }
+        assert!(rejoin_cuts < 100, "the drive never reached the commands");
+    }
+    assert!(rejoin_cuts >= 1, "49 V in one period must be cut");
+    assert_eq!((g.rejoin_cuts(), g.motion_limited()), (rejoin_cuts, 0));
+    t += PERIOD_NS;
+    assert!(matches!(
+        send(&mut g, &cmd(0, t, 0.0, 0), t, t),
+        Verdict::Apply {
+            cut: true,
+            rejoining: false,
+            ..
+        }
+    ));
+    assert_eq!(g.motion_limited(), 1);
+}

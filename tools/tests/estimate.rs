@@ -196,3 +196,86 @@ fn bad_files_are_refused_without_panic() {
         );
     }
 }
+
+/// The RepoIMU trial rewritten as another lab might store it (tab-separated, one header row,
+/// time in ms, rate in °/s, specific force in g, the magnetometer addressed by column number)
+/// and read by column names and units: the same attitude as the RepoIMU reader's, to rounding.
+/// A rate that contradicts the time column, and a column that is not there, are refused.
+#[test]
+fn any_delimited_file_reads_by_column_names_and_units() {
+    let text = std::fs::read_to_string(repoimu()).unwrap();
+    let mut out = String::from("time_ms\tgz_dps\tgy_dps\tgx_dps\tax_g\tay_g\taz_g\tm1\tm2\tm3\n");
+    for line in text.lines().skip(2) {
+        let v: Vec<f64> = line.split(';').map(|f| f.trim().parse().unwrap()).collect();
+        let g = 9.80665;
+        let d = 180.0 / std::f64::consts::PI;
+        out.push_str(&format!(
+            "{:e}\t{:e}\t{:e}\t{:e}\t{:e}\t{:e}\t{:e}\t{:e}\t{:e}\t{:e}\n",
+            v[0] * 1e3,
+            v[10] * d,
+            v[9] * d,
+            v[8] * d,
+            v[5] / g,
+            v[6] / g,
+            v[7] / g,
+            v[11],
+            v[12],
+            v[13]
+        ));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("lab.tsv");
+    std::fs::write(&f, out).unwrap();
+    let f = f.to_str().unwrap();
+    let columns = [
+        "--format",
+        "columns",
+        "--delimiter",
+        "\t",
+        "--time",
+        "time_ms",
+        "--time-unit",
+        "ms",
+        "--gyro",
+        "gx_dps,gy_dps,gz_dps",
+        "--gyro-unit",
+        "deg/s",
+        "--accel",
+        "ax_g,ay_g,az_g",
+        "--accel-unit",
+        "g",
+        "--mag",
+        "8,9,10",
+    ];
+    let (code, got, err) = estimate(&[&["--imu-csv", f][..], &columns].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let (_, want, _) = estimate(&["--imu-csv", repoimu().to_str().unwrap()]);
+    let (got, want) = (quats(&got), quats(&want));
+    assert_eq!(got.len(), want.len());
+    // Compared component by component: the output has 9 decimals, and the angle between two
+    // quaternions rounded there cannot resolve less than ~0.007°.
+    let worst = got
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| {
+            assert!((a[0] - b[0]).abs() < 1e-9, "time {} vs {}", a[0], b[0]);
+            (1..5).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 3e-9,
+        "differs from the RepoIMU reader by {worst} in a component"
+    );
+
+    let (code, _, err) = estimate(&[&["--imu-csv", f][..], &columns, &["--rate", "50"]].concat());
+    assert_eq!(code, Some(2));
+    assert!(err.contains("contradicts"), "{err}");
+    let mut wrong = columns.to_vec();
+    wrong[9] = "gx_dps,gy_dps,no_such";
+    let (code, _, err) = estimate(&[&["--imu-csv", f][..], &wrong].concat());
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("no column named") && err.contains("gz_dps"),
+        "{err}"
+    );
+}

@@ -17,6 +17,70 @@ pub enum ImuFormat {
     /// MPU6050 log (`t_s,ax_g,…,gz_dps,temp_C`, gzip or plain); the magnetometer is read from
     /// the `…hmc5883l…` file beside it if there is one.
     Mpu6050,
+    /// Any delimited file with one header row (gzip or plain): the columns and units named by
+    /// `--time`/`--rate`, `--gyro`, `--accel`, `--mag` and their unit flags.
+    Columns,
+}
+
+/// Units of an angular rate column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RateUnit {
+    #[value(name = "rad/s")]
+    RadPerS,
+    #[value(name = "deg/s")]
+    DegPerS,
+}
+
+/// Units of an acceleration column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AccelUnit {
+    #[value(name = "m/s2")]
+    MPerS2,
+    /// Standard gravity, 9.80665 m/s².
+    G,
+}
+
+/// Units of a time column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TimeUnit {
+    S,
+    Ms,
+    Us,
+}
+
+/// Where `--format columns` finds each quantity. A column is named as in the header row, or
+/// by its 1-based number.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Columns {
+    /// Field delimiter of `--format columns`.
+    #[arg(long, default_value_t = ',')]
+    pub delimiter: char,
+    /// Time column; or give `--rate`.
+    #[arg(long, value_name = "COL")]
+    pub time: Option<String>,
+    #[arg(long, value_enum, default_value = "s")]
+    pub time_unit: TimeUnit,
+    /// Sample rate, Hz, for a file without a time column (with `--time`, it must agree with
+    /// the column's median step within 1 %).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Angular rate columns x,y,z.
+    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',')]
+    pub gyro: Vec<String>,
+    #[arg(long, value_enum, default_value = "rad/s")]
+    pub gyro_unit: RateUnit,
+    /// Specific-force columns x,y,z (+g up at rest; a file that reports gravity's direction
+    /// instead is negated with `--accel-negate`).
+    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',')]
+    pub accel: Vec<String>,
+    #[arg(long, value_enum, default_value = "m/s2")]
+    pub accel_unit: AccelUnit,
+    #[arg(long)]
+    pub accel_negate: bool,
+    /// Magnetometer columns x,y,z, any unit (only direction and relative size matter); none:
+    /// no heading reference.
+    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',')]
+    pub mag: Vec<String>,
 }
 
 #[derive(clap::Args)]
@@ -33,12 +97,112 @@ pub struct EstimateArgs {
     /// figures derived from sensor noise (see `steadytip-models::orientation`).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub columns: Columns,
+}
+
+/// The samples of a `--format columns` file.
+fn load_columns(path: &Path, c: &Columns) -> Result<Vec<ImuSample>, CliError> {
+    let usage = |m: String| CliError::Usage(format!("{}: {m}", path.display()));
+    if c.gyro.is_empty() || c.accel.is_empty() {
+        return Err(usage(
+            "--format columns needs --gyro X,Y,Z and --accel X,Y,Z".into(),
+        ));
+    }
+    let delimiter = u8::try_from(c.delimiter)
+        .ok()
+        .filter(u8::is_ascii)
+        .ok_or_else(|| {
+            usage(format!(
+                "--delimiter {:?}: one ASCII character",
+                c.delimiter
+            ))
+        })?;
+    let t = mpu6050::read_csv_table(path, delimiter).map_err(|e| CliError::Usage(e.to_string()))?;
+    let col = |name: &str| -> Result<&[f64], CliError> {
+        match (t.index(name), name.parse::<usize>()) {
+            (Some(j), _) => Ok(&t.columns[j]),
+            (None, Ok(k)) if (1..=t.columns.len()).contains(&k) => Ok(&t.columns[k - 1]),
+            _ => t.column(name).map_err(|e| CliError::Usage(e.to_string())),
+        }
+    };
+    let three = |names: &[String]| -> Result<[&[f64]; 3], CliError> {
+        match names {
+            [x, y, z] => Ok([col(x)?, col(y)?, col(z)?]),
+            _ => Err(usage(format!("{names:?}: give three columns, x,y,z"))),
+        }
+    };
+    let n = t.rows();
+    if n < 2 {
+        return Err(usage("fewer than two data rows".into()));
+    }
+    let time_scale = match c.time_unit {
+        TimeUnit::S => 1.0,
+        TimeUnit::Ms => 1e-3,
+        TimeUnit::Us => 1e-6,
+    };
+    let t_s: Vec<f64> = match (&c.time, c.rate) {
+        (Some(name), rate) => {
+            let ts: Vec<f64> = col(name)?.iter().map(|v| v * time_scale).collect();
+            if let Some(r) = rate {
+                let mut steps: Vec<f64> = ts
+                    .windows(2)
+                    .map(|w| w[1] - w[0])
+                    .filter(|d| d.is_finite())
+                    .collect();
+                steps.sort_by(f64::total_cmp);
+                let median = steps.get(steps.len() / 2).copied().unwrap_or(f64::NAN);
+                if !(median > 0.0 && ((1.0 / median) / r - 1.0).abs() <= 0.01) {
+                    return Err(usage(format!(
+                        "--rate {r} Hz contradicts the time column {name:?}: its median step is {median} s ({:.3} Hz)",
+                        1.0 / median
+                    )));
+                }
+            }
+            ts
+        }
+        (None, Some(r)) if r.is_finite() && r > 0.0 => (0..n).map(|i| i as f64 / r).collect(),
+        (None, Some(r)) => {
+            return Err(usage(format!(
+                "--rate {r}: must be a positive number of Hz"
+            )))
+        }
+        (None, None) => {
+            return Err(usage(
+                "--format columns needs --time COL or --rate HZ".into(),
+            ))
+        }
+    };
+    let gyro_scale = match c.gyro_unit {
+        RateUnit::RadPerS => 1.0,
+        RateUnit::DegPerS => std::f64::consts::PI / 180.0,
+    };
+    let accel_scale = match c.accel_unit {
+        AccelUnit::MPerS2 => 1.0,
+        AccelUnit::G => steadytip_models::filters::orientation::STANDARD_GRAVITY_MPS2,
+    } * if c.accel_negate { -1.0 } else { 1.0 };
+    let g = three(&c.gyro)?;
+    let a = three(&c.accel)?;
+    let m = if c.mag.is_empty() {
+        None
+    } else {
+        Some(three(&c.mag)?)
+    };
+    Ok((0..n)
+        .map(|i| ImuSample {
+            t_s: t_s[i],
+            gyro_rad_s: std::array::from_fn(|k| g[k][i] * gyro_scale),
+            accel_mps2: std::array::from_fn(|k| a[k][i] * accel_scale),
+            mag: m.map_or([f64::NAN; 3], |m| std::array::from_fn(|k| m[k][i])),
+        })
+        .collect())
 }
 
 /// Samples of `path` as the filter takes them.
-pub fn load(path: &Path, format: ImuFormat) -> Result<Vec<ImuSample>, CliError> {
+pub fn load(path: &Path, format: ImuFormat, columns: &Columns) -> Result<Vec<ImuSample>, CliError> {
     let data_err = |e: steadytip_datasets::DataError| CliError::Usage(e.to_string());
     match format {
+        ImuFormat::Columns => load_columns(path, columns),
         ImuFormat::Repoimu => Ok(repoimu::read_repoimu(path)
             .map_err(data_err)?
             .into_iter()
@@ -107,7 +271,7 @@ impl Execute for EstimateArgs {
             }
         };
         let mut kf = OrientationKf::new(&cfg).map_err(|e| CliError::Usage(e.to_string()))?;
-        let samples = load(&a.imu_csv, a.format)?;
+        let samples = load(&a.imu_csv, a.format, &a.columns)?;
         if samples.is_empty() {
             return Err(CliError::Usage(format!(
                 "{}: no samples",

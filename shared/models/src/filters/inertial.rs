@@ -32,7 +32,9 @@ pub struct InertialConfig {
     pub rate_source: RateSource,
     pub kinematics: KinematicsConfig,
     /// The quaternion KF. Its "gyro" terms describe the rate source: for the differential
-    /// source the integrated rate walks like a gyro bias (see the defaults).
+    /// source the integrated rate walks like a gyro bias (see the defaults). A table that names
+    /// only some fields keeps these defaults for the rest.
+    #[serde(deserialize_with = "orientation_over_defaults")]
     pub orientation: OrientationKfConfig,
     pub askf: AugmentedKfConfig,
     /// Time constant of the leak on the integral of the band-passed velocity (first-order
@@ -51,6 +53,32 @@ pub struct InertialConfig {
     pub displacement_band_passes: u32,
     /// Longest gap crossed by prediction, samples; a longer one restarts the filters.
     pub max_gap_samples: u32,
+}
+
+/// An `orientation` table over [`differential_orientation_defaults`]: a partial table would
+/// otherwise take `OrientationKfConfig::default()` for what it leaves out, a generic filter's
+/// figures in other units (`steadytip bench estimation` with only the gates set: 123° RMS
+/// instead of 0.88°). Unknown fields are refused as everywhere else.
+fn orientation_over_defaults<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<OrientationKfConfig, D::Error> {
+    use serde::de::Error;
+    let given = toml::Table::deserialize(d)?;
+    let mut table =
+        toml::Table::try_from(differential_orientation_defaults()).map_err(D::Error::custom)?;
+    for (k, v) in given {
+        if !table.contains_key(&k) {
+            let known: Vec<&str> = table.keys().map(String::as_str).collect();
+            return Err(D::Error::custom(format!(
+                "unknown field `{k}`, expected one of {}",
+                known.join(", ")
+            )));
+        }
+        table.insert(k, v);
+    }
+    toml::Value::Table(table)
+        .try_into()
+        .map_err(D::Error::custom)
 }
 
 /// Quaternion-KF defaults for the differential source, from the resolution of the default
@@ -622,6 +650,37 @@ mod tests {
     fn est() -> InertialEstimator {
         InertialEstimator::new(&InertialConfig::default(), [0.0, 0.0, 0.18], FS, "inertial")
             .unwrap()
+    }
+
+    /// A partial `orientation` table keeps the inertial chain's own defaults for what it does
+    /// not name; a misspelt field is refused with the names there are.
+    #[test]
+    fn a_partial_orientation_table_keeps_the_chains_defaults() {
+        let cfg: InertialConfig =
+            toml::from_str("[orientation]\nmag_gate_fraction = 0.2\n").unwrap();
+        let want = OrientationKfConfig {
+            mag_gate_fraction: 0.2,
+            ..differential_orientation_defaults()
+        };
+        assert_eq!(cfg.orientation, want);
+        assert_ne!(
+            want,
+            OrientationKfConfig {
+                mag_gate_fraction: 0.2,
+                ..OrientationKfConfig::default()
+            }
+        );
+        let e = toml::from_str::<InertialConfig>("[orientation]\nmag_gate = 0.2\n").unwrap_err();
+        assert!(
+            e.to_string().contains("unknown field `mag_gate`")
+                && e.to_string().contains("mag_gate_fraction"),
+            "{e}"
+        );
+        let e = toml::from_str::<InertialConfig>("[orientation]\nmag_noise = \"x\"\n").unwrap_err();
+        assert!(
+            e.to_string().contains("mag_noise") || e.to_string().contains("invalid type"),
+            "{e}"
+        );
     }
 
     #[test]
