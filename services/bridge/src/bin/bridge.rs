@@ -566,17 +566,23 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 Err(_) => b.link_failed_ns = Some(now),
             }
         }
-        if b.decoder.pending() > 0 && now.saturating_sub(b.last_bytes_ns) > STREAM_IDLE_NS {
-            if let Some(e) = b.decoder.flush_idle() {
-                b.reject(&e);
-            }
-        }
         b.periodic(now)?;
         b.report_counts(&mut shell);
         shell.health_tick();
         let link_fd = b.link.as_ref().map_or(-1, Link::fd);
         // A negative fd is ignored by poll: with the link down only commands wake us.
         let ready = poll_readable([link_fd, listener_fd], Duration::from_millis(10))?;
+        // Only a link polled and found empty is quiet. Judged by the time since the last read
+        // alone, a stall of this process on a loaded host took the rest of a frame still
+        // waiting in the kernel's buffer for a cut, and its bytes then for garbage.
+        if !ready[0]
+            && b.decoder.pending() > 0
+            && now_ns().saturating_sub(b.last_bytes_ns) > STREAM_IDLE_NS
+        {
+            if let Some(e) = b.decoder.flush_idle() {
+                b.reject(&e);
+            }
+        }
         if ready[0] {
             published += b.read_link(&raw_out, budget - published)?;
             if published > 0 {
