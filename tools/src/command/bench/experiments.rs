@@ -52,7 +52,13 @@ pub struct Experiment {
     pub lower_is_better: bool,
     /// The simulator defaults the figure depends on, and where each came from.
     pub depends_on: &'static [&'static str],
+    /// Runs it: ours, and the measured figures behind it (the reason, when not better).
+    #[serde(skip)]
+    pub measure: fn(&Runner) -> Measured,
 }
+
+/// Ours and the measured figures behind it, or why it could not be run.
+pub type Measured = Result<(f64, String), String>;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct ExperimentRow {
@@ -90,6 +96,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         published: 7.9,
         lower_is_better: true,
         depends_on: &[HAND, TRACKER_NOISE, STACK_MODEL],
+        measure: micron_table_i_feedback,
     },
     Experiment {
         name: "micron-table-i-feedforward",
@@ -100,6 +107,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         published: 3.4,
         lower_is_better: true,
         depends_on: &[HAND, TRACKER_NOISE, STACK_MODEL],
+        measure: micron_table_i_feedforward,
     },
     Experiment {
         name: "micron-table-i-improvement",
@@ -110,6 +118,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         published: 56.7,
         lower_is_better: false,
         depends_on: &[HAND, TRACKER_NOISE],
+        measure: micron_table_i_improvement,
     },
     Experiment {
         name: "micron-table-i-clamped",
@@ -120,6 +129,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         published: 1.4,
         lower_is_better: true,
         depends_on: &[TRACKER_NOISE, STACK_MODEL],
+        measure: micron_table_i_clamped,
     },
     Experiment {
         name: "micron-response-10hz",
@@ -130,6 +140,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         published: -7.0,
         lower_is_better: true,
         depends_on: &[HAND, TRACKER_NOISE],
+        measure: micron_response_10hz,
     },
     Experiment {
         name: "micron-hand-tremor",
@@ -140,6 +151,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         published: 47.0,
         lower_is_better: false,
         depends_on: &[HAND, TRACKER_NOISE, STACK_MODEL],
+        measure: micron_hand_tremor,
     },
     Experiment {
         name: "ntu-wflc-hold",
@@ -150,6 +162,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         published: 69.0,
         lower_is_better: false,
         depends_on: &[HAND, IMU_NOISE, STACK_MODEL],
+        measure: ntu_wflc_hold,
     },
     Experiment {
         name: "ntu-translation-9hz",
@@ -160,6 +173,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         published: 34.3,
         lower_is_better: false,
         depends_on: &[IMU_NOISE, STACK, STACK_MODEL],
+        measure: ntu_translation_9hz,
     },
     Experiment {
         name: "ntu-tracking-rate-dependent",
@@ -170,6 +184,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         published: 1.4,
         lower_is_better: true,
         depends_on: &[STACK],
+        measure: ntu_tracking_rate_dependent,
     },
 ];
 
@@ -192,7 +207,8 @@ fn imu_pipeline(args: &ExperimentsArgs) -> Result<(PipelineConfig, ModelFiles), 
     Ok((cfg, models))
 }
 
-struct Runner<'a> {
+/// What an experiment runs with: the arguments, the progress bar, the runs already made.
+pub struct Runner<'a> {
     args: &'a ExperimentsArgs,
     pb: ProgressBar,
     /// Tracker runs by (task, controller): several experiments score the same run.
@@ -219,142 +235,146 @@ impl Runner<'_> {
         self.pb.set_message(cfg.actuation.controller.name());
         closed_loop(sim, &cfg, &models, &self.args.span, false, &self.pb)
     }
+}
 
-    /// Ours for `e`, and the measured figures behind it: the reason, when it is not better.
-    fn measure(&self, e: &Experiment) -> Result<(f64, String), String> {
-        let reduction = |r: &Row, base: &Row| 100.0 * (1.0 - r.rms_um / base.rms_um);
-        Ok(match e.name {
-            "micron-table-i-feedback" => {
-                let fb = self.tracker("hold", ControllerKind::Feedback)?;
-                let none = self.tracker("hold", ControllerKind::None)?;
-                (fb.rms_um, format!(
-                    "the simulated hand's involuntary motion is {:.1} µm RMS (3-D) and feedback removes {:.0} % of it; Table I gives no uncompensated figure for its hand, so the absolute error compares only as far as the hands do (micron-table-i-improvement is the comparable figure)",
-                    none.rms_um, reduction(&fb, &none)
-                ))
-            }
-            "micron-table-i-feedforward" => {
-                let ff = self.tracker("hold", ControllerKind::FeedbackFf)?;
-                let none = self.tracker("hold", ControllerKind::None)?;
-                (ff.rms_um, format!(
-                    "the simulated hand's involuntary motion is {:.1} µm RMS (3-D) and feedback + feedforward removes {:.0} % of it; as for micron-table-i-feedback, the absolute error compares only as far as the hands do",
-                    none.rms_um, reduction(&ff, &none)
-                ))
-            }
-            "micron-table-i-improvement" => {
-                let fb = self.tracker("hold", ControllerKind::Feedback)?;
-                let ff = self.tracker("hold", ControllerKind::FeedbackFf)?;
-                (reduction(&ff, &fb), format!(
-                    "feedback {:.2} µm, feedback + feedforward {:.2} µm; the feedforward's aggressiveness (0.75) was chosen as the lowest error on seeds 1–3, not to match this figure, and the ratio moves with the seed and the span scored",
-                    fb.rms_um, ff.rms_um
-                ))
-            }
-            "micron-table-i-clamped" => {
-                let fb = self.tracker("clamped", ControllerKind::Feedback)?;
-                let mut quiet =
-                    sim_config("clamped", self.args.span.seed).map_err(|e| e.to_string())?;
-                quiet.tracker.noise.enabled = false;
-                let q = self.run(&quiet, tracker_pipeline(ControllerKind::Feedback)?)?;
-                let pred = self.tracker("clamped", ControllerKind::Predictive)?;
-                (fb.rms_um, format!(
-                    "the floor is the tracker's noise through the PID: {:.2} µm with the simulated tracker's noise off; the pipeline's predictive controller reaches {:.2} µm with it on",
-                    q.rms_um, pred.rms_um
-                ))
-            }
-            "micron-response-10hz" => {
-                let ff = self.tracker("hold", ControllerKind::FeedbackFf)?;
-                let db = ff
-                    .attenuation_10hz_db
-                    .ok_or("no 10 Hz figure (run too short)")?;
-                (
-                    db,
-                    format!(
-                    "feedback + feedforward {:.2} µm RMS on the hand's tremor, {db:.1} dB at 10 Hz",
-                    ff.rms_um
-                ),
-                )
-            }
-            "micron-hand-tremor" => {
-                let p = self.tracker("hold", ControllerKind::Predictive)?;
-                let none = self.tracker("hold", ControllerKind::None)?;
-                (
-                    reduction(&p, &none),
-                    format!(
-                        "uncompensated {:.2} µm, predictive {:.2} µm RMS",
-                        none.rms_um, p.rms_um
-                    ),
-                )
-            }
-            "ntu-translation-9hz" => {
-                let mut sim = sim_config("hold", self.args.span.seed).map_err(|e| e.to_string())?;
-                sim.tremor_freq_hz = 9.0;
-                sim.tremor_freq_spread_hz = 0.0;
-                sim.tremor_amp_modulation = 0.0;
-                // 91 µm p-p of a sinusoid is 91/(2√2) µm RMS.
-                sim.tremor_amp_m = 91e-6 / (2.0 * 2f64.sqrt());
-                sim.angular_tremor_rad = 0.0;
-                sim.orientation_wander_rad = 0.0;
-                sim.drift_m = 0.0;
-                sim.jerks.enabled = false;
-                let (cfg, models) = imu_pipeline(self.args)?;
-                let ours = self.run(&sim, (cfg.clone(), models.clone()))?;
-                let mut off = cfg;
-                off.actuation.controller = ControllerKind::None;
-                let none = self.run(&sim, (off, models))?;
-                (
-                    reduction(&ours, &none),
-                    format!(
-                        "uncompensated {:.2} µm, compensated {:.2} µm RMS (3-D)",
-                        none.rms_um, ours.rms_um
-                    ),
-                )
-            }
-            "ntu-wflc-hold" => {
-                let sim = sim_config("hold", self.args.span.seed).map_err(|e| e.to_string())?;
-                let (mut cfg, models) = imu_pipeline(self.args)?;
-                cfg.tremor.filter = FilterKind::Wflc;
-                let ours = self.run(&sim, (cfg.clone(), models.clone()))?;
-                let mut awf = cfg.clone();
-                awf.tremor.filter = FilterKind::default();
-                let default = self.run(&sim, (awf, models.clone()))?;
-                let clamped =
-                    sim_config("clamped", self.args.span.seed).map_err(|e| e.to_string())?;
-                let floor = self.run(&clamped, (cfg.clone(), models.clone()))?;
-                cfg.actuation.controller = ControllerKind::None;
-                let none = self.run(&sim, (cfg, models))?;
-                (reduction(&ours, &none), format!(
-                    "the IMU-only instrument's floor is its own noise in the tremor band: {:.1} µm RMS clamped (no hand motion) with the WFLC; it removes {:.0} % of this hand's {:.1} µm with the WFLC and {:.0} % with the default filter ({}). [NTU] does not give the amplitude of its 1-DOF motion; on a larger one the same floor is a smaller part",
-                    floor.rms_um, reduction(&ours, &none), none.rms_um, reduction(&default, &none), FilterKind::default().name()
-                ))
-            }
-            "ntu-tracking-rate-dependent" => {
-                #[derive(clap::Parser)]
-                struct Defaults {
-                    #[command(flatten)]
-                    a: hysteresis::HysteresisArgs,
-                }
-                let d = <Defaults as clap::Parser>::try_parse_from([
-                    "hysteresis",
-                    "--seed",
-                    &self.args.span.seed.to_string(),
-                ])
-                .map_err(|e| e.to_string())?;
-                let r = hysteresis::report(&d.a).map_err(|e| e.to_string())?;
-                let l = r
-                    .lines
-                    .iter()
-                    .find(|l| l.what == "rate-dependent")
-                    .ok_or("no rate-dependent line")?;
-                (
-                    l.rmse_pct_pp,
-                    format!(
-                        "RMSE {:.3} µm of {:.2} µm p-p, max {:.2} % of p-p ([NTU]: {} %)",
-                        l.rmse_um, r.target_pp_um, l.max_pct_pp, l.seed_max_pct_pp
-                    ),
-                )
-            }
-            other => return Err(format!("{other}: no runner")),
-        })
+/// `100·(1 − rms/base)`: the % of `base`'s RMS error that `row` removes.
+fn reduction(row: &Row, base: &Row) -> f64 {
+    100.0 * (1.0 - row.rms_um / base.rms_um)
+}
+
+fn micron_table_i_feedback(r: &Runner) -> Measured {
+    let fb = r.tracker("hold", ControllerKind::Feedback)?;
+    let none = r.tracker("hold", ControllerKind::None)?;
+    Ok((fb.rms_um, format!(
+        "the simulated hand's involuntary motion is {:.1} µm RMS (3-D) and feedback removes {:.0} % of it; Table I gives no uncompensated figure for its hand, so the absolute error compares only as far as the hands do (micron-table-i-improvement is the comparable figure)",
+        none.rms_um, reduction(&fb, &none)
+    )))
+}
+
+fn micron_table_i_feedforward(r: &Runner) -> Measured {
+    let ff = r.tracker("hold", ControllerKind::FeedbackFf)?;
+    let none = r.tracker("hold", ControllerKind::None)?;
+    Ok((ff.rms_um, format!(
+        "the simulated hand's involuntary motion is {:.1} µm RMS (3-D) and feedback + feedforward removes {:.0} % of it; as for micron-table-i-feedback, the absolute error compares only as far as the hands do",
+        none.rms_um, reduction(&ff, &none)
+    )))
+}
+
+fn micron_table_i_improvement(r: &Runner) -> Measured {
+    let fb = r.tracker("hold", ControllerKind::Feedback)?;
+    let ff = r.tracker("hold", ControllerKind::FeedbackFf)?;
+    Ok((reduction(&ff, &fb), format!(
+        "feedback {:.2} µm, feedback + feedforward {:.2} µm; the feedforward's aggressiveness (0.75) was chosen as the lowest error on seeds 1–3, not to match this figure, and the ratio moves with the seed and the span scored",
+        fb.rms_um, ff.rms_um
+    )))
+}
+
+fn micron_table_i_clamped(r: &Runner) -> Measured {
+    let fb = r.tracker("clamped", ControllerKind::Feedback)?;
+    let mut quiet = sim_config("clamped", r.args.span.seed).map_err(|e| e.to_string())?;
+    quiet.tracker.noise.enabled = false;
+    let q = r.run(&quiet, tracker_pipeline(ControllerKind::Feedback)?)?;
+    let pred = r.tracker("clamped", ControllerKind::Predictive)?;
+    Ok((fb.rms_um, format!(
+        "the floor is the tracker's noise through the PID: {:.2} µm with the simulated tracker's noise off; the pipeline's predictive controller reaches {:.2} µm with it on",
+        q.rms_um, pred.rms_um
+    )))
+}
+
+fn micron_response_10hz(r: &Runner) -> Measured {
+    let ff = r.tracker("hold", ControllerKind::FeedbackFf)?;
+    let db = ff
+        .attenuation_10hz_db
+        .ok_or("no 10 Hz figure (run too short)")?;
+    Ok((
+        db,
+        format!(
+            "feedback + feedforward {:.2} µm RMS on the hand's tremor, {db:.1} dB at 10 Hz",
+            ff.rms_um
+        ),
+    ))
+}
+
+fn micron_hand_tremor(r: &Runner) -> Measured {
+    let p = r.tracker("hold", ControllerKind::Predictive)?;
+    let none = r.tracker("hold", ControllerKind::None)?;
+    Ok((
+        reduction(&p, &none),
+        format!(
+            "uncompensated {:.2} µm, predictive {:.2} µm RMS",
+            none.rms_um, p.rms_um
+        ),
+    ))
+}
+
+fn ntu_translation_9hz(r: &Runner) -> Measured {
+    let mut sim = sim_config("hold", r.args.span.seed).map_err(|e| e.to_string())?;
+    sim.tremor_freq_hz = 9.0;
+    sim.tremor_freq_spread_hz = 0.0;
+    sim.tremor_amp_modulation = 0.0;
+    // 91 µm p-p of a sinusoid is 91/(2√2) µm RMS.
+    sim.tremor_amp_m = 91e-6 / (2.0 * 2f64.sqrt());
+    sim.angular_tremor_rad = 0.0;
+    sim.orientation_wander_rad = 0.0;
+    sim.drift_m = 0.0;
+    sim.jerks.enabled = false;
+    let (cfg, models) = imu_pipeline(r.args)?;
+    let ours = r.run(&sim, (cfg.clone(), models.clone()))?;
+    let mut off = cfg;
+    off.actuation.controller = ControllerKind::None;
+    let none = r.run(&sim, (off, models))?;
+    Ok((
+        reduction(&ours, &none),
+        format!(
+            "uncompensated {:.2} µm, compensated {:.2} µm RMS (3-D)",
+            none.rms_um, ours.rms_um
+        ),
+    ))
+}
+
+fn ntu_wflc_hold(r: &Runner) -> Measured {
+    let sim = sim_config("hold", r.args.span.seed).map_err(|e| e.to_string())?;
+    let (mut cfg, models) = imu_pipeline(r.args)?;
+    cfg.tremor.filter = FilterKind::Wflc;
+    let ours = r.run(&sim, (cfg.clone(), models.clone()))?;
+    let mut awf = cfg.clone();
+    awf.tremor.filter = FilterKind::default();
+    let default = r.run(&sim, (awf, models.clone()))?;
+    let clamped = sim_config("clamped", r.args.span.seed).map_err(|e| e.to_string())?;
+    let floor = r.run(&clamped, (cfg.clone(), models.clone()))?;
+    cfg.actuation.controller = ControllerKind::None;
+    let none = r.run(&sim, (cfg, models))?;
+    Ok((reduction(&ours, &none), format!(
+        "the IMU-only instrument's floor is its own noise in the tremor band: {:.1} µm RMS clamped (no hand motion) with the WFLC; it removes {:.0} % of this hand's {:.1} µm with the WFLC and {:.0} % with the default filter ({}). [NTU] does not give the amplitude of its 1-DOF motion; on a larger one the same floor is a smaller part",
+        floor.rms_um, reduction(&ours, &none), none.rms_um, reduction(&default, &none), FilterKind::default().name()
+    )))
+}
+
+fn ntu_tracking_rate_dependent(r: &Runner) -> Measured {
+    #[derive(clap::Parser)]
+    struct Defaults {
+        #[command(flatten)]
+        a: hysteresis::HysteresisArgs,
     }
+    let d = <Defaults as clap::Parser>::try_parse_from([
+        "hysteresis",
+        "--seed",
+        &r.args.span.seed.to_string(),
+    ])
+    .map_err(|e| e.to_string())?;
+    let r = hysteresis::report(&d.a).map_err(|e| e.to_string())?;
+    let l = r
+        .lines
+        .iter()
+        .find(|l| l.what == "rate-dependent")
+        .ok_or("no rate-dependent line")?;
+    Ok((
+        l.rmse_pct_pp,
+        format!(
+            "RMSE {:.3} µm of {:.2} µm p-p, max {:.2} % of p-p ([NTU]: {} %)",
+            l.rmse_um, r.target_pp_um, l.max_pct_pp, l.seed_max_pct_pp
+        ),
+    ))
 }
 
 pub fn report(args: &ExperimentsArgs) -> Result<Report, CliError> {
@@ -399,9 +419,8 @@ pub fn report(args: &ExperimentsArgs) -> Result<Report, CliError> {
             continue;
         }
         runner.pb.set_prefix(e.name);
-        let (ours, why) = runner
-            .measure(e)
-            .map_err(|m| CliError::Failed(format!("{}: {m}", e.name)))?;
+        let (ours, why) =
+            (e.measure)(&runner).map_err(|m| CliError::Failed(format!("{}: {m}", e.name)))?;
         let better = if e.lower_is_better {
             ours <= e.published
         } else {
