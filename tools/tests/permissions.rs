@@ -34,8 +34,11 @@ fn shared_memory_segments_and_logs_are_owner_only() {
         std::thread::sleep(Duration::from_millis(200));
         let maps =
             std::fs::read_to_string(format!("/proc/{}/maps", child.id())).unwrap_or_default();
+        // An unlinked segment (a connection closed since) shows as "path (deleted)": nobody
+        // can open it any more.
         shm = maps
             .lines()
+            .filter(|l| !l.ends_with("(deleted)"))
             .filter_map(|l| l.split_whitespace().nth(5))
             .filter(|p| p.starts_with("/dev/shm/"))
             .map(str::to_string)
@@ -51,10 +54,22 @@ fn shared_memory_segments_and_logs_are_owner_only() {
             .unwrap_or_default();
     }
     assert!(shm.len() >= 6, "launcher maps {shm:?}");
+    let mut checked = 0;
     for p in &shm {
+        // A connection segment may be unlinked between the look at the maps and this one (a
+        // CI run saw it): what is gone cannot be opened by anyone either.
+        match std::fs::metadata(p) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            _ => {}
+        }
         let m = mode(std::path::Path::new(p));
         assert_eq!(m & 0o077, 0, "{p}: mode {m:o}");
+        checked += 1;
     }
+    assert!(
+        checked >= 6,
+        "only {checked} of {shm:?} still there to check"
+    );
     assert_eq!(mode(&parts), 0o700, "{}", parts.display());
     assert!(!segments.is_empty());
     for s in &segments {
