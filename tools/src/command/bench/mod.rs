@@ -68,6 +68,16 @@ impl From<SensingChoice> for steadytip_models::estimation::ControlSensor {
     }
 }
 
+impl From<steadytip_models::estimation::ControlSensor> for SensingChoice {
+    fn from(s: steadytip_models::estimation::ControlSensor) -> Self {
+        use steadytip_models::estimation::ControlSensor;
+        match s {
+            ControlSensor::Tracker => Self::Tracker,
+            ControlSensor::Imu => Self::Imu,
+        }
+    }
+}
+
 impl From<IdentifiedModel> for ModelKind {
     fn from(m: IdentifiedModel) -> Self {
         match m {

@@ -100,8 +100,6 @@ pub struct Row {
     pub reduction_vs_feedback_pct: Option<f64>,
     pub attenuation_10hz_db: Option<f64>,
     pub rms_vs_intent_um: f64,
-    /// RMS of the hand's involuntary motion over the same samples (`truth.tremor_m`), µm.
-    pub hand_rms_um: f64,
     pub saturated_pct: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub breakdown: Option<Breakdown>,
@@ -170,7 +168,6 @@ fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, CliError> {
 struct Acc {
     tip: TipError,
     sat: usize,
-    hand_sq_m2: f64,
     err_seg: [Vec<f64>; 3],
     hand_seg: [Vec<f64>; 3],
     p_err: f64,
@@ -183,7 +180,6 @@ impl Acc {
         Self {
             tip: TipError::default(),
             sat: 0,
-            hand_sq_m2: 0.0,
             err_seg: Default::default(),
             hand_seg: Default::default(),
             p_err: 0.0,
@@ -194,7 +190,6 @@ impl Acc {
 
     fn add(&mut self, t: &TruthSample, saturated: bool) {
         self.tip.add(t);
-        self.hand_sq_m2 += t.tremor_m.iter().map(|v| v * v).sum::<f64>();
         for (a, intended) in t.intended_pos_m().into_iter().enumerate() {
             self.err_seg[a].push(t.tip_pos_m[a] - intended);
             self.hand_seg[a].push(t.tremor_m[a]);
@@ -209,12 +204,6 @@ impl Acc {
             }
             self.segs += 1;
         }
-    }
-}
-
-impl Acc {
-    fn hand_rms_um(&self) -> f64 {
-        (self.hand_sq_m2 / self.tip.samples.max(1) as f64).sqrt() * 1e6
     }
 }
 
@@ -253,12 +242,11 @@ fn run_one(
     let mut row = closed_loop(&sim, &cfg, &models, &args.span, args.breakdown, pb)
         .map_err(|e| CliError::Usage(format!("{task}: {e}")))?;
     row.task = task.to_string();
-    row.sensing = sensing;
     Ok(row)
 }
 
 /// One lockstep in-process run of the instrument `sim` under the stages `cfg` with `models`
-/// over `span`: the row's figures (its `task` is left empty, `sensing` is `cfg`'s).
+/// over `span`: the row's figures (its `task` is left empty).
 pub(crate) fn closed_loop(
     sim: &SimConfig,
     cfg: &PipelineConfig,
@@ -293,13 +281,9 @@ pub(crate) fn closed_loop(
     let m = acc.tip.samples.max(1) as f64;
     let atten =
         (acc.segs > 0 && acc.p_hand > 1e-30).then(|| 10.0 * (acc.p_err / acc.p_hand).log10());
-    let sensing = match cfg.estimation.control_sensor {
-        steadytip_models::estimation::ControlSensor::Tracker => SensingChoice::Tracker,
-        steadytip_models::estimation::ControlSensor::Imu => SensingChoice::Imu,
-    };
     Ok(Row {
         task: String::new(),
-        sensing,
+        sensing: cfg.estimation.control_sensor.into(),
         controller: cfg.actuation.controller.name().to_string(),
         rms_um: acc.tip.tip_rms_um().unwrap_or(0.0),
         max_um: acc.tip.max_m * 1e6,
@@ -307,7 +291,6 @@ pub(crate) fn closed_loop(
         reduction_vs_feedback_pct: None,
         attenuation_10hz_db: atten,
         rms_vs_intent_um: acc.tip.tip_vs_intent_rms_um().unwrap_or(0.0),
-        hand_rms_um: acc.hand_rms_um(),
         saturated_pct: 100.0 * acc.sat as f64 / m,
         breakdown: bd.map(|b| b.finish()),
     })
