@@ -15,7 +15,7 @@ use super::{hysteresis, SimSpan};
 use crate::CliError;
 use indicatif::ProgressBar;
 use serde::Serialize;
-use std::cell::RefCell;
+use std::cell::{OnceCell, RefCell};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use steadytip_models::tremor::FilterKind;
@@ -188,11 +188,10 @@ pub const EXPERIMENTS: &[Experiment] = &[
     },
 ];
 
-/// The shipped pipeline (the tracker instrument) with `controller`.
-fn tracker_pipeline(controller: ControllerKind) -> Result<(PipelineConfig, ModelFiles), String> {
+/// The shipped pipeline (the tracker instrument) and its model files.
+fn tracker_pipeline() -> Result<(PipelineConfig, ModelFiles), String> {
     let run = steadytip_launcher::RunConfig::load(None).map_err(|e| e.to_string())?;
-    let mut cfg = run.pipeline();
-    cfg.actuation.controller = controller;
+    let cfg = run.pipeline();
     let models = ModelFiles::load(&cfg).map_err(|e| e.to_string())?;
     Ok((cfg, models))
 }
@@ -213,6 +212,9 @@ pub struct Runner<'a> {
     pb: ProgressBar,
     /// Tracker runs by (task, controller): several experiments score the same run.
     runs: RefCell<HashMap<(String, &'static str), Row>>,
+    /// The shipped pipeline, loaded at the first tracker run (its loader writes the model
+    /// files out).
+    tracker_base: OnceCell<(PipelineConfig, ModelFiles)>,
 }
 
 impl Runner<'_> {
@@ -222,9 +224,26 @@ impl Runner<'_> {
             return Ok(r.clone());
         }
         let sim = sim_config(task, self.args.span.seed).map_err(|e| e.to_string())?;
-        let row = self.run(&sim, tracker_pipeline(controller)?)?;
+        let row = self.run(&sim, self.tracker_with(controller)?)?;
         self.runs.borrow_mut().insert(key, row.clone());
         Ok(row)
+    }
+
+    /// The shipped pipeline with `controller`.
+    fn tracker_with(
+        &self,
+        controller: ControllerKind,
+    ) -> Result<(PipelineConfig, ModelFiles), String> {
+        let (cfg, models) = match self.tracker_base.get() {
+            Some(b) => b,
+            None => {
+                let b = tracker_pipeline()?;
+                self.tracker_base.get_or_init(|| b)
+            }
+        };
+        let mut cfg = cfg.clone();
+        cfg.actuation.controller = controller;
+        Ok((cfg, models.clone()))
     }
 
     fn run(
@@ -242,22 +261,22 @@ fn reduction(row: &Row, base: &Row) -> f64 {
     100.0 * (1.0 - row.rms_um / base.rms_um)
 }
 
-fn micron_table_i_feedback(r: &Runner) -> Measured {
-    let fb = r.tracker("hold", ControllerKind::Feedback)?;
+/// A Table I controller's absolute error on hold, beside the hand it moved against.
+fn table_i_absolute(r: &Runner, controller: ControllerKind) -> Measured {
+    let row = r.tracker("hold", controller)?;
     let none = r.tracker("hold", ControllerKind::None)?;
-    Ok((fb.rms_um, format!(
-        "the simulated hand's involuntary motion is {:.1} µm RMS (3-D) and feedback removes {:.0} % of it; Table I gives no uncompensated figure for its hand, so the absolute error compares only as far as the hands do (micron-table-i-improvement is the comparable figure)",
-        none.rms_um, reduction(&fb, &none)
+    Ok((row.rms_um, format!(
+        "the simulated hand's involuntary motion is {:.1} µm RMS (3-D) and {} removes {:.0} % of it; Table I gives no uncompensated figure for its hand, so the absolute error compares only as far as the hands do (micron-table-i-improvement is the comparable figure)",
+        none.rms_um, controller.name(), reduction(&row, &none)
     )))
 }
 
+fn micron_table_i_feedback(r: &Runner) -> Measured {
+    table_i_absolute(r, ControllerKind::Feedback)
+}
+
 fn micron_table_i_feedforward(r: &Runner) -> Measured {
-    let ff = r.tracker("hold", ControllerKind::FeedbackFf)?;
-    let none = r.tracker("hold", ControllerKind::None)?;
-    Ok((ff.rms_um, format!(
-        "the simulated hand's involuntary motion is {:.1} µm RMS (3-D) and feedback + feedforward removes {:.0} % of it; as for micron-table-i-feedback, the absolute error compares only as far as the hands do",
-        none.rms_um, reduction(&ff, &none)
-    )))
+    table_i_absolute(r, ControllerKind::FeedbackFf)
 }
 
 fn micron_table_i_improvement(r: &Runner) -> Measured {
@@ -273,7 +292,7 @@ fn micron_table_i_clamped(r: &Runner) -> Measured {
     let fb = r.tracker("clamped", ControllerKind::Feedback)?;
     let mut quiet = sim_config("clamped", r.args.span.seed).map_err(|e| e.to_string())?;
     quiet.tracker.noise.enabled = false;
-    let q = r.run(&quiet, tracker_pipeline(ControllerKind::Feedback)?)?;
+    let q = r.run(&quiet, r.tracker_with(ControllerKind::Feedback)?)?;
     let pred = r.tracker("clamped", ControllerKind::Predictive)?;
     Ok((fb.rms_um, format!(
         "the floor is the tracker's noise through the PID: {:.2} µm with the simulated tracker's noise off; the pipeline's predictive controller reaches {:.2} µm with it on",
@@ -406,6 +425,7 @@ pub fn report(args: &ExperimentsArgs) -> Result<Report, CliError> {
         args,
         pb,
         runs: RefCell::new(HashMap::new()),
+        tracker_base: OnceCell::new(),
     };
     let mut rows = vec![];
     for e in chosen {
