@@ -113,11 +113,15 @@ fn a_sigkilled_launcher_leaves_no_process_and_the_next_run_starts_clean() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let s = json(&sum);
+    // A stage that stalls on a loaded host acts on the newest input and skips the rest, which
+    // the logger counts as sequence gaps: a sample either arrived or is a gap, and together
+    // they are this run's 3 s alone. The orphaned segment, if counted, would add thousands.
     for ch in ["raw", "calibrated", "state", "intent", "command", "truth"] {
         let n = s["samples"][ch].as_u64().unwrap_or(0);
+        let gaps = s["seq_gaps"][ch].as_u64().unwrap_or(0);
         assert!(
-            (5_998..=6_002).contains(&n),
-            "{ch}: {n} samples in 3 s: {s}"
+            (5_998..=6_002).contains(&(n + gaps)) && n >= 5_700,
+            "{ch}: {n} samples and {gaps} gaps in 3 s: {s}"
         );
     }
     assert_eq!(s["deaths"].as_array().map(Vec::len), Some(0), "{s}");

@@ -327,10 +327,10 @@ fn sigkill_of_every_process_is_survived() {
 }
 
 /// The NTU instrument (`config/itrem.toml`): the all-accelerometer IMU alone senses the hand and
-/// the stacks are driven open loop. Its tremor-band displacement is good to its noise bound
-/// (`bench estimation`: 13–21 µm against ~35 µm of tremor), so the run must remove well over a
-/// third of the tremor (measured 57 % at 20 s); with the tracker read or no cancellation at all
-/// the ratio would be ~0.1 or ≥ 1.
+/// the stacks are driven open loop. The run must remove at least 70 % of the tremor (measured
+/// 79 % at 10 s). It cannot remove much more: the IMU's noise alone, on a clamped hand, leaves
+/// 0.10 of this hand's error, and the tracker read instead (open loop) leaves 0.09, so a
+/// ratio under 0.12 would mean the IMU is not what drives the stacks.
 #[test]
 fn the_imu_alone_cancels_tremor_open_loop() {
     let _one_at_a_time = exclusive();
@@ -359,7 +359,7 @@ fn the_imu_alone_cancels_tremor_open_loop() {
         s["hand_error_rms_um"].as_f64().unwrap(),
     );
     assert!(
-        tip < 0.6 * hand && tip > 0.2 * hand,
+        tip <= 0.3 * hand && tip > 0.12 * hand,
         "tip {tip} µm, hand {hand} µm: {s}"
     );
 }

@@ -51,6 +51,13 @@ pub struct InertialConfig {
     /// one pass most of the noise is the skirt below 6 Hz; a second pass cuts the noise bound
     /// by 30 % (`steadytip bench estimation`: 23.4 → 16.7 µm). Default 2.
     pub displacement_band_passes: u32,
+    /// Take out the band's phase and gain at each axis's own tremor frequency (0 = off): the
+    /// displacement and its quadrature (the band-passed velocity over ω) are combined so that
+    /// a sinusoid at that frequency comes out with unit gain and no phase error, whatever the
+    /// band. The frequency is `√(⟨v²⟩/⟨d²⟩)` of the band's own output over this window, s.
+    /// It is what lets a band narrow enough to shut out most of the noise drive the stacks:
+    /// uncompensated, its phase in the band costs more than its noise saves.
+    pub displacement_phase_window_s: f64,
     /// Longest gap crossed by prediction, samples; a longer one restarts the filters.
     pub max_gap_samples: u32,
 }
@@ -134,6 +141,7 @@ impl Default for InertialConfig {
             displacement_leak_s: 0.5,
             displacement_band_hz: [6.0, 16.0],
             displacement_band_passes: 2,
+            displacement_phase_window_s: 0.0,
             max_gap_samples: 2000,
         }
     }
@@ -152,6 +160,10 @@ impl InertialConfig {
                 format!("want 0 < low < high, finite (got [{lo}, {hi}])"),
             ));
         }
+        crate::error::non_negative(
+            &path(s, "displacement_phase_window_s"),
+            self.displacement_phase_window_s,
+        )?;
         if !(1..=3).contains(&self.displacement_band_passes) {
             return Err(ModelError::invalid(
                 path(s, "displacement_band_passes"),
@@ -241,7 +253,8 @@ pub struct InertialEstimator {
 }
 
 /// The tremor band of an inertial displacement: a causal Butterworth band-pass, applied
-/// `passes` times on each axis of a velocity, integrated with a leak. The bench runs the truth
+/// `passes` times on each axis of a velocity, integrated with a leak, and optionally
+/// compensated at each axis's tremor frequency ([`PhaseLock`]). The bench runs the truth
 /// through the same filter, so an estimate and its truth are compared in one band.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TremorBand {
@@ -250,24 +263,79 @@ pub struct TremorBand {
     bp0: Iir,
     leak: f64,
     dt_s: f64,
+    band_hz: [f64; 2],
+    /// The integral of the band-passed velocity, m.
+    integral_m: [f64; 3],
+    lock: Option<[PhaseLock; 3]>,
     disp_m: [f64; 3],
+}
+
+/// One axis's phase compensation: the band's output `d` and its quadrature `u = v/ω` (the
+/// band-passed velocity over the tremor's ω) have complex gains `G_d`, `G_u` from the true
+/// displacement at ω; real weights with `α·G_d + β·G_u = 1` give a sinusoid at ω back exactly.
+/// ω comes from the mean powers of one more pass of the band, `ω² = ⟨v²⟩/⟨d²⟩` (exact for a
+/// sinusoid), kept in the band: read from the output itself, the skirt's share of a pointing
+/// hand's slow millimetres pulls ω below the tremor (the replayed surgeon's hand: 39 % of the
+/// tremor removed uncompensated, −5 % compensated from one pass).
+#[derive(Debug, Clone, PartialEq)]
+struct PhaseLock {
+    /// The extra pass, and its leaky integral, m.
+    bp: Iir,
+    integral_m: f64,
+    /// Per-sample weight of the power means.
+    smooth: f64,
+    /// Two smoothing stages each: the powers ripple at 2ω, and the band's phase is steep
+    /// enough in frequency (~36°/Hz for two passes of 6–16 Hz) that one stage's ±2.5 %
+    /// ripple in ω would cost more than it corrects.
+    disp_power: [f64; 2],
+    vel_power: [f64; 2],
+}
+
+impl PhaseLock {
+    /// One sample of the band-passed velocity (leak `leak`, step `dt_s`): ω, rad/s, if seen.
+    fn step(&mut self, v: f64, leak: f64, dt_s: f64) -> Option<f64> {
+        let v = self.bp.step(v);
+        let d = leak * self.integral_m + dt_s * v;
+        self.integral_m = d;
+        let k = self.smooth;
+        self.disp_power[0] += k * (d * d - self.disp_power[0]);
+        self.disp_power[1] += k * (self.disp_power[0] - self.disp_power[1]);
+        self.vel_power[0] += k * (v * v - self.vel_power[0]);
+        self.vel_power[1] += k * (self.vel_power[0] - self.vel_power[1]);
+        (self.disp_power[1] > 0.0).then(|| (self.vel_power[1] / self.disp_power[1]).sqrt())
+    }
 }
 
 impl TremorBand {
     /// The band `band_hz` (2nd-order prototype) `passes` times, the leak `leak_s`, at
-    /// `rate_hz`.
+    /// `rate_hz`; compensated at the tremor frequency seen over `phase_window_s` (0 = not).
     pub fn new(
         band_hz: [f64; 2],
         passes: u32,
         leak_s: f64,
+        phase_window_s: f64,
         rate_hz: f64,
     ) -> Result<Self, ModelError> {
         let bp0 = Iir::new(&butter_bandpass(2, band_hz[0], band_hz[1], rate_hz)?);
+        let lock = (phase_window_s > 0.0).then(|| {
+            let l = PhaseLock {
+                bp: bp0.clone(),
+                integral_m: 0.0,
+                // Two stages of half the window: the same mean lag as one of the whole.
+                smooth: 1.0 - (-2.0 / (phase_window_s * rate_hz)).exp(),
+                disp_power: [0.0; 2],
+                vel_power: [0.0; 2],
+            };
+            [l.clone(), l.clone(), l]
+        });
         Ok(Self {
             bp: vec![[bp0.clone(), bp0.clone(), bp0.clone()]; passes.max(1) as usize],
             bp0,
             leak: (-1.0 / (leak_s * rate_hz)).exp(),
             dt_s: 1.0 / rate_hz,
+            band_hz,
+            integral_m: [0.0; 3],
+            lock,
             disp_m: [0.0; 3],
         })
     }
@@ -278,6 +346,7 @@ impl TremorBand {
             cfg.displacement_band_hz,
             cfg.displacement_band_passes,
             cfg.displacement_leak_s,
+            cfg.displacement_phase_window_s,
             rate_hz,
         )
     }
@@ -289,22 +358,61 @@ impl TremorBand {
                 .bp
                 .iter_mut()
                 .fold(vel_mps[i], |v, pass| pass[i].step(v));
-            self.disp_m[i] = self.leak * self.disp_m[i] + self.dt_s * v;
+            let d = self.leak * self.integral_m[i] + self.dt_s * v;
+            self.integral_m[i] = d;
+            self.disp_m[i] = match &mut self.lock {
+                None => d,
+                Some(lock) => {
+                    let [lo, hi] = self.band_hz;
+                    let f_hz = lock[i]
+                        .step(v, self.leak, self.dt_s)
+                        .map_or((lo * hi).sqrt(), |w| {
+                            (w / std::f64::consts::TAU).clamp(lo, hi)
+                        });
+                    let (alpha, beta) = self.weights(f_hz);
+                    alpha * d + beta * v
+                }
+            };
         }
         self.disp_m
     }
 
-    /// Power gain from a velocity at `f_hz` to the band's displacement, s² (the band-pass
-    /// passes, then the leaky integral `d ← λ d + T v`).
-    pub fn power_gain(&self, f_hz: f64) -> f64 {
+    /// The weights on the integral and on the band-passed velocity that give a displacement
+    /// at `f_hz` back with unit gain and no phase error (`β` includes the 1/ω of the
+    /// quadrature).
+    fn weights(&self, f_hz: f64) -> (f64, f64) {
+        let w = std::f64::consts::TAU * f_hz;
+        let (g_v, leak) = self.velocity_gains(f_hz);
+        // From the displacement x: v = jω·x, so G_d = jω·bp·leak and G_u = j·bp.
+        let j = nalgebra::Complex::new(0.0, 1.0);
+        let g_d = j * w * g_v * leak;
+        let g_u = j * g_v;
+        let det = g_d.re * g_u.im - g_u.re * g_d.im;
+        if det.abs() < 1e-12 {
+            return (1.0, 0.0);
+        }
+        // [Re G_d, Re G_u; Im G_d, Im G_u]·[α, β/ω]ᵀ = [1, 0]ᵀ.
+        (g_u.im / det, -g_d.im / det / w)
+    }
+
+    /// The passes' gain at `f_hz` and the leaky integral's `T/(1 − λz⁻¹)`.
+    fn velocity_gains(&self, f_hz: f64) -> (nalgebra::Complex<f64>, nalgebra::Complex<f64>) {
         let rate_hz = 1.0 / self.dt_s;
-        let zi = nalgebra::Complex::from_polar(1.0, -2.0 * std::f64::consts::PI * f_hz / rate_hz);
-        let leak = self.dt_s / (1.0 - self.leak * zi);
-        self.bp0
-            .response(f_hz, rate_hz)
-            .norm_sqr()
-            .powi(self.bp.len() as i32)
-            * leak.norm_sqr()
+        let zi = nalgebra::Complex::from_polar(1.0, -std::f64::consts::TAU * f_hz / rate_hz);
+        let bp = self.bp0.response(f_hz, rate_hz).powi(self.bp.len() as i32);
+        (bp, self.dt_s / (1.0 - self.leak * zi))
+    }
+
+    /// Power gain from a velocity at `f_hz` to the band's displacement, s² (the band-pass
+    /// passes, the leaky integral `d ← λ d + T v`, and the compensation's weights as at the
+    /// band's centre, where they sit on average).
+    pub fn power_gain(&self, f_hz: f64) -> f64 {
+        let (g_v, leak) = self.velocity_gains(f_hz);
+        let (alpha, beta) = match self.lock {
+            None => (1.0, 0.0),
+            Some(_) => self.weights((self.band_hz[0] * self.band_hz[1]).sqrt()),
+        };
+        (g_v * (leak * alpha + beta)).norm_sqr()
     }
 
     /// Variance of the band's displacement for a velocity of one-sided PSD `vel_psd(f)`,
@@ -330,6 +438,14 @@ impl TremorBand {
         for pass in &mut self.bp {
             *pass = [self.bp0.clone(), self.bp0.clone(), self.bp0.clone()];
         }
+        if let Some(lock) = &mut self.lock {
+            for l in lock {
+                l.bp = self.bp0.clone();
+                l.integral_m = 0.0;
+                (l.disp_power, l.vel_power) = ([0.0; 2], [0.0; 2]);
+            }
+        }
+        self.integral_m = [0.0; 3];
         self.disp_m = [0.0; 3];
     }
 }
@@ -582,7 +698,7 @@ mod tests {
     use crate::filters::orientation::{propagate, quat_angle_between, quat_conj, quat_mul};
     use crate::kinematics::DEFAULT_ACCEL_POS_BODY_M;
     use crate::testutil::Noise;
-    use std::f64::consts::PI;
+    use std::f64::consts::{PI, TAU};
     use steadytip_contract::ACCEL_AXES;
 
     const FS: f64 = 2000.0;
@@ -851,6 +967,74 @@ mod tests {
         // to ~1 %; 5 % leaves room and still sees a PSD off by √2.
         assert!(
             (measured / predicted - 1.0).abs() < 0.05,
+            "measured {measured} predicted {predicted}"
+        );
+    }
+
+    /// Two passes of the band turn a tremor off its centre by tens of degrees; compensated at
+    /// the frequency its own output shows, the same band gives the tremor back in phase while
+    /// the frequency wanders (as the simulated hand's does: ±1 Hz over seconds).
+    #[test]
+    fn the_compensated_band_gives_a_wandering_tremor_back_in_phase() {
+        let mut plain = TremorBand::new([6.0, 16.0], 2, 0.5, 0.0, FS).unwrap();
+        let mut locked = TremorBand::new([6.0, 16.0], 2, 0.5, 0.2, FS).unwrap();
+        let amp_m = 20e-6;
+        let (mut phase, mut e_plain, mut e_locked, mut n) = (0.0f64, 0.0, 0.0, 0);
+        for k in 0..(20.0 * FS) as usize {
+            let t = k as f64 / FS;
+            let f = 10.0 + 1.2 * (TAU * t / 7.0).sin();
+            phase += TAU * f / FS;
+            let x = amp_m * phase.sin();
+            let v = amp_m * TAU * f * phase.cos();
+            let (p, l) = (
+                plain.step(&[v, 0.0, 0.0])[0],
+                locked.step(&[v, 0.0, 0.0])[0],
+            );
+            if t > 3.0 {
+                e_plain += (p - x).powi(2);
+                e_locked += (l - x).powi(2);
+                n += 1;
+            }
+        }
+        let rel = |e: f64| (e / n as f64).sqrt() / (amp_m / 2f64.sqrt());
+        let (plain, locked) = (rel(e_plain), rel(e_locked));
+        // Uncompensated, the two passes turn a tremor 1.2 Hz off the centre by ~40°: an error
+        // of 2·sin(20°) ≈ 0.7 of it there, ~0.5 over the wander. Compensated, what is left is
+        // the power means' lag behind the frequency: the frequency moves up to 1.1 Hz/s, so
+        // ~0.2 s behind it is 0.2 Hz, ~8° of the bands' ~36°/Hz, an error of ~0.13 at the
+        // peak and ~0.1 RMS.
+        assert!(
+            plain > 0.35,
+            "the plain band's error {plain:.3} of the tremor"
+        );
+        assert!(
+            locked < 0.15 && locked < plain / 3.0,
+            "the compensated band's error {locked:.3} of the tremor (plain {plain:.3})"
+        );
+    }
+
+    /// The compensated band's power gain (its weights at the band's centre) still predicts
+    /// what white noise leaves in it: the noise bound stays the filter's own.
+    #[test]
+    fn the_compensated_band_power_gain_predicts_integrated_white_noise() {
+        let sigma = 0.0221;
+        let mut band = TremorBand::new([6.0, 16.0], 2, 0.5, 0.2, FS).unwrap();
+        let mut rng = Noise::new(6);
+        let (mut v, mut sum2, mut n) = (0.0, 0.0, 0);
+        for k in 0..400_000 {
+            v += sigma * rng.gauss() / FS;
+            let d = band.step(&[v, 0.0, 0.0])[0];
+            if k > 20_000 {
+                sum2 += d * d;
+                n += 1;
+            }
+        }
+        let var = band.displacement_variance(|f| 2.0 * sigma * sigma / FS / (2.0 * PI * f).powi(2));
+        let (measured, predicted) = ((sum2 / n as f64).sqrt(), var.sqrt());
+        // Noise alone sits, in power, near the band's centre, so the weights do too; 10 %
+        // covers their wander and still sees a PSD off by √2.
+        assert!(
+            (measured / predicted - 1.0).abs() < 0.1,
             "measured {measured} predicted {predicted}"
         );
     }

@@ -83,7 +83,7 @@ const HAND: &str = "sim tremor_amp_m = 20 µm RMS per axis at ~10 Hz (physiologi
 const TRACKER_NOISE: &str =
     "sim.tracker.noise.pos_m = 10 µm per axis per sample ([Micron]: < 10 µm RMS)";
 const STACK_MODEL: &str = "the inverse's hysteresis model: the run config's file, identified open loop on the simulated stack (`steadytip bench hysteresis --out`)";
-const IMU_NOISE: &str = "sim.imu.noise: 22.1 mm/s² white per sample ([NTU]: ADXL-203 σ_A), accelerometer levers 50 / 10 mm";
+const IMU_NOISE: &str = "sim.imu.noise: 22.1 mm/s² white per sample ([NTU]: ADXL-203 σ_A); sim.imu.accel_pos_body_m of `--imu-config` (config/itrem.toml: levers 82.9 / 20.3 mm, the geometry [NTU]'s angular-resolution table implies)";
 const STACK: &str = "sim.manipulator: rate-dependent hysteresis, creep, 120 Hz resonance, delay (a PICMA-class stack, [NTU]'s stroke)";
 
 pub const EXPERIMENTS: &[Experiment] = &[
@@ -188,22 +188,38 @@ pub const EXPERIMENTS: &[Experiment] = &[
     },
 ];
 
-/// The shipped pipeline (the tracker instrument) and its model files.
-fn tracker_pipeline() -> Result<(PipelineConfig, ModelFiles), String> {
-    let run = steadytip_launcher::RunConfig::load(None).map_err(|e| e.to_string())?;
-    let cfg = run.pipeline();
-    let models = ModelFiles::load(&cfg).map_err(|e| e.to_string())?;
-    Ok((cfg, models))
+/// A pipeline, its model files, and the instrument it is written for (its config's `[sim]`,
+/// which every task's preset goes over).
+#[derive(Clone)]
+struct Base {
+    cfg: PipelineConfig,
+    models: ModelFiles,
+    instrument: SimConfig,
 }
 
-fn imu_pipeline(args: &ExperimentsArgs) -> Result<(PipelineConfig, ModelFiles), String> {
+impl Base {
+    fn load(path: Option<&str>) -> Result<Base, String> {
+        let run = steadytip_launcher::RunConfig::load(path).map_err(|e| e.to_string())?;
+        let cfg = run.pipeline();
+        let models = ModelFiles::load(&cfg).map_err(|e| e.to_string())?;
+        Ok(Base {
+            cfg,
+            models,
+            instrument: run.sim,
+        })
+    }
+
+    /// The task's simulator, with this instrument.
+    fn sim(&self, task: &str, seed: u64) -> Result<SimConfig, String> {
+        sim_config(task, seed, &self.instrument).map_err(|e| e.to_string())
+    }
+}
+
+/// The NTU instrument of `--imu-config`.
+fn imu_base(args: &ExperimentsArgs) -> Result<Base, String> {
     let p = args.imu_config.display().to_string();
-    let run = steadytip_launcher::RunConfig::load(Some(&p)).map_err(|e| {
-        format!("--imu-config: {e} (run from the repository root or name the file)")
-    })?;
-    let cfg = run.pipeline();
-    let models = ModelFiles::load(&cfg).map_err(|e| e.to_string())?;
-    Ok((cfg, models))
+    Base::load(Some(&p))
+        .map_err(|e| format!("--imu-config: {e} (run from the repository root or name the file)"))
 }
 
 /// What an experiment runs with: the arguments, the progress bar, the runs already made.
@@ -214,7 +230,7 @@ pub struct Runner<'a> {
     runs: RefCell<HashMap<(String, &'static str), Row>>,
     /// The shipped pipeline, loaded at the first tracker run (its loader writes the model
     /// files out).
-    tracker_base: OnceCell<(PipelineConfig, ModelFiles)>,
+    tracker_base: OnceCell<Base>,
 }
 
 impl Runner<'_> {
@@ -223,36 +239,36 @@ impl Runner<'_> {
         if let Some(r) = self.runs.borrow().get(&key) {
             return Ok(r.clone());
         }
-        let sim = sim_config(task, self.args.span.seed).map_err(|e| e.to_string())?;
-        let row = self.run(&sim, self.tracker_with(controller)?)?;
+        let base = self.tracker_with(controller)?;
+        let row = self.run(&base.sim(task, self.args.span.seed)?, &base)?;
         self.runs.borrow_mut().insert(key, row.clone());
         Ok(row)
     }
 
     /// The shipped pipeline with `controller`.
-    fn tracker_with(
-        &self,
-        controller: ControllerKind,
-    ) -> Result<(PipelineConfig, ModelFiles), String> {
-        let (cfg, models) = match self.tracker_base.get() {
+    fn tracker_with(&self, controller: ControllerKind) -> Result<Base, String> {
+        let base = match self.tracker_base.get() {
             Some(b) => b,
             None => {
-                let b = tracker_pipeline()?;
+                let b = Base::load(None)?;
                 self.tracker_base.get_or_init(|| b)
             }
         };
-        let mut cfg = cfg.clone();
-        cfg.actuation.controller = controller;
-        Ok((cfg, models.clone()))
+        let mut base = base.clone();
+        base.cfg.actuation.controller = controller;
+        Ok(base)
     }
 
-    fn run(
-        &self,
-        sim: &SimConfig,
-        (cfg, models): (PipelineConfig, ModelFiles),
-    ) -> Result<Row, String> {
-        self.pb.set_message(cfg.actuation.controller.name());
-        closed_loop(sim, &cfg, &models, &self.args.span, false, &self.pb)
+    fn run(&self, sim: &SimConfig, base: &Base) -> Result<Row, String> {
+        self.pb.set_message(base.cfg.actuation.controller.name());
+        closed_loop(
+            sim,
+            &base.cfg,
+            &base.models,
+            &self.args.span,
+            false,
+            &self.pb,
+        )
     }
 }
 
@@ -290,9 +306,10 @@ fn micron_table_i_improvement(r: &Runner) -> Measured {
 
 fn micron_table_i_clamped(r: &Runner) -> Measured {
     let fb = r.tracker("clamped", ControllerKind::Feedback)?;
-    let mut quiet = sim_config("clamped", r.args.span.seed).map_err(|e| e.to_string())?;
+    let base = r.tracker_with(ControllerKind::Feedback)?;
+    let mut quiet = base.sim("clamped", r.args.span.seed)?;
     quiet.tracker.noise.enabled = false;
-    let q = r.run(&quiet, r.tracker_with(ControllerKind::Feedback)?)?;
+    let q = r.run(&quiet, &base)?;
     let pred = r.tracker("clamped", ControllerKind::Predictive)?;
     Ok((fb.rms_um, format!(
         "the floor is the tracker's noise through the PID: {:.2} µm with the simulated tracker's noise off; the pipeline's predictive controller reaches {:.2} µm with it on",
@@ -327,7 +344,8 @@ fn micron_hand_tremor(r: &Runner) -> Measured {
 }
 
 fn ntu_translation_9hz(r: &Runner) -> Measured {
-    let mut sim = sim_config("hold", r.args.span.seed).map_err(|e| e.to_string())?;
+    let base = imu_base(r.args)?;
+    let mut sim = base.sim("hold", r.args.span.seed)?;
     sim.tremor_freq_hz = 9.0;
     sim.tremor_freq_spread_hz = 0.0;
     sim.tremor_amp_modulation = 0.0;
@@ -337,11 +355,10 @@ fn ntu_translation_9hz(r: &Runner) -> Measured {
     sim.orientation_wander_rad = 0.0;
     sim.drift_m = 0.0;
     sim.jerks.enabled = false;
-    let (cfg, models) = imu_pipeline(r.args)?;
-    let ours = r.run(&sim, (cfg.clone(), models.clone()))?;
-    let mut off = cfg;
-    off.actuation.controller = ControllerKind::None;
-    let none = r.run(&sim, (off, models))?;
+    let ours = r.run(&sim, &base)?;
+    let mut off = base;
+    off.cfg.actuation.controller = ControllerKind::None;
+    let none = r.run(&sim, &off)?;
     Ok((
         reduction(&ours, &none),
         format!(
@@ -352,20 +369,21 @@ fn ntu_translation_9hz(r: &Runner) -> Measured {
 }
 
 fn ntu_wflc_hold(r: &Runner) -> Measured {
-    let sim = sim_config("hold", r.args.span.seed).map_err(|e| e.to_string())?;
-    let (mut cfg, models) = imu_pipeline(r.args)?;
-    cfg.tremor.filter = FilterKind::Wflc;
-    let ours = r.run(&sim, (cfg.clone(), models.clone()))?;
-    let mut awf = cfg.clone();
-    awf.tremor.filter = FilterKind::default();
-    let default = r.run(&sim, (awf, models.clone()))?;
-    let clamped = sim_config("clamped", r.args.span.seed).map_err(|e| e.to_string())?;
-    let floor = r.run(&clamped, (cfg.clone(), models.clone()))?;
-    cfg.actuation.controller = ControllerKind::None;
-    let none = r.run(&sim, (cfg, models))?;
+    let mut base = imu_base(r.args)?;
+    let sim = base.sim("hold", r.args.span.seed)?;
+    let mut quiet = sim.clone();
+    quiet.imu.noise.enabled = false;
+    let mut awf = base.clone();
+    awf.cfg.tremor.filter = FilterKind::default();
+    let default = r.run(&sim, &awf)?;
+    base.cfg.tremor.filter = FilterKind::Wflc;
+    let ours = r.run(&sim, &base)?;
+    let noiseless = r.run(&quiet, &base)?;
+    base.cfg.actuation.controller = ControllerKind::None;
+    let none = r.run(&sim, &base)?;
     Ok((reduction(&ours, &none), format!(
-        "the IMU-only instrument's floor is its own noise in the tremor band: {:.1} µm RMS clamped (no hand motion) with the WFLC; it removes {:.0} % of this hand's {:.1} µm with the WFLC and {:.0} % with the default filter ({}). [NTU] does not give the amplitude of its 1-DOF motion; on a larger one the same floor is a smaller part",
-        floor.rms_um, reduction(&ours, &none), none.rms_um, reduction(&default, &none), FilterKind::default().name()
+        "the limit is the WFLC on this hand, not the IMU: with the IMU's noise off it removes {:.0} % of the hand's {:.1} µm (a frequency that wanders ±1 Hz, a 30 % amplitude modulation, three axes, jerks), and the same instrument with the default filter ({}) removes {:.0} %. [NTU]'s 1-DOF motion is not specified further",
+        reduction(&noiseless, &none), none.rms_um, FilterKind::default().name(), reduction(&default, &none)
     )))
 }
 

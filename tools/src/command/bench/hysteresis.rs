@@ -31,7 +31,7 @@ use serde::Serialize;
 use std::f64::consts::TAU;
 use std::path::PathBuf;
 use steadytip_models::hysteresis::{ErrorStats, HysteresisModelFile, InverseHysteresis, ModelKind};
-use steadytip_sim::{period_s, DriveConfig, Manipulator};
+use steadytip_sim::{period_s, DriveConfig, Manipulator, SimConfig};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct HysteresisArgs {
@@ -234,7 +234,7 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
         models.push((what, m, val));
     }
     // The plant: the same simulated stack, driven by the inverse instead of the multisine.
-    let cfg = sim_config(&a.scenario, a.seed)?;
+    let cfg = sim_config(&a.scenario, a.seed, &SimConfig::default())?;
     let off = DriveConfig {
         enabled: false,
         ..cfg.drive.clone()

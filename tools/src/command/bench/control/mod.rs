@@ -30,6 +30,7 @@ use std::path::PathBuf;
 use steadytip_contract::TruthSample;
 use steadytip_evaluate::tip::{warmup_s, TipError};
 use steadytip_fit::{fit, FitOptions};
+use steadytip_launcher::RunConfig;
 use steadytip_models::hysteresis::{ErrorStats, HysteresisModelFile, ModelKind};
 use steadytip_models::{ControllerKind, ModelFiles, Pipeline, PipelineConfig};
 use steadytip_sim::{scenarios, Instrument, SimConfig};
@@ -141,18 +142,33 @@ pub struct VsRun {
 const TASKS: [&str; 5] = ["hold", "pointing", "tracing", "replay", "clamped"];
 const SEG: usize = 2000;
 
-pub(crate) fn sim_config(task: &str, seed: u64) -> Result<SimConfig, CliError> {
-    let mut t = scenarios::load(task).map_err(|e| CliError::Usage(e.to_string()))?;
+/// The task's preset over the instrument `base` (a run config's `[sim]`: the hardware it
+/// describes, such as the IMU's levers, stays), with `seed`.
+pub(crate) fn sim_config(task: &str, seed: u64, base: &SimConfig) -> Result<SimConfig, CliError> {
+    let bad = |e: &dyn std::fmt::Display| CliError::Usage(format!("scenario {task}: {e}"));
+    let preset = scenarios::load(task).map_err(|e| CliError::Usage(e.to_string()))?;
+    let mut t = toml::Table::try_from(base).map_err(|e| bad(&e))?;
+    overlay(&mut t, preset);
     t.insert("seed".into(), toml::Value::Integer(seed as i64));
-    toml::Value::Table(t)
-        .try_into()
-        .map_err(|e| CliError::Usage(format!("scenario {task}: {e}")))
+    toml::Value::Table(t).try_into().map_err(|e| bad(&e))
 }
 
-/// The stages of `--config`, else of the shipped `config/default.toml` (with its calibration
-/// of the simulated IMU), read by the run's own loader (model files relative to the config's
-/// folder).
-fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, CliError> {
+/// `top`'s keys over `base`'s, table by table.
+fn overlay(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => overlay(b, t),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// `--config`, else the shipped `config/default.toml` (with its calibration of the simulated
+/// IMU), read by the run's own loader (model files relative to the config's folder): its
+/// stages, and its `[sim]` as the instrument the tasks' presets go over.
+fn run_config(args: &ControlArgs) -> Result<RunConfig, CliError> {
     let path = match &args.config {
         Some(p) => Some(
             p.to_str()
@@ -160,9 +176,7 @@ fn pipeline_config(args: &ControlArgs) -> Result<PipelineConfig, CliError> {
         ),
         None => None,
     };
-    steadytip_launcher::RunConfig::load(path)
-        .map(|c| c.pipeline())
-        .map_err(|e| CliError::Usage(format!("--config: {e}")))
+    RunConfig::load(path).map_err(|e| CliError::Usage(format!("--config: {e}")))
 }
 
 struct Acc {
@@ -225,12 +239,12 @@ fn run_one(
     sensing: SensingChoice,
     kind: ControllerKind,
     args: &ControlArgs,
-    base: &PipelineConfig,
+    base: &RunConfig,
     model: Option<&HysteresisModelFile>,
     pb: &ProgressBar,
 ) -> Result<Row, CliError> {
-    let sim = sim_config(task, args.span.seed)?;
-    let mut cfg = base.clone();
+    let sim = sim_config(task, args.span.seed, &base.sim)?;
+    let mut cfg = base.pipeline();
     cfg.estimation.control_sensor = sensing.into();
     cfg.actuation.controller = kind;
     cfg.actuation.hysteresis_file = None;
@@ -331,7 +345,7 @@ impl std::fmt::Display for HysteresisSource {
 fn vs_run(
     task: &str,
     args: &ControlArgs,
-    base: &PipelineConfig,
+    base: &RunConfig,
     model: Option<&HysteresisModelFile>,
 ) -> Result<VsRun, CliError> {
     let rc = &args.run_config;
@@ -341,11 +355,7 @@ fn vs_run(
     // The launcher's loader: validated, and every file it names made absolute, so the copy
     // written to a temporary folder below still finds them.
     let mut cfg = steadytip_launcher::RunConfig::load(Some(rc_str)).map_err(|e| usage(&e))?;
-    let mut sim = scenarios::load(task).map_err(|e| CliError::Usage(e.to_string()))?;
-    sim.insert("seed".into(), toml::Value::Integer(args.span.seed as i64));
-    cfg.sim = toml::Value::Table(sim)
-        .try_into()
-        .map_err(|e| CliError::Usage(format!("scenario {task}: {e}")))?;
+    cfg.sim = sim_config(task, args.span.seed, &cfg.sim)?;
     let dir = std::env::temp_dir().join(format!("steadytip-bench-{}", std::process::id()));
     let io = |p: &std::path::Path, e: std::io::Error| CliError::Io(format!("{}: {e}", p.display()));
     std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
@@ -450,7 +460,7 @@ pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
             args.span.duration
         )));
     }
-    let base = pipeline_config(args)?;
+    let base = run_config(args)?;
     let tasks: Vec<String> = if args.tasks.is_empty() {
         TASKS.iter().map(|s| s.to_string()).collect()
     } else {
@@ -564,5 +574,27 @@ impl Execute for ControlArgs {
             }
             _ => out,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A task's preset goes over the run config's instrument: the hardware the config describes
+    /// (the IMU's levers) stays, what the preset sets (the hand, its effects) wins, and the
+    /// seed is the bench's.
+    #[test]
+    fn a_tasks_preset_keeps_the_configs_instrument() {
+        let mut base = SimConfig::default();
+        base.imu.accel_pos_body_m[1][1] = 0.0203;
+        base.tremor_amp_m = 30e-6;
+        let sim = sim_config("ferrous-tool", 7, &base).unwrap();
+        assert_eq!(sim.imu.accel_pos_body_m, base.imu.accel_pos_body_m);
+        assert_eq!(sim.tremor_amp_m, 20e-6, "the preset's hand");
+        assert!(sim.imu.ferrous_pass.enabled, "the preset's effect is on");
+        assert_eq!(sim.seed, 7);
+        let clamped = sim_config("clamped", 1, &base).unwrap();
+        assert_ne!(clamped.scenario, base.scenario);
     }
 }

@@ -34,7 +34,7 @@ pub fn identification_record(
     seed: u64,
     samples: u64,
 ) -> Result<(Vec<f64>, Vec<f64>), CliError> {
-    let mut cfg = sim_config(scenario, seed)?;
+    let mut cfg = sim_config(scenario, seed, &SimConfig::default())?;
     if !cfg.drive.enabled {
         return Err(CliError::Usage(format!(
             "scenario {scenario}: [sim.drive] is not enabled (no open-loop excitation to identify from)"

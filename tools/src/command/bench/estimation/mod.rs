@@ -68,7 +68,7 @@ pub struct EstimationArgs {
     #[arg(long)]
     pub calibration: Option<PathBuf>,
     /// TOML file whose `[estimation]` section sets the stage and the inertial chains (else
-    /// the defaults).
+    /// the defaults), and whose `[sim.imu]` chip positions the simulated IMU takes.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Seconds of the closed-loop tracker-pose comparison (CA vs [Micron] 15-state filters),
@@ -203,13 +203,18 @@ pub struct Report {
     pub pose_handle_rate_rms_deg_s: f64,
 }
 
-fn sim_config(args: &EstimationArgs) -> Result<SimConfig, String> {
+/// The scenario's simulator, with the chip positions `accel_pos_body_m` (`--config`'s) unless
+/// `--levers-mm` sets them.
+fn sim_config(
+    args: &EstimationArgs,
+    accel_pos_body_m: Option<[[f64; 3]; 3]>,
+) -> Result<SimConfig, String> {
     let mut t = scenarios::load(&args.scenario).map_err(|e| e.to_string())?;
     t.insert("seed".into(), toml::Value::Integer(args.span.seed as i64));
     let mut cfg: SimConfig = toml::Value::Table(t)
         .try_into()
         .map_err(|e| format!("scenario {}: {e}", args.scenario))?;
-    if let Some(p) = levers_m(args)? {
+    if let Some(p) = levers_m(args)?.or(accel_pos_body_m) {
         cfg.imu.accel_pos_body_m = p;
     }
     if args.ideal_piezo {
@@ -280,17 +285,24 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
             args.pose_duration, args.span.warmup
         ));
     }
-    let sim = sim_config(args)?;
+    // The run's own loader; only its `[estimation]` and its IMU's levers are taken.
+    let run_cfg = match &args.config {
+        Some(p) => {
+            let path = p
+                .to_str()
+                .ok_or_else(|| format!("{}: not UTF-8", p.display()))?;
+            Some(
+                steadytip_launcher::RunConfig::load(Some(path))
+                    .map_err(|e| format!("--config: {e}"))?,
+            )
+        }
+        None => None,
+    };
+    let sim = sim_config(args, run_cfg.as_ref().map(|c| c.sim.imu.accel_pos_body_m))?;
     let mut inst = Instrument::new(&sim).map_err(|e| e.to_string())?;
     let mut pcfg = PipelineConfig::default();
-    if let Some(p) = &args.config {
-        // The run's own loader; only its `[estimation]` is taken.
-        let path = p
-            .to_str()
-            .ok_or_else(|| format!("{}: not UTF-8", p.display()))?;
-        pcfg.estimation = steadytip_launcher::RunConfig::load(Some(path))
-            .map_err(|e| format!("--config: {e}"))?
-            .estimation;
+    if let Some(c) = run_cfg {
+        pcfg.estimation = c.estimation;
     }
     if let Some(p) = levers_m(args)? {
         pcfg.estimation.inertial.kinematics.accel_pos_body_m = p;
