@@ -945,13 +945,12 @@ mod tests {
         );
     }
 
-    /// The band's power gain is the filter it runs: white acceleration integrated to a
-    /// velocity and put through the band leaves the RMS the gain predicts.
-    #[test]
-    fn band_power_gain_predicts_integrated_white_noise() {
+    /// White acceleration (the ADXL-203's 22.1 mm/s² per sample) integrated to a velocity and
+    /// put through `band` for 200 s: the displacement's RMS measured, and as the band's power
+    /// gain predicts it, m.
+    fn white_noise_rms(mut band: TremorBand, seed: u64) -> (f64, f64) {
         let sigma = 0.0221;
-        let mut band = TremorBand::of(&InertialConfig::default(), FS).unwrap();
-        let mut rng = Noise::new(5);
+        let mut rng = Noise::new(seed);
         let (mut v, mut sum2, mut n) = (0.0, 0.0, 0);
         for k in 0..400_000 {
             v += sigma * rng.gauss() / FS;
@@ -962,7 +961,15 @@ mod tests {
             }
         }
         let var = band.displacement_variance(|f| 2.0 * sigma * sigma / FS / (2.0 * PI * f).powi(2));
-        let (measured, predicted) = ((sum2 / n as f64).sqrt(), var.sqrt());
+        ((sum2 / n as f64).sqrt(), var.sqrt())
+    }
+
+    /// The band's power gain is the filter it runs: white acceleration integrated to a
+    /// velocity and put through the band leaves the RMS the gain predicts.
+    #[test]
+    fn band_power_gain_predicts_integrated_white_noise() {
+        let (measured, predicted) =
+            white_noise_rms(TremorBand::of(&InertialConfig::default(), FS).unwrap(), 5);
         // 190 s of a ~10 Hz-wide band: ~4000 degrees of freedom, so the measured RMS is good
         // to ~1 %; 5 % leaves room and still sees a PSD off by √2.
         assert!(
@@ -1017,20 +1024,8 @@ mod tests {
     /// what white noise leaves in it: the noise bound stays the filter's own.
     #[test]
     fn the_compensated_band_power_gain_predicts_integrated_white_noise() {
-        let sigma = 0.0221;
-        let mut band = TremorBand::new([6.0, 16.0], 2, 0.5, 0.2, FS).unwrap();
-        let mut rng = Noise::new(6);
-        let (mut v, mut sum2, mut n) = (0.0, 0.0, 0);
-        for k in 0..400_000 {
-            v += sigma * rng.gauss() / FS;
-            let d = band.step(&[v, 0.0, 0.0])[0];
-            if k > 20_000 {
-                sum2 += d * d;
-                n += 1;
-            }
-        }
-        let var = band.displacement_variance(|f| 2.0 * sigma * sigma / FS / (2.0 * PI * f).powi(2));
-        let (measured, predicted) = ((sum2 / n as f64).sqrt(), var.sqrt());
+        let (measured, predicted) =
+            white_noise_rms(TremorBand::new([6.0, 16.0], 2, 0.5, 0.2, FS).unwrap(), 6);
         // Noise alone sits, in power, near the band's centre, so the weights do too; 10 %
         // covers their wander and still sees a PSD off by √2.
         assert!(
