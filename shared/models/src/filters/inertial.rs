@@ -54,9 +54,9 @@ pub struct InertialConfig {
     /// Take out the band's phase and gain at each axis's own tremor frequency (0 = off): the
     /// displacement and its quadrature (the band-passed velocity over ω) are combined so that
     /// a sinusoid at that frequency comes out with unit gain and no phase error, whatever the
-    /// band. The frequency is `√(⟨v²⟩/⟨d²⟩)` of the band's own output over this window, s.
-    /// It is what lets a band narrow enough to shut out most of the noise drive the stacks:
-    /// uncompensated, its phase in the band costs more than its noise saves.
+    /// band. The frequency is `√(⟨v²⟩/⟨d²⟩)` of one more pass of the band over this window,
+    /// s. Where the displacement drives the stacks the band's phase is tip error: the NTU
+    /// instrument's config sets 0.2 s (`config/itrem.toml` has the figures).
     pub displacement_phase_window_s: f64,
     /// Longest gap crossed by prediction, samples; a longer one restarts the filters.
     pub max_gap_samples: u32,
