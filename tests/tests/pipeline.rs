@@ -82,8 +82,14 @@ fn ten_second_run_records_every_channel_contiguously() {
         let n = c["unique"].as_u64().unwrap_or(0);
         if ch == "command" {
             // An input a host stall made stale is refused, not acted on: its command is
-            // missing by design (at most 1 % here), and none was computed from stale input.
-            assert!((19_800..=20_002).contains(&n), "{ch}: {n} samples");
+            // missing by design and counted as a gap, and none was computed from stale input.
+            // How many a stall takes is the host's (1.9 % once on the loaded CI host); beyond
+            // 5 % the run is not a stalled one but a broken one.
+            let gaps = s["seq_gaps"][ch].as_u64().unwrap_or(0);
+            assert!(
+                (19_998..=20_002).contains(&(n + gaps)) && n >= 19_000,
+                "{ch}: {n} samples, {gaps} gaps: {s}"
+            );
             assert_eq!(s["stale_commands_acted"], 0, "{s}");
         } else {
             assert!((19_998..=20_002).contains(&n), "{ch}: {n} samples");
