@@ -76,6 +76,10 @@ fn bad_arguments_exit_2_naming_the_option() {
         (vec!["--operators", "1"], "--operators"),
         (vec!["--out-model", "pi"], "--out-model"),
         (vec!["--scenario", "hold"], "[sim.drive]"),
+        (
+            vec!["--tremor", "no-such-recording.csv"],
+            "no-such-recording.csv",
+        ),
     ] {
         let o = bench(&args);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {o:?}");

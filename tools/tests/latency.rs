@@ -79,11 +79,14 @@ fn live_with_baselines_reports_every_chain_and_plots() {
         assert!(e2e["p50"].as_f64().unwrap() <= e2e["p99"].as_f64().unwrap());
         assert!(c["deadline_miss_rate"].as_f64().unwrap() <= 1.0);
     }
-    // Datagrams crossed all four hop processes (UDP may drop a few on a loaded machine).
+    // Datagrams crossed all four hop processes. UDP drops what a stalled hop's socket buffer
+    // cannot hold: with a build running beside this test on the 2-core CI host 931 of ~2000
+    // reached the sink. A chain that does not carry (none) or carries only its first
+    // buffer's worth is still seen.
     let crossed = r["udp_chain"]["hops_us"]["actuation"]["count"]
         .as_u64()
         .unwrap();
-    assert!(crossed > 1000, "{crossed} datagrams reached the sink");
+    assert!(crossed > 500, "{crossed} datagrams reached the sink");
     // The stage-less iceoryx2 chain loses nothing: every sample crossed every hop.
     let ipc = &r["ipc_chain"]["hops_us"];
     for hop in ["sensing", "estimation", "tremor", "actuation"] {

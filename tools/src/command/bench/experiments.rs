@@ -84,6 +84,8 @@ const TRACKER_NOISE: &str =
     "sim.tracker.noise.pos_m = 10 µm per axis per sample ([Micron]: < 10 µm RMS)";
 const STACK_MODEL: &str = "the inverse's hysteresis model: the run config's file, identified open loop on the simulated stack (`steadytip bench hysteresis --out`)";
 const IMU_NOISE: &str = "sim.imu.noise: 22.1 mm/s² white per sample ([NTU]: ADXL-203 σ_A); sim.imu.accel_pos_body_m of `--imu-config` (config/itrem.toml: levers 82.9 / 20.3 mm, the geometry [NTU]'s angular-resolution table implies)";
+const M2S2_DIR: &str = "../shared/data/tremor-m2s2";
+const M2S2: &str = "../shared/data/tremor-m2s2: real tool-tip recordings of surgeons' pointing and tracing on NTU's M2S2 (250 Hz), not written here";
 const STACK: &str = "sim.manipulator: rate-dependent hysteresis, creep, 120 Hz resonance, delay (a PICMA-class stack, [NTU]'s stroke)";
 
 pub const EXPERIMENTS: &[Experiment] = &[
@@ -185,6 +187,17 @@ pub const EXPERIMENTS: &[Experiment] = &[
         lower_is_better: true,
         depends_on: &[STACK],
         measure: ntu_tracking_rate_dependent,
+    },
+    Experiment {
+        name: "ntu-tracking-real-tremor",
+        document: "NTU",
+        setup: "one stack tracking recordings of real tremor open loop through the rate-dependent PI inverse, identified open loop (`bench hysteresis --tremor`): the x-axis tremor (zero-phase 6–16 Hz) of every M2S2 recording, 10 s each, fitted to 80 % of the trained span",
+        scored: "tracking RMSE, % of the max amplitude (Tremor Tracking Results), mean over the recordings",
+        unit: "% amp",
+        published: hysteresis::SEED_TREMOR_PCT_MAX_AMP.0,
+        lower_is_better: true,
+        depends_on: &[STACK, M2S2],
+        measure: ntu_tracking_real_tremor,
     },
 ];
 
@@ -385,6 +398,56 @@ fn ntu_wflc_hold(r: &Runner) -> Measured {
         "the limit is the WFLC on this hand, not the IMU: with the IMU's noise off it removes {:.0} % of the hand's {:.1} µm (a frequency that wanders ±1 Hz, a 30 % amplitude modulation, three axes, jerks), and the same instrument with the default filter ({}) removes {:.0} %. [NTU]'s 1-DOF motion is not specified further",
         reduction(&noiseless, &none), none.rms_um, FilterKind::default().name(), reduction(&default, &none)
     )))
+}
+
+fn ntu_tracking_real_tremor(r: &Runner) -> Measured {
+    let dir = steadytip_sim::replay::resolve_file(std::path::Path::new(M2S2_DIR));
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(&dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(format!("{}: no recordings (*.csv)", dir.display()));
+    }
+    #[derive(clap::Parser)]
+    struct Defaults {
+        #[command(flatten)]
+        a: hysteresis::HysteresisArgs,
+    }
+    let mut d = <Defaults as clap::Parser>::try_parse_from([
+        "hysteresis",
+        "--seed",
+        &r.args.span.seed.to_string(),
+    ])
+    .map_err(|e| e.to_string())?;
+    d.a.tremor = files;
+    let rep = hysteresis::report(&d.a).map_err(|e| e.to_string())?;
+    let rd: Vec<&hysteresis::Line> = rep
+        .lines
+        .iter()
+        .filter(|l| l.what == "rate-dependent")
+        .collect();
+    let n = rd.len() as f64;
+    let mean = rd.iter().map(|l| l.rmse_pct_max_amp).sum::<f64>() / n;
+    let span = |f: fn(&hysteresis::Line) -> f64| {
+        rd.iter()
+            .map(|l| f(l))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            })
+    };
+    let (rmse_lo, rmse_hi) = span(|l| l.rmse_pct_max_amp);
+    let (max_lo, max_hi) = span(|l| l.max_pct_max_amp);
+    Ok((
+        mean,
+        format!(
+            "mean of {} recordings (RMS {rmse_lo:.2}–{rmse_hi:.2} %); max error {max_lo:.2}–{max_hi:.2} % of the max amplitude ([NTU]: {} %), read as the largest excursion from the mean (as % of p-p, half)",
+            rd.len(),
+            hysteresis::SEED_TREMOR_PCT_MAX_AMP.1
+        ),
+    ))
 }
 
 fn ntu_tracking_rate_dependent(r: &Runner) -> Measured {

@@ -21,6 +21,10 @@
 //!    delay), the drive goes through the plant, and the extension is scored against the
 //!    target after a 1 s settle: rmse and max error, µm and % of the target's p-p.
 //!
+//! With `--tremor FILE…` the targets are real hands' tremor instead (each M2S2 recording's x
+//! axis, its zero-phase 6–16 Hz band), fitted to the same span: [NTU]'s real-tremor
+//! tracking, 0.64 % RMS and 2.4 % max of the max amplitude with the rate-dependent inverse.
+//!
 //! "No model" is the fitted linear gain's inverse ([NTU]'s "without model").
 
 use super::super::{Execute, Outcome};
@@ -31,6 +35,7 @@ use serde::Serialize;
 use std::f64::consts::TAU;
 use std::path::PathBuf;
 use steadytip_models::hysteresis::{ErrorStats, HysteresisModelFile, InverseHysteresis, ModelKind};
+use steadytip_sim::replay::{Replay, ReplayConfig};
 use steadytip_sim::{period_s, DriveConfig, Manipulator, SimConfig};
 
 #[derive(clap::Args, Clone, Debug)]
@@ -64,11 +69,26 @@ pub struct HysteresisArgs {
     /// default) or rdpi.
     #[arg(long, value_enum, default_value_t = IdentifiedModel::Mpi)]
     pub out_model: IdentifiedModel,
+    /// Track real hands' tremor instead of the multi-sine ([NTU]'s real-tremor tracking): the
+    /// tremor (zero-phase 6–16 Hz band) of the x axis of each of these M2S2 recordings (250
+    /// Hz, the `[sim.replay]` layout, resampled to 2 kHz), scaled to the same span, each
+    /// through the same identified inverses.
+    #[arg(long, num_args = 1..)]
+    pub tremor: Vec<PathBuf>,
 }
 
 /// One line of the table.
 #[derive(Debug, Clone, Serialize)]
 pub struct Line {
+    /// What was tracked: `multi-sine`, or a recording's path.
+    pub signal: String,
+    /// The target's peak-to-peak and its largest excursion from its mean ([NTU]'s "max
+    /// ampl." of the real-tremor test), µm.
+    pub target_pp_um: f64,
+    pub target_max_amp_um: f64,
+    /// RMS and max error, % of that largest excursion.
+    pub rmse_pct_max_amp: f64,
+    pub max_pct_max_amp: f64,
     /// none | rate-independent | rate-dependent
     pub what: String,
     /// The identified model whose inverse drives the stack.
@@ -107,6 +127,9 @@ const SEED: [(&str, f64, f64, f64, f64); 3] = [
     ("rate-independent", 0.31, 2.8, 0.89, 8.0),
     ("rate-dependent", 0.15, 1.4, 0.59, 5.3),
 ];
+/// [NTU]'s real-tremor tracking through the rate-dependent inverse: RMS and max error, % of
+/// the max amplitude (no µm and no other model given).
+pub const SEED_TREMOR_PCT_MAX_AMP: (f64, f64) = (0.64, 2.4);
 /// [NTU]'s peak-to-peak, from its no-model line: 1.02 µm is 9.2 % of it (11.1 µm).
 pub const SEED_PP_UM: f64 = 1.02 / 0.092;
 /// Fraction of the extension range the identification record covered that the test spans:
@@ -141,15 +164,22 @@ pub fn test_signal(n: usize, centre_um: f64, pp_um: f64) -> Vec<f64> {
             z
         })
         .collect();
-    let from = ((SETTLE_S * RATE_HZ) as usize).min(n);
-    let (lo, hi) = osc[from..]
+    fit_to_span(&osc, centre_um, pp_um)
+}
+
+/// `raw` moved and scaled so that its range after the settle is `pp_um` about `centre_um`,
+/// faded in from 0 over the first 0.5 s, µm.
+fn fit_to_span(raw: &[f64], centre_um: f64, pp_um: f64) -> Vec<f64> {
+    let dt = 1.0 / RATE_HZ;
+    let from = ((SETTLE_S * RATE_HZ) as usize).min(raw.len());
+    let (lo, hi) = raw[from..]
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
             (l.min(*v), h.max(*v))
         });
     let mid = 0.5 * (lo + hi);
     let scale = if hi > lo { pp_um / (hi - lo) } else { 0.0 };
-    osc.iter()
+    raw.iter()
         .enumerate()
         .map(|(k, v)| {
             let t = k as f64 * dt;
@@ -161,6 +191,23 @@ pub fn test_signal(n: usize, centre_um: f64, pp_um: f64) -> Vec<f64> {
             fade * (centre_um + (v - mid) * scale)
         })
         .collect()
+}
+
+/// The recording of `file` for `--tremor`.
+fn load_tremor(file: &std::path::Path) -> Result<Replay, CliError> {
+    Replay::load(&ReplayConfig {
+        enabled: true,
+        file: file.to_path_buf(),
+        ..ReplayConfig::default()
+    })
+    .map_err(|e| CliError::Usage(format!("--tremor: {e}")))
+}
+
+/// The x axis of `replay`'s tremor (its decomposition), `n` samples at 2 kHz, fitted to the
+/// span as the multi-sine is.
+fn tremor_signal(replay: &Replay, n: usize, centre_um: f64, pp_um: f64) -> Vec<f64> {
+    let raw: Vec<f64> = (0..n).map(|k| replay.at(k as f64 / RATE_HZ).1[0]).collect();
+    fit_to_span(&raw, centre_um, pp_um)
 }
 
 /// Tracks `desired_um` (about the rest extension) through a fresh plant with `model`'s
@@ -215,6 +262,12 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
     if !(3..=40).contains(&a.operators) {
         return Err(bad(&format!("--operators: 3..40 (got {})", a.operators)));
     }
+    // Read before the identification, so that a bad file is refused at once.
+    let recordings: Vec<(String, Replay)> = a
+        .tremor
+        .iter()
+        .map(|f| Ok((f.display().to_string(), load_tremor(f)?)))
+        .collect::<Result<_, CliError>>()?;
     let out_kind = ModelKind::from(a.out_model);
     let (drive, ext) =
         identification_record(&a.scenario, a.seed, (a.train_s * RATE_HZ).round() as u64)?;
@@ -251,38 +304,57 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
             (l.min(*v), h.max(*v))
         });
     let rest_um = plant.rest_extension_m() * 1e6;
-    let desired = test_signal(
-        n,
-        0.5 * (lo + hi) - rest_um,
-        TEST_SPAN_OF_TRAINED * (hi - lo),
-    );
+    let (centre_um, pp_um) = (0.5 * (lo + hi) - rest_um, TEST_SPAN_OF_TRAINED * (hi - lo));
+    let signals: Vec<(String, Vec<f64>)> = if recordings.is_empty() {
+        vec![("multi-sine".into(), test_signal(n, centre_um, pp_um))]
+    } else {
+        recordings
+            .iter()
+            .map(|(name, r)| (name.clone(), tremor_signal(r, n, centre_um, pp_um)))
+            .collect()
+    };
     let from = (SETTLE_S * RATE_HZ) as usize;
     let mut lines = vec![];
     let mut target_pp_um = 0.0;
-    for (what, m, val) in &models {
-        let (z, clipped) = track(&plant, m, &desired, range)?;
-        let s = ErrorStats::of(&z[from..], &desired[from..])
-            .ok_or_else(|| CliError::Failed("nothing scored".into()))?;
-        target_pp_um = s.pp_um;
-        let seed = SEED
-            .iter()
-            .find(|r| r.0 == *what)
-            .copied()
-            .unwrap_or_default();
-        lines.push(Line {
-            what: what.to_string(),
-            model: m.model.name().to_string(),
-            identification_validation_rmse_um: *val,
-            rmse_um: s.rmse_um,
-            rmse_pct_pp: s.rmse_pct(),
-            max_um: s.max_um,
-            max_pct_pp: s.max_pct(),
-            clipped_samples: clipped,
-            seed_rmse_um: seed.1,
-            seed_rmse_pct_pp: seed.2,
-            seed_max_um: seed.3,
-            seed_max_pct_pp: seed.4,
-        });
+    for (signal, desired) in &signals {
+        let scored = &desired[from..];
+        let mean = scored.iter().sum::<f64>() / scored.len().max(1) as f64;
+        let max_amp_um = scored.iter().fold(0.0f64, |m, v| m.max((v - mean).abs()));
+        for (what, m, val) in &models {
+            let (z, clipped) = track(&plant, m, desired, range)?;
+            let s = ErrorStats::of(&z[from..], scored)
+                .ok_or_else(|| CliError::Failed("nothing scored".into()))?;
+            target_pp_um = s.pp_um;
+            let seed = match a.tremor.is_empty() {
+                true => SEED
+                    .iter()
+                    .find(|r| r.0 == *what)
+                    .copied()
+                    .unwrap_or_default(),
+                // The real-tremor figures are of the rate-dependent inverse only, and in % of
+                // the max amplitude: in the max-amplitude columns.
+                false => ("", f64::NAN, f64::NAN, f64::NAN, f64::NAN),
+            };
+            lines.push(Line {
+                signal: signal.clone(),
+                target_pp_um: s.pp_um,
+                target_max_amp_um: max_amp_um,
+                rmse_pct_max_amp: 100.0 * s.rmse_um / max_amp_um,
+                max_pct_max_amp: 100.0 * s.max_um / max_amp_um,
+                what: what.to_string(),
+                model: m.model.name().to_string(),
+                identification_validation_rmse_um: *val,
+                rmse_um: s.rmse_um,
+                rmse_pct_pp: s.rmse_pct(),
+                max_um: s.max_um,
+                max_pct_pp: s.max_pct(),
+                clipped_samples: clipped,
+                seed_rmse_um: seed.1,
+                seed_rmse_pct_pp: seed.2,
+                seed_max_um: seed.3,
+                seed_max_pct_pp: seed.4,
+            });
+        }
     }
     if let Some(p) = &a.out {
         let m = &models
@@ -339,6 +411,39 @@ impl Execute for HysteresisArgs {
 
 fn text(a: &HysteresisArgs, r: &Report) -> String {
     let mut o = String::new();
+    if !a.tremor.is_empty() {
+        outln!(o, "real-tremor tracking on the simulated stack (seed {}): identified on {} s open loop ({} operators{}), \
+             tracking {} s of each recording's x-axis tremor, scored after {SETTLE_S} s; error in % of the target's max amplitude \
+             (largest excursion from its mean; [NTU] rate-dependent: {} % RMS, {} % max)",
+            r.seed, r.train_s, r.operators, if r.creep { ", creep" } else { "" }, r.test_s,
+            SEED_TREMOR_PCT_MAX_AMP.0, SEED_TREMOR_PCT_MAX_AMP.1);
+        outln!(
+            o,
+            "{:<17} {:<6} {:>8} {:>8} {:>7} {:>8} {:>7}  recording",
+            "",
+            "model",
+            "amp_um",
+            "rmse_um",
+            "%amp",
+            "max_um",
+            "%amp"
+        );
+        for l in &r.lines {
+            outln!(
+                o,
+                "{:<17} {:<6} {:>8.3} {:>8.3} {:>7.2} {:>8.3} {:>7.2}  {}",
+                l.what,
+                l.model,
+                l.target_max_amp_um,
+                l.rmse_um,
+                l.rmse_pct_max_amp,
+                l.max_um,
+                l.max_pct_max_amp,
+                l.signal
+            );
+        }
+        return o;
+    }
     outln!(o, "hysteresis tracking on the simulated stack (seed {}): identified on {} s open loop ({} operators{}), \
          tracking {} s of multi-frequency non-stationary sinusoids, p-p {:.2} µm (seed: {:.1} µm), scored after {SETTLE_S} s",
         r.seed,
