@@ -400,6 +400,18 @@ fn ntu_wflc_hold(r: &Runner) -> Measured {
     )))
 }
 
+/// `bench hysteresis`'s own defaults, with `seed`.
+fn hysteresis_args(seed: u64) -> Result<hysteresis::HysteresisArgs, String> {
+    #[derive(clap::Parser)]
+    struct Defaults {
+        #[command(flatten)]
+        a: hysteresis::HysteresisArgs,
+    }
+    <Defaults as clap::Parser>::try_parse_from(["hysteresis", "--seed", &seed.to_string()])
+        .map(|d| d.a)
+        .map_err(|e| e.to_string())
+}
+
 fn ntu_tracking_real_tremor(r: &Runner) -> Measured {
     let dir = steadytip_sim::replay::resolve_file(std::path::Path::new(M2S2_DIR));
     let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(&dir)
@@ -411,19 +423,9 @@ fn ntu_tracking_real_tremor(r: &Runner) -> Measured {
     if files.is_empty() {
         return Err(format!("{}: no recordings (*.csv)", dir.display()));
     }
-    #[derive(clap::Parser)]
-    struct Defaults {
-        #[command(flatten)]
-        a: hysteresis::HysteresisArgs,
-    }
-    let mut d = <Defaults as clap::Parser>::try_parse_from([
-        "hysteresis",
-        "--seed",
-        &r.args.span.seed.to_string(),
-    ])
-    .map_err(|e| e.to_string())?;
-    d.a.tremor = files;
-    let rep = hysteresis::report(&d.a).map_err(|e| e.to_string())?;
+    let mut a = hysteresis_args(r.args.span.seed)?;
+    a.tremor = files;
+    let rep = hysteresis::report(&a).map_err(|e| e.to_string())?;
     let rd: Vec<&hysteresis::Line> = rep
         .lines
         .iter()
@@ -451,18 +453,7 @@ fn ntu_tracking_real_tremor(r: &Runner) -> Measured {
 }
 
 fn ntu_tracking_rate_dependent(r: &Runner) -> Measured {
-    #[derive(clap::Parser)]
-    struct Defaults {
-        #[command(flatten)]
-        a: hysteresis::HysteresisArgs,
-    }
-    let d = <Defaults as clap::Parser>::try_parse_from([
-        "hysteresis",
-        "--seed",
-        &r.args.span.seed.to_string(),
-    ])
-    .map_err(|e| e.to_string())?;
-    let r = hysteresis::report(&d.a).map_err(|e| e.to_string())?;
+    let r = hysteresis::report(&hysteresis_args(r.args.span.seed)?).map_err(|e| e.to_string())?;
     let l = r
         .lines
         .iter()

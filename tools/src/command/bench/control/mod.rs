@@ -354,7 +354,7 @@ fn vs_run(
     let rc_str = rc.to_str().ok_or_else(|| usage(&"not UTF-8"))?;
     // The launcher's loader: validated, and every file it names made absolute, so the copy
     // written to a temporary folder below still finds them.
-    let mut cfg = steadytip_launcher::RunConfig::load(Some(rc_str)).map_err(|e| usage(&e))?;
+    let mut cfg = RunConfig::load(Some(rc_str)).map_err(|e| usage(&e))?;
     cfg.sim = sim_config(task, args.span.seed, &cfg.sim)?;
     let dir = std::env::temp_dir().join(format!("steadytip-bench-{}", std::process::id()));
     let io = |p: &std::path::Path, e: std::io::Error| CliError::Io(format!("{}: {e}", p.display()));

@@ -42,7 +42,7 @@ use steadytip_models::filters::posekf::{
 };
 use steadytip_models::kinematics::{slender_geometry, DifferentialKinematics, KinematicsSolver};
 use steadytip_models::{Estimator, Manipulator, ModelFiles, Pipeline, PipelineConfig, Sensing};
-use steadytip_sim::{scenarios, Instrument, SimConfig};
+use steadytip_sim::{Instrument, SimConfig};
 
 mod acc;
 mod pose;
@@ -68,7 +68,8 @@ pub struct EstimationArgs {
     #[arg(long)]
     pub calibration: Option<PathBuf>,
     /// TOML file whose `[estimation]` section sets the stage and the inertial chains (else
-    /// the defaults), and whose `[sim.imu]` chip positions the simulated IMU takes.
+    /// the defaults), and whose `[sim]` is the instrument the scenario's preset goes over
+    /// (such as the IMU's chip positions).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Seconds of the closed-loop tracker-pose comparison (CA vs [Micron] 15-state filters),
@@ -203,18 +204,12 @@ pub struct Report {
     pub pose_handle_rate_rms_deg_s: f64,
 }
 
-/// The scenario's simulator, with the chip positions `accel_pos_body_m` (`--config`'s) unless
-/// `--levers-mm` sets them.
-fn sim_config(
-    args: &EstimationArgs,
-    accel_pos_body_m: Option<[[f64; 3]; 3]>,
-) -> Result<SimConfig, String> {
-    let mut t = scenarios::load(&args.scenario).map_err(|e| e.to_string())?;
-    t.insert("seed".into(), toml::Value::Integer(args.span.seed as i64));
-    let mut cfg: SimConfig = toml::Value::Table(t)
-        .try_into()
-        .map_err(|e| format!("scenario {}: {e}", args.scenario))?;
-    if let Some(p) = levers_m(args)?.or(accel_pos_body_m) {
+/// The scenario's preset over the instrument `base` (`--config`'s `[sim]`, as `bench control`
+/// takes it), with the chip positions of `--levers-mm` if given.
+fn sim_config(args: &EstimationArgs, base: &SimConfig) -> Result<SimConfig, String> {
+    let mut cfg = super::control::sim_config(&args.scenario, args.span.seed, base)
+        .map_err(|e| e.to_string())?;
+    if let Some(p) = levers_m(args)? {
         cfg.imu.accel_pos_body_m = p;
     }
     if args.ideal_piezo {
@@ -285,7 +280,7 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
             args.pose_duration, args.span.warmup
         ));
     }
-    // The run's own loader; only its `[estimation]` and its IMU's levers are taken.
+    // The run's own loader; its `[estimation]` and its `[sim]` instrument are taken.
     let run_cfg = match &args.config {
         Some(p) => {
             let path = p
@@ -298,7 +293,10 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
         }
         None => None,
     };
-    let sim = sim_config(args, run_cfg.as_ref().map(|c| c.sim.imu.accel_pos_body_m))?;
+    let sim = sim_config(
+        args,
+        &run_cfg.as_ref().map(|c| c.sim.clone()).unwrap_or_default(),
+    )?;
     let mut inst = Instrument::new(&sim).map_err(|e| e.to_string())?;
     let mut pcfg = PipelineConfig::default();
     if let Some(c) = run_cfg {
