@@ -264,6 +264,9 @@ pub struct TremorBand {
     leak: f64,
     dt_s: f64,
     band_hz: [f64; 2],
+    /// The band's geometric centre, Hz: the compensation's frequency before one is seen, and
+    /// where its weights sit on average.
+    centre_hz: f64,
     /// The integral of the band-passed velocity, m.
     integral_m: [f64; 3],
     lock: Option<[PhaseLock; 3]>,
@@ -334,6 +337,7 @@ impl TremorBand {
             leak: (-1.0 / (leak_s * rate_hz)).exp(),
             dt_s: 1.0 / rate_hz,
             band_hz,
+            centre_hz: (band_hz[0] * band_hz[1]).sqrt(),
             integral_m: [0.0; 3],
             lock,
             disp_m: [0.0; 3],
@@ -366,7 +370,7 @@ impl TremorBand {
                     let [lo, hi] = self.band_hz;
                     let f_hz = lock[i]
                         .step(v, self.leak, self.dt_s)
-                        .map_or((lo * hi).sqrt(), |w| {
+                        .map_or(self.centre_hz, |w| {
                             (w / std::f64::consts::TAU).clamp(lo, hi)
                         });
                     let (alpha, beta) = self.weights(f_hz);
@@ -410,7 +414,7 @@ impl TremorBand {
         let (g_v, leak) = self.velocity_gains(f_hz);
         let (alpha, beta) = match self.lock {
             None => (1.0, 0.0),
-            Some(_) => self.weights((self.band_hz[0] * self.band_hz[1]).sqrt()),
+            Some(_) => self.weights(self.centre_hz),
         };
         (g_v * (leak * alpha + beta)).norm_sqr()
     }
