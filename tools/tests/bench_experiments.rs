@@ -1,6 +1,6 @@
 //! `steadytip bench experiments`: one row per experiment of both documents with the documented
-//! JSON shape, `better` as the experiment's own sense says, a measured reason on every row that
-//! is not better, and bad arguments refused.
+//! JSON shape, `better` as the experiment's own sense says, measured figures on every row (the
+//! reason, on a row that is not better), and bad arguments refused.
 
 mod common;
 
@@ -31,7 +31,7 @@ fn every_experiment_has_a_row_beside_its_published_figure() {
         .iter()
         .map(|r| r["name"].as_str().unwrap().to_string())
         .collect();
-    assert!(names.len() >= 9, "{names:?}");
+    assert!(names.len() >= 13, "{names:?}");
     for doc in ["micron-", "ntu-"] {
         assert!(names.iter().any(|n| n.starts_with(doc)), "{names:?}");
     }
@@ -58,17 +58,22 @@ fn every_experiment_has_a_row_beside_its_published_figure() {
             ours >= published
         };
         assert_eq!(r["better"].as_bool(), Some(better), "{name}: {r}");
-        if !better {
-            let note = r["note"]
-                .as_str()
-                .unwrap_or_else(|| panic!("{name}: not better, no reason"));
-            assert!(note.chars().any(|c| c.is_ascii_digit()), "{name}: {note}");
-        }
+        let note = r["note"]
+            .as_str()
+            .unwrap_or_else(|| panic!("{name}: no measured figures"));
+        assert!(note.chars().any(|c| c.is_ascii_digit()), "{name}: {note}");
     }
-    // The pipeline's own controllers on both instruments beat their documents by a margin a
-    // short run keeps (20 s: 90.8 % vs 47 %, 60.1 % vs 34.3 %).
+    // Margins a short run keeps (20 s, seed 1: 90.8 % vs 47 %, 79.1 % vs 52 %, 89.4 % vs
+    // 34.3 %; 88.9 % vs 75 % at the 0.29 px floor of whole-pixel rounding, 0.29 ≪ 0.66 px;
+    // 1.17 vs 12.1 µm, whose test span does not depend on --duration).
     let get = |n: &str| rows.iter().find(|r| r["name"] == n).unwrap();
-    for n in ["micron-hand-tremor", "ntu-translation-9hz"] {
+    for n in [
+        "micron-hand-tremor",
+        "micron-hand-tremor-range",
+        "ntu-translation-9hz",
+        "ntu-apcbp-2hz-video",
+        "ntu-circle-3dof",
+    ] {
         assert_eq!(get(n)["better"], true, "{}", get(n));
     }
 }

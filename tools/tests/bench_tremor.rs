@@ -83,6 +83,60 @@ fn json_has_every_filter_on_an_unseen_file() {
     // of it (the reference itself passes 10 Hz with gain |H|² ≈ 1).
     let awf = rows.iter().find(|r| r["filter"] == "awf").unwrap();
     assert!(awf["tremor_removed_pct"].as_f64().unwrap() > 80.0, "{awf}");
+
+    // The default 2 ms is half a sample at 250 Hz, scored as asked, not rounded to a sample.
+    assert_eq!(
+        v["horizon_samples"].as_f64(),
+        Some(0.5),
+        "{}",
+        v["horizon_samples"]
+    );
+    // Every filter that predicts does better than reusing its estimate (on a 10 Hz sinusoid
+    // that costs 2 sin(π·10·0.002) = 12.5 % of it); the KF does not predict.
+    let summary = v["summary"].as_array().unwrap();
+    let pct = |name: &str, key: &str| {
+        summary.iter().find(|r| r["filter"] == name).unwrap()[key]
+            .as_f64()
+            .unwrap()
+    };
+    for name in [
+        "flc", "wflc", "wflc_flc", "bmflc", "bandpass", "apcbp", "awf",
+    ] {
+        let (pred, last) = (
+            pct(name, "mean_removed_pct_at_latency"),
+            pct(name, "mean_last_value_pct_at_latency"),
+        );
+        assert!(
+            pred > last,
+            "{name}: prediction {pred} vs last value {last}"
+        );
+    }
+    assert_eq!(
+        pct("kf", "mean_removed_pct_at_latency"),
+        pct("kf", "mean_last_value_pct_at_latency")
+    );
+}
+
+/// On the shared real recordings, where the FLC family's rotated coefficients and the KF's
+/// rotated resonators once scored below reusing the estimate (FLC 10.0 % against 17.0 % at a
+/// rounded 4 ms): every prediction now at least matches its own last value.
+#[test]
+fn predictions_beat_the_last_value_on_real_tremor() {
+    let data = common::data_dir("tremor-m2s2");
+    let (code, out, err) = bench(&["--data", data.to_str().unwrap(), "--json"]);
+    assert_eq!(code, Some(0), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for r in v["summary"].as_array().unwrap() {
+        let name = r["filter"].as_str().unwrap();
+        let (pred, last) = (
+            r["mean_removed_pct_at_latency"].as_f64().unwrap(),
+            r["mean_last_value_pct_at_latency"].as_f64().unwrap(),
+        );
+        assert!(
+            pred >= last,
+            "{name}: prediction {pred} vs last value {last}"
+        );
+    }
 }
 
 #[test]

@@ -2,7 +2,7 @@
 
 use std::f64::consts::PI;
 use steadytip_contract::{flags, StateSample};
-use steadytip_models::tremor::zerophase::{removed_pct, Reference};
+use steadytip_models::tremor::zerophase::{interpolate, removed_pct, Reference};
 use steadytip_models::{
     AxisFilter, FilterKind, PipelineConfig, TremorBank, TremorConfig, TremorFilter,
 };
@@ -151,6 +151,21 @@ fn wflc_survives_jerks_steps_and_silence_and_stays_in_band() {
     }
 }
 
+/// 20 s at 250 Hz of a 10 µm 10 Hz tremor on 300 µm of 0.3 Hz motion at 5 mm: the positions
+/// (m) and their zero-phase reference tremor (µm).
+fn tremor_on_slow_motion_250hz() -> (Vec<f64>, Vec<f64>) {
+    let rate = 250.0;
+    let x: Vec<f64> = (0..(20.0 * rate) as usize)
+        .map(|k| {
+            let t = k as f64 / rate;
+            (5e3 + 300.0 * (2.0 * PI * 0.3 * t).sin() + 10.0 * (2.0 * PI * 10.0 * t).sin()) * 1e-6
+        })
+        .collect();
+    let xu: Vec<f64> = x.iter().map(|v| v * 1e6).collect();
+    let r = Reference::new(rate).unwrap().tremor(&xu).unwrap();
+    (x, r)
+}
+
 #[test]
 fn awf_prediction_beats_last_value_on_a_tremor() {
     // At 250 Hz a 2 ms latency is 1 sample (4 ms). Holding the last value of a 10 Hz sinusoid
@@ -160,16 +175,8 @@ fn awf_prediction_beats_last_value_on_a_tremor() {
     let mut c = cfg(FilterKind::Awf, rate);
     c.latency_ms = 4.0;
     let mut f = AxisFilter::new(&c).unwrap();
-    let n = (20.0 * rate) as usize;
-    let x: Vec<f64> = (0..n)
-        .map(|k| {
-            let t = k as f64 / rate;
-            (5e3 + 300.0 * (2.0 * PI * 0.3 * t).sin() + 10.0 * (2.0 * PI * 10.0 * t).sin()) * 1e-6
-        })
-        .collect();
-    let reference = Reference::new(rate).unwrap();
-    let xu: Vec<f64> = x.iter().map(|v| v * 1e6).collect();
-    let r = reference.tremor(&xu).unwrap();
+    let (x, r) = tremor_on_slow_motion_250hz();
+    let n = x.len();
     let (mut est, mut pred) = (vec![0.0; n], vec![0.0; n]);
     for k in 0..n {
         let e = f.step(x[k]);
@@ -189,6 +196,40 @@ fn awf_prediction_beats_last_value_on_a_tremor() {
         p_pred > 90.0 && p_now > 90.0,
         "pred {p_pred} now {p_now} last {p_last}"
     );
+}
+
+#[test]
+fn predictions_cover_a_latency_between_two_samples() {
+    // 2 ms at 250 Hz is half a sample. Reusing the estimate for 2 ms errs by
+    // 2 sin(π·10·0.002) = 12.5 % of a 10 Hz sinusoid: at most 87.5 % removed. Predicting over
+    // the half sample, scored against the reference interpolated there, has no such floor.
+    let rate = 250.0;
+    let (x, r) = tremor_on_slow_motion_250hz();
+    let n = x.len();
+    let ahead: Vec<f64> = (1..n - 2)
+        .map(|k| interpolate([r[k - 1], r[k], r[k + 1], r[k + 2]], 0.5))
+        .collect();
+    let from = (5.0 * rate) as usize;
+    for kind in [FilterKind::Awf, FilterKind::Flc, FilterKind::Wflc] {
+        let mut c = cfg(kind, rate);
+        c.latency_ms = 2.0;
+        let mut f = AxisFilter::new(&c).unwrap();
+        let (mut est, mut pred) = (vec![], vec![]);
+        for (k, v) in x.iter().enumerate() {
+            let e = f.step(*v);
+            if k >= 1 && k < n - 2 {
+                est.push(e.tremor * 1e6);
+                pred.push(e.pred * 1e6);
+            }
+        }
+        let p_pred = removed_pct(&ahead, &pred, from).unwrap();
+        let p_last = removed_pct(&ahead, &est, from).unwrap();
+        assert!(p_last < 88.0, "{kind:?}: last value {p_last}");
+        assert!(
+            p_pred > 90.0,
+            "{kind:?}: pred {p_pred}, last value {p_last}"
+        );
+    }
 }
 
 fn state(k: u64, x: [f64; 3]) -> StateSample {

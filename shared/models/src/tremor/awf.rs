@@ -6,7 +6,9 @@
 //! the zero-phase impulse response, a few hundred ms), so it is known exactly — just late. The
 //! filter therefore trains on the past: at sample k it computes the reference at t = k − L − h
 //! and at t + h, and updates, by exponentially-weighted RLS, the FIR that maps the position
-//! window ending at t to each of them (h = prediction horizon). It then applies both FIRs to
+//! window ending at t to each of them (h = prediction horizon; one between two samples, such as
+//! 2 ms at 250 Hz, is trained against the reference interpolated between its samples, one
+//! sample later). It then applies both FIRs to
 //! the window ending at k. A causal FIR fitted to a whole recording is the best linear
 //! estimator for that recording (the per-file "oracle" of the tremor bench's scoring); fitting it online with a
 //! forgetting time of some seconds gets there within seconds and follows changes of the
@@ -26,7 +28,7 @@
 //! at 0.18 m) never enters the arithmetic and the FIR has no DC gain, like the reference.
 
 use super::common::{AmpTracker, AxisEstimate, FreqTracker};
-use super::zerophase::Reference;
+use super::zerophase::{interpolate, Reference};
 use crate::error::{path, positive, ModelError};
 use crate::filters::Butterworth2;
 use serde::{Deserialize, Serialize};
@@ -101,7 +103,12 @@ pub struct Awf {
     /// Symmetric reference impulse response, length 2L+1.
     href: Vec<f64>,
     l: usize,
-    h: usize,
+    /// The training regressor's age − L: the horizon in whole samples, or, for a horizon
+    /// between samples, one more than its ceiling (the interpolation's later nodes).
+    lead: usize,
+    /// For a horizon between samples, where its training target falls between the reference's
+    /// samples at ages L + 2 and L + 1 ([`interpolate`]'s `u`).
+    frac_u: Option<f64>,
     spacing: usize,
     stride: usize,
     /// Updates run when `(seen + phase) % stride == 0`: the stage gives its per-axis filters
@@ -141,13 +148,20 @@ impl Awf {
         let reference = Reference::new(rate_hz)?;
         let href = reference.impulse_response(rate_hz, cfg.tail_energy);
         let l = href.len() / 2;
-        let h = (horizon_s * rate_hz).round() as usize;
+        let hs = horizon_s * rate_hz;
+        let (lead, frac_u) = if (hs - hs.round()).abs() < 1e-9 {
+            (hs.round() as usize, None)
+        } else {
+            let c = hs.ceil();
+            (c as usize + 1, Some(1.0 - (c - hs)))
+        };
         let spacing = (cfg.tap_spacing_s * rate_hz).round().max(1.0) as usize;
         // Update about as often as the taps are spaced: more often adds nothing new.
         let stride = spacing;
         let per = cfg.taps - 1;
         let n = c * per;
-        let len = (per * spacing + l + h).max(2 * l + h) + 1;
+        // The interpolation's oldest node is the reference at age L + 3.
+        let len = (per * spacing + l + lead).max(2 * l + lead.max(3)) + 1;
         let p0 = 1.0 / (cfg.reg_m * cfg.reg_m);
         let mut p = vec![0.0; n * n];
         for i in 0..n {
@@ -163,7 +177,8 @@ impl Awf {
             offset: None,
             href,
             l,
-            h,
+            lead,
+            frac_u,
             spacing,
             stride,
             phase: 0,
@@ -217,7 +232,7 @@ impl Awf {
     }
 
     fn train(&mut self) {
-        let age = self.l + self.h;
+        let age = self.l + self.lead;
         self.regressor(age);
         let n = self.n;
         let mut denom = self.lambda;
@@ -232,7 +247,15 @@ impl Awf {
         let inv = 1.0 / denom;
         for ch in 0..self.buf.len() {
             let e0 = self.reference(ch, age) - dot(&self.w0[ch], &self.phi);
-            let eh = self.reference(ch, self.l) - dot(&self.wh[ch], &self.phi);
+            let ahead = match self.frac_u {
+                None => self.reference(ch, self.l),
+                Some(u) => {
+                    let l = self.l;
+                    let at = |a| self.reference(ch, a);
+                    interpolate([at(l + 3), at(l + 2), at(l + 1), at(l)], u)
+                }
+            };
+            let eh = ahead - dot(&self.wh[ch], &self.phi);
             for i in 0..n {
                 let g = self.pphi[i] * inv;
                 self.w0[ch][i] += g * e0;

@@ -5,8 +5,11 @@
 //! are tracked by LMS; they differ in where the frequencies come from: FLC — one known
 //! frequency and its harmonics; WFLC — one frequency, itself adapted by a second LMS; BMFLC — a
 //! fixed grid over the band. The estimate of a Fourier series has no phase lag at its own
-//! frequencies ([NTU]'s "zero-phase notch"), and the series extrapolates in time by rotating
-//! each term, which is the prediction over the actuation latency.
+//! frequencies ([NTU]'s "zero-phase notch"). The prediction over the actuation latency
+//! extrapolates the estimate as a sinusoid at the filter's frequency (from its last two
+//! values), as the band-pass filters do: rotating each term's LMS coefficients instead scored
+//! below reusing the unpredicted estimate on the shared tremor recordings (`steadytip bench
+//! tremor`), and the sinusoid scored above both, there and on the simulator.
 //!
 //! Adaptation gains are given as time constants in seconds so that one configuration behaves the
 //! same at 250 Hz and at 2 kHz: with regressors `sin`, `cos` (mean square ½ each) the LMS
@@ -96,18 +99,6 @@ impl Harmonics {
         (post, e)
     }
 
-    /// The series at phase θ + r·δ for each harmonic (δ = ω·h).
-    fn at_shift(&self, sc: &[(f64, f64)], rot: &[(f64, f64)]) -> f64 {
-        sc.iter()
-            .zip(rot)
-            .enumerate()
-            .map(|(r, ((si, co), (sd, cd)))| {
-                let (s2, c2) = (si * cd + co * sd, co * cd - si * sd);
-                self.w[2 * r] * s2 + self.w[2 * r + 1] * c2
-            })
-            .sum()
-    }
-
     fn amp2(&self) -> f64 {
         self.w.iter().map(|v| v * v).sum()
     }
@@ -119,9 +110,12 @@ pub struct Flc {
     hp: HighPass,
     rotors: Vec<Rotor>,
     h: Harmonics,
-    /// (sin, cos) of r·ω·horizon per harmonic.
-    rot: Vec<(f64, f64)>,
     freq_hz: f64,
+    /// The frequency, rad/sample, and the horizon, samples: the prediction's.
+    w: f64,
+    horizon_samples: f64,
+    /// The previous estimate.
+    prev: f64,
     amp: AmpTracker,
     sc: Vec<(f64, f64)>,
 }
@@ -141,10 +135,10 @@ impl Flc {
             hp: pre.build(rate_hz)?,
             rotors: (1..=m).map(|r| Rotor::new(r as f64 * w)).collect(),
             h: Harmonics::new(m, lms_mu(cfg.adapt_s, rate_hz, m)),
-            rot: (1..=m)
-                .map(|r| (r as f64 * 2.0 * PI * cfg.freq_hz * horizon_s).sin_cos())
-                .collect(),
             freq_hz: cfg.freq_hz,
+            w,
+            horizon_samples: horizon_s * rate_hz,
+            prev: 0.0,
             amp: AmpTracker::new(amp_window_s, rate_hz),
             sc: vec![(0.0, 1.0); m],
         })
@@ -157,9 +151,11 @@ impl Flc {
             *sc = (r.s, r.c);
         }
         let (y, _) = self.h.step(s, &self.sc);
+        let pred = extrapolate_sinusoid(y, self.prev, self.w, self.horizon_samples);
+        self.prev = y;
         AxisEstimate {
             tremor: y,
-            pred: self.h.at_shift(&self.sc, &self.rot),
+            pred,
             freq_hz: self.freq_hz,
             amp: self.amp.step(y),
         }
@@ -264,9 +260,10 @@ pub struct Wflc {
     min_amp2: f64,
     rate_hz: f64,
     horizon_samples: f64,
+    /// The previous estimate.
+    prev: f64,
     amp: AmpTracker,
     sc: Vec<(f64, f64)>,
-    rot: Vec<(f64, f64)>,
 }
 
 impl Wflc {
@@ -301,9 +298,9 @@ impl Wflc {
             min_amp2: cfg.min_amp * cfg.min_amp,
             rate_hz,
             horizon_samples: horizon_s * rate_hz,
+            prev: 0.0,
             amp: AmpTracker::new(amp_window_s, rate_hz),
             sc: vec![(0.0, 1.0); m],
-            rot: vec![(0.0, 1.0); m],
         })
     }
 
@@ -348,17 +345,12 @@ impl Wflc {
             let dw = (self.gain * e * dy_dth / a2).clamp(-self.max_dw, self.max_dw);
             self.w = (self.w + dw).clamp(self.w_lo, self.w_hi);
         }
-        let h = self.horizon_samples;
-        for (r, rot) in self.rot.iter_mut().enumerate() {
-            *rot = ((r + 1) as f64 * self.w * h).sin_cos();
-        }
-        let (tremor, pred) = match &mut self.flc {
-            Some(f) => {
-                let (y2, _) = f.step(s, &self.sc);
-                (y2, f.at_shift(&self.sc, &self.rot))
-            }
-            None => (y, self.h.at_shift(&self.sc, &self.rot)),
+        let tremor = match &mut self.flc {
+            Some(f) => f.step(s, &self.sc).0,
+            None => y,
         };
+        let pred = self.extrapolate(tremor, self.prev);
+        self.prev = tremor;
         AxisEstimate {
             tremor,
             pred,
@@ -423,9 +415,11 @@ pub struct Bmflc {
     /// `[a_i, b_i]` per grid frequency.
     w: Vec<f64>,
     mu: f64,
-    /// (sin, cos) of ω_i · horizon.
-    rot: Vec<(f64, f64)>,
     freqs_hz: Vec<f64>,
+    rate_hz: f64,
+    horizon_samples: f64,
+    /// The previous estimate.
+    prev: f64,
     amp: AmpTracker,
 }
 
@@ -450,11 +444,10 @@ impl Bmflc {
                 .collect(),
             w: vec![0.0; 2 * n],
             mu: lms_mu(cfg.adapt_s, rate_hz, n),
-            rot: freqs_hz
-                .iter()
-                .map(|f| (2.0 * PI * f * horizon_s).sin_cos())
-                .collect(),
             freqs_hz,
+            rate_hz,
+            horizon_samples: horizon_s * rate_hz,
+            prev: 0.0,
             amp: AmpTracker::new(amp_window_s, rate_hz),
         })
     }
@@ -467,7 +460,7 @@ impl Bmflc {
             y += self.w[2 * i] * r.s + self.w[2 * i + 1] * r.c;
         }
         let g = 2.0 * self.mu * (s - y);
-        let (mut post, mut pred) = (0.0, 0.0);
+        let mut post = 0.0;
         // Dominant frequency: the grid frequency weighted by the power of its coefficients.
         let (mut pw, mut pwf) = (0.0, 0.0);
         for (i, r) in self.rotors.iter().enumerate() {
@@ -475,8 +468,6 @@ impl Bmflc {
             self.w[2 * i] = a;
             self.w[2 * i + 1] = b;
             post += a * r.s + b * r.c;
-            let (sd, cd) = self.rot[i];
-            pred += a * (r.s * cd + r.c * sd) + b * (r.c * cd - r.s * sd);
             let p = a * a + b * b;
             pw += p;
             pwf += p * self.freqs_hz[i];
@@ -486,6 +477,13 @@ impl Bmflc {
         } else {
             self.freqs_hz[self.freqs_hz.len() / 2]
         };
+        let pred = extrapolate_sinusoid(
+            post,
+            self.prev,
+            2.0 * PI * freq_hz / self.rate_hz,
+            self.horizon_samples,
+        );
+        self.prev = post;
         AxisEstimate {
             tremor: post,
             pred,

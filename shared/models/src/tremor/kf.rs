@@ -12,6 +12,12 @@
 //! one O(n) prediction and update — a few hundred flops rather than the O(n³) of a full
 //! covariance update. All noise parameters are continuous-time intensities, so one
 //! configuration gives the same filter at 250 Hz and 2 kHz.
+//!
+//! Its prediction is its estimate: the resonators rotated over the horizon scored below
+//! reusing the estimate on the shared tremor recordings and no better on the simulator
+//! (`steadytip bench tremor`): on the recordings the estimate already leads the zero-phase
+//! reference (by 1.8 ms, the bench's `delay_ms`). A sinusoidal extrapolation of it loses on the
+//! simulator.
 
 use super::common::{AmpTracker, AxisEstimate};
 use crate::error::{path, positive, ModelError};
@@ -91,8 +97,6 @@ pub struct ResonatorKf {
     gain: Vec<f64>,
     /// Per resonator: damped rotation (ρ cos ωT, ρ sin ωT).
     rot: Vec<(f64, f64)>,
-    /// Per resonator: rotation over the prediction horizon.
-    rot_h: Vec<(f64, f64)>,
     dt: f64,
     freqs_hz: Vec<f64>,
     offset: Option<f64>,
@@ -100,12 +104,7 @@ pub struct ResonatorKf {
 }
 
 impl ResonatorKf {
-    pub fn new(
-        cfg: &KfConfig,
-        rate_hz: f64,
-        horizon_s: f64,
-        amp_window_s: f64,
-    ) -> Result<Self, ModelError> {
+    pub fn new(cfg: &KfConfig, rate_hz: f64, amp_window_s: f64) -> Result<Self, ModelError> {
         cfg.validate_in("kf", rate_hz)?;
         let dt = 1.0 / rate_hz;
         let freqs_hz = cfg.freqs_hz();
@@ -116,14 +115,6 @@ impl ResonatorKf {
             .map(|f| {
                 let (s, c) = (2.0 * PI * f * dt).sin_cos();
                 (rho * c, rho * s)
-            })
-            .collect();
-        let rho_h = (-cfg.damping_per_s * horizon_s).exp();
-        let rot_h = freqs_hz
-            .iter()
-            .map(|f| {
-                let (s, c) = (2.0 * PI * f * horizon_s).sin_cos();
-                (rho_h * c, rho_h * s)
             })
             .collect();
         // Transition, process noise and measurement model.
@@ -162,7 +153,6 @@ impl ResonatorKf {
             x: vec![0.0; n],
             gain,
             rot,
-            rot_h,
             dt,
             freqs_hz,
             offset: None,
@@ -188,20 +178,19 @@ impl ResonatorKf {
         for (x, k) in self.x.iter_mut().zip(&self.gain) {
             *x += k * e;
         }
-        let (mut tremor, mut pred) = (0.0, 0.0);
+        let mut tremor = 0.0;
         let (mut pw, mut pwf) = (0.0, 0.0);
-        for (i, (c, s)) in self.rot_h.iter().enumerate() {
+        for i in 0..self.freqs_hz.len() {
             let j = 2 + 2 * i;
             let (a, b) = (self.x[j], self.x[j + 1]);
             tremor += a;
-            pred += c * a - s * b;
             let p = a * a + b * b;
             pw += p;
             pwf += p * self.freqs_hz[i];
         }
         AxisEstimate {
             tremor,
-            pred,
+            pred: tremor,
             freq_hz: if pw > 0.0 {
                 pwf / pw
             } else {

@@ -242,7 +242,7 @@ impl AxisFilter {
                 )
             }
             FilterKind::Bmflc => AxisFilter::Bmflc(Bmflc::new(&cfg.bmflc, r, hp, h, aw)?),
-            FilterKind::Kf => AxisFilter::Kf(ResonatorKf::new(&cfg.kf, r, h, aw)?),
+            FilterKind::Kf => AxisFilter::Kf(ResonatorKf::new(&cfg.kf, r, aw)?),
             FilterKind::Bandpass => AxisFilter::Bandpass(BandPass::new(&cfg.bandpass, r, h, aw)?),
             FilterKind::Apcbp => AxisFilter::Apcbp(Box::new(Apcbp::new(&cfg.apcbp, r, hp, h, aw)?)),
             FilterKind::Awf => AxisFilter::Awf(Awf::new(&cfg.awf, 1, r, h, aw)?),

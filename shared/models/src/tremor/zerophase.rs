@@ -294,6 +294,16 @@ impl Reference {
     }
 }
 
+/// The cubic (4-point Lagrange) interpolation of samples `y` at times −1, 0, 1, 2 at time
+/// `u` ∈ [0, 1]: the reference between two of its samples. Its error on a sinusoid of θ rad
+/// per sample is at most 0.0234·θ⁴ of the amplitude (at u = ½) — 0.06 % for the reference
+/// band's 16 Hz edge at 250 Hz — and it is exact at u = 0 and u = 1.
+pub fn interpolate(y: [f64; 4], u: f64) -> f64 {
+    let (a, b, c) = (u + 1.0, u - 1.0, u - 2.0);
+    -u * b * c / 6.0 * y[0] + a * b * c / 2.0 * y[1] - a * u * c / 2.0 * y[2]
+        + a * u * b / 6.0 * y[3]
+}
+
 /// `100 · (1 − RMS(ref − est) / RMS(ref))` over samples `from..`; `None` when that range is
 /// empty or the reference is zero there.
 pub fn removed_pct(reference: &[f64], estimate: &[f64], from: usize) -> Option<f64> {
@@ -312,6 +322,29 @@ pub fn removed_pct(reference: &[f64], estimate: &[f64], from: usize) -> Option<f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn interpolation_is_exact_on_cubics_and_within_its_bound_on_the_band_edge() {
+        let cubic = |t: f64| 0.3 - 1.2 * t + 0.7 * t * t - 0.25 * t * t * t;
+        let nodes = [-1.0, 0.0, 1.0, 2.0].map(cubic);
+        for u in [0.0, 0.25, 0.5, 0.9, 1.0] {
+            assert!((interpolate(nodes, u) - cubic(u)).abs() < 1e-12, "{u}");
+        }
+        let th = 2.0 * PI * 16.0 / 250.0;
+        let mut worst = 0.0f64;
+        for k in 0..100 {
+            let ph = k as f64 * 0.0628;
+            let y = [-1.0, 0.0, 1.0, 2.0].map(|t: f64| (th * t + ph).sin());
+            for u in [0.1, 0.3, 0.5, 0.7] {
+                worst = worst.max((interpolate(y, u) - (th * u + ph).sin()).abs());
+            }
+        }
+        assert!(worst <= 0.0234 * th.powi(4) * 1.01, "{worst}");
+        assert!(
+            worst > 0.0234 * th.powi(4) * 0.5,
+            "{worst}: the bound is not tight"
+        );
+    }
 
     fn gain(tf: &Tf, f_hz: f64, rate_hz: f64) -> C {
         let z1 = C::from_polar(1.0, -2.0 * PI * f_hz / rate_hz);

@@ -4,8 +4,8 @@
 //! A row states the document's set-up, what is scored, the published figure and its unit,
 //! which way is better, ours from this run, and the simulator defaults the figure depends on
 //! with where each came from (a datasheet, a document's parameter, a measured recording — never
-//! the figure being reproduced). Where ours is not `better`, the row's `note` gives the measured
-//! reason. The closed-loop rows are lockstep in-process runs (as `bench control`), under the
+//! the figure being reproduced). The row's `note` gives the figures measured behind ours: where
+//! ours is not `better`, the reason. The closed-loop rows are lockstep in-process runs (as `bench control`), under the
 //! shipped run config (the tracker instrument) or `--imu-config` (the IMU-only instrument),
 //! each with the model files its config names.
 
@@ -17,8 +17,10 @@ use indicatif::ProgressBar;
 use serde::Serialize;
 use std::cell::{OnceCell, RefCell};
 use std::collections::HashMap;
+use std::f64::consts::TAU;
 use std::path::PathBuf;
 use steadytip_models::tremor::FilterKind;
+use steadytip_models::TremorConfig;
 use steadytip_models::{ControllerKind, ModelFiles, PipelineConfig};
 use steadytip_sim::SimConfig;
 
@@ -67,9 +69,8 @@ pub struct ExperimentRow {
     pub ours: f64,
     /// Ours at least as good as published, in the experiment's own sense.
     pub better: bool,
-    /// Why ours is not better, from figures measured in this run.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub note: Option<String>,
+    /// The figures measured in this run behind ours; when not better, the reason.
+    pub note: String,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -86,6 +87,8 @@ const STACK_MODEL: &str = "the inverse's hysteresis model: the run config's file
 const IMU_NOISE: &str = "sim.imu.noise: 22.1 mm/s² white per sample ([NTU]: ADXL-203 σ_A); sim.imu.accel_pos_body_m of `--imu-config` (config/itrem.toml: levers 82.9 / 20.3 mm, the geometry [NTU]'s angular-resolution table implies)";
 const M2S2_DIR: &str = "../shared/data/tremor-m2s2";
 const M2S2: &str = "../shared/data/tremor-m2s2: real tool-tip recordings of surgeons' pointing and tracing on NTU's M2S2 (250 Hz), not written here";
+const KINEMATICS: &str = "sim.manipulator geometry: three legs 120° apart, the tilt-and-heave mechanism with its closed-form inverse ([NTU]'s 3-DOF parallel manipulator: 12.5 µm stroke, 9.4× amplification, workspace ⌀650 µm)";
+const VIDEO: &str = "the filmed target's position per frame rounded to whole pixels (the camcorder's pixel grid; [NTU] states no other measurement noise); its amplitude from [NTU]'s raw-footage 2.61 px RMS, which is the set-up, not the figure reproduced";
 const STACK: &str = "sim.manipulator: rate-dependent hysteresis, creep, 120 Hz resonance, delay (a PICMA-class stack, [NTU]'s stroke)";
 
 pub const EXPERIMENTS: &[Experiment] = &[
@@ -156,6 +159,28 @@ pub const EXPERIMENTS: &[Experiment] = &[
         measure: micron_hand_tremor,
     },
     Experiment {
+        name: "micron-hand-tremor-range",
+        document: "NTU",
+        setup: "as micron-hand-tremor",
+        scored: "reduction of the tip error's total range (max − min along each axis, mean over the axes) against the uncompensated tip, %",
+        unit: "%",
+        published: 52.0,
+        lower_is_better: false,
+        depends_on: &[HAND, TRACKER_NOISE, STACK_MODEL],
+        measure: micron_hand_tremor_range,
+    },
+    Experiment {
+        name: "ntu-apcbp-2hz-video",
+        document: "NTU",
+        setup: "a motion generator oscillating at 2.0 Hz, filmed at 25 fps; the adaptive phase-compensating band-pass (one elliptic 2nd-order low-pass/high-pass pair, designed every frame at its WFLC's frequency) estimates the motion from the frames up to the current one, and the estimate is subtracted ([NTU]'s post-processing that simulates real-time compensation). The filter's defaults are time-scaled by 10 Hz / 2 Hz (band, corners, time constants), so it sees the 2 Hz motion as it sees a 10 Hz tremor; scored after the span's warm-up",
+        scored: "reduction of the target's RMS motion, compensated against raw footage, %",
+        unit: "%",
+        published: 75.0,
+        lower_is_better: false,
+        depends_on: &[VIDEO],
+        measure: ntu_apcbp_2hz_video,
+    },
+    Experiment {
         name: "ntu-wflc-hold",
         document: "NTU",
         setup: "1-DOF motion cancelling with the WFLC as the tremor filter; here the IMU-only instrument (`--imu-config`) with `tremor.filter = \"wflc\"` on the simulated hand holding still",
@@ -198,6 +223,17 @@ pub const EXPERIMENTS: &[Experiment] = &[
         lower_is_better: true,
         depends_on: &[STACK, M2S2],
         measure: ntu_tracking_real_tremor,
+    },
+    Experiment {
+        name: "ntu-circle-3dof",
+        document: "NTU",
+        setup: "the manipulator alone (no hand) driving its tip open loop along a planar circle of ⌀200 µm at 1 Hz (radius faded in over 0.5 s): the closed-form inverse kinematics to three stack extensions, each through its stack's rate-dependent PI inverse identified open loop (`bench hysteresis`)",
+        scored: "3-D tip tracking RMSE after the 1 s settle, µm (Manipulator 3D Tracking Result)",
+        unit: "µm",
+        published: 12.1,
+        lower_is_better: true,
+        depends_on: &[STACK, KINEMATICS],
+        measure: ntu_circle_3dof,
     },
 ];
 
@@ -356,6 +392,93 @@ fn micron_hand_tremor(r: &Runner) -> Measured {
     ))
 }
 
+fn micron_hand_tremor_range(r: &Runner) -> Measured {
+    let p = r.tracker("hold", ControllerKind::Predictive)?;
+    let none = r.tracker("hold", ControllerKind::None)?;
+    Ok((
+        100.0 * (1.0 - p.range_um / none.range_um),
+        format!(
+            "range uncompensated {:.1} µm, predictive {:.1} µm (mean over the axes)",
+            none.range_um, p.range_um
+        ),
+    ))
+}
+
+/// The 2 Hz motion, its frame rate, and the tremor defaults' frequency over it.
+const VIDEO_MOTION_HZ: f64 = 2.0;
+const VIDEO_FPS: f64 = 25.0;
+const VIDEO_RAW_RMS_PX: f64 = 2.61;
+
+fn ntu_apcbp_2hz_video(r: &Runner) -> Measured {
+    let d = TremorConfig::default();
+    // Time-scale the defaults: everything in Hz by 1/k, in s by k, in Hz/s by 1/k².
+    let k = d.apcbp.wflc.init_freq_hz / VIDEO_MOTION_HZ;
+    let mut cfg = TremorConfig {
+        rate_hz: VIDEO_FPS,
+        filter: FilterKind::Apcbp,
+        latency_ms: 0.0,
+        cutoff_hz: d.cutoff_hz / k,
+        prefilter_band_hz: d.prefilter_band_hz.iter().map(|f| f / k).collect(),
+        amp_window_s: d.amp_window_s * k,
+        warmup_s: 0.0,
+        // Pixels, not metres: the filters are linear; only these guards have a scale.
+        max_tremor_m: f64::MAX,
+        max_step_m: f64::MAX,
+        ..d
+    };
+    let w = &mut cfg.apcbp.wflc;
+    w.band_hz = w.band_hz.map(|f| f / k);
+    w.init_freq_hz /= k;
+    w.adapt_s *= k;
+    w.freq_gain_hz_per_s /= k * k;
+    w.max_slew_hz_per_s /= k * k;
+    w.min_amp = 0.0;
+    let mut bank = steadytip_models::TremorBank::new(&cfg).map_err(|e| e.to_string())?;
+    let amp_px = VIDEO_RAW_RMS_PX * 2f64.sqrt();
+    // Where the pixel grid falls on the target and the generator's phase: from the seed.
+    let seed = r.args.span.seed as f64;
+    let (grid_px, phase) = ((seed * 0.618_034).fract(), (seed * 0.414_214).fract() * TAU);
+    let n = (r.args.span.duration * VIDEO_FPS).round() as usize;
+    let from = (r.args.span.warmup * VIDEO_FPS).round() as usize;
+    let (mut raw, mut comp) = (vec![], vec![]);
+    for i in 0..n {
+        let t = i as f64 / VIDEO_FPS;
+        let x = (amp_px * (TAU * VIDEO_MOTION_HZ * t + phase).sin() + grid_px).round();
+        let est = bank.step([x, 0.0, 0.0])[0].tremor;
+        if i >= from {
+            raw.push(x);
+            comp.push(x - est);
+        }
+    }
+    let rms = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+    };
+    let (raw_px, comp_px) = (rms(&raw), rms(&comp));
+    if raw.is_empty() || raw_px == 0.0 {
+        return Err("no frames after the warm-up".into());
+    }
+    Ok((
+        100.0 * (1.0 - comp_px / raw_px),
+        format!(
+            "raw {raw_px:.2} px, compensated {comp_px:.2} px RMS ([NTU]: 2.61 → 0.66 px) over {} frames",
+            raw.len()
+        ),
+    ))
+}
+
+fn ntu_circle_3dof(r: &Runner) -> Measured {
+    let c = hysteresis::circle(&hysteresis_args(r.args.span.seed)?, 200.0, 1.0)
+        .map_err(|e| e.to_string())?;
+    Ok((
+        c.rmse_um,
+        format!(
+            "rate-dependent inverse {:.2} µm RMS, max {:.2} µm; the fitted linear gain's inverse {:.2} µm RMS; {} drives clipped",
+            c.rmse_um, c.max_um, c.no_model_rmse_um, c.clipped_samples
+        ),
+    ))
+}
+
 fn ntu_translation_9hz(r: &Runner) -> Measured {
     let base = imu_base(r.args)?;
     let mut sim = base.sim("hold", r.args.span.seed)?;
@@ -506,7 +629,7 @@ pub fn report(args: &ExperimentsArgs) -> Result<Report, CliError> {
                 experiment: *e,
                 ours: f64::NAN,
                 better: false,
-                note: None,
+                note: String::new(),
             });
             continue;
         }
@@ -522,7 +645,7 @@ pub fn report(args: &ExperimentsArgs) -> Result<Report, CliError> {
             experiment: *e,
             ours,
             better,
-            note: (!better).then_some(why),
+            note: why,
         });
     }
     runner.pb.finish_and_clear();
@@ -573,8 +696,8 @@ fn text(args: &ExperimentsArgs, r: &Report) -> String {
             e.unit,
             if x.better { "yes" } else { "no" }
         );
-        if let Some(n) = &x.note {
-            outln!(o, "  why: {n}");
+        if !x.better {
+            outln!(o, "  why: {}", x.note);
         }
     }
     o

@@ -210,65 +210,61 @@ fn tremor_signal(replay: &Replay, n: usize, centre_um: f64, pp_um: f64) -> Vec<f
     fit_to_span(&raw, centre_um, pp_um)
 }
 
-/// Tracks `desired_um` (about the rest extension) through a fresh plant with `model`'s
-/// inverse: the extension of stack 0 per sample (µm) and how many drives were clipped.
+/// Tracks `desired_um` (each stack's extension about the rest extension) through a fresh
+/// plant with `model`'s inverse on every stack: the extensions per sample (µm about rest) and
+/// how many drives were clipped.
 fn track(
     plant: &Manipulator,
     model: &HysteresisModelFile,
-    desired_um: &[f64],
+    desired_um: &[[f64; 3]],
     range_v: (f64, f64, f64),
-) -> Result<(Vec<f64>, usize), CliError> {
+) -> Result<(Vec<[f64; 3]>, usize), CliError> {
     let (min_v, max_v, neutral_v) = range_v;
     let mut plant = plant.clone();
     let rest_um = plant.rest_extension_m() * 1e6;
     let dt = 1.0 / RATE_HZ;
-    let mut inv = InverseHysteresis::new(model).map_err(|e| CliError::Failed(e.to_string()))?;
-    inv.reset(neutral_v);
+    let mut inv = Vec::with_capacity(3);
+    for _ in 0..3 {
+        let mut i = InverseHysteresis::new(model).map_err(|e| CliError::Failed(e.to_string()))?;
+        i.reset(neutral_v);
+        inv.push(i);
+    }
     // A model delay of d samples is met by asking for the target d samples ahead.
     let d = (model.delay_s * RATE_HZ).round() as usize;
     let n = desired_um.len();
     let (mut ext, mut clipped) = (Vec::with_capacity(n), 0);
     for k in 0..n {
-        let target = rest_um + desired_um[(k + d).min(n - 1)];
-        let free = inv.clone().step(target, dt);
-        let v = inv.step_clamped(target, dt, min_v, max_v);
-        clipped += usize::from(free != v);
-        if !v.is_finite() {
-            return Err(CliError::Failed(format!(
-                "{} inverse: non-finite drive at sample {k}",
-                model.model.name()
-            )));
+        let mut v = [0.0; 3];
+        for (s, inv) in inv.iter_mut().enumerate() {
+            let target = rest_um + desired_um[(k + d).min(n - 1)][s];
+            let free = inv.clone().step(target, dt);
+            v[s] = inv.step_clamped(target, dt, min_v, max_v);
+            clipped += usize::from(free != v[s]);
+            if !v[s].is_finite() {
+                return Err(CliError::Failed(format!(
+                    "{} inverse: non-finite drive at sample {k}",
+                    model.model.name()
+                )));
+            }
         }
         // The drive of sample k is written at its sample time, as in the training record.
-        plant.command_at(&[v; 3], k as f64 * period_s());
+        plant.command_at(&v, k as f64 * period_s());
         plant.advance_to(k as u64 + 1);
-        ext.push(plant.extension_m()[0] * 1e6 - rest_um);
+        ext.push(plant.extension_m().map(|e| e * 1e6 - rest_um));
     }
     Ok((ext, clipped))
 }
 
-pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
-    let bad = |what: &str| CliError::Usage(what.to_string());
-    if !(a.train_s.is_finite() && (4.0..=600.0).contains(&a.train_s)) {
-        return Err(bad(&format!("--train-s: 4..600 s (got {})", a.train_s)));
-    }
-    if !(a.test_s.is_finite() && (SETTLE_S + 1.0..=600.0).contains(&a.test_s)) {
-        return Err(bad(&format!(
-            "--test-s: {}..600 s (the first {SETTLE_S} s settles; got {})",
-            SETTLE_S + 1.0,
-            a.test_s
-        )));
-    }
-    if !(3..=40).contains(&a.operators) {
-        return Err(bad(&format!("--operators: 3..40 (got {})", a.operators)));
-    }
-    // Read before the identification, so that a bad file is refused at once.
-    let recordings: Vec<(String, Replay)> = a
-        .tremor
-        .iter()
-        .map(|f| Ok((f.display().to_string(), load_tremor(f)?)))
-        .collect::<Result<_, CliError>>()?;
-    let out_kind = ModelKind::from(a.out_model);
+/// The models `bench hysteresis` identifies (what, model, validation RMSE µm), and the
+/// plant they drive: the same simulated stacks with the drive off, and its amplifier's
+/// (min, max, neutral) volts.
+type Identified = (
+    Vec<(&'static str, HysteresisModelFile, f64)>,
+    Manipulator,
+    (f64, f64, f64),
+);
+
+fn identify(a: &HysteresisArgs) -> Result<(Identified, Vec<f64>), CliError> {
     let (drive, ext) =
         identification_record(&a.scenario, a.seed, (a.train_s * RATE_HZ).round() as u64)?;
     let mut models = vec![];
@@ -286,7 +282,6 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
         }
         models.push((what, m, val));
     }
-    // The plant: the same simulated stack, driven by the inverse instead of the multisine.
     let cfg = sim_config(&a.scenario, a.seed, &SimConfig::default())?;
     let off = DriveConfig {
         enabled: false,
@@ -295,7 +290,115 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
     let plant = Manipulator::new(&cfg.manipulator, &off, period_s())
         .map_err(|e| CliError::Usage(e.to_string()))?;
     let amp = &cfg.manipulator.amplifier;
-    let range = (amp.min_v, amp.max_v, amp.neutral_v);
+    Ok(((models, plant, (amp.min_v, amp.max_v, amp.neutral_v)), ext))
+}
+
+/// [NTU]'s "Manipulator 3D Tracking Result" on the simulated manipulator.
+#[derive(Debug, Clone, Serialize)]
+pub struct CircleTracking {
+    pub diameter_um: f64,
+    pub freq_hz: f64,
+    /// 3-D tip error RMS and max after the settle, µm, through the rate-dependent inverse.
+    pub rmse_um: f64,
+    pub max_um: f64,
+    /// The same through the fitted linear gain's inverse ("without model").
+    pub no_model_rmse_um: f64,
+    pub clipped_samples: usize,
+}
+
+/// The tip driven open loop along a planar circle of `diameter_um` at `freq_hz` (body x-y,
+/// about the neutral tip, its radius faded in from 0): each sample's tip target through the
+/// kinematics' closed-form inverse to three stack extensions, each through its stack's
+/// identified inverse; the tip is the forward kinematics of the extensions the plant reached.
+pub fn circle(
+    a: &HysteresisArgs,
+    diameter_um: f64,
+    freq_hz: f64,
+) -> Result<CircleTracking, CliError> {
+    check(a)?;
+    let ((models, plant, range), _) = identify(a)?;
+    let kin = plant.geometry().clone();
+    let n = (a.test_s * RATE_HZ).round() as usize;
+    let tip_m: Vec<[f64; 3]> = (0..n)
+        .map(|k| {
+            let t = k as f64 / RATE_HZ;
+            let fade = if t < FADE_IN_S {
+                0.5 - 0.5 * (std::f64::consts::PI * t / FADE_IN_S).cos()
+            } else {
+                1.0
+            };
+            let (s, c) = (TAU * freq_hz * t).sin_cos();
+            let r = 0.5 * diameter_um * 1e-6 * fade;
+            [r * c, r * s, 0.0]
+        })
+        .collect();
+    let desired_um: Vec<[f64; 3]> = tip_m
+        .iter()
+        .map(|d| kin.inverse(d).map(|e| e * 1e6))
+        .collect();
+    let from = (SETTLE_S * RATE_HZ) as usize;
+    let mut out = CircleTracking {
+        diameter_um,
+        freq_hz,
+        rmse_um: f64::NAN,
+        max_um: f64::NAN,
+        no_model_rmse_um: f64::NAN,
+        clipped_samples: 0,
+    };
+    for (what, m, _) in &models {
+        if *what == "rate-independent" {
+            continue;
+        }
+        let (ext, clipped) = track(&plant, m, &desired_um, range)?;
+        let err_um: Vec<f64> = ext[from..]
+            .iter()
+            .zip(&tip_m[from..])
+            .map(|(e, d)| {
+                let tip = kin.forward(&e.map(|v| v * 1e-6));
+                (0..3).map(|i| (tip[i] - d[i]).powi(2)).sum::<f64>().sqrt() * 1e6
+            })
+            .collect();
+        let rms = (err_um.iter().map(|e| e * e).sum::<f64>() / err_um.len().max(1) as f64).sqrt();
+        if *what == "none" {
+            out.no_model_rmse_um = rms;
+        } else {
+            out.rmse_um = rms;
+            out.max_um = err_um.iter().fold(0.0, |m: f64, e| m.max(*e));
+            out.clipped_samples = clipped;
+        }
+    }
+    Ok(out)
+}
+
+/// Refuses spans and operator counts outside what the bench can identify and score.
+fn check(a: &HysteresisArgs) -> Result<(), CliError> {
+    let bad = |what: &str| CliError::Usage(what.to_string());
+    if !(a.train_s.is_finite() && (4.0..=600.0).contains(&a.train_s)) {
+        return Err(bad(&format!("--train-s: 4..600 s (got {})", a.train_s)));
+    }
+    if !(a.test_s.is_finite() && (SETTLE_S + 1.0..=600.0).contains(&a.test_s)) {
+        return Err(bad(&format!(
+            "--test-s: {}..600 s (the first {SETTLE_S} s settles; got {})",
+            SETTLE_S + 1.0,
+            a.test_s
+        )));
+    }
+    if !(3..=40).contains(&a.operators) {
+        return Err(bad(&format!("--operators: 3..40 (got {})", a.operators)));
+    }
+    Ok(())
+}
+
+pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
+    check(a)?;
+    // Read before the identification, so that a bad file is refused at once.
+    let recordings: Vec<(String, Replay)> = a
+        .tremor
+        .iter()
+        .map(|f| Ok((f.display().to_string(), load_tremor(f)?)))
+        .collect::<Result<_, CliError>>()?;
+    let out_kind = ModelKind::from(a.out_model);
+    let ((models, plant, range), ext) = identify(a)?;
     let n = (a.test_s * RATE_HZ).round() as usize;
     // Centred in the range the identification record covered, 80 % of its span.
     let (lo, hi) = ext[ext.len() / 20..]
@@ -321,7 +424,9 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
         let mean = scored.iter().sum::<f64>() / scored.len().max(1) as f64;
         let max_amp_um = scored.iter().fold(0.0f64, |m, v| m.max((v - mean).abs()));
         for (what, m, val) in &models {
-            let (z, clipped) = track(&plant, m, desired, range)?;
+            let three: Vec<[f64; 3]> = desired.iter().map(|d| [*d; 3]).collect();
+            let (z, clipped) = track(&plant, m, &three, range)?;
+            let z: Vec<f64> = z.iter().map(|e| e[0]).collect();
             let s = ErrorStats::of(&z[from..], scored)
                 .ok_or_else(|| CliError::Failed("nothing scored".into()))?;
             target_pp_um = s.pp_um;

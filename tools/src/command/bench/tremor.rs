@@ -4,10 +4,11 @@
 //! reference tremor = zero-phase 2nd-order Butterworth band-pass 6–16 Hz of (x − zero-phase
 //! 2nd-order Butterworth low-pass 2 Hz of x); the estimate at sample k uses the recording up to
 //! and including k; % removed = 100·(1 − RMS(ref − est)/RMS(ref)) over samples from 2 s on; mean
-//! over x, y, z per file, then over files. At latency the estimate for sample k may only use
-//! data up to k − latency: the filter's prediction made at sample k − h, with h the latency
-//! rounded up to whole samples (2 ms at 250 Hz is 1 sample = 4 ms: no sample exists 2 ms
-//! before another). Every recording is trimmed at its first step > 1 mm (data README).
+//! over x, y, z per file, then over files. At latency L the filter's prediction made at sample
+//! k (over L) is scored against the reference at k + L, interpolated between its samples when
+//! L is not a whole number of them (2 ms at 250 Hz is half a sample): the latency asked for,
+//! not one rounded to the sample grid. "Last value" scores the unpredicted estimate of k there.
+//! Every recording is trimmed at its first step > 1 mm (data README).
 //!
 //! One configuration per filter for all recordings: the defaults of `TremorConfig`, or the
 //! `[tremor]` section of `--config`; nothing is tuned per file. The causal least-squares FIR
@@ -27,7 +28,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 use steadytip_datasets::m2s2;
 use steadytip_models::tremor::common::FreqTracker;
-use steadytip_models::tremor::zerophase::{filtfilt, removed_pct, Reference};
+use steadytip_models::tremor::zerophase::{filtfilt, interpolate, removed_pct, Reference};
 use steadytip_models::{FilterKind, TremorBank, TremorConfig};
 use steadytip_sim::{Instrument, Scenario, SimConfig};
 
@@ -110,7 +111,8 @@ pub struct SummaryRow {
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
     pub latency_ms: f64,
-    pub horizon_samples: usize,
+    /// The latency in samples of the recordings (fractional: the reference is interpolated).
+    pub horizon_samples: f64,
     pub results: Vec<ResultRow>,
     pub details: Vec<DetailRow>,
     pub summary: Vec<SummaryRow>,
@@ -190,9 +192,41 @@ fn base_config(args: &TremorArgs) -> Result<TremorConfig, String> {
         .map_err(|e| format!("{}: [tremor]: {e}", p.display()))
 }
 
-/// Horizon in whole samples: the latency rounded up (no sample exists between two samples).
-fn horizon_samples(latency_ms: f64, rate_hz: f64) -> usize {
-    (latency_ms * 1e-3 * rate_hz - 1e-9).ceil().max(0.0) as usize
+/// `reference` at each sample + `h` samples (h ≥ 0), interpolated between its samples; as long
+/// as the reference reaches.
+fn ahead(reference: &[f64], h: f64) -> Vec<f64> {
+    let n = reference.len();
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        let t = k as f64 + h;
+        let i = (t + 1e-9).floor() as usize;
+        let u = t - i as f64;
+        if u < 1e-9 {
+            if i >= n {
+                break;
+            }
+            out.push(reference[i]);
+        } else {
+            if i + 2 >= n {
+                break;
+            }
+            // Before the reference's second sample there is no node before the interval; the
+            // scored span starts seconds later.
+            out.push(match i {
+                0 => 0.0,
+                _ => interpolate(
+                    [
+                        reference[i - 1],
+                        reference[i],
+                        reference[i + 1],
+                        reference[i + 2],
+                    ],
+                    u,
+                ),
+            });
+        }
+    }
+    out
 }
 
 /// What one filter produced on one axis.
@@ -226,14 +260,6 @@ fn run_axes(cfg: &TremorConfig, x_um: &[Vec<f64>; 3]) -> Result<(Vec<AxisRun>, f
     }
     let us = t0.elapsed().as_secs_f64() * 1e6 / (3 * n.max(1)) as f64;
     Ok((runs, us))
-}
-
-fn shifted(v: &[f64], h: usize) -> Vec<f64> {
-    let mut out = vec![0.0; v.len()];
-    if h < v.len() {
-        out[h..].copy_from_slice(&v[..v.len() - h]);
-    }
-    out
 }
 
 /// Lag (ms) at which the estimate best matches the reference: positive = the estimate is late.
@@ -278,10 +304,11 @@ struct FileScore {
     distortion_um: f64,
 }
 
+/// `refs`: the reference per axis, and the reference at the latency ahead ([`ahead`]).
 fn score_file(
     runs: &[AxisRun],
     refs: &[Vec<f64>; 3],
-    h: usize,
+    aheads: &[Vec<f64>; 3],
     from: usize,
     rate_hz: f64,
     lowpass: &steadytip_models::tremor::zerophase::Tf,
@@ -293,11 +320,11 @@ fn score_file(
         delay_ms: 0.0,
         distortion_um: 0.0,
     };
-    for (r, rf) in runs.iter().zip(refs) {
+    for ((r, rf), ra) in runs.iter().zip(refs).zip(aheads) {
         let bad = || "nothing to score after 2 s".to_string();
         s.pct += removed_pct(rf, &r.est, from).ok_or_else(bad)? / 3.0;
-        s.pct_lat += removed_pct(rf, &shifted(&r.pred, h), from).ok_or_else(bad)? / 3.0;
-        s.last_lat += removed_pct(rf, &shifted(&r.est, h), from).ok_or_else(bad)? / 3.0;
+        s.pct_lat += removed_pct(ra, &r.pred, from).ok_or_else(bad)? / 3.0;
+        s.last_lat += removed_pct(ra, &r.est, from).ok_or_else(bad)? / 3.0;
         s.delay_ms += delay_ms(&r.est, rf, from, rate_hz) / 3.0;
         let lp = filtfilt(lowpass, &r.est).ok_or_else(bad)?;
         s.distortion_um += rms(&lp[from..]) / 3.0;
@@ -308,20 +335,19 @@ fn score_file(
 type NormalEq = (DMatrix<f64>, DVector<f64>);
 
 /// Normal equations of the causal FIR anchors on one axis of one file: regressors
-/// x[k−h−j] − x[k−h] (j = 1..taps−1: offset-free, no DC gain like the reference), target
-/// ref[k], rows from 2 s.
-fn fir_normal_eq(x: &[f64], rf: &[f64], h: usize, from: usize) -> NormalEq {
+/// x[k−j] − x[k] (j = 1..taps−1: offset-free, no DC gain like the reference), target
+/// `target[k]` (the reference, or the reference ahead), rows from 2 s.
+fn fir_normal_eq(x: &[f64], target: &[f64], from: usize) -> NormalEq {
     let m = FIR_TAPS - 1;
     let mut a = DMatrix::<f64>::zeros(m, m);
     let mut b = DVector::<f64>::zeros(m);
     let mut phi = DVector::<f64>::zeros(m);
-    for k in from.max(FIR_TAPS + h)..x.len().min(rf.len()) {
-        let t = k - h;
+    for k in from.max(FIR_TAPS)..x.len().min(target.len()) {
         for j in 0..m {
-            phi[j] = x[t - j - 1] - x[t];
+            phi[j] = x[k - j - 1] - x[k];
         }
         a.syger(1.0, &phi, &phi, 1.0);
-        b.axpy(rf[k], &phi, 1.0);
+        b.axpy(target[k], &phi, 1.0);
     }
     (a, b)
 }
@@ -339,15 +365,14 @@ fn fir_solve(a: &DMatrix<f64>, b: &DVector<f64>) -> Result<DVector<f64>, String>
         .ok_or_else(|| "least-squares FIR: singular normal equations".to_string())
 }
 
-fn fir_apply(w: &DVector<f64>, x: &[f64], h: usize) -> Vec<f64> {
+fn fir_apply(w: &DVector<f64>, x: &[f64]) -> Vec<f64> {
     let m = w.len();
     (0..x.len())
         .map(|k| {
-            if k < m + 1 + h {
+            if k < m + 1 {
                 return 0.0;
             }
-            let t = k - h;
-            (0..m).map(|j| w[j] * (x[t - j - 1] - x[t])).sum()
+            (0..m).map(|j| w[j] * (x[k - j - 1] - x[k])).sum()
         })
         .collect()
 }
@@ -372,7 +397,11 @@ fn run_bench(args: &TremorArgs) -> Result<Outcome, String> {
     let reference = Reference::new(rate).map_err(|e| e.to_string())?;
     let base = base_config(args)?;
     let recs = load(args, &reference)?;
-    let h = horizon_samples(args.latency_ms, rate);
+    let h = args.latency_ms * 1e-3 * rate;
+    let aheads: Vec<[Vec<f64>; 3]> = recs
+        .iter()
+        .map(|r| std::array::from_fn(|a| ahead(&r.ref_um[a], h)))
+        .collect();
     let from = (SCORE_FROM_S * rate).round() as usize;
 
     let kinds = FilterKind::ALL;
@@ -397,15 +426,15 @@ fn run_bench(args: &TremorArgs) -> Result<Outcome, String> {
         let mut cfg = base.clone();
         cfg.rate_hz = rate;
         cfg.filter = kind;
-        cfg.latency_ms = h as f64 * 1e3 / rate;
+        cfg.latency_ms = args.latency_ms;
         cfg.validate()
             .map_err(|e| format!("filter {}: {e}", kind.name()))?;
         let mut scores = Vec::new();
         let mut us_sum = 0.0;
-        for rec in &recs {
+        for (rec, ah) in recs.iter().zip(&aheads) {
             bar.set_message(format!("{} {}", kind.name(), rec.name));
             let (runs, us) = run_axes(&cfg, &rec.x_um)?;
-            let s = score_file(&runs, &rec.ref_um, h, from, rate, &reference.lowpass)
+            let s = score_file(&runs, &rec.ref_um, ah, from, rate, &reference.lowpass)
                 .map_err(|e| format!("{}: {e}", rec.name))?;
             push_rows(
                 &mut results,
@@ -428,10 +457,14 @@ fn run_bench(args: &TremorArgs) -> Result<Outcome, String> {
     // fits each axis of each file on itself (the bound for a causal linear filter).
     let eqs: Vec<[[NormalEq; 2]; 3]> = recs
         .iter()
-        .map(|r| {
+        .zip(&aheads)
+        .map(|(r, ah)| {
             std::array::from_fn(|ax| {
-                let (x, rf) = (&r.x_um[ax], &r.ref_um[ax]);
-                [fir_normal_eq(x, rf, 0, from), fir_normal_eq(x, rf, h, from)]
+                let x = &r.x_um[ax];
+                [
+                    fir_normal_eq(x, &r.ref_um[ax], from),
+                    fir_normal_eq(x, &ah[ax], from),
+                ]
             })
         })
         .collect();
@@ -471,20 +504,21 @@ fn run_bench(args: &TremorArgs) -> Result<Outcome, String> {
                     (_, Some(l)) => l,
                     _ => &all,
                 };
-                let est = fir_apply(&w[0], x, 0);
-                // The latency fit maps data up to k − h to ref[k]: store it as the
-                // prediction made at k − h.
-                let lat = fir_apply(&w[1], x, h);
-                let mut pred = vec![0.0; x.len()];
-                pred[..x.len() - h].copy_from_slice(&lat[h..]);
                 runs.push(AxisRun {
-                    est,
-                    pred,
+                    est: fir_apply(&w[0], x),
+                    pred: fir_apply(&w[1], x),
                     freq: vec![],
                 });
             }
-            let s = score_file(&runs, &rec.ref_um, h, from, rate, &reference.lowpass)
-                .map_err(|e| format!("{}: {e}", rec.name))?;
+            let s = score_file(
+                &runs,
+                &rec.ref_um,
+                &aheads[i],
+                from,
+                rate,
+                &reference.lowpass,
+            )
+            .map_err(|e| format!("{}: {e}", rec.name))?;
             // A fitted FIR is 63 multiply-adds per sample; its cost is not a filter's cost.
             push_rows(&mut results, &mut details, &rec.name, name, &s, 0.0, None);
             scores.push(s);
@@ -520,7 +554,8 @@ fn run_bench(args: &TremorArgs) -> Result<Outcome, String> {
             }
         }
         let name = format!("sim:{}", format!("{sc:?}").to_lowercase());
-        let hs = horizon_samples(args.latency_ms, sim_rate);
+        let truth_ahead: [Vec<f64>; 3] =
+            std::array::from_fn(|a| ahead(&truth_um[a], args.latency_ms * 1e-3 * sim_rate));
         let sim_from = (SCORE_FROM_S * sim_rate).round() as usize;
         let lp = Reference::new(sim_rate).map_err(|e| e.to_string())?.lowpass;
         for (ki, kind) in kinds.iter().enumerate() {
@@ -528,7 +563,7 @@ fn run_bench(args: &TremorArgs) -> Result<Outcome, String> {
             let mut cfg = base.clone();
             cfg.rate_hz = sim_rate;
             cfg.filter = *kind;
-            cfg.latency_ms = hs as f64 * 1e3 / sim_rate;
+            cfg.latency_ms = args.latency_ms;
             let (runs, us) = run_axes(&cfg, &x_um)?;
             let mut ferr = 0.0;
             for ((x, t), r) in x_um.iter().zip(&truth_um).zip(&runs) {
@@ -537,7 +572,7 @@ fn run_bench(args: &TremorArgs) -> Result<Outcome, String> {
                 let d: Vec<f64> = (sim_from..x.len()).map(|k| r.freq[k] - tf[k]).collect();
                 ferr += rms(&d) / 3.0;
             }
-            let s = score_file(&runs, &truth_um, hs, sim_from, sim_rate, &lp)
+            let s = score_file(&runs, &truth_um, &truth_ahead, sim_from, sim_rate, &lp)
                 .map_err(|e| format!("{name}: {e}"))?;
             push_rows(
                 &mut results,
@@ -636,11 +671,15 @@ fn table(r: &Report, recs: &[Recording], rate: f64, args: &TremorArgs) -> String
     let _ = writeln!(
         o,
         "tremor bench: {} recording(s) at {rate} Hz, trimmed at the first >1 mm step, scored from {SCORE_FROM_S} s; \
-         latency {} ms -> prediction over {} sample(s) = {:.1} ms",
+         latency {} ms = {:.2} sample(s){}; kf does not predict (its prediction is its estimate)",
         recs.len(),
         args.latency_ms,
         r.horizon_samples,
-        r.horizon_samples as f64 * 1e3 / rate
+        if r.horizon_samples.fract() == 0.0 {
+            ""
+        } else {
+            ": scored against the reference interpolated between samples"
+        }
     );
     let _ = writeln!(
         o,

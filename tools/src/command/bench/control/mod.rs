@@ -97,6 +97,9 @@ pub struct Row {
     pub controller: String,
     pub rms_um: f64,
     pub max_um: f64,
+    /// Range (max − min) of the tip error along each world axis, mean over the axes, µm: the
+    /// "total range" a tremor trace is read by.
+    pub range_um: f64,
     pub reduction_vs_uncompensated_pct: Option<f64>,
     pub reduction_vs_feedback_pct: Option<f64>,
     pub attenuation_10hz_db: Option<f64>,
@@ -181,6 +184,8 @@ fn run_config(args: &ControlArgs) -> Result<RunConfig, CliError> {
 
 struct Acc {
     tip: TipError,
+    /// (min, max) of the tip error per axis, m.
+    span_m: [(f64, f64); 3],
     sat: usize,
     err_seg: [Vec<f64>; 3],
     hand_seg: [Vec<f64>; 3],
@@ -193,6 +198,7 @@ impl Acc {
     fn new() -> Self {
         Self {
             tip: TipError::default(),
+            span_m: [(f64::INFINITY, f64::NEG_INFINITY); 3],
             sat: 0,
             err_seg: Default::default(),
             hand_seg: Default::default(),
@@ -205,7 +211,10 @@ impl Acc {
     fn add(&mut self, t: &TruthSample, saturated: bool) {
         self.tip.add(t);
         for (a, intended) in t.intended_pos_m().into_iter().enumerate() {
-            self.err_seg[a].push(t.tip_pos_m[a] - intended);
+            let e = t.tip_pos_m[a] - intended;
+            let (lo, hi) = &mut self.span_m[a];
+            (*lo, *hi) = (lo.min(e), hi.max(e));
+            self.err_seg[a].push(e);
             self.hand_seg[a].push(t.tremor_m[a]);
         }
         self.sat += usize::from(saturated);
@@ -301,6 +310,13 @@ pub(crate) fn closed_loop(
         controller: cfg.actuation.controller.name().to_string(),
         rms_um: acc.tip.tip_rms_um().unwrap_or(0.0),
         max_um: acc.tip.max_m * 1e6,
+        range_um: acc
+            .span_m
+            .iter()
+            .map(|(lo, hi)| (hi - lo).max(0.0))
+            .sum::<f64>()
+            / 3.0
+            * 1e6,
         reduction_vs_uncompensated_pct: None,
         reduction_vs_feedback_pct: None,
         attenuation_10hz_db: atten,
