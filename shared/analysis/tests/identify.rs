@@ -132,6 +132,10 @@ fn run(seed: u64, hidden: &[&str]) -> Identification {
                 add(&mut extra, 0.02, &s);
             }
             "hysteresis" => add(&mut extra, 0.6, &play(&d.x, 0.4)),
+            "delayed-hysteresis" => {
+                base = lag(&d.x, 7);
+                add(&mut extra, 0.6, &play(&base, 0.4));
+            }
             "saturation" => {
                 let s: Vec<f64> = d.x.iter().map(|v| (v - 0.5).max(0.0)).collect();
                 add(&mut extra, -0.8, &s);
@@ -272,6 +276,32 @@ fn no_false_positives() {
             id.noise_floor
         );
     }
+}
+
+/// A delay behind a hysteresis: the delay found after the hysteresis must delay the play
+/// operators too, or the hysteresis of the undelayed input leaves the delay's error in the
+/// residual. Joint, the final error is that of the same hysteresis with no delay (the play
+/// bank's own approximation of the one operator, about 2× the noise).
+#[test]
+fn a_delay_applies_to_every_term_of_its_input() {
+    let undelayed = run(5, &["hysteresis"]).rmse_final;
+    let id = run(5, &["delayed-hysteresis"]);
+    let names: Vec<&str> = id.steps.iter().map(|s| s.effect.as_str()).collect();
+    assert!(
+        names.contains(&"hysteresis") && names.contains(&"delay"),
+        "{names:?}"
+    );
+    let d = id.steps.iter().find(|s| s.effect == "delay").unwrap();
+    assert!(
+        matches!(d.params.get("lag_samples"), Some(steadytip_analysis::identify::Param::Num(v)) if *v == 7.0),
+        "{:?}",
+        d.params
+    );
+    assert!(
+        id.rmse_final <= 1.1 * undelayed,
+        "final {} against {undelayed} undelayed: {names:?}",
+        id.rmse_final
+    );
 }
 
 #[test]

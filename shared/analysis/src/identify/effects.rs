@@ -59,8 +59,8 @@ pub struct Col {
     pub data: Vec<f64>,
 }
 
-/// A candidate: columns to add, optionally one base column replaced (a pure delay replaces
-/// the input by its lagged copy, adding no parameter).
+/// A candidate: columns to add, and model columns replaced (a pure delay replaces the input
+/// and every term derived from it by their lagged copies, adding no parameter).
 #[derive(Debug, Clone)]
 pub struct Candidate {
     pub kind: EffectKind,
@@ -68,7 +68,7 @@ pub struct Candidate {
     pub key: String,
     pub source: String,
     pub add: Vec<Col>,
-    pub replace: Option<(usize, Col)>,
+    pub replace: Vec<(usize, Col)>,
     pub params: BTreeMap<String, Param>,
 }
 
@@ -81,7 +81,7 @@ impl Candidate {
             key: format!("{}:{source}", kind.name()),
             source: source.into(),
             add,
-            replace: None,
+            replace: vec![],
             params,
         }
     }
@@ -97,7 +97,7 @@ pub struct Context<'a> {
     pub t_s: &'a [f64],
 }
 
-fn lag(x: &[f64], d: usize) -> Vec<f64> {
+pub fn lag(x: &[f64], d: usize) -> Vec<f64> {
     let n = x.len();
     (0..n)
         .map(|i| if i >= d { x[i - d] } else { x[0] })
@@ -145,9 +145,7 @@ pub fn delay(
     partial: &[f64],
 ) -> Option<Candidate> {
     let nt = ctx.n_train;
-    let max = ((0.05 * ctx.rate_hz).round() as usize)
-        .clamp(10, 200)
-        .min(nt / 10);
+    let max = max_lag(ctx);
     let mx = mean(&x[..nt]);
     let xc: Vec<f64> = x[..nt].iter().map(|v| v - mx).collect();
     let pm = mean(&partial[..nt]);
@@ -174,19 +172,62 @@ pub fn delay(
     if sb.abs() <= s0.abs() {
         return None;
     }
+    Some(delayed(
+        ctx,
+        name,
+        best,
+        vec![(idx, lagged_input(name, x, best))],
+    ))
+}
+
+/// The longest delay tried: 50 ms, 10–200 samples, at most a tenth of the training segment.
+pub fn max_lag(ctx: &Context) -> usize {
+    ((0.05 * ctx.rate_hz).round() as usize)
+        .clamp(10, 200)
+        .min(ctx.n_train / 10)
+}
+
+/// Input `x` lagged by `d` samples, as a model column.
+pub fn lagged_input(name: &str, x: &[f64], d: usize) -> Col {
+    Col {
+        name: format!("{name}(t-{d})"),
+        data: lag(x, d),
+    }
+}
+
+/// The delay candidate of `lag` samples that replaces the columns `replace`.
+pub fn delayed(ctx: &Context, name: &str, lag: usize, replace: Vec<(usize, Col)>) -> Candidate {
     let mut c = Candidate::new(EffectKind::Delay, name, vec![]);
-    c.replace = Some((
-        idx,
-        Col {
-            name: format!("{name}(t-{best})"),
-            data: lag(x, best),
-        },
-    ));
+    c.replace = replace;
     c.params
-        .insert("lag_samples".into(), Param::Num(best as f64));
+        .insert("lag_samples".into(), Param::Num(lag as f64));
     c.params
-        .insert("delay_s".into(), Param::Num(best as f64 / ctx.rate_hz));
-    Some(c)
+        .insert("delay_s".into(), Param::Num(lag as f64 / ctx.rate_hz));
+    c
+}
+
+/// The kinds whose columns derive from one input (a delay of the input applies to them).
+pub const DERIVED: [EffectKind; 6] = [
+    EffectKind::Rate,
+    EffectKind::Hysteresis,
+    EffectKind::Saturation,
+    EffectKind::Creep,
+    EffectKind::Harmonic,
+    EffectKind::Dynamics,
+];
+
+/// `kind`'s columns generated again from `x` (its input, delayed): `None` for the kinds that
+/// do not derive from an input.
+pub fn regenerate(kind: EffectKind, ctx: &Context, name: &str, x: &[f64]) -> Option<Candidate> {
+    match kind {
+        EffectKind::Rate => Some(rate(ctx, name, x)),
+        EffectKind::Hysteresis => Some(hysteresis(ctx, name, x)),
+        EffectKind::Saturation => Some(saturation(name, x, &sorted_train(ctx, x))),
+        EffectKind::Creep => creep(ctx, name, x),
+        EffectKind::Harmonic => Some(harmonic(ctx, name, x)),
+        EffectKind::Dynamics => Some(dynamics(name, x)),
+        _ => None,
+    }
 }
 
 pub fn rate(ctx: &Context, name: &str, x: &[f64]) -> Candidate {

@@ -11,7 +11,9 @@
 //!    with the ±1.96/√N band and Ljung–Box test (25 lags), cross-correlation with every input,
 //!    noise floor (from differencing: `min_k std(Δᵏ r)/√C(2k,k)`, k = 1..3, which removes
 //!    smooth structure and keeps white noise).
-//! 4. Candidates ([`effects`]): for every input a pure delay (replaces the input by its lag),
+//! 4. Candidates ([`effects`]): for every input a pure delay (replaces the input by its lag;
+//!    once terms derive from the input, it replaces them all by their delayed copies, the lag
+//!    chosen by the joint fit's train SSE),
 //!    input rate, hysteresis (play-operator bank), asymmetric saturation (dead-zone bank),
 //!    creep (bank of first-order lags), higher harmonics (x², x³), unmodelled dynamics
 //!    (lags 1..10); globally drift (t, t²), a periodic disturbance at the residual's largest
@@ -209,6 +211,7 @@ fn residual(cols: &[Col], coef: &[f64], y: &[f64], from: usize) -> Vec<f64> {
 
 struct Score {
     sse_val: f64,
+    sse_train: f64,
     p_value: f64,
     f_p: f64,
 }
@@ -289,9 +292,13 @@ fn describe(c: &Candidate, coefs: &[(String, f64)], rate_hz: f64) -> String {
     let s = &c.source;
     match c.kind {
         EffectKind::Delay => format!(
-            "pure time delay: the output follows `{s}` {} samples ({:.4} s) late",
+            "pure time delay: the output follows `{s}` {} samples ({:.4} s) late{}",
             num("lag_samples"),
-            num("lag_samples") / rate_hz
+            num("lag_samples") / rate_hz,
+            match c.params.get("applied_to") {
+                Some(Param::Text(t)) => format!(" (applied to its {t} terms too)"),
+                _ => String::new(),
+            }
         ),
         EffectKind::Rate => format!(
             "rate-dependent response to `{s}`: terms in d{s}/dt, |d{s}/dt| and |d{s}/dt|·{s} (coefficients {gains})"
@@ -419,7 +426,7 @@ pub fn identify(
         });
     }
     let mut fit = build_fit(cols, &y, nt);
-    let sorted_inputs: Vec<Vec<f64>> = inputs
+    let mut sorted_inputs: Vec<Vec<f64>> = inputs
         .iter()
         .map(|(_, x)| effects::sorted_train(&ctx, x))
         .collect();
@@ -434,6 +441,10 @@ pub fn identify(
     let mut used: Vec<String> = vec![];
     let scale = std(&y).max(f64::MIN_POSITIVE);
     let mut diag = initial.clone();
+    // Per input: the input as the model's terms see it (delayed once a delay is found), and the
+    // accepted terms derived from it (kind, their columns).
+    let mut cur_x: Vec<Vec<f64>> = inputs.iter().map(|(_, x)| x.clone()).collect();
+    let mut derived: Vec<Vec<(EffectKind, std::ops::Range<usize>)>> = vec![vec![]; inputs.len()];
     for step_no in 0..opts.max_steps {
         let rmse_before = rms(&fit.resid[nt..]);
         if rmse_before <= 1e-12 * scale || (diag.white && rmse_before <= 1.1 * floor) {
@@ -447,9 +458,14 @@ pub fn identify(
         let fit_ref = &fit;
         let ctx_ref = &ctx;
         for (k, (name, x)) in inputs.iter().enumerate() {
-            let (name, x) = (name.as_str(), x.as_slice());
+            let name = name.as_str();
+            let terms = derived[k].as_slice();
             if let Some(idx) = fit_ref.cols.iter().position(|c| c.name == name) {
+                let (y, x) = (y.as_slice(), x.as_slice());
                 gens.push(Box::new(move || {
+                    if !terms.is_empty() {
+                        return joint_delay(fit_ref, y, nt, opts, ctx_ref, name, idx, x, terms);
+                    }
                     let b = fit_ref.coef[idx];
                     let partial: Vec<f64> = fit_ref
                         .resid
@@ -460,7 +476,7 @@ pub fn identify(
                     effects::delay(ctx_ref, name, idx, x, &partial)
                 }));
             }
-            let sorted = sorted_inputs[k].as_slice();
+            let (sorted, x) = (sorted_inputs[k].as_slice(), cur_x[k].as_slice());
             gens.push(Box::new(move || Some(effects::rate(ctx_ref, name, x))));
             gens.push(Box::new(move || {
                 Some(effects::hysteresis(ctx_ref, name, x))
@@ -543,7 +559,7 @@ pub fn identify(
         ranking.insert(0, (cand.key.clone(), (s.sse_val / nv as f64).sqrt()));
         // Apply and refit.
         let mut cols = fit.cols.clone();
-        if let Some((idx, col)) = &cand.replace {
+        for (idx, col) in &cand.replace {
             cols[*idx] = col.clone();
         }
         let first_new = cols.len();
@@ -554,9 +570,18 @@ pub fn identify(
         fit = build_fit(cols, &y, nt);
         let rmse_after = rms(&fit.resid[nt..]);
         // The step's columns and their coefficients.
-        let mut idxs: Vec<usize> = (first_new..fit.cols.len()).collect();
-        if let Some((idx, _)) = &cand.replace {
-            idxs.insert(0, *idx);
+        let mut idxs: Vec<usize> = cand.replace.iter().map(|(i, _)| *i).collect();
+        idxs.extend(first_new..fit.cols.len());
+        // What a delay found later must be applied to, and the input later terms see.
+        if let Some(k) = inputs.iter().position(|(n, _)| *n == cand.source) {
+            if cand.kind == EffectKind::Delay {
+                if let Some(Param::Num(d)) = cand.params.get("lag_samples") {
+                    cur_x[k] = effects::lag(&inputs[k].1, *d as usize);
+                    sorted_inputs[k] = effects::sorted_train(&ctx, &cur_x[k]);
+                }
+            } else if effects::DERIVED.contains(&cand.kind) {
+                derived[k].push((cand.kind, first_new..fit.cols.len()));
+            }
         }
         let coefs: Vec<(String, f64)> = idxs
             .iter()
@@ -629,25 +654,76 @@ pub fn identify(
     })
 }
 
+/// A delay of input `x` (base column `idx`) applied to that column and to every term derived
+/// from it (`terms`: kind, columns): the lag with the least train SSE of the whole model refitted
+/// jointly — a coarse grid over 1..=max, then every lag around its best — or `None` when no lag
+/// fits train better than none. A delay the other terms absorbed (a fast creep lag, a dynamics
+/// FIR) is found this way once they are in the model, on the evidence of the joint fit.
+#[allow(clippy::too_many_arguments)]
+fn joint_delay(
+    fit: &Fit,
+    y: &[f64],
+    nt: usize,
+    opts: &Options,
+    ctx: &effects::Context,
+    name: &str,
+    idx: usize,
+    x: &[f64],
+    terms: &[(EffectKind, std::ops::Range<usize>)],
+) -> Option<Candidate> {
+    let replace_at = |d: usize| -> Option<Vec<(usize, Col)>> {
+        let base = effects::lagged_input(name, x, d);
+        let mut rep = vec![];
+        for (kind, cols) in terms {
+            let c = effects::regenerate(*kind, ctx, name, &base.data)?;
+            if c.add.len() != cols.len() {
+                return None;
+            }
+            rep.extend(cols.clone().zip(c.add));
+        }
+        rep.push((idx, base));
+        Some(rep)
+    };
+    let sse = |d: usize| {
+        let c = effects::delayed(ctx, name, d, replace_at(d)?);
+        score(fit, &c, y, nt, opts).map(|s| s.sse_train)
+    };
+    let max = effects::max_lag(ctx);
+    let step = (max / 10).max(1);
+    let least = |lags: &mut dyn Iterator<Item = usize>| {
+        lags.filter_map(|d| sse(d).map(|v| (d, v)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    };
+    let (coarse, _) = least(&mut (1..=max).step_by(step))?;
+    let (d, v) =
+        least(&mut (coarse.saturating_sub(step - 1).max(1)..=(coarse + step - 1).min(max)))?;
+    if v >= fit.sse_train {
+        return None;
+    }
+    let mut c = effects::delayed(ctx, name, d, replace_at(d)?);
+    let kinds: Vec<&str> = terms.iter().map(|(k, _)| k.name()).collect();
+    c.params
+        .insert("applied_to".into(), Param::Text(kinds.join(", ")));
+    Some(c)
+}
+
 /// Fits the current model plus a candidate on train and scores it on validation.
 fn score(fit: &Fit, c: &Candidate, y: &[f64], nt: usize, opts: &Options) -> Option<Score> {
     let n = y.len();
     let p0 = fit.cols.len();
-    // Column list: indices < p0 are the model's (one maybe replaced), then the added ones.
-    let rep = c.replace.as_ref().map(|(i, _)| *i);
+    // Column list: indices < p0 are the model's (some maybe replaced), then the added ones.
+    let replaced = |i: usize| c.replace.iter().find(|(j, _)| *j == i).map(|(_, col)| col);
     let col = |i: usize| -> &[f64] {
         if i < p0 {
-            if rep == Some(i) {
-                &c.replace.as_ref().expect("rep").1.data
-            } else {
-                &fit.cols[i].data
-            }
+            replaced(i).map_or(&fit.cols[i].data, |col| &col.data)
         } else {
             &c.add[i - p0].data
         }
     };
     let p = p0 + c.add.len();
-    let fresh_idx: Vec<usize> = (0..p).filter(|&i| i >= p0 || rep == Some(i)).collect();
+    let fresh_idx: Vec<usize> = (0..p)
+        .filter(|&i| i >= p0 || replaced(i).is_some())
+        .collect();
     let mut g = vec![vec![0.0; p]; p];
     let mut r = vec![0.0; p];
     #[allow(clippy::needless_range_loop)] // symmetric fill
@@ -724,6 +800,7 @@ fn score(fit: &Fit, c: &Candidate, y: &[f64], nt: usize, opts: &Options) -> Opti
     let p_value = (2.0 * p_sign.min(p_t)).min(1.0);
     Some(Score {
         sse_val,
+        sse_train,
         p_value,
         f_p,
     })
