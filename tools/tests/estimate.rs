@@ -230,8 +230,6 @@ fn any_delimited_file_reads_by_column_names_and_units() {
     let columns = [
         "--format",
         "columns",
-        "--delimiter",
-        "\t",
         "--time",
         "time_ms",
         "--time-unit",
@@ -271,11 +269,11 @@ fn any_delimited_file_reads_by_column_names_and_units() {
     assert_eq!(code, Some(2));
     assert!(err.contains("contradicts"), "{err}");
     let mut wrong = columns.to_vec();
-    wrong[9] = "gx_dps,gy_dps,no_such";
+    wrong[7] = "gx_dps,gy_dps,no_such";
     let (code, _, err) = estimate(&[&["--imu-csv", f][..], &wrong].concat());
     assert_eq!(code, Some(2));
     assert!(
-        err.contains("no column named") && err.contains("gz_dps"),
+        err.contains("no column \"no_such\"") && err.contains("gz_dps"),
         "{err}"
     );
 }

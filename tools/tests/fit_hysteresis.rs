@@ -96,6 +96,80 @@ fn hysteresis_models_beat_linear_on_validation() {
     assert!(val[1] < 0.3 * val[0], "pi {} vs linear {}", val[1], val[0]);
 }
 
+/// A 5 kHz record of another layout (a header with an empty index field, named columns, a
+/// time column) from the simulator's stack with a 10 ms pure delay and its hysteresis: read
+/// by column and time flags, the delay is found and the model file records the true rate.
+#[test]
+fn a_5khz_table_with_a_10ms_delay_is_read_by_its_columns() {
+    use steadytip_sim::{DriveConfig, Manipulator, ManipulatorConfig, Waveform};
+    const RATE_HZ: f64 = 5000.0;
+    let mut cfg = ManipulatorConfig::default();
+    cfg.creep.enabled = false;
+    cfg.dynamics.enabled = false;
+    cfg.delay.enabled = true;
+    cfg.delay.delay_s = 0.010;
+    let drive = DriveConfig {
+        enabled: true,
+        waveform: Waveform::Multisine,
+        seed: 3,
+        band_hz: [0.5, 8.0],
+        components: 5,
+        ..DriveConfig::default()
+    };
+    let mut m = Manipulator::new(&cfg, &drive, 1.0 / RATE_HZ).unwrap();
+    let mut text = String::from(",time_s,dac_v,stack_um\n");
+    for k in 0..(12.0 * RATE_HZ) as u64 {
+        let v = m.drive_voltages(k).unwrap()[0];
+        m.advance_to(k + 1);
+        let z = m.extension_m()[0] * 1e6;
+        text += &format!("{k},{:.7},{v:.6},{z:.6}\n", k as f64 / RATE_HZ);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("rig.csv"), dir.path().join("m.toml"));
+    std::fs::write(&data, text).unwrap();
+    let data = data.to_str().unwrap();
+    let cols = ["--input", "dac_v", "--output", "stack_um", "--model", "pi"];
+    let (code, stdout, stderr) = run(&[
+        [data].as_slice(),
+        &cols,
+        &["--time", "time_s", "--json", "--out", out.to_str().unwrap()],
+    ]
+    .concat());
+    assert_eq!(code, Some(0), "{stderr}");
+    let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let d = j["models"][0]["delay_samples"].as_f64().unwrap() / RATE_HZ;
+    eprintln!("found delay {d} s");
+    assert!((0.009..=0.012).contains(&d), "delay {d} s");
+    assert_eq!(j["models"][0]["anchor_rmse_um"], serde_json::Value::Null);
+    let loaded =
+        HysteresisModelFile::from_toml_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    // The median step of a 7-decimal time column: 5 kHz to 1e-12.
+    assert!(
+        (loaded.sample_rate_hz / RATE_HZ - 1.0).abs() < 1e-9,
+        "{}",
+        loaded.sample_rate_hz
+    );
+    assert!(
+        (loaded.delay_s - d).abs() < 1e-9,
+        "{} vs {d}",
+        loaded.delay_s
+    );
+    // A rate that contradicts the time column, a column that is not there: refused.
+    let (code, _, stderr) = run(&[
+        [data].as_slice(),
+        &cols,
+        &["--time", "time_s", "--rate", "200"],
+    ]
+    .concat());
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("contradicts"), "{stderr}");
+    let (code, _, stderr) = run(&[
+        data, "--input", "volts", "--output", "stack_um", "--rate", "5000",
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("dac_v"), "{stderr}");
+}
+
 #[test]
 fn bad_input_is_refused_without_panic() {
     let dir = tempfile::tempdir().unwrap();

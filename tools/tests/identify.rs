@@ -364,3 +364,65 @@ fn identified_actuator_model_lowers_the_tip_error() {
     );
     assert!(identified.1 < nominal.1, "{identified:?} vs {nominal:?}");
 }
+
+/// The shared real recordings, written by nobody here: the effects identify must find on the
+/// PICMA stack (measured: hysteresis removes 86 % of the linear model's 3.34 µm, the record's
+/// final error is 0.126 µm; on the test record's drive alone hysteresis then creep leave
+/// 0.290 µm), and on the unmoved MPU6050 nothing (its gyro and accelerometer are at their
+/// noise floor: a step there would be a false positive). Tolerances: 20 % on each figure.
+#[test]
+fn effects_found_on_the_shared_real_recordings() {
+    let picma = common::data_dir("piezo-picma-p885");
+    let at = |f: &str| picma.join(f).display().to_string();
+    let model = identify(&[
+        &at("Model_Vi_Do.dat"),
+        "--output",
+        "c5",
+        "--inputs",
+        "c1",
+        "--rate",
+        "200",
+    ]);
+    let found = effects(&model);
+    assert_eq!(
+        found.first().map(String::as_str),
+        Some("hysteresis"),
+        "{found:?}"
+    );
+    assert!(found.iter().any(|e| e == "creep"), "{found:?}");
+    let r0 = model["rmse_initial"].as_f64().unwrap();
+    let r1 = model["steps"][0]["rmse_after"].as_f64().unwrap();
+    assert!(r1 < (1.0 - 0.8 * 0.862) * r0, "hysteresis: {r0} -> {r1}");
+    let fin = model["rmse_final"].as_f64().unwrap();
+    assert!(fin < 1.2 * 0.126, "final {fin} um");
+
+    let test = identify(&[
+        &at("Test_Vi_Do_Di.dat"),
+        "--output",
+        "c5",
+        "--inputs",
+        "c1",
+        "--rate",
+        "200",
+        "--exclude",
+        "c2,c3,c9,c10,c11",
+    ]);
+    let found = effects(&test);
+    assert_eq!(&found[..2], ["hysteresis", "creep"], "{found:?}");
+    let after_creep = test["steps"][1]["rmse_after"].as_f64().unwrap();
+    assert!(after_creep < 1.2 * 0.290, "{after_creep} um");
+
+    let mpu = common::data_dir("imu-static-mpu6050")
+        .join("unmoved-with-x-pointing-forward-10min_mpu6050.csv.gz")
+        .display()
+        .to_string();
+    for out in ["gx_dps", "ax_g"] {
+        let j = identify(&[&mpu, "--output", out, "--rate", "99.3", "--exclude", "t_s"]);
+        assert!(effects(&j).is_empty(), "{out}: {:?}", effects(&j));
+        let (r, floor) = (
+            j["rmse_final"].as_f64().unwrap(),
+            j["noise_floor"].as_f64().unwrap(),
+        );
+        assert!(r < 1.05 * floor, "{out}: {r} against the floor {floor}");
+    }
+}

@@ -6,6 +6,7 @@
 pub mod mpu6050;
 pub mod piezo;
 pub mod repoimu;
+pub mod table;
 
 use std::path::{Path, PathBuf};
 use thiserror::Error;

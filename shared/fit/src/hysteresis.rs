@@ -36,7 +36,7 @@ pub struct FitOptions {
     pub operators: Option<usize>,
     /// Number of dead-zone segments (mpi, rdpi); `None` chooses on held-back data.
     pub deadzones: Option<usize>,
-    /// Pure delays 0 ..= this many samples are tried.
+    /// Pure delays up to this many samples are tried (see [`fit`]).
     pub max_delay_samples: usize,
     /// Samples in the first `warmup_s` only drive the states, they are not fitted: a record
     /// that starts with a voltage step begins with a settling transient no static model has.
@@ -128,12 +128,24 @@ pub fn fit(
             .map(f)
             .unwrap_or(1)
     };
-    // 1. The delay, judged with a mid-size model of the same kind.
+    // 1. The delay, judged with a mid-size model of the same kind: every delay up to ten, a
+    //    grid of ten beyond (5 kHz records have delays of 50 samples), then every delay
+    //    around the grid's best.
     let n_probe = n_fixed.unwrap_or(15).min(data.max_operators());
     let m_probe = m_fixed.unwrap_or(4);
     let from = candidates.len();
-    for d in 0..=opts.max_delay_samples.min(data.len() / 10) {
+    let max_d = opts.max_delay_samples.min(data.len() / 10);
+    let step = (max_d / 10).max(1);
+    for d in (0..=max_d).step_by(step) {
         sel(&mut candidates, n_probe, m_probe, d)?;
+    }
+    if step > 1 {
+        let coarse = pick(&candidates, |c| c.delay_samples, from);
+        for d in coarse.saturating_sub(step - 1)..=(coarse + step - 1).min(max_d) {
+            if d % step != 0 {
+                sel(&mut candidates, n_probe, m_probe, d)?;
+            }
+        }
     }
     let delay = pick(&candidates, |c| c.delay_samples, from);
     // 2. The operators, then 3. the dead-zones.

@@ -48,13 +48,11 @@ pub enum TimeUnit {
     Us,
 }
 
-/// Where `--format columns` finds each quantity. A column is named as in the header row, or
-/// by its 1-based number.
+/// Where `--format columns` finds each quantity in a delimited file of any layout (the
+/// delimiter and a header row are detected: `steadytip_datasets::table`). A column is named as
+/// in the header row, or by its 1-based number.
 #[derive(clap::Args, Debug, Clone)]
 pub struct Columns {
-    /// Field delimiter of `--format columns`.
-    #[arg(long, default_value_t = ',')]
-    pub delimiter: char,
     /// Time column; or give `--rate`.
     #[arg(long, value_name = "COL")]
     pub time: Option<String>,
@@ -109,23 +107,8 @@ fn load_columns(path: &Path, c: &Columns) -> Result<Vec<ImuSample>, CliError> {
             "--format columns needs --gyro X,Y,Z and --accel X,Y,Z".into(),
         ));
     }
-    let delimiter = u8::try_from(c.delimiter)
-        .ok()
-        .filter(u8::is_ascii)
-        .ok_or_else(|| {
-            usage(format!(
-                "--delimiter {:?}: one ASCII character",
-                c.delimiter
-            ))
-        })?;
-    let t = mpu6050::read_csv_table(path, delimiter).map_err(|e| CliError::Usage(e.to_string()))?;
-    let col = |name: &str| -> Result<&[f64], CliError> {
-        match (t.index(name), name.parse::<usize>()) {
-            (Some(j), _) => Ok(&t.columns[j]),
-            (None, Ok(k)) if (1..=t.columns.len()).contains(&k) => Ok(&t.columns[k - 1]),
-            _ => t.column(name).map_err(|e| CliError::Usage(e.to_string())),
-        }
-    };
+    let t = steadytip_datasets::table::read(path).map_err(|e| CliError::Usage(e.to_string()))?;
+    let col = |name: &str| t.column(name).map_err(|e| CliError::Usage(e.to_string()));
     let three = |names: &[String]| -> Result<[&[f64]; 3], CliError> {
         match names {
             [x, y, z] => Ok([col(x)?, col(y)?, col(z)?]),

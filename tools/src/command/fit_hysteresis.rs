@@ -13,6 +13,7 @@ use crate::CliError;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use steadytip_datasets::piezo::{self, Drive, PiezoRecord};
+use steadytip_datasets::table;
 use steadytip_fit::{fit, FitOptions};
 use steadytip_models::hysteresis::{
     simulate_from, ErrorStats, HysteresisModelFile, InverseHysteresis, ModelKind,
@@ -39,8 +40,23 @@ impl From<KindArg> for ModelKind {
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Drive/displacement record: 7-column `Model_Vi_Do.dat` (or the 11-column test file).
+    /// Drive/displacement record: the PICMA layout (7-column `Model_Vi_Do.dat` or the
+    /// 11-column test file, 200 Hz), or any delimited table with `--input` and `--output`.
     pub data: PathBuf,
+    /// Drive column (V) of a delimited table of any layout, by header name or 1-based number
+    /// (a header row is optional; see `steadytip_datasets::table`).
+    #[arg(long, requires = "output")]
+    pub input: Option<String>,
+    /// Displacement column (µm) of that table.
+    #[arg(long, requires = "input")]
+    pub output: Option<String>,
+    /// Time column (s) of that table: the sample rate is its median step.
+    #[arg(long, requires = "input")]
+    pub time: Option<String>,
+    /// Sample rate, Hz: needed for a table without `--time` (with it, they must agree within
+    /// 1 %); for the PICMA layout, instead of its 200 Hz.
+    #[arg(long)]
+    pub rate: Option<f64>,
     /// Model family to fit and write.
     #[arg(long, value_enum, default_value = "mpi")]
     pub model: KindArg,
@@ -70,9 +86,47 @@ pub struct Args {
     /// Default: at rest at the first sample's drive.
     #[arg(long)]
     pub pre_drive_v: Option<f64>,
-    /// Largest pure delay tried, in samples.
-    #[arg(long, default_value_t = 3)]
-    pub max_delay: usize,
+    /// Longest pure delay tried, s (every sample up to ten, beyond that a grid of ten and then
+    /// every sample around its best).
+    #[arg(long, default_value_t = 0.015)]
+    pub max_delay_s: f64,
+}
+
+/// The record: the table's `--input`/`--output` columns, or the PICMA layout.
+fn record(a: &Args) -> Result<PiezoRecord, CliError> {
+    let at = |e: String| cfg_err(format!("{}: {e}", a.data.display()));
+    let (Some(input), Some(output)) = (&a.input, &a.output) else {
+        let mut rec = piezo::read(&a.data).map_err(cfg_err)?;
+        if let Some(r) = a.rate {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(at(format!("--rate {r}: must be a positive number of Hz")));
+            }
+            rec.sample_rate_hz = r;
+        }
+        return Ok(rec);
+    };
+    let t = table::read(&a.data).map_err(cfg_err)?;
+    let rate = t.sample_rate_hz(a.time.as_deref(), a.rate).map_err(at)?;
+    let col = |c: &str| -> Result<Vec<f64>, CliError> {
+        let v = t.column(c).map_err(cfg_err)?;
+        match v.iter().position(|x| !x.is_finite()) {
+            Some(i) => Err(at(format!("column {c:?}: no number at data row {}", i + 1))),
+            None => Ok(v.to_vec()),
+        }
+    };
+    Ok(PiezoRecord {
+        path: a.data.clone(),
+        sample_rate_hz: rate,
+        drive_v: col(input)?,
+        disp_um: col(output)?,
+        desired_um: None,
+    })
+}
+
+/// Whether `path` is the named file of the PICMA set, whose published figures are printed
+/// beside ours.
+fn is_picma(path: &Path, name: &str) -> bool {
+    path.file_name().is_some_and(|f| f == name)
 }
 
 #[derive(Debug, Serialize)]
@@ -101,6 +155,7 @@ struct TrackLine {
 #[derive(Debug, Serialize)]
 struct Report {
     data: String,
+    sample_rate_hz: f64,
     fit_samples: usize,
     validation_samples: usize,
     models: Vec<ModelReport>,
@@ -122,14 +177,21 @@ impl Execute for Args {
                 ))
             })?),
         };
-        let rec = piezo::read(&a.data).map_err(cfg_err)?;
+        if !(a.max_delay_s.is_finite() && (0.0..=1.0).contains(&a.max_delay_s)) {
+            return Err(cfg_err(format!(
+                "--max-delay-s: 0..=1 s (got {})",
+                a.max_delay_s
+            )));
+        }
+        let rec = record(&a)?;
         let n_fit = rec.drive_v.len() / 2;
+        let anchor = |v: f64| is_picma(&a.data, "Model_Vi_Do.dat").then_some(v);
         let mut runs: Vec<(ModelKind, Option<usize>, bool, Option<f64>)> = vec![];
         if a.compare {
-            runs.push((ModelKind::Linear, None, false, Some(3.34)));
-            runs.push((ModelKind::Pi, Some(25), false, Some(0.41)));
+            runs.push((ModelKind::Linear, None, false, anchor(3.34)));
+            runs.push((ModelKind::Pi, Some(25), false, anchor(0.41)));
             runs.push((ModelKind::Pi, operators, false, None));
-            runs.push((ModelKind::Mpi, operators, false, Some(0.29)));
+            runs.push((ModelKind::Mpi, operators, false, anchor(0.29)));
             runs.push((ModelKind::Rdpi, operators, false, None));
             runs.push((ModelKind::Mpi, operators, true, None));
             runs.push((ModelKind::Rdpi, operators, true, None));
@@ -143,7 +205,7 @@ impl Execute for Args {
                 kind,
                 operators: ops,
                 creep,
-                max_delay: a.max_delay,
+                max_delay: (a.max_delay_s * rec.sample_rate_hz).round() as usize,
                 pre_drive_v: a.pre_drive_v,
             };
             let (m, r) = fit_one(&rec, n_fit, &spec, anchor)?;
@@ -161,6 +223,7 @@ impl Execute for Args {
         };
         let report = Report {
             data: a.data.display().to_string(),
+            sample_rate_hz: rec.sample_rate_hz,
             fit_samples: n_fit,
             validation_samples: rec.drive_v.len() - n_fit,
             models,
@@ -290,6 +353,7 @@ fn track(
 ) -> Result<Vec<TrackLine>, CliError> {
     let rec = piezo::read(path).map_err(cfg_err)?;
     let bad = |why: &str| cfg_err(format!("{}: {why}", path.display()));
+    let anchor = |v: f64| is_picma(path, "Test_Vi_Do_Di.dat").then_some(v);
     let desired = rec
         .desired_um
         .clone()
@@ -306,12 +370,12 @@ fn track(
     out.extend(line(
         "recorded, uncompensated runs (rig)",
         seg_error(&meas_aligned, &desired, &segs, |l| l == Drive::Linear),
-        Some(1.68),
+        anchor(1.68),
     ));
     out.extend(line(
         "recorded, with Aye & Ang's inverse (rig)",
         seg_error(&meas_aligned, &desired, &segs, |l| l == Drive::Compensated),
-        Some(0.58),
+        anchor(0.58),
     ));
     // Our forward model predicting the rig's measurement (a check on the plant model used
     // below); the model's own delay is inside `simulate`.
@@ -329,7 +393,7 @@ fn track(
     out.extend(line(
         "sim: uncompensated (the rig's linear drive)",
         seg_error(&sim_lin, &desired, &segs, tracking),
-        Some(1.68),
+        anchor(1.68),
     ));
     // The inverse works around the operating point the linear drive reaches.
     let z_ref = sim_lin.iter().sum::<f64>() / n as f64;
@@ -347,7 +411,7 @@ fn track(
             model.model.name()
         ),
         seg_error(&sim_inv, &desired, &segs, tracking),
-        Some(0.58),
+        anchor(0.58),
     ));
     // Through its own forward model the inverse is exact by construction, so the line above
     // only checks the inversion. The informative plant is one fitted on the test record
@@ -366,7 +430,7 @@ fn track(
     out.extend(line(
         "sim: uncompensated, plant fitted on the test record",
         seg_error(&plant_lin, &desired, &segs, tracking),
-        Some(1.68),
+        anchor(1.68),
     ));
     let plant_inv = simulate_from(&plant, pre_drive_v, &inv_drive).map_err(cfg_err)?;
     out.extend(line(
@@ -375,7 +439,7 @@ fn track(
             model.model.name()
         ),
         seg_error(&plant_inv, &desired, &segs, tracking),
-        Some(0.58),
+        anchor(0.58),
     ));
     if inv_drive.iter().any(|v| !v.is_finite()) {
         return Err(bad("the inverse produced a non-finite drive"));
@@ -387,11 +451,12 @@ fn print_report(r: &Report, out: Option<&Path>) -> String {
     let mut o = String::new();
     outln!(
         o,
-        "{}: fit on samples 0..{}, validate on {}..{} (200 Hz)",
+        "{}: fit on samples 0..{}, validate on {}..{} ({} Hz)",
         r.data,
         r.fit_samples,
         r.fit_samples,
-        r.fit_samples + r.validation_samples
+        r.fit_samples + r.validation_samples,
+        r.sample_rate_hz
     );
     outln!(
         o,

@@ -101,85 +101,11 @@ fn input_err(e: impl std::fmt::Display) -> CliError {
     CliError::Input(e.to_string())
 }
 
-/// Reads a delimited text file. A first row that is not all numbers is the header.
+/// Reads a delimited text file (`steadytip_datasets::table`: a first row that is not all
+/// numbers is the header, even with an empty first field).
 pub fn read_text(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::Input(format!("{}: {e}", path.display())))?;
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
-    let Some((_, first)) = lines.next() else {
-        return Err(CliError::Input(format!("{}: empty file", path.display())));
-    };
-    let delim: Option<char> = if first.contains(',') {
-        Some(',')
-    } else if first.contains('\t') {
-        Some('\t')
-    } else if first.contains(';') {
-        Some(';')
-    } else {
-        None
-    };
-    let split = |l: &str| -> Vec<String> {
-        match delim {
-            Some(d) => l.split(d).map(|f| f.trim().to_string()).collect(),
-            None => l.split_whitespace().map(str::to_string).collect(),
-        }
-    };
-    let parse = |f: &str| -> Option<f64> {
-        if f.is_empty() || f.eq_ignore_ascii_case("nan") {
-            Some(f64::NAN)
-        } else {
-            f.parse::<f64>().ok()
-        }
-    };
-    let mut head = split(first);
-    while head.last().is_some_and(|h| h.is_empty()) {
-        head.pop();
-    }
-    let numeric = head.iter().all(|f| !f.is_empty() && parse(f).is_some());
-    let names: Vec<String> = if numeric {
-        (1..=head.len()).map(|i| format!("c{i}")).collect()
-    } else {
-        head.clone()
-    };
-    let mut cols = vec![Vec::new(); names.len()];
-    let rows = if numeric {
-        vec![(0usize, first)]
-    } else {
-        vec![]
-    };
-    for (i, l) in rows.into_iter().chain(lines) {
-        let mut f = split(l);
-        while f.len() > names.len() && f.last().is_some_and(|h| h.is_empty()) {
-            f.pop();
-        }
-        if f.len() != names.len() {
-            return Err(CliError::Input(format!(
-                "{} line {}: {} fields, expected {}",
-                path.display(),
-                i + 1,
-                f.len(),
-                names.len()
-            )));
-        }
-        for (j, v) in f.iter().enumerate() {
-            let x = parse(v).ok_or_else(|| {
-                CliError::Input(format!(
-                    "{} line {}: column {:?}: {v:?} is not a number",
-                    path.display(),
-                    i + 1,
-                    names[j]
-                ))
-            })?;
-            cols[j].push(x);
-        }
-    }
-    if cols[0].is_empty() {
-        return Err(CliError::Input(format!("{}: no data rows", path.display())));
-    }
-    Ok((names, cols))
+    let t = steadytip_datasets::table::read(path).map_err(input_err)?;
+    Ok((t.names, t.columns))
 }
 
 const HEADER_FIELDS: [&str; 6] = [
