@@ -304,6 +304,21 @@ fn a_delay_applies_to_every_term_of_its_input() {
     );
 }
 
+/// A periodic pick-up is fitted at the least-squares frequency of the training residual, not
+/// the Welch peak's (a fraction of a bin off, whose phase drifts across the validation half):
+/// the model family holds the truth, so the final error is the noise's.
+#[test]
+fn a_periodic_pick_up_ends_at_the_noise_floor() {
+    for seed in [3, 8] {
+        let id = run(seed, &["periodic"]);
+        assert!(
+            id.rmse_final <= 1.2 * NOISE,
+            "seed {seed}: final {} against noise {NOISE}",
+            id.rmse_final
+        );
+    }
+}
+
 #[test]
 fn two_effects_in_order_of_size() {
     let id = run(7, &["hysteresis", "small-periodic"]);

@@ -398,7 +398,64 @@ pub fn coupling(ctx: &Context, name: &str, x: &[f64], inputs: &[(&str, &[f64])])
 }
 
 /// Sine/cosine at the largest peak of the training residual's spectrum.
-pub fn periodic(ctx: &Context, resid_train: &[f64]) -> Option<Candidate> {
+/// The frequency within ±`df` of `f` that maximises the periodogram of the whole training
+/// residual (the least-squares frequency of one sinusoid in white noise): a grid of a quarter
+/// of its main lobe's half-width (1/T), then golden sections around the best. The Welch peak
+/// is good to a fraction of its bin; over a validation segment as long as the training one a
+/// frequency off by 1/(20 T) already turns the phase by a sixth of a cycle.
+fn refine_frequency(ctx: &Context, r: &[f64], f: f64, df: f64) -> f64 {
+    let n = r.len();
+    let m = mean(r);
+    let t = &ctx.t_s[..n];
+    let power = |f: f64| {
+        let w = 2.0 * std::f64::consts::PI * f;
+        let (mut re, mut im) = (0.0, 0.0);
+        for (v, t) in r.iter().zip(t) {
+            let (s, c) = (w * t).sin_cos();
+            re += (v - m) * c;
+            im += (v - m) * s;
+        }
+        re * re + im * im
+    };
+    let span_s = n as f64 / ctx.rate_hz;
+    let step = 0.25 / span_s;
+    let k = (df / step).ceil() as i64;
+    let (mut best, mut pb) = (f, power(f));
+    for i in -k..=k {
+        let g = f + i as f64 * step;
+        if g > 0.0 {
+            let p = power(g);
+            if p > pb {
+                (best, pb) = (g, p);
+            }
+        }
+    }
+    let (mut lo, mut hi) = ((best - step).max(f64::MIN_POSITIVE), best + step);
+    let phi = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut x1, mut x2) = (hi - phi * (hi - lo), lo + phi * (hi - lo));
+    let (mut p1, mut p2) = (power(x1), power(x2));
+    while hi - lo > 1e-6 * step {
+        if p1 > p2 {
+            (hi, x2, p2) = (x2, x1, p1);
+            x1 = hi - phi * (hi - lo);
+            p1 = power(x1);
+        } else {
+            (lo, x1, p1) = (x1, x2, p2);
+            x2 = lo + phi * (hi - lo);
+            p2 = power(x2);
+        }
+    }
+    let g = 0.5 * (lo + hi);
+    if power(g) >= pb {
+        g
+    } else {
+        best
+    }
+}
+
+/// A sinusoid at the training residual's largest spectral peak: at the Welch peak's
+/// frequency, or with `refine` at the least-squares frequency near it ([`refine_frequency`]).
+pub fn periodic(ctx: &Context, resid_train: &[f64], refine: bool) -> Option<Candidate> {
     let seg = (resid_train.len() / 4)
         .next_power_of_two()
         .clamp(256, 1 << 15);
@@ -413,6 +470,11 @@ pub fn periodic(ctx: &Context, resid_train: &[f64]) -> Option<Candidate> {
     }
     let df = spec[1].0;
     let (f, a) = *peaks(&spec, 3.0 * df, 1).first()?;
+    let f = if refine {
+        refine_frequency(ctx, resid_train, f, df)
+    } else {
+        f
+    };
     let w = 2.0 * std::f64::consts::PI * f;
     let add = vec![
         Col {

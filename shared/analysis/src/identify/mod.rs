@@ -17,7 +17,8 @@
 //!    input rate, hysteresis (play-operator bank), asymmetric saturation (dead-zone bank),
 //!    creep (bank of first-order lags), higher harmonics (x², x³), unmodelled dynamics
 //!    (lags 1..10); globally drift (t, t²), a periodic disturbance at the residual's largest
-//!    spectral peak, every other column (temperature, other axes: coupling), and for the
+//!    spectral peak (at the Welch peak's frequency and, competing, at the least-squares one
+//!    near it), every other column (temperature, other axes: coupling), and for the
 //!    tremor family output autoregression. Each is fitted on train together with the current
 //!    model and scored by its validation SSE.
 //! 5. Significance: a validation-based paired test — the per-sample reduction of the squared
@@ -487,9 +488,13 @@ pub fn identify(
             gens.push(Box::new(move || Some(effects::dynamics(name, x))));
         }
         gens.push(Box::new(move || Some(effects::drift(ctx_ref))));
-        gens.push(Box::new(move || {
-            effects::periodic(ctx_ref, &fit_ref.resid[..nt])
-        }));
+        // The Welch peak's frequency and the refined one compete on validation: on a real
+        // record the drive's own periodicity can favour the coarser one.
+        for refine in [false, true] {
+            gens.push(Box::new(move || {
+                effects::periodic(ctx_ref, &fit_ref.resid[..nt], refine)
+            }));
+        }
         for (name, x) in &extra {
             let (name, x) = (name.as_str(), *x);
             let ins = input_refs.as_slice();
