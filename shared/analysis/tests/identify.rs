@@ -147,6 +147,16 @@ fn run(seed: u64, hidden: &[&str]) -> Identification {
                 add(&mut extra, 0.1, &s)
             }
             "coupling" => add(&mut extra, 0.3, &d.other.clone()),
+            // A gain that changes with temperature (on the input as delayed so far).
+            "temperature-gain" => {
+                let s: Vec<f64> = d
+                    .temp
+                    .iter()
+                    .zip(&base)
+                    .map(|(t, b)| (t - 25.0) * b)
+                    .collect();
+                add(&mut extra, 0.1, &s)
+            }
             "periodic" => {
                 let s: Vec<f64> =
                     d.t.iter()
@@ -302,6 +312,26 @@ fn a_delay_applies_to_every_term_of_its_input() {
         "final {} against {undelayed} undelayed: {names:?}",
         id.rmse_final
     );
+}
+
+/// A delay and a temperature-dependent gain on the delayed input: both found, the gain's
+/// product with the input delayed with it, and the final error at the noise floor.
+#[test]
+fn a_delay_and_a_temperature_gain_end_at_the_noise_floor() {
+    for seed in [3, 8] {
+        let id = run(seed, &["delay", "temperature-gain"]);
+        let names: Vec<&str> = id.steps.iter().map(|s| s.effect.as_str()).collect();
+        eprintln!("seed {seed}: {names:?} final {:.5}", id.rmse_final);
+        assert!(
+            names.contains(&"delay") && names.contains(&"temperature"),
+            "seed {seed}: {names:?}"
+        );
+        assert!(
+            id.rmse_final <= 1.2 * NOISE,
+            "seed {seed}: final {} against noise {NOISE}: {names:?}",
+            id.rmse_final
+        );
+    }
 }
 
 /// A periodic pick-up is fitted at the least-squares frequency of the training residual, not

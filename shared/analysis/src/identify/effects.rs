@@ -216,20 +216,6 @@ pub const DERIVED: [EffectKind; 6] = [
     EffectKind::Dynamics,
 ];
 
-/// `kind`'s columns generated again from `x` (its input, delayed): `None` for the kinds that
-/// do not derive from an input.
-pub fn regenerate(kind: EffectKind, ctx: &Context, name: &str, x: &[f64]) -> Option<Candidate> {
-    match kind {
-        EffectKind::Rate => Some(rate(ctx, name, x)),
-        EffectKind::Hysteresis => Some(hysteresis(ctx, name, x)),
-        EffectKind::Saturation => Some(saturation(name, x, &sorted_train(ctx, x))),
-        EffectKind::Creep => creep(ctx, name, x),
-        EffectKind::Harmonic => Some(harmonic(ctx, name, x)),
-        EffectKind::Dynamics => Some(dynamics(name, x)),
-        _ => None,
-    }
-}
-
 pub fn rate(ctx: &Context, name: &str, x: &[f64]) -> Candidate {
     let dx = derivative(x, ctx.rate_hz);
     let mx = mean(&x[..ctx.n_train]);

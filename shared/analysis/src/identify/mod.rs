@@ -455,6 +455,11 @@ pub fn identify(
         // minutes at 2 kHz is 9.6 MB per column and a step has ~30 columns per input), and
         // the chosen one is generated again. Every generator is deterministic.
         type Gen<'g> = Box<dyn Fn() -> Option<Candidate> + 'g>;
+        let cur_refs: Vec<(&str, &[f64])> = inputs
+            .iter()
+            .zip(&cur_x)
+            .map(|((n, _), x)| (n.as_str(), x.as_slice()))
+            .collect();
         let mut gens: Vec<Gen<'_>> = vec![];
         let fit_ref = &fit;
         let ctx_ref = &ctx;
@@ -497,7 +502,7 @@ pub fn identify(
         }
         for (name, x) in &extra {
             let (name, x) = (name.as_str(), *x);
-            let ins = input_refs.as_slice();
+            let ins = cur_refs.as_slice();
             gens.push(Box::new(move || {
                 Some(effects::coupling(ctx_ref, name, x, ins))
             }));
@@ -588,6 +593,13 @@ pub fn identify(
                 derived[k].push((cand.kind, first_new..fit.cols.len()));
             }
         }
+        if matches!(cand.kind, EffectKind::Coupling | EffectKind::Temperature) {
+            // Its columns: the other channel, its square, then its product with each input.
+            for (k, terms) in derived.iter_mut().enumerate() {
+                let i = first_new + 2 + k;
+                terms.push((cand.kind, i..i + 1));
+            }
+        }
         let coefs: Vec<(String, f64)> = idxs
             .iter()
             .map(|&i| (fit.cols[i].name.clone(), fit.coef[i]))
@@ -663,7 +675,11 @@ pub fn identify(
 /// from it (`terms`: kind, columns): the lag with the least train SSE of the whole model refitted
 /// jointly — a coarse grid over 1..=max, then every lag around its best — or `None` when no lag
 /// fits train better than none. A delay the other terms absorbed (a fast creep lag, a dynamics
-/// FIR) is found this way once they are in the model, on the evidence of the joint fit.
+/// FIR) is found this way once they are in the model, on the evidence of the joint fit. Every
+/// derived term is a time-invariant operator of the input (play, dead-zone, lags, FIR,
+/// derivative, powers), so its response to the delayed input is its column delayed; a
+/// temperature or coupling gain's product with the input is delayed whole, the other factor
+/// being slow.
 #[allow(clippy::too_many_arguments)]
 fn joint_delay(
     fit: &Fit,
@@ -676,21 +692,27 @@ fn joint_delay(
     x: &[f64],
     terms: &[(EffectKind, std::ops::Range<usize>)],
 ) -> Option<Candidate> {
-    let replace_at = |d: usize| -> Option<Vec<(usize, Col)>> {
-        let base = effects::lagged_input(name, x, d);
-        let mut rep = vec![];
-        for (kind, cols) in terms {
-            let c = effects::regenerate(*kind, ctx, name, &base.data)?;
-            if c.add.len() != cols.len() {
-                return None;
-            }
-            rep.extend(cols.clone().zip(c.add));
-        }
-        rep.push((idx, base));
-        Some(rep)
+    let replace_at = |d: usize| -> Vec<(usize, Col)> {
+        let mut rep: Vec<(usize, Col)> = terms
+            .iter()
+            .flat_map(|(_, cols)| cols.clone())
+            .map(|i| {
+                let c = &fit.cols[i];
+                let data = effects::lag(&c.data, d);
+                (
+                    i,
+                    Col {
+                        name: format!("{}(t-{d})", c.name),
+                        data,
+                    },
+                )
+            })
+            .collect();
+        rep.push((idx, effects::lagged_input(name, x, d)));
+        rep
     };
     let sse = |d: usize| {
-        let c = effects::delayed(ctx, name, d, replace_at(d)?);
+        let c = effects::delayed(ctx, name, d, replace_at(d));
         score(fit, &c, y, nt, opts).map(|s| s.sse_train)
     };
     let max = effects::max_lag(ctx);
@@ -705,7 +727,7 @@ fn joint_delay(
     if v >= fit.sse_train {
         return None;
     }
-    let mut c = effects::delayed(ctx, name, d, replace_at(d)?);
+    let mut c = effects::delayed(ctx, name, d, replace_at(d));
     let kinds: Vec<&str> = terms.iter().map(|(k, _)| k.name()).collect();
     c.params
         .insert("applied_to".into(), Param::Text(kinds.join(", ")));
