@@ -374,15 +374,24 @@ fn identified_actuator_model_lowers_the_tip_error() {
 fn effects_found_on_the_shared_real_recordings() {
     let picma = common::data_dir("piezo-picma-p885");
     let at = |f: &str| picma.join(f).display().to_string();
-    let model = identify(&[
-        &at("Model_Vi_Do.dat"),
-        "--output",
-        "c5",
-        "--inputs",
-        "c1",
-        "--rate",
-        "200",
-    ]);
+    // The displacement (column 5) from the drive (column 1) at the records' 200 Hz.
+    let stack = |f: &str, more: &[&str]| {
+        let file = at(f);
+        let args = [
+            &[
+                file.as_str(),
+                "--output",
+                "c5",
+                "--inputs",
+                "c1",
+                "--rate",
+                "200",
+            ],
+            more,
+        ];
+        identify(&args.concat())
+    };
+    let model = stack("Model_Vi_Do.dat", &[]);
     let found = effects(&model);
     assert_eq!(
         found.first().map(String::as_str),
@@ -395,18 +404,40 @@ fn effects_found_on_the_shared_real_recordings() {
     assert!(r1 < (1.0 - 0.8 * 0.862) * r0, "hysteresis: {r0} -> {r1}");
     let fin = model["rmse_final"].as_f64().unwrap();
     assert!(fin < 1.2 * 0.126, "final {fin} um");
+    // As an actuator model: what the stage's model file has no term for (the periodic part,
+    // the FIR dynamics) is said, in the report and the file, not dropped.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("actuator.toml");
+    let act = stack(
+        "Model_Vi_Do.dat",
+        &["--model", "actuator", "--out", out.to_str().unwrap()],
+    );
+    let said: Vec<&str> = act["not_representable"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    let file = std::fs::read_to_string(&out).unwrap();
+    for kind in effects(&act)
+        .iter()
+        .filter(|k| ["periodic", "dynamics", "drift"].contains(&k.as_str()))
+    {
+        assert!(
+            said.iter().any(|l| l.contains(&format!(": {kind} ("))),
+            "{kind}: {said:?}"
+        );
+        assert!(
+            file.contains(&format!(
+                "# found, not representable in the actuation stage's model: {kind} ("
+            )),
+            "{kind}"
+        );
+    }
+    assert!(!said.is_empty(), "{:?}", effects(&act));
+    steadytip_models::hysteresis::HysteresisModelFile::from_toml_str(&file).unwrap();
 
-    let test = identify(&[
-        &at("Test_Vi_Do_Di.dat"),
-        "--output",
-        "c5",
-        "--inputs",
-        "c1",
-        "--rate",
-        "200",
-        "--exclude",
-        "c2,c3,c9,c10,c11",
-    ]);
+    let test = stack("Test_Vi_Do_Di.dat", &["--exclude", "c2,c3,c9,c10,c11"]);
     let found = effects(&test);
     assert_eq!(&found[..2], ["hysteresis", "creep"], "{found:?}");
     let after_creep = test["steps"][1]["rmse_after"].as_f64().unwrap();

@@ -427,13 +427,36 @@ struct EffectEntry<'a> {
     params: &'a BTreeMap<String, Param>,
 }
 
+/// The effects the actuation stage's hysteresis model file has a term for.
+const ACTUATOR_EFFECTS: [EffectKind; 6] = [
+    EffectKind::Delay,
+    EffectKind::Rate,
+    EffectKind::Hysteresis,
+    EffectKind::Saturation,
+    EffectKind::Harmonic,
+    EffectKind::Creep,
+];
+
+/// Writes the model file; returns the found effects it cannot hold (each a line saying so,
+/// also written into the file's header), never dropped silently.
 fn write_model(
     out: &Path,
     a: &IdentifyArgs,
     table: &DataTable,
     id: &Identification,
-) -> Result<String, CliError> {
+) -> Result<Vec<String>, CliError> {
+    let mut unrepresented = vec![];
     let text = if a.model == Family::Actuator && !id.inputs.is_empty() {
+        for s in id
+            .steps
+            .iter()
+            .filter(|s| !ACTUATOR_EFFECTS.contains(&s.kind))
+        {
+            unrepresented.push(format!(
+                "found, not representable in the actuation stage's model: {} ({})",
+                s.effect, s.description
+            ));
+        }
         let found = |k: EffectKind| id.steps.iter().any(|s| s.kind == k);
         let kind = if found(EffectKind::Rate) {
             ModelKind::Rdpi
@@ -474,7 +497,8 @@ fn write_model(
                 .map(|p| p.display().to_string())
                 .unwrap_or_default();
         }
-        m.to_toml_string().map_err(input_err)?
+        let header: String = unrepresented.iter().map(|l| format!("# {l}\n")).collect();
+        header + &m.to_toml_string().map_err(input_err)?
     } else {
         let g = GenericFile {
             format: 1,
@@ -503,7 +527,7 @@ fn write_model(
         )
     };
     std::fs::write(out, &text).map_err(|e| CliError::Io(format!("{}: {e}", out.display())))?;
-    Ok(text)
+    Ok(unrepresented)
 }
 
 fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
@@ -635,13 +659,21 @@ impl Execute for IdentifyArgs {
             report(dir, &id, &label)?;
             eprintln!("wrote {}", dir.join("report.md").display());
         }
+        let mut unrepresented = vec![];
         if let Some(out) = &a.out {
-            write_model(out, &a, &table, &id)?;
+            unrepresented = write_model(out, &a, &table, &id)?;
             eprintln!("wrote {}", out.display());
         }
+        let mut report = json(&id, elapsed);
+        report["not_representable"] = serde_json::json!(unrepresented);
+        let mut text = text(&id);
+        for l in &unrepresented {
+            text.push_str(l);
+            text.push('\n');
+        }
         Ok(Outcome {
-            text: text(&id),
-            report: Some(json(&id, elapsed)),
+            text,
+            report: Some(report),
             ..Outcome::text(String::new())
         })
     }
