@@ -5,9 +5,9 @@
 //! which way is better, ours from this run, and the simulator defaults the figure depends on
 //! with where each came from (a datasheet, a document's parameter, a measured recording — never
 //! the figure being reproduced). The row's `note` gives the figures measured behind ours: where
-//! ours is not `better`, the reason. The closed-loop rows are lockstep in-process runs (as `bench control`), under the
-//! shipped run config (the tracker instrument) or `--imu-config` (the IMU-only instrument),
-//! each with the model files its config names.
+//! ours is not `better`, the reason. The closed-loop rows are lockstep in-process runs (as
+//! `bench control`), under the shipped run config (the tracker instrument) or `--imu-config`
+//! (the IMU-only instrument), each with the model files its config names.
 
 use super::super::{Execute, Outcome};
 use super::control::{closed_loop, sim_config, Row};
@@ -404,7 +404,8 @@ fn micron_hand_tremor_range(r: &Runner) -> Measured {
     ))
 }
 
-/// The 2 Hz motion, its frame rate, and the tremor defaults' frequency over it.
+/// [NTU]'s video set-up: the generator's frequency, the camcorder's frame rate, the raw
+/// footage's RMS motion.
 const VIDEO_MOTION_HZ: f64 = 2.0;
 const VIDEO_FPS: f64 = 25.0;
 const VIDEO_RAW_RMS_PX: f64 = 2.61;
