@@ -172,6 +172,34 @@ fn csv_with_unseen_names_and_headerless() {
     assert!(o.status.success());
     let t: toml::Value = toml::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert!(t["term"].as_array().unwrap().len() >= 3);
+
+    // A header with an empty first field (a spreadsheet's index column), columns by number,
+    // the rate from the time column (which is then no candidate regressor).
+    let indexed: String = s
+        .lines()
+        .enumerate()
+        .map(|(i, l)| match i {
+            0 => format!(",{l}\n"),
+            _ => format!("{}, {l}\n", i - 1),
+        })
+        .collect();
+    let f = write(dir.path(), "indexed.csv", &indexed);
+    let j = identify(&[&f, "--output", "5", "--inputs", "3", "--time", "2"]);
+    assert_eq!(effects(&j)[0], "temperature", "{j}");
+    assert!(
+        (j["rate_hz"].as_f64().unwrap() - 500.0).abs() < 1e-6,
+        "{}",
+        j["rate_hz"]
+    );
+    assert_eq!(j["output"], "response");
+    let o = Command::new(BIN)
+        .args([
+            "identify", &f, "--output", "5", "--inputs", "3", "--time", "2", "--rate", "200",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("contradicts"));
 }
 
 #[test]

@@ -140,28 +140,32 @@ pub fn parse(path: &Path, text: &str) -> Result<Table, DataError> {
     })
 }
 
+/// Index of column `col` among `names`: its name, its 1-based number, or `c<number>`.
+pub fn find(names: &[String], col: &str) -> Option<usize> {
+    let by_number = |s: &str| {
+        s.parse::<usize>()
+            .ok()
+            .filter(|&k| (1..=names.len()).contains(&k))
+            .map(|k| k - 1)
+    };
+    names
+        .iter()
+        .position(|n| n == col)
+        .or_else(|| by_number(col))
+        .or_else(|| col.strip_prefix('c').and_then(by_number))
+}
+
 impl Table {
     /// Index of column `col`: its header name, its 1-based number, or `c<number>`.
     pub fn index(&self, col: &str) -> Result<usize, DataError> {
-        let by_number = |s: &str| {
-            s.parse::<usize>()
-                .ok()
-                .filter(|&k| (1..=self.names.len()).contains(&k))
-                .map(|k| k - 1)
-        };
-        self.names
-            .iter()
-            .position(|n| n == col)
-            .or_else(|| by_number(col))
-            .or_else(|| col.strip_prefix('c').and_then(by_number))
-            .ok_or_else(|| DataError::Format {
-                path: self.path.clone(),
-                line: 1,
-                reason: format!(
-                    "no column {col:?} (by name or 1-based number); columns are {}",
-                    self.names.join(", ")
-                ),
-            })
+        find(&self.names, col).ok_or_else(|| DataError::Format {
+            path: self.path.clone(),
+            line: 1,
+            reason: format!(
+                "no column {col:?} (by name or 1-based number); columns are {}",
+                self.names.join(", ")
+            ),
+        })
     }
 
     pub fn column(&self, col: &str) -> Result<&[f64], DataError> {

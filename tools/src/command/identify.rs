@@ -79,9 +79,14 @@ pub struct IdentifyArgs {
     /// reference the input was computed from.
     #[arg(long, value_delimiter = ',')]
     pub exclude: Option<Vec<String>>,
-    /// Sample rate, Hz (default: from the `t` column, s).
+    /// Sample rate, Hz (default: from the `--time` column, or a column named `t`, s).
     #[arg(long)]
     pub rate: Option<f64>,
+    /// Time column (s) of a CSV: the rate is its median step (with --rate, they must agree
+    /// within 1 %). Columns here and in --output, --inputs, --exclude are named as in the
+    /// header row, or by 1-based number.
+    #[arg(long)]
+    pub time: Option<String>,
     /// Write a markdown report with SVG plots into this directory.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -101,11 +106,10 @@ fn input_err(e: impl std::fmt::Display) -> CliError {
     CliError::Input(e.to_string())
 }
 
-/// Reads a delimited text file (`steadytip_datasets::table`: a first row that is not all
-/// numbers is the header, even with an empty first field).
-pub fn read_text(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), CliError> {
-    let t = steadytip_datasets::table::read(path).map_err(input_err)?;
-    Ok((t.names, t.columns))
+/// The name of column `col` (a name, or a 1-based number) among `names`; an unknown one is
+/// returned as given, for the table's own error to name.
+fn column_name(names: &[String], col: &str) -> String {
+    steadytip_datasets::table::find(names, col).map_or(col.to_string(), |i| names[i].clone())
 }
 
 const HEADER_FIELDS: [&str; 6] = [
@@ -208,13 +212,49 @@ fn load(a: &IdentifyArgs, path: &Path) -> Result<DataTable, CliError> {
     let is_mcap = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
-    let (names, cols) = if is_mcap {
-        read_mcap(path, a.model.mcap_prefixes())?
+    let (names, cols, rate) = if is_mcap {
+        if a.time.is_some() {
+            return Err(CliError::Usage(
+                "--time: an MCAP log's rows are joined by seq; give --rate".into(),
+            ));
+        }
+        let (names, cols) = read_mcap(path, a.model.mcap_prefixes())?;
+        (names, cols, a.rate)
     } else {
-        read_text(path)?
+        let t = steadytip_datasets::table::read(path).map_err(input_err)?;
+        let rate = match &a.time {
+            Some(c) => Some(
+                t.sample_rate_hz(Some(c), a.rate)
+                    .map_err(|e| CliError::Usage(format!("{}: {e}", path.display())))?,
+            ),
+            None => a.rate,
+        };
+        (t.names, t.columns, rate)
     };
-    let mut t = DataTable::new(names, cols, a.rate).map_err(input_err)?;
-    for x in a.exclude.iter().flatten().filter(|x| !x.is_empty()) {
+    DataTable::new(names, cols, rate).map_err(input_err)
+}
+
+/// `t` without the `--exclude` columns and the `--time` column (the time base, not a
+/// candidate regressor), named as in the file, before any is removed.
+fn without_excluded(
+    a: &IdentifyArgs,
+    mut t: DataTable,
+    spec: &Spec,
+) -> Result<DataTable, CliError> {
+    let names: Vec<String> = a
+        .exclude
+        .iter()
+        .flatten()
+        .chain(&a.time)
+        .filter(|x| !x.is_empty())
+        .map(|x| column_name(&t.names, x))
+        .collect();
+    for x in &names {
+        if *x == spec.output || spec.inputs.contains(x) {
+            return Err(CliError::Usage(format!(
+                "--exclude {x:?}: it is the output or an input"
+            )));
+        }
         let i = t.index(x).ok_or_else(|| {
             input_err(format!(
                 "--exclude {x:?}: not in the data; columns are {}",
@@ -229,7 +269,7 @@ fn load(a: &IdentifyArgs, path: &Path) -> Result<DataTable, CliError> {
 
 fn spec_of(a: &IdentifyArgs, table: &DataTable) -> Result<Spec, CliError> {
     let (out, ins) = a.model.defaults();
-    let output = a.output.clone().unwrap_or_else(|| out.to_string());
+    let output = column_name(&table.names, a.output.as_deref().unwrap_or(out));
     if output.is_empty() {
         return Err(CliError::Usage(format!(
             "--model generic needs --output COL (columns: {})",
@@ -240,7 +280,11 @@ fn spec_of(a: &IdentifyArgs, table: &DataTable) -> Result<Spec, CliError> {
         .inputs
         .clone()
         .unwrap_or_else(|| ins.iter().map(|s| s.to_string()).collect());
-    let inputs: Vec<String> = inputs.into_iter().filter(|s| !s.is_empty()).collect();
+    let inputs: Vec<String> = inputs
+        .into_iter()
+        .filter(|s| !s.is_empty())
+        .map(|s| column_name(&table.names, &s))
+        .collect();
     for c in std::iter::once(&output).chain(&inputs) {
         table.column(c).map_err(input_err)?;
     }
@@ -624,6 +668,7 @@ impl Execute for IdentifyArgs {
             })?;
             let t = load(&a, path)?;
             let spec = spec_of(&a, &t)?;
+            let t = without_excluded(&a, t, &spec)?;
             (t, spec, path.display().to_string())
         };
         let pb = progress_bar(a.quiet || table.rows() < 100_000);
