@@ -285,7 +285,10 @@ fn udp_bridge_counts_loss_exactly_and_tracks_the_device_clock() {
         p99_spread < 40_000.0,
         "clock offset tracked within 40 µs of the link delay: p99 {p99_spread} ns"
     );
-    assert!(median.abs() < 40_000.0, "link delay {median} ns");
+    // The fixed delay is a cross-CPU wake-up, which load lengthens (a loaded CI host measured
+    // 41.6 µs). What the bound must see is a clock that is not tracked: one period off
+    // (500 µs) or the device's 80 ppm drift left in (480 µs over this run).
+    assert!(median.abs() < 100_000.0, "link delay {median} ns");
     // Overall p99 across the CPU crossing; measured 30–60 µs on the loaded VM.
     assert!(p99 < 120_000.0, "p99 {p99} ns");
     // A 6 s run fills less than a third of the clock fit's 20 s window, so the slope rests on
