@@ -141,6 +141,8 @@ fn a_5khz_table_with_a_10ms_delay_is_read_by_its_columns() {
     eprintln!("found delay {d} s");
     assert!((0.009..=0.012).contains(&d), "delay {d} s");
     assert_eq!(j["models"][0]["anchor_rmse_um"], serde_json::Value::Null);
+    // The search reached 15 ms (75 samples) and the delay found is inside it.
+    assert_eq!(j["max_delay_samples"], 75);
     let loaded =
         HysteresisModelFile::from_toml_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     // The median step of a 7-decimal time column: 5 kHz to 1e-12.

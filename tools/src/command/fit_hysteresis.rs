@@ -160,6 +160,8 @@ struct Report {
     validation_samples: usize,
     models: Vec<ModelReport>,
     tracking: Vec<TrackLine>,
+    /// The longest delay searched, samples: a model whose delay is this may want a longer one.
+    max_delay_samples: usize,
 }
 
 fn cfg_err(e: impl std::fmt::Display) -> CliError {
@@ -184,6 +186,7 @@ impl Execute for Args {
             )));
         }
         let rec = record(&a)?;
+        let max_delay = (a.max_delay_s * rec.sample_rate_hz).round() as usize;
         let n_fit = rec.drive_v.len() / 2;
         let anchor = |v: f64| is_picma(&a.data, "Model_Vi_Do.dat").then_some(v);
         let mut runs: Vec<(ModelKind, Option<usize>, bool, Option<f64>)> = vec![];
@@ -205,7 +208,7 @@ impl Execute for Args {
                 kind,
                 operators: ops,
                 creep,
-                max_delay: (a.max_delay_s * rec.sample_rate_hz).round() as usize,
+                max_delay,
                 pre_drive_v: a.pre_drive_v,
             };
             let (m, r) = fit_one(&rec, n_fit, &spec, anchor)?;
@@ -228,6 +231,7 @@ impl Execute for Args {
             validation_samples: rec.drive_v.len() - n_fit,
             models,
             tracking,
+            max_delay_samples: max_delay,
         };
         if let Some(p) = &a.residuals {
             let pred = simulate_from(&chosen, a.pre_drive_v, &rec.drive_v).map_err(cfg_err)?;
@@ -488,6 +492,17 @@ fn print_report(r: &Report, out: Option<&Path>) -> String {
             m.anchor_rmse_um
                 .map(|v| format!("{v:.2}"))
                 .unwrap_or("-".into())
+        );
+    }
+    if r.max_delay_samples > 0
+        && r.models
+            .iter()
+            .any(|m| m.delay_samples == r.max_delay_samples)
+    {
+        outln!(
+            o,
+            "note: a delay of {} samples is the longest searched (--max-delay-s): a longer one may fit better",
+            r.max_delay_samples
         );
     }
     if !r.tracking.is_empty() {
