@@ -587,7 +587,7 @@ fn ntu_tracking_rate_dependent(r: &Runner) -> Measured {
         l.rmse_pct_pp,
         format!(
             "RMSE {:.3} µm of {:.2} µm p-p, max {:.2} % of p-p ([NTU]: {} %)",
-            l.rmse_um, r.target_pp_um, l.max_pct_pp, l.seed_max_pct_pp
+            l.rmse_um, l.target_pp_um, l.max_pct_pp, l.seed_max_pct_pp
         ),
     ))
 }

@@ -114,8 +114,6 @@ pub struct Report {
     pub seed: u64,
     pub operators: usize,
     pub creep: bool,
-    /// Peak-to-peak of the desired extension over the scored span, µm.
-    pub target_pp_um: f64,
     /// [NTU]'s peak-to-peak (its no-model rmse over its percentage), µm.
     pub seed_pp_um: f64,
     pub lines: Vec<Line>,
@@ -418,7 +416,6 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
     };
     let from = (SETTLE_S * RATE_HZ) as usize;
     let mut lines = vec![];
-    let mut target_pp_um = 0.0;
     for (signal, desired) in &signals {
         let scored = &desired[from..];
         let mean = scored.iter().sum::<f64>() / scored.len().max(1) as f64;
@@ -429,7 +426,6 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
             let z: Vec<f64> = z.iter().map(|e| e[0]).collect();
             let s = ErrorStats::of(&z[from..], scored)
                 .ok_or_else(|| CliError::Failed("nothing scored".into()))?;
-            target_pp_um = s.pp_um;
             let seed = match a.tremor.is_empty() {
                 true => SEED
                     .iter()
@@ -501,7 +497,6 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
         seed: a.seed,
         operators: a.operators,
         creep: a.creep,
-        target_pp_um,
         seed_pp_um: SEED_PP_UM,
         lines,
     })
@@ -556,7 +551,7 @@ fn text(a: &HysteresisArgs, r: &Report) -> String {
         r.operators,
         if r.creep { ", creep" } else { "" },
         r.test_s,
-        r.target_pp_um,
+        r.lines.first().map_or(f64::NAN, |l| l.target_pp_um),
         r.seed_pp_um
     );
     outln!(
