@@ -383,7 +383,6 @@ pub fn coupling(ctx: &Context, name: &str, x: &[f64], inputs: &[(&str, &[f64])])
     c
 }
 
-/// Sine/cosine at the largest peak of the training residual's spectrum.
 /// The frequency within ±`df` of `f` that maximises the periodogram of the whole training
 /// residual (the least-squares frequency of one sinusoid in white noise): a grid of a quarter
 /// of its main lobe's half-width (1/T), then golden sections around the best. The Welch peak
