@@ -155,6 +155,18 @@ pub fn find(names: &[String], col: &str) -> Option<usize> {
         .or_else(|| col.strip_prefix('c').and_then(by_number))
 }
 
+/// The median of the finite steps of a time column (NaN with none): a time base robust to
+/// the odd gap or duplicate stamp.
+pub fn median_step(t: &[f64]) -> f64 {
+    let mut d: Vec<f64> = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|v| v.is_finite())
+        .collect();
+    d.sort_by(f64::total_cmp);
+    d.get(d.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
 impl Table {
     /// Index of column `col`: its header name, its 1-based number, or `c<number>`.
     pub fn index(&self, col: &str) -> Result<usize, DataError> {
@@ -183,14 +195,7 @@ impl Table {
         let from_time = match time {
             None => None,
             Some(t) => {
-                let c = self.column(t).map_err(|e| e.to_string())?;
-                let mut d: Vec<f64> = c
-                    .windows(2)
-                    .map(|w| w[1] - w[0])
-                    .filter(|v| v.is_finite())
-                    .collect();
-                d.sort_by(f64::total_cmp);
-                let dt = d.get(d.len() / 2).copied().unwrap_or(f64::NAN);
+                let dt = median_step(self.column(t).map_err(|e| e.to_string())?);
                 if dt.is_nan() || dt <= 0.0 {
                     return Err(format!("--time {t}: not increasing (median step {dt} s)"));
                 }

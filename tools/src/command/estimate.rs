@@ -128,13 +128,7 @@ fn load_columns(path: &Path, c: &Columns) -> Result<Vec<ImuSample>, CliError> {
         (Some(name), rate) => {
             let ts: Vec<f64> = col(name)?.iter().map(|v| v * time_scale).collect();
             if let Some(r) = rate {
-                let mut steps: Vec<f64> = ts
-                    .windows(2)
-                    .map(|w| w[1] - w[0])
-                    .filter(|d| d.is_finite())
-                    .collect();
-                steps.sort_by(f64::total_cmp);
-                let median = steps.get(steps.len() / 2).copied().unwrap_or(f64::NAN);
+                let median = steadytip_datasets::table::median_step(&ts);
                 if !(median > 0.0 && ((1.0 / median) / r - 1.0).abs() <= 0.01) {
                     return Err(usage(format!(
                         "--rate {r} Hz contradicts the time column {name:?}: its median step is {median} s ({:.3} Hz)",

@@ -295,6 +295,17 @@ struct PhaseLock {
 }
 
 impl PhaseLock {
+    /// At rest: the extra pass `bp` from rest, the powers at 0.
+    fn new(bp: Iir, smooth: f64) -> Self {
+        Self {
+            bp,
+            integral_m: 0.0,
+            smooth,
+            disp_power: [0.0; 2],
+            vel_power: [0.0; 2],
+        }
+    }
+
     /// One sample of the band-passed velocity (leak `leak`, step `dt_s`): ω, rad/s, if seen.
     fn step(&mut self, v: f64, leak: f64, dt_s: f64) -> Option<f64> {
         let v = self.bp.step(v);
@@ -321,15 +332,9 @@ impl TremorBand {
     ) -> Result<Self, ModelError> {
         let bp0 = Iir::new(&butter_bandpass(2, band_hz[0], band_hz[1], rate_hz)?);
         let lock = (phase_window_s > 0.0).then(|| {
-            let l = PhaseLock {
-                bp: bp0.clone(),
-                integral_m: 0.0,
-                // Two stages of half the window: the same mean lag as one of the whole.
-                smooth: 1.0 - (-2.0 / (phase_window_s * rate_hz)).exp(),
-                disp_power: [0.0; 2],
-                vel_power: [0.0; 2],
-            };
-            [l.clone(), l.clone(), l]
+            // Two stages of half the window: the same mean lag as one of the whole.
+            let smooth = 1.0 - (-2.0 / (phase_window_s * rate_hz)).exp();
+            [(); 3].map(|_| PhaseLock::new(bp0.clone(), smooth))
         });
         Ok(Self {
             bp: vec![[bp0.clone(), bp0.clone(), bp0.clone()]; passes.max(1) as usize],
@@ -444,9 +449,7 @@ impl TremorBand {
         }
         if let Some(lock) = &mut self.lock {
             for l in lock {
-                l.bp = self.bp0.clone();
-                l.integral_m = 0.0;
-                (l.disp_power, l.vel_power) = ([0.0; 2], [0.0; 2]);
+                *l = PhaseLock::new(self.bp0.clone(), l.smooth);
             }
         }
         self.integral_m = [0.0; 3];
@@ -983,7 +986,7 @@ mod tests {
     }
 
     /// Two passes of the band turn a tremor off its centre by tens of degrees; compensated at
-    /// the frequency its own output shows, the same band gives the tremor back in phase while
+    /// the frequency its extra pass shows, the same band gives the tremor back in phase while
     /// the frequency wanders (as the simulated hand's does: ±1 Hz over seconds).
     #[test]
     fn the_compensated_band_gives_a_wandering_tremor_back_in_phase() {

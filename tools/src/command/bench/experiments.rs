@@ -10,7 +10,7 @@
 //! (the IMU-only instrument), each with the model files its config names.
 
 use super::super::{Execute, Outcome};
-use super::control::{closed_loop, sim_config, Row};
+use super::control::{closed_loop, run_config, sim_config, Row};
 use super::{hysteresis, SimSpan};
 use crate::CliError;
 use indicatif::ProgressBar;
@@ -18,7 +18,7 @@ use serde::Serialize;
 use std::cell::{OnceCell, RefCell};
 use std::collections::HashMap;
 use std::f64::consts::TAU;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use steadytip_models::tremor::FilterKind;
 use steadytip_models::TremorConfig;
 use steadytip_models::{ControllerKind, ModelFiles, PipelineConfig};
@@ -247,10 +247,11 @@ struct Base {
 }
 
 impl Base {
-    fn load(path: Option<&str>) -> Result<Base, String> {
-        let run = steadytip_launcher::RunConfig::load(path).map_err(|e| e.to_string())?;
+    /// The run config at `path` (the flag `what`), else the shipped one.
+    fn load(path: Option<&Path>, what: &str) -> Result<Base, String> {
+        let run = run_config(path, what)?;
         let cfg = run.pipeline();
-        let models = ModelFiles::load(&cfg).map_err(|e| e.to_string())?;
+        let models = ModelFiles::load(&cfg).map_err(|e| format!("{what}: {e}"))?;
         Ok(Base {
             cfg,
             models,
@@ -266,9 +267,8 @@ impl Base {
 
 /// The NTU instrument of `--imu-config`.
 fn imu_base(args: &ExperimentsArgs) -> Result<Base, String> {
-    let p = args.imu_config.display().to_string();
-    Base::load(Some(&p))
-        .map_err(|e| format!("--imu-config: {e} (run from the repository root or name the file)"))
+    Base::load(Some(&args.imu_config), "--imu-config")
+        .map_err(|e| format!("{e} (run from the repository root or name the file)"))
 }
 
 /// What an experiment runs with: the arguments, the progress bar, the runs already made.
@@ -299,7 +299,7 @@ impl Runner<'_> {
         let base = match self.tracker_base.get() {
             Some(b) => b,
             None => {
-                let b = Base::load(None)?;
+                let b = Base::load(None, "the shipped run config")?;
                 self.tracker_base.get_or_init(|| b)
             }
         };
@@ -557,13 +557,7 @@ fn ntu_tracking_real_tremor(r: &Runner) -> Measured {
         .collect();
     let n = rd.len() as f64;
     let mean = rd.iter().map(|l| l.rmse_pct_max_amp).sum::<f64>() / n;
-    let span = |f: fn(&hysteresis::Line) -> f64| {
-        rd.iter()
-            .map(|l| f(l))
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-                (a.min(v), b.max(v))
-            })
-    };
+    let span = |f: fn(&hysteresis::Line) -> f64| super::min_max(rd.iter().map(|l| f(l)));
     let (rmse_lo, rmse_hi) = span(|l| l.rmse_pct_max_amp);
     let (max_lo, max_hi) = span(|l| l.max_pct_max_amp);
     Ok((

@@ -28,7 +28,7 @@
 //! "No model" is the fitted linear gain's inverse ([NTU]'s "without model").
 
 use super::super::{Execute, Outcome};
-use super::IdentifiedModel;
+use super::{min_max, IdentifiedModel};
 use crate::command::bench::control::{fit_stack, identification_record, sim_config};
 use crate::CliError;
 use serde::Serialize;
@@ -168,27 +168,25 @@ pub fn test_signal(n: usize, centre_um: f64, pp_um: f64) -> Vec<f64> {
 /// `raw` moved and scaled so that its range after the settle is `pp_um` about `centre_um`,
 /// faded in from 0 over the first 0.5 s, µm.
 fn fit_to_span(raw: &[f64], centre_um: f64, pp_um: f64) -> Vec<f64> {
-    let dt = 1.0 / RATE_HZ;
     let from = ((SETTLE_S * RATE_HZ) as usize).min(raw.len());
-    let (lo, hi) = raw[from..]
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-            (l.min(*v), h.max(*v))
-        });
+    let (lo, hi) = min_max(raw[from..].iter().copied());
     let mid = 0.5 * (lo + hi);
     let scale = if hi > lo { pp_um / (hi - lo) } else { 0.0 };
     raw.iter()
         .enumerate()
-        .map(|(k, v)| {
-            let t = k as f64 * dt;
-            let fade = if t < FADE_IN_S {
-                0.5 - 0.5 * (std::f64::consts::PI * t / FADE_IN_S).cos()
-            } else {
-                1.0
-            };
-            fade * (centre_um + (v - mid) * scale)
-        })
+        .map(|(k, v)| fade_in(k) * (centre_um + (v - mid) * scale))
         .collect()
+}
+
+/// A raised-cosine fade from 0 to 1 over the first 0.5 s, at sample `k`: a target starts from
+/// rest.
+fn fade_in(k: usize) -> f64 {
+    let t = k as f64 / RATE_HZ;
+    if t < FADE_IN_S {
+        0.5 - 0.5 * (std::f64::consts::PI * t / FADE_IN_S).cos()
+    } else {
+        1.0
+    }
 }
 
 /// The recording of `file` for `--tremor`.
@@ -262,15 +260,19 @@ type Identified = (
     (f64, f64, f64),
 );
 
-fn identify(a: &HysteresisArgs) -> Result<(Identified, Vec<f64>), CliError> {
+/// The models `bench hysteresis` compares: what each is called, its family.
+const MODELS: [(&str, ModelKind); 3] = [
+    ("none", ModelKind::Linear),
+    ("rate-independent", ModelKind::Mpi),
+    ("rate-dependent", ModelKind::Rdpi),
+];
+
+/// Identifies the models of [`MODELS`] named in `which`, and the record's extensions.
+fn identify(a: &HysteresisArgs, which: &[&str]) -> Result<(Identified, Vec<f64>), CliError> {
     let (drive, ext) =
         identification_record(&a.scenario, a.seed, (a.train_s * RATE_HZ).round() as u64)?;
     let mut models = vec![];
-    for (what, kind) in [
-        ("none", ModelKind::Linear),
-        ("rate-independent", ModelKind::Mpi),
-        ("rate-dependent", ModelKind::Rdpi),
-    ] {
+    for (what, kind) in MODELS.into_iter().filter(|(w, _)| which.contains(w)) {
         let (mut m, val) = fit_stack(&drive, &ext, kind, a.operators, a.creep)?;
         if let Some(f) = m.fit.as_mut() {
             f.data = format!(
@@ -314,19 +316,13 @@ pub fn circle(
     freq_hz: f64,
 ) -> Result<CircleTracking, CliError> {
     check(a)?;
-    let ((models, plant, range), _) = identify(a)?;
+    let ((models, plant, range), _) = identify(a, &["none", "rate-dependent"])?;
     let kin = plant.geometry().clone();
     let n = (a.test_s * RATE_HZ).round() as usize;
     let tip_m: Vec<[f64; 3]> = (0..n)
         .map(|k| {
-            let t = k as f64 / RATE_HZ;
-            let fade = if t < FADE_IN_S {
-                0.5 - 0.5 * (std::f64::consts::PI * t / FADE_IN_S).cos()
-            } else {
-                1.0
-            };
-            let (s, c) = (TAU * freq_hz * t).sin_cos();
-            let r = 0.5 * diameter_um * 1e-6 * fade;
+            let (s, c) = (TAU * freq_hz * k as f64 / RATE_HZ).sin_cos();
+            let r = 0.5 * diameter_um * 1e-6 * fade_in(k);
             [r * c, r * s, 0.0]
         })
         .collect();
@@ -344,9 +340,6 @@ pub fn circle(
         clipped_samples: 0,
     };
     for (what, m, _) in &models {
-        if *what == "rate-independent" {
-            continue;
-        }
         let (ext, clipped) = track(&plant, m, &desired_um, range)?;
         let err_um: Vec<f64> = ext[from..]
             .iter()
@@ -396,14 +389,10 @@ pub fn report(a: &HysteresisArgs) -> Result<Report, CliError> {
         .map(|f| Ok((f.display().to_string(), load_tremor(f)?)))
         .collect::<Result<_, CliError>>()?;
     let out_kind = ModelKind::from(a.out_model);
-    let ((models, plant, range), ext) = identify(a)?;
+    let ((models, plant, range), ext) = identify(a, &MODELS.map(|(w, _)| w))?;
     let n = (a.test_s * RATE_HZ).round() as usize;
     // Centred in the range the identification record covered, 80 % of its span.
-    let (lo, hi) = ext[ext.len() / 20..]
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-            (l.min(*v), h.max(*v))
-        });
+    let (lo, hi) = min_max(ext[ext.len() / 20..].iter().copied());
     let rest_um = plant.rest_extension_m() * 1e6;
     let (centre_um, pp_um) = (0.5 * (lo + hi) - rest_um, TEST_SPAN_OF_TRAINED * (hi - lo));
     let signals: Vec<(String, Vec<f64>)> = if recordings.is_empty() {

@@ -134,3 +134,11 @@ impl Execute for BenchCmd {
         }
     }
 }
+
+/// The least and the greatest of `v` ((∞, −∞) when empty).
+pub(crate) fn min_max(v: impl IntoIterator<Item = f64>) -> (f64, f64) {
+    v.into_iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+            (lo.min(x), hi.max(x))
+        })
+}

@@ -26,7 +26,7 @@ use crate::CliError;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::f64::consts::PI;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use steadytip_contract::TruthSample;
 use steadytip_evaluate::tip::{warmup_s, TipError};
 use steadytip_fit::{fit, FitOptions};
@@ -168,18 +168,19 @@ fn overlay(base: &mut toml::Table, top: toml::Table) {
     }
 }
 
-/// `--config`, else the shipped `config/default.toml` (with its calibration of the simulated
-/// IMU), read by the run's own loader (model files relative to the config's folder): its
-/// stages, and its `[sim]` as the instrument the tasks' presets go over.
-fn run_config(args: &ControlArgs) -> Result<RunConfig, CliError> {
-    let path = match &args.config {
+/// The run config at `path` (named `what` in errors: the flag that gave it), else the
+/// shipped `config/default.toml` (with its calibration of the simulated IMU), read by the
+/// run's own loader (model files relative to the config's folder): its stages, and its
+/// `[sim]` as the instrument the tasks' presets go over.
+pub(crate) fn run_config(path: Option<&Path>, what: &str) -> Result<RunConfig, String> {
+    let path = match path {
         Some(p) => Some(
             p.to_str()
-                .ok_or_else(|| CliError::Usage(format!("--config {}: not UTF-8", p.display())))?,
+                .ok_or_else(|| format!("{what} {}: not UTF-8", p.display()))?,
         ),
         None => None,
     };
-    RunConfig::load(path).map_err(|e| CliError::Usage(format!("--config: {e}")))
+    RunConfig::load(path).map_err(|e| format!("{what}: {e}"))
 }
 
 struct Acc {
@@ -476,7 +477,7 @@ pub fn report(args: &ControlArgs) -> Result<Report, CliError> {
             args.span.duration
         )));
     }
-    let base = run_config(args)?;
+    let base = run_config(args.config.as_deref(), "--config").map_err(CliError::Usage)?;
     let tasks: Vec<String> = if args.tasks.is_empty() {
         TASKS.iter().map(|s| s.to_string()).collect()
     } else {

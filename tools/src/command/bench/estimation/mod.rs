@@ -282,15 +282,7 @@ pub fn report(args: &EstimationArgs) -> Result<Report, String> {
     }
     // The run's own loader; its `[estimation]` and its `[sim]` instrument are taken.
     let run_cfg = match &args.config {
-        Some(p) => {
-            let path = p
-                .to_str()
-                .ok_or_else(|| format!("{}: not UTF-8", p.display()))?;
-            Some(
-                steadytip_launcher::RunConfig::load(Some(path))
-                    .map_err(|e| format!("--config: {e}"))?,
-            )
-        }
+        Some(p) => Some(super::control::run_config(Some(p), "--config")?),
         None => None,
     };
     let sim = sim_config(
